@@ -1,0 +1,551 @@
+//! The pipeline file (`config/pipelines/NAME.toml`) and the robot file (`config/robots/NAME.toml`).
+//!
+//! Every table rejects unknown keys; errors name the file, the dotted key and what was expected.
+//! Relative paths are relative to the repository root (the working directory of `scripts/start`).
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A config error naming the file and the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// TOML syntax error.
+    #[error("{path}: TOML syntax error: {message}")]
+    Syntax {
+        /// File.
+        path: PathBuf,
+        /// Parser message (with line and column).
+        message: String,
+    },
+    /// Unknown key or wrong type.
+    #[error("{path}: key `{key}`: {message}")]
+    Schema {
+        /// File.
+        path: PathBuf,
+        /// Dotted key path.
+        key: String,
+        /// What was wrong and what was expected.
+        message: String,
+    },
+    /// A value that parses but makes no sense.
+    #[error("{path}: key `{key}`: {message}")]
+    Invalid {
+        /// File.
+        path: PathBuf,
+        /// Dotted key path.
+        key: String,
+        /// Why.
+        message: String,
+    },
+}
+
+/// Parses TOML text into `T`, reporting the dotted key of a schema error.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, ConfigError> {
+    let value: toml::Value = toml::from_str(text).map_err(|e| ConfigError::Syntax { path: path.into(), message: e.to_string() })?;
+    from_value(path, value)
+}
+
+/// Converts a parsed TOML value into `T`, reporting the dotted key of a schema error.
+pub fn from_value<T: serde::de::DeserializeOwned>(path: &Path, value: toml::Value) -> Result<T, ConfigError> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let key = e.path().to_string();
+        ConfigError::Schema { path: path.into(), key: if key == "." { "<root>".into() } else { key }, message: e.into_inner().to_string() }
+    })
+}
+
+/// Reads and parses a TOML file into `T`.
+pub fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+    parse_toml(path, &text)
+}
+
+/// How the processes are clocked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The sim advances only when every consumer has answered for the current tick. Deterministic.
+    Lockstep,
+    /// Paced by the wall clock with absolute deadlines; nobody waits for a slow consumer.
+    Realtime,
+}
+
+impl Mode {
+    /// "lockstep" | "realtime".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+/// A whole pipeline file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pipeline {
+    /// Pipeline name.
+    pub name: String,
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// Clocking.
+    #[serde(default = "default_mode")]
+    pub mode: Mode,
+    /// Sim seconds to run.
+    pub duration_s: f64,
+    /// Simulator.
+    pub sim: SimConfig,
+    /// PD controller.
+    pub pd: PdConfig,
+    /// Tracking policy.
+    pub tracker: TrackerConfig,
+    /// Velocity command schedule.
+    #[serde(default)]
+    pub command: CommandConfig,
+    /// Recorder (used when recording).
+    #[serde(default)]
+    pub recorder: RecorderConfig,
+    /// Process management.
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
+}
+
+fn default_mode() -> Mode {
+    Mode::Lockstep
+}
+
+/// `[sim]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Robot file (`config/robots/*.toml`).
+    pub robot: PathBuf,
+    /// Scene MJCF; default: the robot file's `mjcf`.
+    #[serde(default)]
+    pub mjcf: Option<PathBuf>,
+    /// Physics timestep, s (overrides the MJCF's `<option timestep>`).
+    pub timestep_s: f64,
+    /// Initial joint positions in robot order, rad; default: the MJCF's qpos0 (or its `home` keyframe
+    /// when `init_keyframe` names one).
+    #[serde(default)]
+    pub init_q_rad: Option<Vec<f64>>,
+    /// Initial pelvis height, m; default: the MJCF's.
+    #[serde(default)]
+    pub init_base_z_m: Option<f64>,
+    /// Keyframe to start from.
+    #[serde(default)]
+    pub init_keyframe: Option<String>,
+    /// Pelvis below this height counts as a fall, m.
+    #[serde(default = "default_fall_z")]
+    pub fall_z_m: f64,
+    /// Realtime: run the physics thread SCHED_FIFO where permitted.
+    #[serde(default)]
+    pub sched_fifo: bool,
+    /// Realtime: pin to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+}
+
+fn default_fall_z() -> f64 {
+    0.5
+}
+
+/// `[pd]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdConfig {
+    /// Physics steps per PD tick (1 = PD at every physics step).
+    #[serde(default = "one")]
+    pub decimation: u32,
+    /// Start-up ramp from the measured pose to the first targets, s (Unitree deploy: 2 s on hardware; 0 in sim).
+    #[serde(default)]
+    pub start_ramp_s: f64,
+    /// Watchdog.
+    #[serde(default)]
+    pub watchdog: WatchdogConfig,
+    /// Lockstep: how long to wait for a missing tracker answer before treating the targets as stale, ms (wall).
+    #[serde(default = "default_lockstep_wait")]
+    pub lockstep_wait_ms: u64,
+    /// Realtime: SCHED_FIFO where permitted.
+    #[serde(default = "yes")]
+    pub sched_fifo: bool,
+    /// Realtime: SCHED_FIFO priority.
+    #[serde(default = "default_prio")]
+    pub priority: i32,
+    /// Realtime: pin to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Publish a status message every this many ticks (and on every stage change).
+    #[serde(default = "default_status_every")]
+    pub status_every: u32,
+}
+
+fn one() -> u32 {
+    1
+}
+fn yes() -> bool {
+    true
+}
+fn default_prio() -> i32 {
+    80
+}
+fn default_lockstep_wait() -> u64 {
+    2000
+}
+fn default_status_every() -> u32 {
+    20
+}
+
+/// `[pd.watchdog]`: the two stages.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WatchdogConfig {
+    /// Targets older than this → hold the last good targets, ms.
+    #[serde(default = "default_hold")]
+    pub hold_ms: f64,
+    /// Targets older than this → damping (kp 0, kd `damp_kd`), ms.
+    #[serde(default = "default_damp")]
+    pub damp_ms: f64,
+    /// Damping gain, N·m·s/rad (Unitree deploy: 8).
+    #[serde(default = "default_damp_kd")]
+    pub damp_kd_nm_s_rad: f64,
+    /// Ramp from the held/damping command back to fresh targets, ms.
+    #[serde(default = "default_ramp")]
+    pub ramp_ms: f64,
+}
+
+fn default_hold() -> f64 {
+    50.0
+}
+fn default_damp() -> f64 {
+    1500.0
+}
+fn default_damp_kd() -> f64 {
+    8.0
+}
+fn default_ramp() -> f64 {
+    200.0
+}
+
+impl Default for WatchdogConfig {
+    fn default() -> Self {
+        Self { hold_ms: default_hold(), damp_ms: default_damp(), damp_kd_nm_s_rad: default_damp_kd(), ramp_ms: default_ramp() }
+    }
+}
+
+/// `[tracker]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Policy spec (`config/policies/*.toml`).
+    pub policy: PathBuf,
+    /// Physics steps per policy tick.
+    pub decimation: u32,
+    /// Run the policy on the very first state (step 0). When false, the first targets are the
+    /// policy's default pose (zero action) and the policy first runs at step `decimation`, as
+    /// unitree_rl_gym's deploy loop does.
+    #[serde(default = "yes")]
+    pub run_at_start: bool,
+    /// Override the ONNX file of the policy spec.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// Realtime: pin to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Joints (robot names) whose targets come from an external motion goal instead of the policy
+    /// (decoupled upper body).
+    #[serde(default)]
+    pub external_joints: Vec<String>,
+}
+
+/// `[command]`: the velocity command.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandConfig {
+    /// `[t_s, vx_m_s, vy_m_s, yaw_rate_rad_s]` rows, sorted by time; after the last row its command holds.
+    #[serde(default)]
+    pub schedule: Vec<[f64; 4]>,
+}
+
+impl CommandConfig {
+    /// The command at sim time `t_s` (zero before the first row).
+    pub fn at(&self, t_s: f64) -> [f64; 3] {
+        let mut out = [0.0; 3];
+        for row in &self.schedule {
+            if row[0] <= t_s + 1e-12 {
+                out = [row[1], row[2], row[3]];
+            } else {
+                break;
+            }
+        }
+        out
+    }
+}
+
+/// `[recorder]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Record `/pd/torques` every this many PD commands (1 = every one).
+    #[serde(default = "one")]
+    pub torques_every: u32,
+    /// Record `/sim/base_pose` every this many physics steps.
+    #[serde(default = "one")]
+    pub base_pose_every: u32,
+    /// Record `/robot/joint_states` every this many physics steps; 0 = at policy ticks.
+    #[serde(default)]
+    pub joint_states_every: u32,
+    /// Flush the file at least this often, ms.
+    #[serde(default = "default_flush")]
+    pub flush_ms: u64,
+}
+
+fn default_flush() -> u64 {
+    500
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self { torques_every: 1, base_pose_every: 1, joint_states_every: 0, flush_ms: default_flush() }
+    }
+}
+
+/// `[supervisor]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Start order (the recorder is added first when recording).
+    #[serde(default = "default_order")]
+    pub start_order: Vec<String>,
+    /// Seconds to wait for every service to be ready.
+    #[serde(default = "default_ready")]
+    pub ready_timeout_s: f64,
+    /// Restarts per service before it is given up.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// First restart delay, ms (doubles per restart of the same service).
+    #[serde(default = "default_backoff")]
+    pub restart_backoff_ms: u64,
+    /// Largest restart delay, ms.
+    #[serde(default = "default_backoff_max")]
+    pub restart_backoff_max_ms: u64,
+}
+
+fn default_order() -> Vec<String> {
+    vec!["sim".into(), "pd".into(), "tracker".into()]
+}
+fn default_ready() -> f64 {
+    60.0
+}
+fn default_max_restarts() -> u32 {
+    5
+}
+fn default_backoff() -> u64 {
+    50
+}
+fn default_backoff_max() -> u64 {
+    2000
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            start_order: default_order(),
+            ready_timeout_s: default_ready(),
+            max_restarts: default_max_restarts(),
+            restart_backoff_ms: default_backoff(),
+            restart_backoff_max_ms: default_backoff_max(),
+        }
+    }
+}
+
+/// A robot file: which MJCF, which joints in which order, where the IMU is.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Robot name.
+    pub name: String,
+    /// MJCF (with a floor) to load.
+    pub mjcf: PathBuf,
+    /// Expected actuated joints (MJCF joint names) in robot order; the sim refuses a model whose
+    /// actuators drive other joints or another order.
+    pub joints: Vec<String>,
+    /// Floating-base body.
+    #[serde(default = "default_base")]
+    pub base_body: String,
+    /// Torso body (secondary IMU).
+    #[serde(default)]
+    pub torso_body: Option<String>,
+    /// Pelvis IMU sensors (framequat, gyro, accelerometer names); absent → from the free joint.
+    #[serde(default)]
+    pub imu_quat_sensor: Option<String>,
+    /// Gyro sensor.
+    #[serde(default)]
+    pub imu_gyro_sensor: Option<String>,
+    /// Accelerometer sensor.
+    #[serde(default)]
+    pub imu_accel_sensor: Option<String>,
+    /// Per-joint torque limits that lower the MJCF's, N·m (a value above the MJCF's is an error).
+    #[serde(default)]
+    pub torque_limits_nm: std::collections::BTreeMap<String, f64>,
+}
+
+fn default_base() -> String {
+    "pelvis".into()
+}
+
+impl Pipeline {
+    /// Loads a pipeline file and checks values that parse but make no sense.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let p: Pipeline = load_toml(path)?;
+        p.validate(path)?;
+        Ok(p)
+    }
+
+    /// Value checks.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid { path: path.into(), key: key.into(), message };
+        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
+            return Err(bad("duration_s", format!("must be a positive number of seconds, found {}", self.duration_s)));
+        }
+        if !(self.sim.timestep_s > 0.0 && self.sim.timestep_s < 0.1) {
+            return Err(bad("sim.timestep_s", format!("must be in (0, 0.1) s, found {}", self.sim.timestep_s)));
+        }
+        if self.pd.decimation == 0 {
+            return Err(bad("pd.decimation", "must be ≥ 1".into()));
+        }
+        if self.tracker.decimation == 0 || self.tracker.decimation % self.pd.decimation != 0 {
+            return Err(bad(
+                "tracker.decimation",
+                format!("must be a positive multiple of pd.decimation ({}), found {}", self.pd.decimation, self.tracker.decimation),
+            ));
+        }
+        let w = &self.pd.watchdog;
+        if !(w.hold_ms > 0.0 && w.damp_ms > w.hold_ms) {
+            return Err(bad("pd.watchdog.damp_ms", format!("must exceed pd.watchdog.hold_ms ({} ms), found {} ms", w.hold_ms, w.damp_ms)));
+        }
+        let mut last = f64::NEG_INFINITY;
+        for (i, row) in self.command.schedule.iter().enumerate() {
+            if row.iter().any(|v| !v.is_finite()) || row[0] < last {
+                return Err(bad("command.schedule", format!("row {i} must be finite [t_s, vx, vy, yaw_rate] with t_s non-decreasing")));
+            }
+            last = row[0];
+        }
+        for s in &self.supervisor.start_order {
+            if !["sim", "pd", "tracker", "recorder", "hit"].contains(&s.as_str()) {
+                return Err(bad("supervisor.start_order", format!("unknown service '{s}' (known: sim, pd, tracker, recorder, hit)")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Physics timestep, ns.
+    pub fn physics_dt_ns(&self) -> u64 {
+        (self.sim.timestep_s * 1e9).round() as u64
+    }
+
+    /// The robot file.
+    pub fn robot(&self) -> Result<RobotConfig, ConfigError> {
+        load_toml(&self.sim.robot)
+    }
+
+    /// The scene MJCF.
+    pub fn mjcf(&self, robot: &RobotConfig) -> PathBuf {
+        self.sim.mjcf.clone().unwrap_or_else(|| robot.mjcf.clone())
+    }
+}
+
+/// Applies `--set KEY=VALUE` (VALUE as TOML) to a parsed pipeline table. An unknown key is an error:
+/// the key's table must exist and the key must be known to the schema (checked when the result is
+/// deserialized with `deny_unknown_fields`).
+pub fn apply_set(root: &mut toml::Value, assignment: &str) -> Result<(), String> {
+    let (key, value) = assignment.split_once('=').ok_or_else(|| format!("--set '{assignment}': expected KEY=VALUE"))?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err(format!("--set '{assignment}': empty key"));
+    }
+    // Parse VALUE as a TOML value; a bare word that is not TOML is taken as a string.
+    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => t.remove("v").expect("key v"),
+        Err(_) => toml::Value::String(value.to_string()),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut cur = root;
+    for (i, part) in parts.iter().enumerate() {
+        let table = cur.as_table_mut().ok_or_else(|| format!("--set {key}: '{}' is not a table", parts[..i].join(".")))?;
+        if i + 1 == parts.len() {
+            table.insert((*part).to_string(), parsed);
+            return Ok(());
+        }
+        cur = table.entry((*part).to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
+    }
+    unreachable!()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+name = "t"
+duration_s = 1.0
+[sim]
+robot = "r.toml"
+timestep_s = 0.002
+[pd]
+[tracker]
+policy = "p.toml"
+decimation = 10
+"#;
+
+    #[test]
+    fn minimal_pipeline_parses_with_defaults() {
+        let p: Pipeline = parse_toml(Path::new("x.toml"), MIN).unwrap();
+        p.validate(Path::new("x.toml")).unwrap();
+        assert_eq!(p.pd.watchdog.hold_ms, 50.0);
+        assert_eq!(p.pd.watchdog.damp_ms, 1500.0);
+        assert_eq!(p.mode, Mode::Lockstep);
+    }
+
+    #[test]
+    fn unknown_key_names_file_and_key() {
+        let text = MIN.replace("[pd]", "[pd]\nwatchdgo = 3");
+        let e = parse_toml::<Pipeline>(Path::new("x.toml"), &text).unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("pd") && e.contains("watchdgo"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_key_and_expected_type() {
+        let text = MIN.replace("timestep_s = 0.002", "timestep_s = \"fast\"");
+        let e = parse_toml::<Pipeline>(Path::new("x.toml"), &text).unwrap_err().to_string();
+        assert!(e.contains("sim.timestep_s") && e.contains("f64"), "{e}");
+    }
+
+    #[test]
+    fn set_overrides_nested_keys_and_unknown_keys_fail() {
+        let mut v: toml::Value = toml::from_str(MIN).unwrap();
+        apply_set(&mut v, "pd.watchdog.hold_ms=20").unwrap();
+        apply_set(&mut v, "command.schedule=[[0.0, 0.5, 0.0, 0.0]]").unwrap();
+        let p: Pipeline = from_value(Path::new("x"), v.clone()).unwrap();
+        assert_eq!(p.pd.watchdog.hold_ms, 20.0);
+        assert_eq!(p.command.at(3.0), [0.5, 0.0, 0.0]);
+        apply_set(&mut v, "pd.watchdog.hold_mss=20").unwrap();
+        assert!(from_value::<Pipeline>(Path::new("x"), v).unwrap_err().to_string().contains("hold_mss"));
+    }
+
+    #[test]
+    fn schedule_holds_last_row() {
+        let c = CommandConfig { schedule: vec![[0.0, 0.0, 0.0, 0.0], [5.0, 0.5, 0.0, 0.0]] };
+        assert_eq!(c.at(4.99), [0.0; 3]);
+        assert_eq!(c.at(5.0), [0.5, 0.0, 0.0]);
+        assert_eq!(c.at(100.0), [0.5, 0.0, 0.0]);
+    }
+}

@@ -1,0 +1,92 @@
+//! Plumbing shared by every service of the runtime: the pipeline config schema, iceoryx2 node and
+//! service setup with one QoS table, absolute-deadline timing, waiting strategies, and the small
+//! JSON reports each service leaves in the run folder for the supervisor's summary.
+
+pub mod config;
+pub mod ipc;
+pub mod report;
+pub mod time;
+
+/// Common command line of every service process (the supervisor passes these).
+#[derive(Debug, Clone)]
+pub struct ServiceArgs {
+    /// Resolved pipeline TOML.
+    pub pipeline: std::path::PathBuf,
+    /// The run's namespace.
+    pub run_id: String,
+    /// Instance epoch (assigned by the supervisor).
+    pub epoch: u32,
+    /// Run folder (reports and logs).
+    pub run_dir: std::path::PathBuf,
+}
+
+impl ServiceArgs {
+    /// Parses `--pipeline P --run-id R --epoch E --run-dir D` from the process arguments.
+    pub fn from_env() -> Result<Self, String> {
+        let args: Vec<String> = std::env::args().skip(1).collect();
+        Self::parse(&args)
+    }
+
+    /// Parses the argument list (without the program name).
+    pub fn parse(args: &[String]) -> Result<Self, String> {
+        let mut pipeline = None;
+        let mut run_id = None;
+        let mut epoch = 1u32;
+        let mut run_dir = None;
+        let mut it = args.iter();
+        while let Some(a) = it.next() {
+            let mut val = || it.next().cloned().ok_or_else(|| format!("{a} needs a value"));
+            match a.as_str() {
+                "--pipeline" => pipeline = Some(val()?),
+                "--run-id" => run_id = Some(val()?),
+                "--epoch" => epoch = val()?.parse().map_err(|e| format!("--epoch: {e}"))?,
+                "--run-dir" => run_dir = Some(val()?),
+                "-h" | "--help" => {
+                    return Err("usage: --pipeline RESOLVED.toml --run-id ID [--epoch N] [--run-dir DIR] (started by the supervisor)".into())
+                }
+                other => return Err(format!("unknown argument '{other}'")),
+            }
+        }
+        let pipeline = pipeline.ok_or("missing --pipeline")?;
+        let run_id = run_id.ok_or("missing --run-id")?;
+        let run_dir = run_dir.map(Into::into).unwrap_or_else(|| std::env::temp_dir());
+        Ok(Self { pipeline: pipeline.into(), run_id, epoch, run_dir })
+    }
+}
+
+/// Asks the kernel to SIGTERM this process when its parent (the supervisor) dies, so no real-time
+/// process outlives a killed supervisor. Returns false where not supported.
+pub fn die_with_parent() -> bool {
+    // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number and has no memory effects.
+    let rc = unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong, 0, 0, 0) };
+    // The parent may already be gone (reparented to init) before prctl took effect.
+    // SAFETY: getppid has no preconditions.
+    if unsafe { libc::getppid() } == 1 {
+        return false;
+    }
+    rc == 0
+}
+
+/// Process-wide stop flag set by SIGINT/SIGTERM.
+pub mod signals {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    static STOP: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn on_signal(_sig: libc::c_int) {
+        STOP.store(true, Ordering::SeqCst);
+    }
+
+    /// Installs handlers for SIGINT and SIGTERM that set the stop flag.
+    pub fn install() {
+        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+        unsafe {
+            libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+            libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        }
+    }
+
+    /// True once a stop signal arrived.
+    pub fn stop_requested() -> bool {
+        STOP.load(Ordering::Relaxed)
+    }
+}

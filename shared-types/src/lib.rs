@@ -1,0 +1,508 @@
+//! The shared-memory contract between the runtime's processes.
+//!
+//! Every payload is `#[repr(C)]`, [`ZeroCopySend`], fixed-capacity (no `String`/`Vec`), and has an
+//! explicit iceoryx2 type name that carries the layout version (`g1rt.RobotState.v1`). Every payload
+//! starts with a [`Header`]; a receiver calls [`Header::check`] and refuses a peer whose layout
+//! version differs, with a message naming the type and both versions.
+//!
+//! Joint arrays are in **robot order** (the MJCF actuator order; for the G1 this is the
+//! unitree_sdk2 motor order) and hold [`MAX_JOINTS`] entries, of which `n_joints` are used.
+//! Units and frames are in the field names.
+
+#![warn(missing_docs)]
+
+use iceoryx2::prelude::ZeroCopySend;
+
+pub mod names;
+
+/// Fixed joint capacity of every payload (≥ 43: the G1 with two 7-DoF hands).
+pub const MAX_JOINTS: usize = 48;
+/// Fixed keypoint capacity of [`MotionGoal`].
+pub const MAX_KEYPOINTS: usize = 16;
+/// Bytes per joint name in [`RobotInfo`].
+pub const NAME_BYTES: usize = 48;
+/// Layout version of every payload in this crate. Bump it whenever any payload layout changes.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Refusal of a sample written by a peer built against another layout.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum HeaderError {
+    /// The peer's layout version differs from ours.
+    #[error(
+        "peer layout mismatch on {type_name}: peer writes layout version {found}, this process reads version {expected}; rebuild both from the same shared-types"
+    )]
+    LayoutVersion {
+        /// The payload type.
+        type_name: &'static str,
+        /// Our version.
+        expected: u32,
+        /// The peer's version.
+        found: u32,
+    },
+}
+
+/// Common header of every payload.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("g1rt.Header.v1")]
+pub struct Header {
+    /// Per-publisher sequence number, increasing by one per sample.
+    pub seq: u64,
+    /// Simulation (or robot) time of the data, ns.
+    pub sim_time_ns: u64,
+    /// `CLOCK_MONOTONIC` time when the sample was written, ns (same clock in every process).
+    pub wall_time_ns: u64,
+    /// Sequence number of the robot state this sample was computed from (0 when not applicable).
+    pub source_seq: u64,
+    /// `CLOCK_MONOTONIC` stamp of that robot state, ns (for pipeline latency).
+    pub source_wall_ns: u64,
+    /// [`LAYOUT_VERSION`] of the writer.
+    pub layout_version: u32,
+    /// Instance epoch of the publishing service, assigned by the supervisor (increases per instance).
+    pub epoch: u32,
+}
+
+impl Header {
+    /// A header stamped with this crate's layout version.
+    pub fn new(seq: u64, sim_time_ns: u64, wall_time_ns: u64, epoch: u32) -> Self {
+        Self { seq, sim_time_ns, wall_time_ns, source_seq: 0, source_wall_ns: 0, layout_version: LAYOUT_VERSION, epoch }
+    }
+
+    /// Refuses a sample of another layout version.
+    pub fn check(&self, type_name: &'static str) -> Result<(), HeaderError> {
+        if self.layout_version != LAYOUT_VERSION {
+            return Err(HeaderError::LayoutVersion { type_name, expected: LAYOUT_VERSION, found: self.layout_version });
+        }
+        Ok(())
+    }
+}
+
+/// Implemented by every payload: access to its header and a stable name for messages.
+pub trait Payload: Copy + 'static {
+    /// Human name used in errors.
+    const NAME: &'static str;
+    /// The header.
+    fn header(&self) -> &Header;
+    /// The header, mutable.
+    fn header_mut(&mut self) -> &mut Header;
+    /// An all-zero value with a current header (payloads are plain data).
+    fn zeroed() -> Self;
+    /// [`Header::check`] with this payload's name.
+    fn check(&self) -> Result<(), HeaderError> {
+        self.header().check(Self::NAME)
+    }
+}
+
+macro_rules! payload {
+    ($t:ty, $name:literal) => {
+        impl Payload for $t {
+            const NAME: &'static str = $name;
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+            fn zeroed() -> Self {
+                // SAFETY: every payload is repr(C) plain old data (numbers and arrays of numbers), for
+                // which the all-zero bit pattern is a valid value.
+                let mut v: Self = unsafe { core::mem::zeroed() };
+                v.header.layout_version = LAYOUT_VERSION;
+                v
+            }
+        }
+    };
+}
+
+/// Bit flags of [`RobotState::flags`].
+pub mod state_flags {
+    /// A policy (tracker) tick falls on this state: in lockstep the PD waits for targets computed from it.
+    pub const POLICY_TICK: u32 = 1 << 0;
+    /// A PD tick falls on this state: in lockstep the sim waits for the PD's command for it.
+    pub const PD_TICK: u32 = 1 << 1;
+    /// The last state of the run.
+    pub const END: u32 = 1 << 2;
+    /// The state comes from a simulator (ground truth fields valid).
+    pub const SIMULATED: u32 = 1 << 3;
+    /// The run is in lockstep mode.
+    pub const LOCKSTEP: u32 = 1 << 4;
+    /// The sim was reset to its initial state at this sample.
+    pub const RESET: u32 = 1 << 5;
+}
+
+/// Measured robot state, published by the sim (or robot bridge) at every physics step.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.RobotState.v1")]
+pub struct RobotState {
+    /// Header; `seq` is the physics step index of this state.
+    pub header: Header,
+    /// Joints in use.
+    pub n_joints: u32,
+    /// [`state_flags`].
+    pub flags: u32,
+    /// Joint positions, rad.
+    pub q_rad: [f64; MAX_JOINTS],
+    /// Joint velocities, rad/s.
+    pub dq_rad_s: [f64; MAX_JOINTS],
+    /// Estimated joint torque (the applied actuator force in sim), N·m.
+    pub tau_est_nm: [f64; MAX_JOINTS],
+    /// Pelvis IMU orientation (w, x, y, z), IMU frame in world.
+    pub imu_quat_wxyz: [f64; 4],
+    /// Pelvis IMU angular velocity in the IMU frame, rad/s.
+    pub imu_gyro_rad_s: [f64; 3],
+    /// Pelvis IMU specific force in the IMU frame, m/s².
+    pub imu_accel_m_s2: [f64; 3],
+    /// Torso IMU orientation (w, x, y, z) in world (G1's secondary IMU; torso body in sim).
+    pub torso_quat_wxyz: [f64; 4],
+    /// Torso angular velocity in the torso frame, rad/s.
+    pub torso_gyro_rad_s: [f64; 3],
+    /// Ground truth: pelvis position in world, m (simulated only).
+    pub base_pos_in_world_m: [f64; 3],
+    /// Ground truth: pelvis orientation (w, x, y, z) in world (simulated only).
+    pub base_quat_wxyz_in_world: [f64; 4],
+    /// Ground truth: pelvis linear velocity in world, m/s (simulated only).
+    pub base_lin_vel_in_world_m_s: [f64; 3],
+    /// Ground truth: pelvis angular velocity in the pelvis frame, rad/s (simulated only).
+    pub base_ang_vel_in_base_rad_s: [f64; 3],
+}
+payload!(RobotState, "RobotState");
+
+/// Joint targets for the PD, published by the tracker at the policy rate.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.JointTargets.v1")]
+pub struct JointTargets {
+    /// Header; `source_seq` is the state the targets were computed from.
+    pub header: Header,
+    /// Joints in use.
+    pub n_joints: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Target positions, rad.
+    pub q_rad: [f64; MAX_JOINTS],
+    /// Target velocities, rad/s.
+    pub dq_rad_s: [f64; MAX_JOINTS],
+    /// Position gains, N·m/rad.
+    pub kp_nm_rad: [f64; MAX_JOINTS],
+    /// Velocity gains, N·m·s/rad.
+    pub kd_nm_s_rad: [f64; MAX_JOINTS],
+    /// Feed-forward torque, N·m.
+    pub tau_ff_nm: [f64; MAX_JOINTS],
+    /// 1 where the joint is commanded; uncommanded joints get zero torque.
+    pub mask: [u8; MAX_JOINTS],
+}
+payload!(JointTargets, "JointTargets");
+
+/// PD modes reported in [`MotorCommand::mode`] and [`PdStatus::stage`].
+pub mod pd_stage {
+    /// Fresh targets, normal PD.
+    pub const RUNNING: u32 = 0;
+    /// Targets stale beyond `hold_ms`: the last good targets hold.
+    pub const HOLD: u32 = 1;
+    /// Targets stale beyond `damp_ms` (or e-stop): kp 0, kd from config.
+    pub const DAMP: u32 = 2;
+    /// Ramping from the held/damping command back to fresh targets.
+    pub const RAMP: u32 = 3;
+    /// Start-up ramp from the measured pose to the first targets.
+    pub const START_RAMP: u32 = 4;
+    /// Waiting for first targets (zero torque).
+    pub const WAITING: u32 = 5;
+    /// Name of a stage.
+    pub fn name(stage: u32) -> &'static str {
+        match stage {
+            RUNNING => "running",
+            HOLD => "hold",
+            DAMP => "damp",
+            RAMP => "ramp",
+            START_RAMP => "start_ramp",
+            WAITING => "waiting",
+            _ => "unknown",
+        }
+    }
+}
+
+/// The command the PD applied (what reaches the motors), published at the PD rate.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.MotorCommand.v1")]
+pub struct MotorCommand {
+    /// Header; `source_seq` is the state the torque was computed from.
+    pub header: Header,
+    /// Joints in use.
+    pub n_joints: u32,
+    /// [`pd_stage`] of the PD when it computed this command.
+    pub mode: u32,
+    /// Torque to apply, N·m (already clamped to the model's limits, finite).
+    pub tau_nm: [f64; MAX_JOINTS],
+    /// Position target used, rad (for a robot bridge that runs the PD on the motor driver).
+    pub q_target_rad: [f64; MAX_JOINTS],
+    /// Velocity target used, rad/s.
+    pub dq_target_rad_s: [f64; MAX_JOINTS],
+    /// Position gain used, N·m/rad.
+    pub kp_nm_rad: [f64; MAX_JOINTS],
+    /// Velocity gain used, N·m·s/rad.
+    pub kd_nm_s_rad: [f64; MAX_JOINTS],
+    /// Epoch of the tracker instance whose targets were used.
+    pub targets_epoch: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Sequence number of the targets used.
+    pub targets_seq: u64,
+}
+payload!(MotorCommand, "MotorCommand");
+
+/// A motion goal for the tracker: root velocity command plus joint and keypoint references.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.MotionGoal.v1")]
+pub struct MotionGoal {
+    /// Header.
+    pub header: Header,
+    /// Forward velocity command in the heading frame, m/s.
+    pub vx_m_s: f64,
+    /// Lateral velocity command in the heading frame, m/s.
+    pub vy_m_s: f64,
+    /// Yaw rate command, rad/s.
+    pub yaw_rate_rad_s: f64,
+    /// Joints in use in `q_ref_rad`/`dq_ref_rad_s`.
+    pub n_joints: u32,
+    /// Keypoints in use.
+    pub n_keypoints: u32,
+    /// Joint position reference, rad (robot order).
+    pub q_ref_rad: [f64; MAX_JOINTS],
+    /// Joint velocity reference, rad/s.
+    pub dq_ref_rad_s: [f64; MAX_JOINTS],
+    /// 1 where `q_ref_rad` is given.
+    pub q_ref_mask: [u8; MAX_JOINTS],
+    /// Keypoint references in the pelvis frame, m.
+    pub keypoints_in_base_m: [[f64; 3]; MAX_KEYPOINTS],
+}
+payload!(MotionGoal, "MotionGoal");
+
+/// PD status, published a few times per second and at every stage change.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.PdStatus.v1")]
+pub struct PdStatus {
+    /// Header.
+    pub header: Header,
+    /// [`pd_stage`].
+    pub stage: u32,
+    /// Epoch of the targets' publisher followed.
+    pub active_targets_epoch: u32,
+    /// PD ticks so far.
+    pub ticks: u64,
+    /// Ticks started more than one period late (realtime).
+    pub deadline_misses: u64,
+    /// Targets rejected (NaN/inf, wrong size, layout).
+    pub rejected_targets: u64,
+    /// Age of the last good targets, ns.
+    pub target_age_ns: u64,
+    /// Largest gap between two fresh targets so far, ns.
+    pub max_target_gap_ns: u64,
+}
+payload!(PdStatus, "PdStatus");
+
+/// Static description of the loaded robot, published once by the sim with history 1.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.RobotInfo.v1")]
+pub struct RobotInfo {
+    /// Header.
+    pub header: Header,
+    /// Actuated joints (robot order = MJCF actuator order).
+    pub n_joints: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Physics timestep, ns.
+    pub physics_dt_ns: u64,
+    /// Joint names (MJCF), NUL-padded UTF-8.
+    pub joint_names: [[u8; NAME_BYTES]; MAX_JOINTS],
+    /// Lower joint limit, rad (−inf when unlimited).
+    pub q_min_rad: [f64; MAX_JOINTS],
+    /// Upper joint limit, rad (+inf when unlimited).
+    pub q_max_rad: [f64; MAX_JOINTS],
+    /// Torque limit (symmetric), N·m, from the MJCF.
+    pub tau_max_nm: [f64; MAX_JOINTS],
+    /// Default/initial joint position, rad.
+    pub q_init_rad: [f64; MAX_JOINTS],
+}
+payload!(RobotInfo, "RobotInfo");
+
+impl RobotInfo {
+    /// Joint name `i` as a str.
+    pub fn joint_name(&self, i: usize) -> &str {
+        name_from_bytes(&self.joint_names[i])
+    }
+    /// Index of a joint by name.
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        (0..self.n_joints as usize).find(|&i| self.joint_name(i) == name)
+    }
+}
+
+/// Writes a name into a fixed NUL-padded buffer; errors when it does not fit.
+pub fn name_to_bytes(name: &str) -> Result<[u8; NAME_BYTES], String> {
+    let b = name.as_bytes();
+    if b.len() >= NAME_BYTES {
+        return Err(format!("name '{name}' is longer than {} bytes", NAME_BYTES - 1));
+    }
+    let mut out = [0u8; NAME_BYTES];
+    out[..b.len()].copy_from_slice(b);
+    Ok(out)
+}
+
+/// Reads a NUL-padded name.
+pub fn name_from_bytes(b: &[u8; NAME_BYTES]) -> &str {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(NAME_BYTES);
+    core::str::from_utf8(&b[..end]).unwrap_or("<invalid utf-8>")
+}
+
+/// Lifecycle states a service reports (as in `scripts/ctl status`).
+pub mod service_state {
+    /// Process started, loading.
+    pub const STARTING: u32 = 0;
+    /// Loaded, warming (model compiled, waiting for inputs).
+    pub const WARMING: u32 = 1;
+    /// Ready to take part in the control loop.
+    pub const READY: u32 = 2;
+    /// Running.
+    pub const RUNNING: u32 = 3;
+    /// Stopping.
+    pub const STOPPING: u32 = 4;
+    /// Failed.
+    pub const FAILED: u32 = 5;
+}
+
+/// Service kinds (ids in [`ServiceStatus`]).
+pub mod service_kind {
+    /// The simulator.
+    pub const SIM: u32 = 0;
+    /// The PD controller.
+    pub const PD: u32 = 1;
+    /// The tracking policy.
+    pub const TRACKER: u32 = 2;
+    /// The recorder.
+    pub const RECORDER: u32 = 3;
+    /// The skill layer.
+    pub const HIT: u32 = 4;
+    /// Names by id.
+    pub const NAMES: [&str; 5] = ["sim", "pd", "tracker", "recorder", "hit"];
+    /// Id by name.
+    pub fn from_name(name: &str) -> Option<u32> {
+        NAMES.iter().position(|n| *n == name).map(|i| i as u32)
+    }
+}
+
+/// Heartbeat/state of one service instance, published on the run's status service.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.ServiceStatus.v1")]
+pub struct ServiceStatus {
+    /// Header (epoch = the instance's epoch).
+    pub header: Header,
+    /// [`service_kind`].
+    pub kind: u32,
+    /// [`service_state`].
+    pub state: u32,
+    /// OS process id.
+    pub pid: u32,
+    /// Reserved.
+    pub reserved: u32,
+    /// Free-form counter (service specific: e.g. samples written by the recorder).
+    pub counter: u64,
+}
+payload!(ServiceStatus, "ServiceStatus");
+
+/// Supervisor → services control messages.
+pub mod control_kind {
+    /// Start stepping (sim) / the loop is about to start.
+    pub const GO: u32 = 1;
+    /// Orderly stop.
+    pub const STOP: u32 = 2;
+    /// PD to damping now (e-stop).
+    pub const DAMP: u32 = 3;
+    /// PD: ramp back from damping.
+    pub const RESUME: u32 = 4;
+    /// Sim: back to the initial state.
+    pub const RESET: u32 = 5;
+    /// Tracker: velocity command `args[0..3]` = vx, vy, yaw rate.
+    pub const SET_COMMAND: u32 = 6;
+    /// PD: follow targets of `epoch` for service `target_kind` from now on.
+    pub const FOLLOW_EPOCH: u32 = 7;
+}
+
+/// A control message from the supervisor.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.Control.v1")]
+pub struct Control {
+    /// Header.
+    pub header: Header,
+    /// [`control_kind`].
+    pub kind: u32,
+    /// Service addressed ([`service_kind`]), or `u32::MAX` for all.
+    pub target_kind: u32,
+    /// Epoch argument.
+    pub arg_epoch: u32,
+    /// Reserved.
+    pub reserved: u32,
+    /// Numeric arguments.
+    pub args: [f64; 4],
+}
+payload!(Control, "Control");
+
+/// Recorder → sim flow control: the highest state sequence whose samples are all taken.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.RecorderAck.v1")]
+pub struct RecorderAck {
+    /// Header.
+    pub header: Header,
+    /// Every sample up to and including this state sequence number has been taken.
+    pub taken_through_seq: u64,
+}
+payload!(RecorderAck, "RecorderAck");
+
+/// Guards against a joint count beyond capacity.
+pub fn check_joint_count(n: usize) -> Result<(), String> {
+    if n > MAX_JOINTS {
+        Err(format!("{n} joints exceed the payload capacity of {MAX_JOINTS}"))
+    } else {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_mismatch_is_refused_with_names() {
+        let mut s = RobotState::zeroed();
+        assert!(s.check().is_ok());
+        s.header.layout_version = 7;
+        let e = s.check().unwrap_err().to_string();
+        assert!(e.contains("RobotState") && e.contains('7') && e.contains(&LAYOUT_VERSION.to_string()), "{e}");
+    }
+
+    #[test]
+    fn names_round_trip_and_overflow() {
+        let b = name_to_bytes("left_hip_pitch_joint").unwrap();
+        assert_eq!(name_from_bytes(&b), "left_hip_pitch_joint");
+        assert!(name_to_bytes(&"x".repeat(NAME_BYTES)).is_err());
+    }
+
+    #[test]
+    fn capacity_and_type_names() {
+        assert!(MAX_JOINTS >= 43);
+        // SAFETY: type_name only reads a static string.
+        unsafe {
+            assert_eq!(<RobotState as ZeroCopySend>::type_name(), "g1rt.RobotState.v1");
+            assert_eq!(<JointTargets as ZeroCopySend>::type_name(), "g1rt.JointTargets.v1");
+        }
+        // The header is at offset 0 of every payload.
+        let s = RobotState::zeroed();
+        assert_eq!(core::ptr::addr_of!(s.header) as usize, core::ptr::addr_of!(s) as usize);
+    }
+}

@@ -1,0 +1,43 @@
+//! iceoryx2 service names. Every name is prefixed with the run's namespace (`run_id`), so runs
+//! side by side never meet; the iceoryx2 file prefix is per run as well (see `rt-common`).
+
+/// Robot state, every physics step (sim → pd, tracker, recorder).
+pub fn robot_state(run: &str) -> String {
+    format!("{run}/sim/state")
+}
+/// Robot description, once with history 1 (sim → everyone).
+pub fn robot_info(run: &str) -> String {
+    format!("{run}/sim/robot_info")
+}
+/// Joint targets, policy rate (tracker → pd, recorder).
+pub fn joint_targets(run: &str) -> String {
+    format!("{run}/tracker/targets")
+}
+/// Motion goal the tracker follows, policy rate (tracker → recorder).
+pub fn motion_goal(run: &str) -> String {
+    format!("{run}/tracker/motion_goal")
+}
+/// Applied motor command, PD rate (pd → sim, recorder).
+pub fn motor_command(run: &str) -> String {
+    format!("{run}/pd/command")
+}
+/// PD status (pd → supervisor, recorder).
+pub fn pd_status(run: &str) -> String {
+    format!("{run}/pd/status")
+}
+/// Service heartbeats (every service → supervisor).
+pub fn service_status(run: &str) -> String {
+    format!("{run}/supervisor/status")
+}
+/// Control messages (supervisor → services).
+pub fn control(run: &str) -> String {
+    format!("{run}/supervisor/control")
+}
+/// Recorder flow control (recorder → sim, lockstep).
+pub fn recorder_ack(run: &str) -> String {
+    format!("{run}/recorder/ack")
+}
+/// The run's lock: a second supervisor in the same namespace fails to create it.
+pub fn run_lock(run: &str) -> String {
+    format!("{run}/supervisor/lock")
+}
