@@ -464,6 +464,51 @@ pub struct RecorderAck {
 }
 payload!(RecorderAck, "RecorderAck");
 
+/// Bytes of text in a [`LogLine`].
+pub const LOG_TEXT_BYTES: usize = 1024;
+
+/// A human log line or a machine event (one JSON object with an `"event"` field), published by the
+/// supervisor; the recorder writes them to `/supervisor/log` and `/supervisor/events`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.LogLine.v1")]
+pub struct LogLine {
+    /// Header.
+    pub header: Header,
+    /// 0 = human log line, 1 = event JSON.
+    pub kind: u32,
+    /// Log level (foxglove.Log levels: 1 debug, 2 info, 3 warning, 4 error, 5 fatal).
+    pub level: u32,
+    /// Bytes used in `text`.
+    pub len: u32,
+    /// Reserved.
+    pub reserved: u32,
+    /// UTF-8 text (truncated at a char boundary when longer).
+    pub text: [u8; LOG_TEXT_BYTES],
+}
+payload!(LogLine, "LogLine");
+
+impl LogLine {
+    /// Kind: human log line.
+    pub const LOG: u32 = 0;
+    /// Kind: event JSON.
+    pub const EVENT: u32 = 1;
+
+    /// Sets the text, truncating at a char boundary.
+    pub fn set_text(&mut self, s: &str) {
+        let mut end = s.len().min(LOG_TEXT_BYTES);
+        while !s.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.text[..end].copy_from_slice(&s.as_bytes()[..end]);
+        self.len = end as u32;
+    }
+    /// The text.
+    pub fn text(&self) -> &str {
+        core::str::from_utf8(&self.text[..(self.len as usize).min(LOG_TEXT_BYTES)]).unwrap_or("<invalid utf-8>")
+    }
+}
+
 /// Guards against a joint count beyond capacity.
 pub fn check_joint_count(n: usize) -> Result<(), String> {
     if n > MAX_JOINTS {

@@ -41,3 +41,7 @@ pub fn recorder_ack(run: &str) -> String {
 pub fn run_lock(run: &str) -> String {
     format!("{run}/supervisor/lock")
 }
+/// Supervisor log lines and events (supervisor → recorder).
+pub fn supervisor_log(run: &str) -> String {
+    format!("{run}/supervisor/log")
+}
