@@ -1,1 +1,28 @@
-fn main() {}
+//! `rt-recorder --pipeline P --run-id R [--epoch E] [--run-dir D] --out FILE.mcap` (started by the supervisor).
+
+fn main() {
+    rt_common::die_with_parent();
+    rt_common::signals::install();
+    let args = match rt_recorder::service::RecorderArgs::from_env() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("rt-recorder: {e}");
+            std::process::exit(2);
+        }
+    };
+    match rt_recorder::service::run(&args) {
+        Ok(r) => {
+            eprintln!(
+                "rt-recorder: {} messages, {} bytes in {} ({:?})",
+                r.writer.messages,
+                r.writer.bytes,
+                r.writer.path.display(),
+                r.stop_reason
+            );
+        }
+        Err(e) => {
+            eprintln!("rt-recorder: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,415 @@
+//! The MCAP writer: Foxglove protobuf schemas through the `foxglove` crate's [`McapWriter`], one
+//! private [`Context`] per file (so two writers in one process never see each other's channels).
+//!
+//! Every message gets `log_time` = wall time (`CLOCK_REALTIME`, ns) and its own `timestamp` = sim
+//! time. Joint messages reuse one prebuilt [`JointStates`] per topic (names filled once), so the hot
+//! path only overwrites numbers and encodes.
+
+use foxglove::messages::{JointState, JointStates, Log, Pose, PoseInFrame, Quaternion, Timestamp, Vector3};
+use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Topic names (see `/work/shared/reference/interfaces.md`).
+pub mod topics {
+    /// Pelvis pose in world.
+    pub const BASE_POSE: &str = "/sim/base_pose";
+    /// Measured joints.
+    pub const JOINT_STATES: &str = "/robot/joint_states";
+    /// Tracker's targets.
+    pub const TARGETS: &str = "/tracker/targets";
+    /// Tracker's motion goal.
+    pub const MOTION_GOAL: &str = "/tracker/motion_goal";
+    /// Applied torques.
+    pub const TORQUES: &str = "/pd/torques";
+    /// Human log lines.
+    pub const LOG: &str = "/supervisor/log";
+    /// Event JSON lines.
+    pub const EVENTS: &str = "/supervisor/events";
+    /// Every topic the recorder writes, in a fixed order.
+    pub const ALL: [&str; 7] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS];
+}
+
+/// Foxglove log levels.
+pub mod level {
+    /// Debug.
+    pub const DEBUG: u32 = 1;
+    /// Info.
+    pub const INFO: u32 = 2;
+    /// Warning.
+    pub const WARNING: u32 = 3;
+    /// Error.
+    pub const ERROR: u32 = 4;
+}
+
+/// `CLOCK_REALTIME` now, ns (the conventional MCAP `log_time`).
+pub fn realtime_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: ts is a valid timespec to write into.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Converts `CLOCK_MONOTONIC` stamps (the payload headers' `wall_time_ns`) to `CLOCK_REALTIME`.
+#[derive(Debug, Clone, Copy)]
+pub struct WallClock {
+    offset_ns: i128,
+}
+
+impl WallClock {
+    /// Measures the offset now.
+    pub fn now() -> Self {
+        let m = rt_common::time::monotonic_ns() as i128;
+        let r = realtime_ns() as i128;
+        Self { offset_ns: r - m }
+    }
+    /// Realtime ns of a monotonic stamp; 0 (not stamped) → realtime now.
+    pub fn to_realtime(&self, monotonic_ns: u64) -> u64 {
+        if monotonic_ns == 0 {
+            return realtime_ns();
+        }
+        (monotonic_ns as i128 + self.offset_ns).max(0) as u64
+    }
+}
+
+/// A foxglove timestamp from sim-time ns.
+pub fn ts(sim_ns: u64) -> Timestamp {
+    let sec = (sim_ns / 1_000_000_000).min(u32::MAX as u64) as u32;
+    Timestamp::new(sec, (sim_ns % 1_000_000_000) as u32)
+}
+
+/// `PoseInFrame` in `world` from a position and a (w, x, y, z) quaternion (foxglove stores x, y, z, w).
+pub fn pose_in_frame(sim_ns: u64, pos_m: [f64; 3], quat_wxyz: [f64; 4]) -> PoseInFrame {
+    PoseInFrame {
+        timestamp: Some(ts(sim_ns)),
+        frame_id: "world".into(),
+        pose: Some(Pose {
+            position: Some(Vector3 { x: pos_m[0], y: pos_m[1], z: pos_m[2] }),
+            orientation: Some(Quaternion { x: quat_wxyz[1], y: quat_wxyz[2], z: quat_wxyz[3], w: quat_wxyz[0] }),
+        }),
+    }
+}
+
+/// Which fields of a [`JointStates`] a topic fills.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct JointValues<'a> {
+    /// Positions.
+    pub position: Option<&'a [f64]>,
+    /// Velocities.
+    pub velocity: Option<&'a [f64]>,
+    /// Efforts.
+    pub effort: Option<&'a [f64]>,
+    /// Per joint: include the position only where the mask is non-zero (absent elsewhere).
+    pub position_mask: Option<&'a [u8]>,
+}
+
+/// A reusable `JointStates` message with the names filled in.
+struct JointTemplate {
+    msg: JointStates,
+}
+
+impl JointTemplate {
+    fn new() -> Self {
+        Self { msg: JointStates { timestamp: None, joints: Vec::new() } }
+    }
+
+    /// Resizes to `n` joints, naming them from `names` (fallback `joint_<i>`).
+    fn prepare(&mut self, names: &[String], n: usize) {
+        if self.msg.joints.len() != n || self.msg.joints.iter().zip(names).any(|(j, name)| &j.name != name) {
+            self.msg.joints = (0..n)
+                .map(|i| JointState { name: names.get(i).cloned().unwrap_or_else(|| format!("joint_{i}")), ..Default::default() })
+                .collect();
+        }
+    }
+
+    fn fill(&mut self, sim_ns: u64, v: &JointValues<'_>) -> &JointStates {
+        self.msg.timestamp = Some(ts(sim_ns));
+        for (i, j) in self.msg.joints.iter_mut().enumerate() {
+            let masked_out = v.position_mask.is_some_and(|m| m.get(i).copied().unwrap_or(0) == 0);
+            j.position = if masked_out { None } else { v.position.and_then(|p| p.get(i).copied()) };
+            j.velocity = v.velocity.and_then(|p| p.get(i).copied());
+            j.effort = v.effort.and_then(|p| p.get(i).copied());
+            j.acceleration = None;
+        }
+        &self.msg
+    }
+}
+
+/// What a finished (or abandoned) file holds.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct WriterStats {
+    /// File.
+    pub path: PathBuf,
+    /// Messages per topic.
+    pub topics: BTreeMap<String, u64>,
+    /// Messages in all.
+    pub messages: u64,
+    /// Flushes done.
+    pub flushes: u64,
+    /// Longest flush, ms.
+    pub flush_ms_max: f64,
+    /// Mean flush, ms.
+    pub flush_ms_mean: f64,
+    /// File size, bytes (after finish, or at the last flush).
+    pub bytes: u64,
+}
+
+/// Metadata written at the start of every file.
+#[derive(Debug, Clone, Default)]
+pub struct RunMetadata {
+    /// `git rev-parse HEAD` (or `G1RT_GIT`).
+    pub git_commit: String,
+    /// MuJoCo version.
+    pub mujoco_version: String,
+    /// ONNX Runtime version.
+    pub onnxruntime_version: String,
+    /// The resolved pipeline file's path.
+    pub pipeline_path: String,
+    /// Its text.
+    pub pipeline_toml: String,
+    /// Extra keys of the `run` record (run id, pipeline name, mode...).
+    pub extra: BTreeMap<String, String>,
+}
+
+impl RunMetadata {
+    /// Metadata from the environment: `G1RT_GIT` or `git rev-parse HEAD`, `G1RT_MUJOCO_VERSION`
+    /// (default 3.17.0), `G1RT_ORT_VERSION` (default 1.31.1), and the pipeline file's text.
+    pub fn gather(pipeline_path: &Path) -> Self {
+        let git_commit = std::env::var("G1RT_GIT").ok().filter(|s| !s.is_empty()).unwrap_or_else(|| {
+            let mut cmd = std::process::Command::new("git");
+            cmd.args(["rev-parse", "HEAD"]);
+            if let Ok(root) = std::env::var("G1RT_ROOT") {
+                cmd.current_dir(root);
+            }
+            cmd.stderr(std::process::Stdio::null());
+            match cmd.output() {
+                Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).trim().to_string(),
+                _ => "unknown".into(),
+            }
+        });
+        let env_or = |k: &str, d: &str| std::env::var(k).ok().filter(|s| !s.is_empty()).unwrap_or_else(|| d.to_string());
+        Self {
+            git_commit,
+            mujoco_version: env_or("G1RT_MUJOCO_VERSION", "3.17.0"),
+            onnxruntime_version: env_or("G1RT_ORT_VERSION", "1.31.1"),
+            pipeline_path: pipeline_path.display().to_string(),
+            pipeline_toml: std::fs::read_to_string(pipeline_path).unwrap_or_default(),
+            extra: BTreeMap::new(),
+        }
+    }
+}
+
+/// Names of the metadata records.
+pub mod metadata_names {
+    /// `git_commit`, `mujoco_version`, `onnxruntime_version`, `recorder_version` and the extras.
+    pub const RUN: &str = "run";
+    /// `path` and `toml` (the resolved pipeline text).
+    pub const PIPELINE: &str = "pipeline";
+}
+
+/// An open MCAP recording.
+pub struct McapFile {
+    path: PathBuf,
+    _ctx: Arc<Context>,
+    handle: Option<McapWriterHandle<BufWriter<File>>>,
+    base_pose: Channel<PoseInFrame>,
+    joints: [Channel<JointStates>; 4],
+    templates: [JointTemplate; 4],
+    log: Channel<Log>,
+    events: Channel<Log>,
+    counts: [u64; 7],
+    names: Vec<String>,
+    flushes: u64,
+    flush_ns_total: u64,
+    flush_ns_max: u64,
+    bytes: u64,
+}
+
+/// The four `JointStates` topics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointTopic {
+    /// `/robot/joint_states`.
+    Measured = 0,
+    /// `/tracker/targets`.
+    Targets = 1,
+    /// `/tracker/motion_goal`.
+    MotionGoal = 2,
+    /// `/pd/torques`.
+    Torques = 3,
+}
+
+impl JointTopic {
+    /// Topic name.
+    pub fn topic(self) -> &'static str {
+        match self {
+            JointTopic::Measured => topics::JOINT_STATES,
+            JointTopic::Targets => topics::TARGETS,
+            JointTopic::MotionGoal => topics::MOTION_GOAL,
+            JointTopic::Torques => topics::TORQUES,
+        }
+    }
+    fn count_index(self) -> usize {
+        topics::ALL.iter().position(|t| *t == self.topic()).expect("known topic")
+    }
+}
+
+impl McapFile {
+    /// Creates (truncates) `path` and writes the metadata records.
+    pub fn create(path: &Path, meta: &RunMetadata) -> anyhow::Result<Self> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+        }
+        let file = File::create(path).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
+        let ctx = Context::new();
+        // zstd at its default level; chunks close at 768 KiB or at every flush.
+        let opts = McapWriteOptions::new().compression(Some(McapCompression::Zstd)).profile("");
+        let handle = ctx
+            .mcap_writer_with_options(opts)
+            .create(BufWriter::with_capacity(1 << 16, file))
+            .map_err(|e| anyhow::anyhow!("cannot start MCAP {}: {e}", path.display()))?;
+        let jb = |t: &str| ctx.channel_builder(t).build::<JointStates>();
+        let mut f = Self {
+            path: path.to_path_buf(),
+            base_pose: ctx.channel_builder(topics::BASE_POSE).build::<PoseInFrame>(),
+            joints: [jb(topics::JOINT_STATES), jb(topics::TARGETS), jb(topics::MOTION_GOAL), jb(topics::TORQUES)],
+            templates: [JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new()],
+            log: ctx.channel_builder(topics::LOG).build::<Log>(),
+            events: ctx.channel_builder(topics::EVENTS).build::<Log>(),
+            _ctx: ctx,
+            handle: Some(handle),
+            counts: [0; 7],
+            names: Vec::new(),
+            flushes: 0,
+            flush_ns_total: 0,
+            flush_ns_max: 0,
+            bytes: 0,
+        };
+        f.write_metadata(meta)?;
+        Ok(f)
+    }
+
+    fn write_metadata(&mut self, meta: &RunMetadata) -> anyhow::Result<()> {
+        let h = self.handle.as_ref().expect("open");
+        let mut run = meta.extra.clone();
+        run.insert("git_commit".into(), meta.git_commit.clone());
+        run.insert("mujoco_version".into(), meta.mujoco_version.clone());
+        run.insert("onnxruntime_version".into(), meta.onnxruntime_version.clone());
+        run.insert("recorder_version".into(), env!("CARGO_PKG_VERSION").into());
+        h.write_metadata(metadata_names::RUN, run).map_err(|e| anyhow::anyhow!("MCAP metadata: {e}"))?;
+        let mut p = BTreeMap::new();
+        p.insert("path".to_string(), meta.pipeline_path.clone());
+        p.insert("toml".to_string(), meta.pipeline_toml.clone());
+        h.write_metadata(metadata_names::PIPELINE, p).map_err(|e| anyhow::anyhow!("MCAP metadata: {e}"))?;
+        Ok(())
+    }
+
+    /// Sets the joint names (robot order) used from now on.
+    pub fn set_joint_names(&mut self, names: Vec<String>) {
+        self.names = names;
+    }
+
+    /// Joint names in use.
+    pub fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// `/sim/base_pose`.
+    pub fn base_pose(&mut self, sim_ns: u64, log_ns: u64, pos_m: [f64; 3], quat_wxyz: [f64; 4]) {
+        self.base_pose.log_with_time(&pose_in_frame(sim_ns, pos_m, quat_wxyz), log_ns);
+        self.counts[0] += 1;
+    }
+
+    /// One of the `JointStates` topics, `n` joints.
+    pub fn joints(&mut self, topic: JointTopic, sim_ns: u64, log_ns: u64, n: usize, v: JointValues<'_>) {
+        let i = topic as usize;
+        self.templates[i].prepare(&self.names, n);
+        let msg = self.templates[i].fill(sim_ns, &v);
+        self.joints[i].log_with_time(msg, log_ns);
+        self.counts[topic.count_index()] += 1;
+    }
+
+    /// `/supervisor/log` (`event == false`) or `/supervisor/events`.
+    pub fn log_line(&mut self, event: bool, sim_ns: u64, log_ns: u64, level: u32, name: &str, text: &str) {
+        let msg = Log {
+            timestamp: Some(ts(sim_ns)),
+            level: level.min(5) as i32,
+            message: text.to_string(),
+            name: name.to_string(),
+            file: String::new(),
+            line: 0,
+        };
+        if event {
+            self.events.log_with_time(&msg, log_ns);
+            self.counts[6] += 1;
+        } else {
+            self.log.log_with_time(&msg, log_ns);
+            self.counts[5] += 1;
+        }
+    }
+
+    /// Messages written so far.
+    pub fn messages(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+
+    /// Closes the current chunk and writes it out (a reader of the file then sees everything so far).
+    pub fn flush(&mut self) -> anyhow::Result<u64> {
+        let t = Instant::now();
+        if let Some(h) = &self.handle {
+            h.flush().map_err(|e| anyhow::anyhow!("MCAP flush {}: {e}", self.path.display()))?;
+        }
+        let ns = t.elapsed().as_nanos() as u64;
+        self.flushes += 1;
+        self.flush_ns_total += ns;
+        self.flush_ns_max = self.flush_ns_max.max(ns);
+        self.bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(self.bytes);
+        Ok(ns)
+    }
+
+    /// Writes the summary section and closes the file.
+    pub fn finish(&mut self) -> anyhow::Result<()> {
+        if let Some(h) = self.handle.take() {
+            let w = h.close().map_err(|e| anyhow::anyhow!("MCAP finish {}: {e}", self.path.display()))?;
+            let f = w.into_inner().map_err(|e| anyhow::anyhow!("MCAP finish {}: {e}", self.path.display()))?;
+            f.sync_all().ok();
+        }
+        self.bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(self.bytes);
+        Ok(())
+    }
+
+    /// Counts and sizes.
+    pub fn stats(&self) -> WriterStats {
+        WriterStats {
+            path: self.path.clone(),
+            topics: topics::ALL.iter().zip(self.counts).map(|(t, c)| (t.to_string(), c)).collect(),
+            messages: self.messages(),
+            flushes: self.flushes,
+            flush_ms_max: self.flush_ns_max as f64 / 1e6,
+            flush_ms_mean: if self.flushes > 0 { self.flush_ns_total as f64 / self.flushes as f64 / 1e6 } else { 0.0 },
+            bytes: self.bytes,
+        }
+    }
+
+    /// File path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Leaves the file as a kill -9 would (no summary, nothing more written): for tests.
+    pub fn abandon(mut self) {
+        if let Some(h) = self.handle.take() {
+            // Dropping the handle would finish the file; leak it instead so the bytes stay as they are.
+            std::mem::forget(h);
+        }
+    }
+}
+
+impl Drop for McapFile {
+    fn drop(&mut self) {
+        let _ = self.finish();
+    }
+}
