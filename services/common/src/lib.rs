@@ -18,6 +18,10 @@ pub struct ServiceArgs {
     pub epoch: u32,
     /// Run folder (reports and logs).
     pub run_dir: std::path::PathBuf,
+    /// `--check`: validate config and models, then exit without joining the run.
+    pub check: bool,
+    /// Extra `--key value` pairs a service defines itself (e.g. the recorder's `--out`).
+    pub extra: Vec<(String, String)>,
 }
 
 impl ServiceArgs {
@@ -33,6 +37,8 @@ impl ServiceArgs {
         let mut run_id = None;
         let mut epoch = 1u32;
         let mut run_dir = None;
+        let mut check = false;
+        let mut extra = Vec::new();
         let mut it = args.iter();
         while let Some(a) = it.next() {
             let mut val = || it.next().cloned().ok_or_else(|| format!("{a} needs a value"));
@@ -41,6 +47,8 @@ impl ServiceArgs {
                 "--run-id" => run_id = Some(val()?),
                 "--epoch" => epoch = val()?.parse().map_err(|e| format!("--epoch: {e}"))?,
                 "--run-dir" => run_dir = Some(val()?),
+                "--check" => check = true,
+                "--out" => extra.push(("--out".to_string(), val()?)),
                 "-h" | "--help" => {
                     return Err("usage: --pipeline RESOLVED.toml --run-id ID [--epoch N] [--run-dir DIR] (started by the supervisor)".into())
                 }
@@ -48,9 +56,14 @@ impl ServiceArgs {
             }
         }
         let pipeline = pipeline.ok_or("missing --pipeline")?;
-        let run_id = run_id.ok_or("missing --run-id")?;
-        let run_dir = run_dir.map(Into::into).unwrap_or_else(|| std::env::temp_dir());
-        Ok(Self { pipeline: pipeline.into(), run_id, epoch, run_dir })
+        let run_id = if check { run_id.unwrap_or_else(|| "check".into()) } else { run_id.ok_or("missing --run-id")? };
+        let run_dir = run_dir.map(Into::into).unwrap_or_else(std::env::temp_dir);
+        Ok(Self { pipeline: pipeline.into(), run_id, epoch, run_dir, check, extra })
+    }
+
+    /// The value of an extra argument.
+    pub fn extra(&self, key: &str) -> Option<&str> {
+        self.extra.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
     }
 }
 

@@ -1,1 +1,90 @@
-fn main() {}
+//! `rt-supervisor`: the entry point behind `scripts/start`.
+use clap::Parser;
+use rt_common::config::Mode;
+use rt_common::time::monotonic_ns;
+use rt_supervisor::{resolve, supervise};
+use std::path::PathBuf;
+
+/// Run a pipeline: `scripts/start [PIPELINE] [--duration S] [--lockstep | --realtime] [--record FILE.mcap] [--set KEY=VALUE]... [--check]`.
+#[derive(Parser, Debug)]
+#[command(name = "scripts/start", version, about)]
+struct Cli {
+    /// Pipeline name in config/pipelines/ or a path to a .toml.
+    #[arg(default_value = "walk-g1")]
+    pipeline: String,
+    /// Sim seconds (default: the pipeline's).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Lockstep mode (deterministic).
+    #[arg(long, conflicts_with = "realtime")]
+    lockstep: bool,
+    /// Realtime mode (wall-clock paced).
+    #[arg(long)]
+    realtime: bool,
+    /// Record to this MCAP file.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Override a pipeline key: dotted path = TOML value.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Validate the pipeline and everything it refers to, then exit.
+    #[arg(long)]
+    check: bool,
+    /// Run id (namespace); default: <timestamp>-<pipeline>.
+    #[arg(long)]
+    run_id: Option<String>,
+}
+
+fn root() -> PathBuf {
+    std::env::var_os("G1RT_ROOT").map(PathBuf::from).unwrap_or_else(|| std::env::current_dir().expect("cwd"))
+}
+
+fn timestamp() -> String {
+    let mut t: libc::time_t = 0;
+    // SAFETY: time and gmtime_r write into valid locals.
+    let tm = unsafe {
+        libc::time(&mut t);
+        let mut tm: libc::tm = std::mem::zeroed();
+        libc::gmtime_r(&t, &mut tm);
+        tm
+    };
+    let ms = (std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_millis()).unwrap_or(0)) as u32;
+    format!("{:04}{:02}{:02}T{:02}{:02}{:02}{:03}", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms)
+}
+
+fn main() {
+    let t0_ns = monotonic_ns();
+    let cli = Cli::parse();
+    match real_main(cli, t0_ns) {
+        Ok(summary) => {
+            println!("{summary}");
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
+
+fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
+    let root = root();
+    std::env::set_current_dir(&root)?;
+    let mode = if cli.lockstep { Some(Mode::Lockstep) } else if cli.realtime { Some(Mode::Realtime) } else { None };
+    let r = resolve::resolve(&root, &cli.pipeline, &cli.sets, cli.duration, mode).map_err(|e| anyhow::anyhow!(e))?;
+    let bin_dir = std::env::current_exe()?.parent().map(|p| p.to_path_buf()).unwrap_or_else(|| root.join("target/release"));
+    if cli.check {
+        return rt_supervisor::supervise::check(&r, &bin_dir);
+    }
+    rt_common::signals::install();
+    let run_id = cli.run_id.unwrap_or_else(|| format!("{}-{}", timestamp(), r.pipeline.name));
+    let run_dir = root.join("runs").join(&run_id);
+    std::fs::create_dir_all(&run_dir)?;
+    let pipeline_file = run_dir.join("pipeline.resolved.toml");
+    std::fs::write(&pipeline_file, &r.text)?;
+    let record = cli.record.map(|p| if p.is_absolute() { p } else { root.join(p) });
+    let spec = supervise::RunSpec { run_id, run_dir: run_dir.clone(), pipeline_file, pipeline: r.pipeline, record, bin_dir, t0_ns };
+    eprintln!("supervisor: run {} → {}", spec.run_id, run_dir.display());
+    let summary = supervise::run(&spec)?;
+    std::fs::write(run_dir.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
+    Ok(summary)
+}

@@ -1,0 +1,409 @@
+//! The PD law, target validation, the two-stage watchdog and the ramps — plain code, no IPC.
+//!
+//! Guarantee: whatever arrives, every torque [`PdController::compute`] writes is finite and within
+//! ±`tau_max_nm` of its joint, and every position target it uses is finite and within the joint range.
+
+use rt_common::config::WatchdogConfig;
+use shared_types::{pd_stage, JointTargets, MotorCommand, RobotInfo, RobotState, MAX_JOINTS};
+
+/// Why a targets message was rejected (the last good targets hold).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Reject {
+    /// Joint count differs from the robot's.
+    #[error("targets for {found} joints, the robot has {expected}")]
+    JointCount {
+        /// Robot.
+        expected: usize,
+        /// Message.
+        found: usize,
+    },
+    /// A NaN or infinite value.
+    #[error("non-finite {field} at joint {joint}")]
+    NonFinite {
+        /// Field name.
+        field: &'static str,
+        /// Joint index.
+        joint: usize,
+    },
+    /// Negative gain.
+    #[error("negative {field} at joint {joint}")]
+    NegativeGain {
+        /// Field name.
+        field: &'static str,
+        /// Joint index.
+        joint: usize,
+    },
+}
+
+/// Joint limits as the loaded MJCF declares them (from the sim's [`RobotInfo`]).
+#[derive(Debug, Clone)]
+pub struct Limits {
+    /// Joints.
+    pub n: usize,
+    /// Lower position limit, rad.
+    pub q_min_rad: [f64; MAX_JOINTS],
+    /// Upper position limit, rad.
+    pub q_max_rad: [f64; MAX_JOINTS],
+    /// Torque limit, N·m.
+    pub tau_max_nm: [f64; MAX_JOINTS],
+}
+
+impl Limits {
+    /// From the sim's description.
+    pub fn from_info(info: &RobotInfo) -> Self {
+        let mut tau = info.tau_max_nm;
+        for t in tau.iter_mut() {
+            // An unlimited joint still gets a finite clamp: nothing infinite reaches a motor.
+            if !t.is_finite() || *t < 0.0 {
+                *t = 0.0;
+            }
+        }
+        for t in tau.iter_mut().take(info.n_joints as usize) {
+            if *t == 0.0 {
+                *t = 1000.0;
+            }
+        }
+        Self { n: info.n_joints as usize, q_min_rad: info.q_min_rad, q_max_rad: info.q_max_rad, tau_max_nm: tau }
+    }
+}
+
+/// Watchdog and ramp timing, ns.
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    /// Older targets → hold.
+    pub hold_ns: u64,
+    /// Older targets → damp.
+    pub damp_ns: u64,
+    /// Damping gain.
+    pub damp_kd: f64,
+    /// Ramp back from hold/damp.
+    pub ramp_ns: u64,
+    /// Start-up ramp.
+    pub start_ramp_ns: u64,
+}
+
+impl Timing {
+    /// From the pipeline.
+    pub fn new(w: &WatchdogConfig, start_ramp_s: f64) -> Self {
+        Self {
+            hold_ns: (w.hold_ms * 1e6) as u64,
+            damp_ns: (w.damp_ms * 1e6) as u64,
+            damp_kd: w.damp_kd_nm_s_rad,
+            ramp_ns: (w.ramp_ms * 1e6) as u64,
+            start_ramp_ns: (start_ramp_s * 1e9) as u64,
+        }
+    }
+}
+
+/// A validated, clamped command set.
+#[derive(Debug, Clone, Copy)]
+struct Cmd {
+    q: [f64; MAX_JOINTS],
+    dq: [f64; MAX_JOINTS],
+    kp: [f64; MAX_JOINTS],
+    kd: [f64; MAX_JOINTS],
+    ff: [f64; MAX_JOINTS],
+    mask: [u8; MAX_JOINTS],
+}
+
+const ZERO_CMD: Cmd =
+    Cmd { q: [0.0; MAX_JOINTS], dq: [0.0; MAX_JOINTS], kp: [0.0; MAX_JOINTS], kd: [0.0; MAX_JOINTS], ff: [0.0; MAX_JOINTS], mask: [0; MAX_JOINTS] };
+
+/// What the ramp blends from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum From {
+    Damping,
+    Held,
+}
+
+/// A stage change, for the report and the status channel.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Transition {
+    /// New stage name.
+    pub stage: &'static str,
+    /// Time base value at the change, ns.
+    pub at_ns: u64,
+    /// Age of the last good targets at the change, ns.
+    pub target_age_ns: u64,
+}
+
+/// The PD controller.
+pub struct PdController {
+    lim: Limits,
+    tm: Timing,
+    good: Cmd,
+    held: Cmd,
+    have_good: bool,
+    last_fresh_ns: u64,
+    stage: u32,
+    ramp_from: From,
+    ramp_start_ns: u64,
+    start_ramp_q: [f64; MAX_JOINTS],
+    start_ramp_t0: Option<u64>,
+    estop: bool,
+    /// Targets rejected.
+    pub rejected: u64,
+    /// Ticks computed.
+    pub ticks: u64,
+    /// Torques that came out non-finite and were zeroed (must stay 0).
+    pub nonfinite_out: u64,
+    /// Largest gap between fresh targets, ns.
+    pub max_gap_ns: u64,
+    /// Stage changes (bounded; preallocated).
+    pub transitions: Vec<Transition>,
+    /// Number of times the damping stage was entered.
+    pub damp_entries: u64,
+    /// Number of times the hold stage was entered.
+    pub hold_entries: u64,
+}
+
+const MAX_TRANSITIONS: usize = 1024;
+
+impl PdController {
+    /// A controller for `lim` with watchdog timing `tm`.
+    pub fn new(lim: Limits, tm: Timing) -> Self {
+        Self {
+            lim,
+            tm,
+            good: ZERO_CMD,
+            held: ZERO_CMD,
+            have_good: false,
+            last_fresh_ns: 0,
+            stage: pd_stage::WAITING,
+            ramp_from: From::Held,
+            ramp_start_ns: 0,
+            start_ramp_q: [0.0; MAX_JOINTS],
+            start_ramp_t0: None,
+            estop: false,
+            rejected: 0,
+            ticks: 0,
+            nonfinite_out: 0,
+            max_gap_ns: 0,
+            transitions: Vec::with_capacity(MAX_TRANSITIONS),
+            damp_entries: 0,
+            hold_entries: 0,
+        }
+    }
+
+    /// Current stage ([`pd_stage`]).
+    pub fn stage(&self) -> u32 {
+        self.stage
+    }
+
+    /// Age of the last good targets at `now_ns`.
+    pub fn target_age_ns(&self, now_ns: u64) -> u64 {
+        if self.have_good {
+            now_ns.saturating_sub(self.last_fresh_ns)
+        } else {
+            0
+        }
+    }
+
+    fn validate(&self, t: &JointTargets) -> Result<Cmd, Reject> {
+        let n = self.lim.n;
+        if t.n_joints as usize != n {
+            return Err(Reject::JointCount { expected: n, found: t.n_joints as usize });
+        }
+        let mut c = ZERO_CMD;
+        for i in 0..n {
+            if t.mask[i] == 0 {
+                continue;
+            }
+            for (field, v) in [("q_rad", t.q_rad[i]), ("dq_rad_s", t.dq_rad_s[i]), ("kp", t.kp_nm_rad[i]), ("kd", t.kd_nm_s_rad[i]), ("tau_ff_nm", t.tau_ff_nm[i])] {
+                if !v.is_finite() {
+                    return Err(Reject::NonFinite { field, joint: i });
+                }
+            }
+            if t.kp_nm_rad[i] < 0.0 {
+                return Err(Reject::NegativeGain { field: "kp", joint: i });
+            }
+            if t.kd_nm_s_rad[i] < 0.0 {
+                return Err(Reject::NegativeGain { field: "kd", joint: i });
+            }
+            c.mask[i] = 1;
+            c.q[i] = t.q_rad[i].clamp(self.lim.q_min_rad[i], self.lim.q_max_rad[i]);
+            c.dq[i] = t.dq_rad_s[i];
+            c.kp[i] = t.kp_nm_rad[i];
+            c.kd[i] = t.kd_nm_s_rad[i];
+            c.ff[i] = t.tau_ff_nm[i].clamp(-self.lim.tau_max_nm[i], self.lim.tau_max_nm[i]);
+        }
+        Ok(c)
+    }
+
+    /// Offers a targets message received at `now_ns`. Invalid ones are rejected and counted; the
+    /// last good targets hold.
+    pub fn offer(&mut self, t: &JointTargets, now_ns: u64) -> Result<(), Reject> {
+        match self.validate(t) {
+            Ok(c) => {
+                if self.have_good {
+                    let gap = now_ns.saturating_sub(self.last_fresh_ns);
+                    if gap > self.max_gap_ns {
+                        self.max_gap_ns = gap;
+                    }
+                }
+                // Leaving hold/damp only on fresh targets, ramping from the held command.
+                match self.stage {
+                    pd_stage::HOLD => {
+                        self.held = self.good;
+                        self.begin_ramp(From::Held, now_ns);
+                    }
+                    pd_stage::DAMP if !self.estop => self.begin_ramp(From::Damping, now_ns),
+                    _ => {}
+                }
+                if !self.have_good && self.tm.start_ramp_ns > 0 {
+                    self.start_ramp_t0 = Some(now_ns);
+                }
+                self.good = c;
+                self.have_good = true;
+                self.last_fresh_ns = now_ns;
+                Ok(())
+            }
+            Err(e) => {
+                self.rejected += 1;
+                Err(e)
+            }
+        }
+    }
+
+    fn begin_ramp(&mut self, from: From, now_ns: u64) {
+        self.ramp_from = from;
+        self.ramp_start_ns = now_ns;
+        self.set_stage(pd_stage::RAMP, now_ns);
+    }
+
+    fn set_stage(&mut self, s: u32, now_ns: u64) {
+        if s != self.stage {
+            match s {
+                pd_stage::DAMP => self.damp_entries += 1,
+                pd_stage::HOLD => self.hold_entries += 1,
+                _ => {}
+            }
+            self.stage = s;
+            if self.transitions.len() < MAX_TRANSITIONS {
+                self.transitions.push(Transition { stage: pd_stage::name(s), at_ns: now_ns, target_age_ns: self.target_age_ns(now_ns) });
+            }
+        }
+    }
+
+    /// E-stop: damping now, until [`PdController::resume`].
+    pub fn damp(&mut self, now_ns: u64) {
+        self.estop = true;
+        self.set_stage(pd_stage::DAMP, now_ns);
+    }
+
+    /// Leaves an e-stop: ramps from damping to the current targets (when fresh).
+    pub fn resume(&mut self, now_ns: u64) {
+        if self.estop {
+            self.estop = false;
+            if self.have_good && self.target_age_ns(now_ns) <= self.tm.hold_ns {
+                self.begin_ramp(From::Damping, now_ns);
+            }
+        }
+    }
+
+    #[inline]
+    fn pd_torque(c: &Cmd, s: &RobotState, i: usize) -> f64 {
+        if c.mask[i] == 0 {
+            return 0.0;
+        }
+        c.kp[i] * (c.q[i] - s.q_rad[i]) + c.kd[i] * (c.dq[i] - s.dq_rad_s[i]) + c.ff[i]
+    }
+
+    /// Computes the command for state `s` at `now_ns` into `out` (no allocation).
+    pub fn compute(&mut self, s: &RobotState, now_ns: u64, out: &mut MotorCommand) {
+        self.ticks += 1;
+        let n = self.lim.n;
+        out.n_joints = n as u32;
+        // Stage from the targets' age.
+        if self.estop {
+            // stays DAMP
+        } else if !self.have_good {
+            self.set_stage(pd_stage::WAITING, now_ns);
+        } else {
+            let age = self.target_age_ns(now_ns);
+            if age > self.tm.damp_ns {
+                self.set_stage(pd_stage::DAMP, now_ns);
+            } else if age > self.tm.hold_ns {
+                if self.stage != pd_stage::DAMP {
+                    self.set_stage(pd_stage::HOLD, now_ns);
+                }
+            } else if self.stage == pd_stage::RAMP {
+                if now_ns.saturating_sub(self.ramp_start_ns) >= self.tm.ramp_ns {
+                    self.set_stage(pd_stage::RUNNING, now_ns);
+                }
+            } else if let Some(t0) = self.start_ramp_t0 {
+                if now_ns.saturating_sub(t0) >= self.tm.start_ramp_ns {
+                    self.start_ramp_t0 = None;
+                    self.set_stage(pd_stage::RUNNING, now_ns);
+                } else if self.stage != pd_stage::START_RAMP {
+                    self.start_ramp_q[..n].copy_from_slice(&s.q_rad[..n]);
+                    self.set_stage(pd_stage::START_RAMP, now_ns);
+                }
+            } else if self.stage != pd_stage::DAMP && self.stage != pd_stage::HOLD {
+                self.set_stage(pd_stage::RUNNING, now_ns);
+            }
+        }
+        let kd_damp = self.tm.damp_kd;
+        let stage = self.stage;
+        let alpha = match stage {
+            pd_stage::RAMP => ((now_ns.saturating_sub(self.ramp_start_ns)) as f64 / self.tm.ramp_ns.max(1) as f64).clamp(0.0, 1.0),
+            pd_stage::START_RAMP => match self.start_ramp_t0 {
+                Some(t0) => ((now_ns.saturating_sub(t0)) as f64 / self.tm.start_ramp_ns.max(1) as f64).clamp(0.0, 1.0),
+                None => 1.0,
+            },
+            _ => 1.0,
+        };
+        let c = &self.good;
+        for i in 0..n {
+            let (tau, q_t, dq_t, kp, kd) = match stage {
+                pd_stage::WAITING => (0.0, s.q_rad[i], 0.0, 0.0, 0.0),
+                pd_stage::DAMP => (-kd_damp * s.dq_rad_s[i], s.q_rad[i], 0.0, 0.0, kd_damp),
+                pd_stage::RAMP => {
+                    let from = match self.ramp_from {
+                        From::Damping => -kd_damp * s.dq_rad_s[i],
+                        From::Held => Self::pd_torque(&self.held, s, i),
+                    };
+                    let to = Self::pd_torque(c, s, i);
+                    ((1.0 - alpha) * from + alpha * to, c.q[i], c.dq[i], c.kp[i], c.kd[i])
+                }
+                pd_stage::START_RAMP => {
+                    let q_t = self.start_ramp_q[i] + alpha * (c.q[i] - self.start_ramp_q[i]);
+                    let tau = if c.mask[i] == 0 { 0.0 } else { c.kp[i] * (q_t - s.q_rad[i]) + c.kd[i] * (c.dq[i] - s.dq_rad_s[i]) + c.ff[i] };
+                    (tau, q_t, c.dq[i], c.kp[i], c.kd[i])
+                }
+                // RUNNING and HOLD both follow the last good targets.
+                _ => (Self::pd_torque(c, s, i), c.q[i], c.dq[i], c.kp[i], c.kd[i]),
+            };
+            let lim = self.lim.tau_max_nm[i];
+            out.tau_nm[i] = if tau.is_finite() {
+                tau.clamp(-lim, lim)
+            } else {
+                // A non-finite measured state (never a target: those are validated) gives zero torque.
+                self.nonfinite_out += 1;
+                0.0
+            };
+            out.q_target_rad[i] = q_t;
+            out.dq_target_rad_s[i] = dq_t;
+            out.kp_nm_rad[i] = kp;
+            out.kd_nm_s_rad[i] = kd;
+        }
+        for i in n..MAX_JOINTS {
+            out.tau_nm[i] = 0.0;
+        }
+        out.mode = stage;
+    }
+
+    /// The damping command for orderly shutdown.
+    pub fn damping_command(&self, s: &RobotState, out: &mut MotorCommand) {
+        let n = self.lim.n;
+        out.n_joints = n as u32;
+        for i in 0..n {
+            let t = -self.tm.damp_kd * s.dq_rad_s[i];
+            let lim = self.lim.tau_max_nm[i];
+            out.tau_nm[i] = if t.is_finite() { t.clamp(-lim, lim) } else { 0.0 };
+            out.kp_nm_rad[i] = 0.0;
+            out.kd_nm_s_rad[i] = self.tm.damp_kd;
+        }
+        out.mode = pd_stage::DAMP;
+    }
+}

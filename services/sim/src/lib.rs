@@ -1,0 +1,351 @@
+//! The MuJoCo side of the runtime: loads the robot, checks it against the robot file, reads the
+//! joint and torque limits the MJCF declares, fills [`RobotState`] and applies torques.
+//!
+//! Stepping is split the way MuJoCo allows for the Euler integrator: `mj_step1` (kinematics and
+//! position/velocity sensors of the current state) → publish the state → receive the torque →
+//! `ctrl` → `mj_step2` (integrate). The arithmetic is that of `mj_step` with `ctrl` written
+//! before it, and the published state's sensors and body poses are those of the state itself,
+//! not of the step before.
+
+pub mod run;
+
+use mujoco_rs::prelude::*;
+use rt_common::config::{ConfigError, Pipeline, RobotConfig};
+use shared_types::{name_to_bytes, state_flags, Payload, RobotInfo, RobotState, MAX_JOINTS};
+use std::path::{Path, PathBuf};
+
+/// Why the sim refused to start.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// Config problem.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// MuJoCo could not load the model.
+    #[error("MuJoCo could not load {path}: {detail}")]
+    Load {
+        /// MJCF.
+        path: PathBuf,
+        /// MuJoCo's message.
+        detail: String,
+    },
+    /// The model does not match the robot file.
+    #[error("model/robot mismatch ({mjcf} vs {robot}): {detail}")]
+    Mismatch {
+        /// MJCF.
+        mjcf: PathBuf,
+        /// Robot file.
+        robot: PathBuf,
+        /// What differs.
+        detail: String,
+    },
+}
+
+/// Per-joint addressing and limits read from the model.
+#[derive(Debug, Clone)]
+pub struct JointMap {
+    /// Joint names (robot order).
+    pub names: Vec<String>,
+    /// qpos address per joint.
+    pub qpos_adr: Vec<usize>,
+    /// qvel address per joint.
+    pub dof_adr: Vec<usize>,
+    /// Joint range (lo, hi), rad; infinite when unlimited.
+    pub range_rad: Vec<(f64, f64)>,
+    /// Torque limit, N·m (symmetric, the smaller magnitude of an asymmetric range).
+    pub tau_max_nm: Vec<f64>,
+}
+
+/// The simulated robot.
+pub struct SimCore {
+    /// MuJoCo data (owns the model).
+    pub data: MjData<Box<MjModel>>,
+    /// Joint addressing and limits.
+    pub joints: JointMap,
+    base_qpos_adr: usize,
+    base_dof_adr: usize,
+    torso_body: Option<usize>,
+    imu_quat_adr: Option<usize>,
+    imu_gyro_adr: Option<usize>,
+    imu_accel_adr: Option<usize>,
+    init_qpos: Vec<f64>,
+    /// Physics timestep, s.
+    pub dt_s: f64,
+    /// Non-finite torques replaced by zero (should stay 0: the PD never sends them).
+    pub nonfinite_torques: u64,
+}
+
+fn mismatch(mjcf: &Path, robot: &Path, detail: String) -> SimError {
+    SimError::Mismatch { mjcf: mjcf.into(), robot: robot.into(), detail }
+}
+
+impl SimCore {
+    /// Loads the pipeline's scene and checks it against its robot file.
+    pub fn from_pipeline(p: &Pipeline) -> Result<Self, SimError> {
+        let robot = p.robot()?;
+        let mjcf = p.mjcf(&robot);
+        Self::load(&mjcf, &p.sim.robot, &robot, p)
+    }
+
+    /// Loads `mjcf`, checks actuators against `robot.joints`, sets the timestep and the initial state.
+    pub fn load(mjcf: &Path, robot_path: &Path, robot: &RobotConfig, p: &Pipeline) -> Result<Self, SimError> {
+        if !mjcf.exists() {
+            return Err(SimError::Load {
+                path: mjcf.into(),
+                detail: "file not found (holosoma's models are linked under build/assets by scripts/setup; run it)".into(),
+            });
+        }
+        let mut model = MjModel::from_xml(mjcf).map_err(|e| SimError::Load { path: mjcf.into(), detail: format!("{e}") })?;
+        model.opt_mut().timestep = p.sim.timestep_s;
+        let m = &model;
+        let nu = m.ffi().nu as usize;
+        if nu != robot.joints.len() {
+            return Err(mismatch(mjcf, robot_path, format!("the model has {nu} actuators, the robot file lists {} joints", robot.joints.len())));
+        }
+        if nu > MAX_JOINTS {
+            return Err(mismatch(mjcf, robot_path, format!("{nu} actuators exceed the payload capacity of {MAX_JOINTS}")));
+        }
+        let trnid = m.actuator_trnid();
+        let trntype = m.actuator_trntype();
+        let mut joints = JointMap { names: vec![], qpos_adr: vec![], dof_adr: vec![], range_rad: vec![], tau_max_nm: vec![] };
+        for (i, want) in robot.joints.iter().enumerate() {
+            if trntype[i] as i32 != MjtTrn::mjTRN_JOINT as i32 {
+                return Err(mismatch(mjcf, robot_path, format!("actuator {i} does not drive a joint")));
+            }
+            let j = trnid[i][0] as usize;
+            let name = m.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or("").to_string();
+            if &name != want {
+                return Err(mismatch(
+                    mjcf,
+                    robot_path,
+                    format!("actuator {i} drives joint '{name}' but the robot file expects '{want}' at index {i} (joint order)"),
+                ));
+            }
+            let range = if m.jnt_limited()[j] { (m.jnt_range()[j][0], m.jnt_range()[j][1]) } else { (f64::NEG_INFINITY, f64::INFINITY) };
+            // Torque limit as the MJCF declares it: the joint's actuatorfrcrange, else the
+            // actuator's forcerange, else its ctrlrange (motor gear 1), else unlimited.
+            let sym = |r: [f64; 2]| r[0].abs().min(r[1].abs());
+            let mut tau = f64::INFINITY;
+            if m.jnt_actfrclimited()[j] {
+                tau = sym(m.jnt_actfrcrange()[j]);
+            } else if m.actuator_forcelimited()[i] {
+                tau = sym(m.actuator_forcerange()[i]);
+            } else if m.actuator_ctrllimited()[i] {
+                tau = sym(m.actuator_ctrlrange()[i]) * m.actuator_gear()[i][0].abs();
+            }
+            if let Some(&lower) = robot.torque_limits_nm.get(want) {
+                if !(lower > 0.0) || lower > tau {
+                    return Err(SimError::Config(ConfigError::Invalid {
+                        path: robot_path.into(),
+                        key: format!("torque_limits_nm.{want}"),
+                        message: format!("may only lower the MJCF's limit of {tau} N·m; found {lower}"),
+                    }));
+                }
+                tau = lower;
+            }
+            joints.names.push(name);
+            joints.qpos_adr.push(m.jnt_qposadr()[j] as usize);
+            joints.dof_adr.push(m.jnt_dofadr()[j] as usize);
+            joints.range_rad.push(range);
+            joints.tau_max_nm.push(tau);
+        }
+        for extra in robot.torque_limits_nm.keys() {
+            if !robot.joints.contains(extra) {
+                return Err(SimError::Config(ConfigError::Invalid {
+                    path: robot_path.into(),
+                    key: format!("torque_limits_nm.{extra}"),
+                    message: "not a joint of this robot".into(),
+                }));
+            }
+        }
+        let base = m
+            .name_to_id(MjtObjBase::mjOBJ_BODY, &robot.base_body)
+            .ok_or_else(|| mismatch(mjcf, robot_path, format!("no body named '{}' (base_body)", robot.base_body)))?;
+        // The base's free joint.
+        let njnt = m.ffi().njnt as usize;
+        let free = (0..njnt)
+            .find(|&j| m.jnt_bodyid()[j] as usize == base && m.jnt_type()[j] as i32 == MjtJoint::mjJNT_FREE as i32)
+            .ok_or_else(|| mismatch(mjcf, robot_path, format!("body '{}' has no free joint", robot.base_body)))?;
+        let torso_body = match &robot.torso_body {
+            Some(t) => Some(m.name_to_id(MjtObjBase::mjOBJ_BODY, t).ok_or_else(|| mismatch(mjcf, robot_path, format!("no body named '{t}' (torso_body)")))?),
+            None => None,
+        };
+        let sensor = |name: &Option<String>, dim: usize| -> Result<Option<usize>, SimError> {
+            match name {
+                None => Ok(None),
+                Some(n) => {
+                    let id = m.name_to_id(MjtObjBase::mjOBJ_SENSOR, n).ok_or_else(|| mismatch(mjcf, robot_path, format!("no sensor named '{n}'")))?;
+                    if m.sensor_dim()[id] as usize != dim {
+                        return Err(mismatch(mjcf, robot_path, format!("sensor '{n}' has dimension {}, expected {dim}", m.sensor_dim()[id])));
+                    }
+                    Ok(Some(m.sensor_adr()[id] as usize))
+                }
+            }
+        };
+        let imu_quat_adr = sensor(&robot.imu_quat_sensor, 4)?;
+        let imu_gyro_adr = sensor(&robot.imu_gyro_sensor, 3)?;
+        let imu_accel_adr = sensor(&robot.imu_accel_sensor, 3)?;
+        let base_qpos_adr = m.jnt_qposadr()[free] as usize;
+        let base_dof_adr = m.jnt_dofadr()[free] as usize;
+
+        // Initial state: the model's qpos0 (or a keyframe), then the pipeline's overrides.
+        let mut init_qpos = m.qpos0().to_vec();
+        if let Some(k) = &p.sim.init_keyframe {
+            let kid = m.name_to_id(MjtObjBase::mjOBJ_KEY, k).ok_or_else(|| mismatch(mjcf, robot_path, format!("no keyframe named '{k}'")))?;
+            let nq = m.ffi().nq as usize;
+            init_qpos.copy_from_slice(&m.key_qpos()[kid * nq..(kid + 1) * nq]);
+        }
+        if let Some(q) = &p.sim.init_q_rad {
+            if q.len() != nu {
+                return Err(SimError::Config(ConfigError::Invalid {
+                    path: p.sim.robot.clone(),
+                    key: "sim.init_q_rad".into(),
+                    message: format!("has {} values, the robot has {nu} joints", q.len()),
+                }));
+            }
+            for (i, v) in q.iter().enumerate() {
+                init_qpos[joints.qpos_adr[i]] = *v;
+            }
+        }
+        if let Some(z) = p.sim.init_base_z_m {
+            init_qpos[base_qpos_adr + 2] = z;
+        }
+        let dt_s = p.sim.timestep_s;
+        let data = MjData::new(Box::new(model));
+        let mut core = Self {
+            data,
+            joints,
+            base_qpos_adr,
+            base_dof_adr,
+            torso_body,
+            imu_quat_adr,
+            imu_gyro_adr,
+            imu_accel_adr,
+            init_qpos,
+            dt_s,
+            nonfinite_torques: 0,
+        };
+        core.reset();
+        Ok(core)
+    }
+
+    /// Back to the initial state (time 0, zero velocity, initial pose), kinematics computed.
+    pub fn reset(&mut self) {
+        self.data.reset();
+        self.data.qpos_mut().copy_from_slice(&self.init_qpos);
+        self.data.step1();
+    }
+
+    /// Number of actuated joints.
+    pub fn n_joints(&self) -> usize {
+        self.joints.names.len()
+    }
+
+    /// Sim time, s.
+    pub fn time_s(&self) -> f64 {
+        self.data.ffi().time
+    }
+
+    /// The static robot description.
+    pub fn robot_info(&self) -> RobotInfo {
+        let mut info = RobotInfo::zeroed();
+        info.n_joints = self.n_joints() as u32;
+        info.physics_dt_ns = (self.dt_s * 1e9).round() as u64;
+        for i in 0..self.n_joints() {
+            info.joint_names[i] = name_to_bytes(&self.joints.names[i]).expect("joint names fit");
+            info.q_min_rad[i] = self.joints.range_rad[i].0;
+            info.q_max_rad[i] = self.joints.range_rad[i].1;
+            info.tau_max_nm[i] = self.joints.tau_max_nm[i];
+            info.q_init_rad[i] = self.init_qpos[self.joints.qpos_adr[i]];
+        }
+        info
+    }
+
+    /// Fills `s` with the current state (valid after `step1`). Does not allocate.
+    pub fn fill_state(&self, s: &mut RobotState, seq: u64, flags: u32) {
+        let d = &self.data;
+        let qpos = d.qpos();
+        let qvel = d.qvel();
+        let n = self.n_joints();
+        s.header.seq = seq;
+        s.header.sim_time_ns = (d.ffi().time * 1e9).round() as u64;
+        s.n_joints = n as u32;
+        s.flags = flags | state_flags::SIMULATED;
+        let force = d.actuator_force();
+        for i in 0..n {
+            s.q_rad[i] = qpos[self.joints.qpos_adr[i]];
+            s.dq_rad_s[i] = qvel[self.joints.dof_adr[i]];
+            s.tau_est_nm[i] = force[i];
+        }
+        let b = self.base_qpos_adr;
+        let v = self.base_dof_adr;
+        s.base_pos_in_world_m = [qpos[b], qpos[b + 1], qpos[b + 2]];
+        s.base_quat_wxyz_in_world = [qpos[b + 3], qpos[b + 4], qpos[b + 5], qpos[b + 6]];
+        s.base_lin_vel_in_world_m_s = [qvel[v], qvel[v + 1], qvel[v + 2]];
+        s.base_ang_vel_in_base_rad_s = [qvel[v + 3], qvel[v + 4], qvel[v + 5]];
+        let sd = d.sensordata();
+        s.imu_quat_wxyz = match self.imu_quat_adr {
+            Some(a) => [sd[a], sd[a + 1], sd[a + 2], sd[a + 3]],
+            None => s.base_quat_wxyz_in_world,
+        };
+        s.imu_gyro_rad_s = match self.imu_gyro_adr {
+            Some(a) => [sd[a], sd[a + 1], sd[a + 2]],
+            None => s.base_ang_vel_in_base_rad_s,
+        };
+        s.imu_accel_m_s2 = match self.imu_accel_adr {
+            Some(a) => [sd[a], sd[a + 1], sd[a + 2]],
+            None => [0.0; 3],
+        };
+        match self.torso_body {
+            Some(t) => {
+                s.torso_quat_wxyz = d.xquat()[t];
+                // cvel = [angular; linear] in world orientation; angular velocity in the torso frame = Rᵀ ω.
+                let cvel = d.cvel()[t];
+                let r = d.xmat()[t];
+                let w = [cvel[0], cvel[1], cvel[2]];
+                s.torso_gyro_rad_s = [
+                    r[0] * w[0] + r[3] * w[1] + r[6] * w[2],
+                    r[1] * w[0] + r[4] * w[1] + r[7] * w[2],
+                    r[2] * w[0] + r[5] * w[1] + r[8] * w[2],
+                ];
+            }
+            None => {
+                s.torso_quat_wxyz = s.base_quat_wxyz_in_world;
+                s.torso_gyro_rad_s = s.base_ang_vel_in_base_rad_s;
+            }
+        }
+    }
+
+    /// Writes torques to `ctrl` (non-finite values become 0 and are counted; values beyond the
+    /// limits are clamped: the PD already guarantees both, this is the last line of defence).
+    #[inline]
+    pub fn apply_torques(&mut self, tau_nm: &[f64]) {
+        let n = self.n_joints();
+        let mut bad = 0;
+        {
+            let lim = &self.joints.tau_max_nm;
+            let ctrl = self.data.ctrl_mut();
+            for i in 0..n {
+                let t = tau_nm[i];
+                ctrl[i] = if t.is_finite() { t.clamp(-lim[i], lim[i]) } else {
+                    bad += 1;
+                    0.0
+                };
+            }
+        }
+        self.nonfinite_torques += bad;
+    }
+
+    /// Integrates one step (`mj_step2`) and computes the next state's kinematics (`mj_step1`).
+    #[inline]
+    pub fn step(&mut self) {
+        self.data.step2();
+        self.data.step1();
+    }
+
+    /// Pelvis position.
+    pub fn base_pos(&self) -> [f64; 3] {
+        let q = self.data.qpos();
+        let b = self.base_qpos_adr;
+        [q[b], q[b + 1], q[b + 2]]
+    }
+}

@@ -1,0 +1,381 @@
+//! The sim process: lockstep and realtime loops over iceoryx2.
+
+use crate::SimCore;
+use rt_common::config::{Mode, Pipeline};
+use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::time::{monotonic_ns, Backoff, Periodic};
+use rt_common::{signals, ServiceArgs};
+use serde::Serialize;
+use shared_types::{
+    control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, ServiceStatus,
+};
+
+/// What the sim reports at exit (merged into the run summary by the supervisor).
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct SimReport {
+    /// Pipeline.
+    pub pipeline: String,
+    /// "lockstep" | "realtime".
+    pub mode: String,
+    /// Physics steps taken.
+    pub steps: u64,
+    /// Sim time reached, s.
+    pub sim_time_s: f64,
+    /// Monotonic ns of the first physics step.
+    pub first_step_wall_ns: u64,
+    /// Monotonic ns of the last physics step.
+    pub last_step_wall_ns: u64,
+    /// Pelvis position at the first physics step.
+    pub base_start: [f64; 3],
+    /// Pelvis position at the last physics step.
+    pub base_end: [f64; 3],
+    /// Lowest pelvis height, m.
+    pub min_base_z: f64,
+    /// Pelvis below the fall height at any time.
+    pub fell: bool,
+    /// Sim time of the first fall, s.
+    pub fell_at_s: Option<f64>,
+    /// Realtime: physics steps that started more than one period late.
+    pub step_deadline_misses: u64,
+    /// Steps taken with no fresh command (realtime: the last command held).
+    pub steps_without_new_command: u64,
+    /// Non-finite torques replaced by zero (must be 0).
+    pub nonfinite_torques: u64,
+    /// Lockstep: total wall time spent waiting for the PD, s.
+    pub wait_pd_s: f64,
+    /// Lockstep: total wall time spent waiting for the recorder, s.
+    pub wait_recorder_s: f64,
+    /// Wall time in MuJoCo, s.
+    pub physics_s: f64,
+    /// Resets done.
+    pub resets: u64,
+    /// Stopped early (STOP/signal) rather than at the end of the duration.
+    pub stopped_early: bool,
+}
+
+struct Ports {
+    state: Pub<RobotState>,
+    status: Pub<ServiceStatus>,
+    cmd: Sub<MotorCommand>,
+    control: Sub<Control>,
+    ack: Sub<RecorderAck>,
+    info: Pub<shared_types::RobotInfo>,
+}
+
+/// Recorder flow control: wait when more than this many states are unacknowledged.
+const RECORDER_MAX_LAG: u64 = Qos::STREAM.max_buffer as u64 / 2;
+
+fn status(p: &mut Pub<ServiceStatus>, state: u32, counter: u64) {
+    let mut s = ServiceStatus::zeroed();
+    s.kind = service_kind::SIM;
+    s.state = state;
+    s.pid = std::process::id();
+    s.counter = counter;
+    let _ = p.send(&s);
+}
+
+/// Runs the sim process to completion.
+pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
+    let p = Pipeline::load(&args.pipeline)?;
+    let mut core = SimCore::from_pipeline(&p)?;
+    let node = ipc::node(&args.run_id, "sim")?;
+    let run = &args.run_id;
+    let mut ports = Ports {
+        info: Pub::new(&node, &names::robot_info(run), Qos::LATCHED, args.epoch)?,
+        state: Pub::new(&node, &names::robot_state(run), Qos::STREAM, args.epoch)?,
+        status: Pub::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?,
+        cmd: Sub::new(&node, &names::motor_command(run), Qos::STREAM, 64)?,
+        control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
+        ack: Sub::new(&node, &names::recorder_ack(run), Qos::STATUS, 16)?,
+    };
+    let info = core.robot_info();
+    ports.info.send(&info)?;
+    status(&mut ports.status, service_state::READY, 0);
+    eprintln!(
+        "sim: {} joints, dt {} s, mode {}; waiting for GO",
+        core.n_joints(),
+        core.dt_s,
+        p.mode.as_str()
+    );
+
+    // Wait for GO from the supervisor (every consumer is subscribed and warm by then).
+    let mut last_beat = monotonic_ns();
+    'wait_go: loop {
+        while let Some(c) = ports.control.recv()? {
+            match c.kind {
+                control_kind::GO => break 'wait_go,
+                control_kind::STOP => return Ok(SimReport { stopped_early: true, ..Default::default() }),
+                _ => {}
+            }
+        }
+        if signals::stop_requested() {
+            return Ok(SimReport { stopped_early: true, ..Default::default() });
+        }
+        if monotonic_ns() - last_beat > 500_000_000 {
+            ports.info.refresh();
+            status(&mut ports.status, service_state::READY, 0);
+            last_beat = monotonic_ns();
+        }
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+    status(&mut ports.status, service_state::RUNNING, 0);
+    match p.mode {
+        Mode::Lockstep => lockstep(&p, &mut core, &mut ports),
+        Mode::Realtime => realtime(&p, &mut core, &mut ports),
+    }
+}
+
+fn flags_for(p: &Pipeline, n: u64, lockstep: bool) -> u32 {
+    let mut f = 0;
+    if n % p.tracker.decimation as u64 == 0 {
+        f |= state_flags::POLICY_TICK;
+    }
+    if n % p.pd.decimation as u64 == 0 {
+        f |= state_flags::PD_TICK;
+    }
+    if lockstep {
+        f |= state_flags::LOCKSTEP;
+    }
+    f
+}
+
+struct Track {
+    r: SimReport,
+    fall_z: f64,
+}
+
+impl Track {
+    #[inline]
+    fn after_step(&mut self, core: &SimCore, now: u64) {
+        let b = core.base_pos();
+        if self.r.steps == 0 {
+            self.r.first_step_wall_ns = now;
+            self.r.base_start = b;
+        }
+        self.r.steps += 1;
+        self.r.last_step_wall_ns = now;
+        self.r.base_end = b;
+        if b[2] < self.r.min_base_z {
+            self.r.min_base_z = b[2];
+        }
+        if b[2] < self.fall_z && !self.r.fell {
+            self.r.fell = true;
+            self.r.fell_at_s = Some(core.time_s());
+        }
+    }
+}
+
+fn new_track(p: &Pipeline, core: &SimCore) -> Track {
+    Track {
+        r: SimReport {
+            pipeline: p.name.clone(),
+            mode: p.mode.as_str().into(),
+            min_base_z: core.base_pos()[2],
+            ..Default::default()
+        },
+        fall_z: p.sim.fall_z_m,
+    }
+}
+
+/// Handles control messages; returns true on STOP.
+fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut u64, reset_flag: &mut u32) -> anyhow::Result<bool> {
+    while let Some(c) = ports.control.recv()? {
+        match c.kind {
+            control_kind::STOP => return Ok(true),
+            control_kind::RESET => {
+                core.reset();
+                *n = 0;
+                *reset_flag = state_flags::RESET;
+                t.r.resets += 1;
+            }
+            _ => {}
+        }
+    }
+    Ok(signals::stop_requested())
+}
+
+fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Result<SimReport> {
+    let total = (p.duration_s / core.dt_s).round() as u64;
+    let mut t = new_track(p, core);
+    let mut st = RobotState::zeroed();
+    let mut n: u64 = 0;
+    let mut seq: u64 = 0;
+    let mut acked: Option<u64> = None;
+    let mut tau = [0.0f64; shared_types::MAX_JOINTS];
+    let mut reset_flag = 0u32;
+    let mut wait_pd_ns = 0u64;
+    let mut wait_rec_ns = 0u64;
+    let mut phys_ns = 0u64;
+    let mut stopped = false;
+    while t.r.steps < total {
+        // Control is checked every 64 steps (cheap) so STOP/RESET take effect promptly.
+        if seq % 64 == 0 && handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
+            stopped = true;
+            break;
+        }
+        let flags = flags_for(p, n, true) | std::mem::take(&mut reset_flag);
+        core.fill_state(&mut st, seq, flags);
+        st.header.wall_time_ns = monotonic_ns();
+        ports.state.send(&st)?;
+        let state_seq = seq;
+        seq += 1;
+
+        // Lossless recording: keep the recorder's backlog under half its buffer.
+        let recorder_alive = ports.ack.publishers() > 0;
+        if recorder_alive {
+            let w0 = monotonic_ns();
+            let mut b = Backoff::new();
+            loop {
+                while let Some(a) = ports.ack.recv()? {
+                    acked = Some(acked.map_or(a.taken_through_seq, |x: u64| x.max(a.taken_through_seq)));
+                }
+                let lag = state_seq + 1 - acked.map_or(0, |a| a + 1);
+                if lag <= RECORDER_MAX_LAG || ports.ack.publishers() == 0 {
+                    break;
+                }
+                if signals::stop_requested() {
+                    break;
+                }
+                b.snooze();
+            }
+            wait_rec_ns += monotonic_ns() - w0;
+        }
+
+        if flags & state_flags::PD_TICK != 0 {
+            let w0 = monotonic_ns();
+            let mut b = Backoff::new();
+            let mut got = false;
+            let mut warned = false;
+            while !got {
+                while let Some(c) = ports.cmd.recv()? {
+                    if c.header.source_seq == state_seq {
+                        tau[..c.n_joints as usize].copy_from_slice(&c.tau_nm[..c.n_joints as usize]);
+                        got = true;
+                    }
+                }
+                if !got {
+                    if signals::stop_requested() {
+                        stopped = true;
+                        break;
+                    }
+                    if !warned && monotonic_ns() - w0 > 5_000_000_000 {
+                        eprintln!("sim: lockstep step {n}: no PD command for 5 s (is the PD running?); still waiting");
+                        warned = true;
+                    }
+                    if b_check_control(ports, &mut stopped)? {
+                        break;
+                    }
+                    b.snooze();
+                }
+            }
+            wait_pd_ns += monotonic_ns() - w0;
+            if stopped {
+                break;
+            }
+            core.apply_torques(&tau);
+        }
+        let p0 = monotonic_ns();
+        core.step();
+        let now = monotonic_ns();
+        phys_ns += now - p0;
+        n += 1;
+        t.after_step(core, now);
+    }
+    // Final state, flagged END: everybody drains and stops.
+    core.fill_state(&mut st, seq, flags_for(p, n, true) | state_flags::END);
+    st.header.wall_time_ns = monotonic_ns();
+    ports.state.send(&st)?;
+    t.r.sim_time_s = core.time_s();
+    t.r.nonfinite_torques = core.nonfinite_torques;
+    t.r.wait_pd_s = wait_pd_ns as f64 * 1e-9;
+    t.r.wait_recorder_s = wait_rec_ns as f64 * 1e-9;
+    t.r.physics_s = phys_ns as f64 * 1e-9;
+    t.r.stopped_early = stopped;
+    status(&mut ports.status, service_state::STOPPING, t.r.steps);
+    Ok(t.r)
+}
+
+/// Checks the control channel for STOP while waiting (rarely: every call is cheap).
+fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool> {
+    // Only STOP matters while waiting; other messages are handled at the next step.
+    if ports.control.publishers() == 0 {
+        return Ok(false);
+    }
+    if let Some(c) = ports.control.recv()? {
+        if c.kind == control_kind::STOP {
+            *stopped = true;
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Result<SimReport> {
+    if p.sim.sched_fifo {
+        let _ = rt_common::time::try_sched_fifo(70);
+    }
+    if let Some(cpu) = p.sim.cpu {
+        rt_common::time::pin_to_cpu(cpu);
+    }
+    rt_common::time::set_timer_slack_ns(1);
+    let total = (p.duration_s / core.dt_s).round() as u64;
+    let dt_ns = (core.dt_s * 1e9).round() as u64;
+    let mut t = new_track(p, core);
+    let mut st = RobotState::zeroed();
+    let mut n: u64 = 0;
+    let mut seq: u64 = 0;
+    let mut tau = [0.0f64; shared_types::MAX_JOINTS];
+    let mut reset_flag = 0u32;
+    let mut phys_ns = 0u64;
+    let mut stopped = false;
+    let mut last_beat = monotonic_ns();
+    // Publish the initial state, then step on absolute deadlines.
+    core.fill_state(&mut st, seq, flags_for(p, n, false));
+    st.header.wall_time_ns = monotonic_ns();
+    ports.state.send(&st)?;
+    seq += 1;
+    let mut clock = Periodic::new(dt_ns, monotonic_ns() + dt_ns);
+    while t.r.steps < total {
+        clock.wait();
+        if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
+            stopped = true;
+            break;
+        }
+        // The newest command holds until a newer one arrives.
+        let mut fresh = false;
+        while let Some(c) = ports.cmd.recv()? {
+            let k = c.n_joints as usize;
+            tau[..k].copy_from_slice(&c.tau_nm[..k]);
+            fresh = true;
+        }
+        if !fresh {
+            t.r.steps_without_new_command += 1;
+        }
+        core.apply_torques(&tau);
+        let p0 = monotonic_ns();
+        core.step();
+        let now = monotonic_ns();
+        phys_ns += now - p0;
+        n += 1;
+        t.after_step(core, now);
+        let flags = flags_for(p, n, false) | std::mem::take(&mut reset_flag);
+        core.fill_state(&mut st, seq, flags);
+        st.header.wall_time_ns = monotonic_ns();
+        ports.state.send(&st)?;
+        seq += 1;
+        if now - last_beat > 500_000_000 {
+            status(&mut ports.status, service_state::RUNNING, t.r.steps);
+            last_beat = now;
+        }
+    }
+    core.fill_state(&mut st, seq, flags_for(p, n, false) | state_flags::END);
+    st.header.wall_time_ns = monotonic_ns();
+    ports.state.send(&st)?;
+    t.r.sim_time_s = core.time_s();
+    t.r.step_deadline_misses = clock.misses;
+    t.r.nonfinite_torques = core.nonfinite_torques;
+    t.r.physics_s = phys_ns as f64 * 1e-9;
+    t.r.stopped_early = stopped;
+    status(&mut ports.status, service_state::STOPPING, t.r.steps);
+    Ok(t.r)
+}

@@ -1,0 +1,93 @@
+//! Resolving what the user typed into one validated pipeline: name or path → file → `--set`,
+//! `--duration`, `--lockstep/--realtime` applied → schema-checked [`Pipeline`].
+
+use rt_common::config::{apply_set, from_value, Mode, Pipeline};
+use std::path::{Path, PathBuf};
+
+/// The resolved pipeline and where it came from.
+pub struct Resolved {
+    /// Source file.
+    pub path: PathBuf,
+    /// The parsed pipeline.
+    pub pipeline: Pipeline,
+    /// The resolved TOML text (what every service reads).
+    pub text: String,
+}
+
+/// Finds a pipeline file: a path to a `.toml`, or a name in `config/pipelines/`.
+pub fn pipeline_path(root: &Path, name_or_path: &str) -> Result<PathBuf, String> {
+    let p = Path::new(name_or_path);
+    if name_or_path.ends_with(".toml") || p.components().count() > 1 {
+        if p.exists() {
+            return Ok(p.to_path_buf());
+        }
+        return Err(format!("pipeline file {} not found", p.display()));
+    }
+    let f = root.join("config/pipelines").join(format!("{name_or_path}.toml"));
+    if f.exists() {
+        return Ok(f);
+    }
+    let mut known: Vec<String> = std::fs::read_dir(root.join("config/pipelines"))
+        .map(|rd| rd.filter_map(|e| e.ok()).filter_map(|e| e.path().file_stem().map(|s| s.to_string_lossy().into_owned())).collect())
+        .unwrap_or_default();
+    known.sort();
+    Err(format!("unknown pipeline '{name_or_path}' (known: {})", known.join(", ")))
+}
+
+/// Loads and resolves.
+pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Option<f64>, mode: Option<Mode>) -> Result<Resolved, String> {
+    let path = pipeline_path(root, name_or_path)?;
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut value: toml::Value = toml::from_str(&text).map_err(|e| format!("{}: TOML syntax error: {e}", path.display()))?;
+    for s in sets {
+        apply_set(&mut value, s)?;
+    }
+    if let Some(d) = duration {
+        apply_set(&mut value, &format!("duration_s={d:?}"))?;
+    }
+    if let Some(m) = mode {
+        apply_set(&mut value, &format!("mode=\"{}\"", m.as_str()))?;
+    }
+    let label = if sets.is_empty() { path.display().to_string() } else { format!("{} (with --set {})", path.display(), sets.join(" ")) };
+    let pipeline: Pipeline = from_value(Path::new(&label), value.clone()).map_err(|e| e.to_string())?;
+    pipeline.validate(Path::new(&label)).map_err(|e| e.to_string())?;
+    let text = toml::to_string_pretty(&value).map_err(|e| format!("cannot serialise the resolved pipeline: {e}"))?;
+    Ok(Resolved { path, pipeline, text })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn root() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+    }
+
+    #[test]
+    fn shipped_pipelines_resolve() {
+        for name in ["walk-rlgym", "walk-g1", "stand-g1", "dance-g1"] {
+            let r = resolve(&root(), name, &[], None, None).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(r.pipeline.name, name);
+        }
+    }
+
+    #[test]
+    fn defaults_match_the_contract() {
+        let d = |n: &str| resolve(&root(), n, &[], None, None).unwrap().pipeline.duration_s;
+        assert_eq!((d("walk-rlgym"), d("walk-g1"), d("stand-g1"), d("dance-g1")), (20.0, 15.0, 30.0, 10.0));
+    }
+
+    #[test]
+    fn set_and_flags_apply_and_unknown_keys_fail() {
+        let r = resolve(&root(), "walk-g1", &["pd.watchdog.hold_ms=50".into(), "pd.watchdog.damp_ms=200".into()], Some(3.0), Some(Mode::Realtime))
+            .unwrap();
+        assert_eq!(r.pipeline.pd.watchdog.damp_ms, 200.0);
+        assert_eq!(r.pipeline.duration_s, 3.0);
+        assert_eq!(r.pipeline.mode, Mode::Realtime);
+        let e = resolve(&root(), "walk-g1", &["pd.watchdog.hold=50".into()], None, None).err().unwrap();
+        assert!(e.contains("pd.watchdog") && e.contains("hold"), "{e}");
+        let e = resolve(&root(), "walk-g1", &["pd.watchdog.hold_ms=\"soon\"".into()], None, None).err().unwrap();
+        assert!(e.contains("hold_ms"), "{e}");
+        assert!(resolve(&root(), "no-such", &[], None, None).err().unwrap().contains("walk-g1"));
+    }
+}

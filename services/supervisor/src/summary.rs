@@ -1,0 +1,98 @@
+//! The run summary: the services' reports merged into the JSON object `interfaces.md` defines.
+
+use crate::supervise::RunSpec;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+
+fn reports(dir: &std::path::Path, service: &str) -> Vec<(u32, Value)> {
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(rest) = name.strip_prefix(&format!("{service}.")) {
+                if let Some(ep) = rest.strip_suffix(".json") {
+                    if let (Ok(epoch), Ok(text)) = (ep.parse::<u32>(), std::fs::read_to_string(e.path())) {
+                        if let Ok(v) = serde_json::from_str::<Value>(&text) {
+                            out.push((epoch, v));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out.sort_by_key(|(e, _)| *e);
+    out
+}
+
+fn f(v: &Value, k: &str) -> f64 {
+    v.get(k).and_then(Value::as_f64).unwrap_or(0.0)
+}
+fn u(v: &Value, k: &str) -> u64 {
+    v.get(k).and_then(Value::as_u64).unwrap_or(0)
+}
+
+/// Builds the summary.
+pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>) -> anyhow::Result<Value> {
+    let p = &spec.pipeline;
+    let sims = reports(&spec.run_dir, "sim");
+    let sim = sims.last().map(|(_, v)| v.clone()).unwrap_or(Value::Null);
+    let pds = reports(&spec.run_dir, "pd");
+    let trackers = reports(&spec.run_dir, "tracker");
+    let recorders = reports(&spec.run_dir, "recorder");
+    let first = u(&sim, "first_step_wall_ns");
+    let last = u(&sim, "last_step_wall_ns");
+    let realtime = p.mode == rt_common::config::Mode::Realtime;
+    let pd_ticks: u64 = pds.iter().map(|(_, v)| u(v, "ticks")).sum();
+    let misses: u64 = if realtime { pds.iter().map(|(_, v)| u(v, "deadline_misses")).sum() } else { 0 };
+    let rejected: u64 = pds.iter().map(|(_, v)| u(v, "rejected_targets")).sum();
+    // Period error: from the PD instance that ran longest (merging histograms across a restart
+    // would need the serialized histograms; each instance's own figures are in pd_instances).
+    let main_pd = pds.iter().max_by_key(|(_, v)| u(v, "ticks")).map(|(_, v)| v.clone()).unwrap_or(Value::Null);
+    let (p50, p99) = if realtime {
+        (main_pd.get("period_err_p50_us").cloned().unwrap_or(Value::Null), main_pd.get("period_err_p99_us").cloned().unwrap_or(Value::Null))
+    } else {
+        (Value::Null, Value::Null)
+    };
+    // q_ref error: tick-weighted mean over tracker instances that have a reference.
+    let (mut num, mut den) = (0.0, 0.0);
+    for (_, v) in &trackers {
+        if let Some(e) = v.get("q_ref_err_mean_rad").and_then(Value::as_f64) {
+            let w = u(v, "ticks").max(1) as f64;
+            num += e * w;
+            den += w;
+        }
+    }
+    let q_ref_err = if den > 0.0 { json!(num / den) } else { Value::Null };
+    let restarts_total: u32 = restarts.values().sum();
+    let sim_time = f(&sim, "sim_time_s");
+    let wall = if last > first { (last - first) as f64 * 1e-9 } else { 0.0 };
+    Ok(json!({
+        "pipeline": p.name,
+        "mode": p.mode.as_str(),
+        "sim_time_s": sim_time,
+        "startup_s": if first > spec.t0_ns { (first - spec.t0_ns) as f64 * 1e-9 } else { 0.0 },
+        "wall_time_s": wall,
+        "realtime_factor": if wall > 0.0 { sim_time / wall } else { 0.0 },
+        "fell": sim.get("fell").cloned().unwrap_or(Value::Bool(false)),
+        "fell_at_s": sim.get("fell_at_s").cloned().unwrap_or(Value::Null),
+        "base_start": sim.get("base_start").cloned().unwrap_or(json!([0.0, 0.0, 0.0])),
+        "base_end": sim.get("base_end").cloned().unwrap_or(json!([0.0, 0.0, 0.0])),
+        "min_base_z": f(&sim, "min_base_z"),
+        "pd_ticks": pd_ticks,
+        "pd_deadline_misses": misses,
+        "pd_period_err_p50_us": p50,
+        "pd_period_err_p99_us": p99,
+        "pd_rejected_targets": rejected,
+        "restarts": restarts_total,
+        "restarts_by_service": restarts,
+        "record": spec.record.as_ref().map(|r| r.display().to_string()),
+        "q_ref_err_mean_rad": q_ref_err,
+        "swaps": [],
+        "run_id": spec.run_id,
+        "run_dir": spec.run_dir.display().to_string(),
+        "sim": sim,
+        "pd_instances": pds.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.remove("period_err_hist_b64"); o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
+        "tracker_instances": trackers.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
+        "recorder_instances": recorders.iter().map(|(_, v)| v.clone()).collect::<Vec<_>>(),
+    }))
+}
