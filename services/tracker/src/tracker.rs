@@ -1,0 +1,701 @@
+//! The tracker's logic, without processes: a [`Policy`] (spec + model, contract checked, warmed up) bound to a
+//! robot's joints becomes a [`Tracker`], which turns a [`RobotState`] and a velocity command into joint targets.
+
+use crate::math;
+use crate::model::Model;
+use crate::spec::*;
+use crate::TrackerError;
+use shared_types::{JointTargets, MotionGoal, RobotState, MAX_JOINTS};
+use std::path::{Path, PathBuf};
+
+/// A loaded policy: spec, model (contract checked), resolved joint names, gains, default pose, action scale.
+pub struct Policy {
+    /// The spec.
+    pub spec: PolicySpec,
+    /// The spec file.
+    pub spec_path: PathBuf,
+    /// The model.
+    pub model: Model,
+    /// Policy joint names, policy order.
+    pub joint_names: Vec<String>,
+    /// Default pose, policy order.
+    pub default_q: Vec<f64>,
+    /// kp, policy order.
+    pub kp: Vec<f64>,
+    /// kd, policy order.
+    pub kd: Vec<f64>,
+    /// Action scale per joint.
+    pub action_scale: Vec<f64>,
+    /// Action offset per joint.
+    pub action_offset: Vec<f64>,
+    /// Resolved terms in observation order.
+    terms: Vec<Term>,
+    frame_len: usize,
+    obs_in: usize,
+    time_step_in: Option<usize>,
+    recurrent: Vec<(usize, usize)>,
+    action_out: usize,
+    motion_pos_out: Option<usize>,
+    motion_vel_out: Option<usize>,
+    motion_quat_out: Option<usize>,
+}
+
+#[derive(Debug, Clone)]
+struct Term {
+    name: String,
+    source: Source,
+    size: usize,
+    scale: Vec<f64>,
+    clip: Option<f64>,
+    /// Offset in the (single-frame) observation.
+    offset: usize,
+}
+
+fn meta_list<T: serde::de::DeserializeOwned>(model: &Model, key: &str, what: &str) -> Result<T, TrackerError> {
+    let raw = model.metadata(key).ok_or_else(|| TrackerError::Model {
+        model: model.path().into(),
+        message: format!("{what}: metadata_props has no key '{key}'"),
+    })?;
+    serde_json::from_str(raw).map_err(|e| TrackerError::Model { model: model.path().into(), message: format!("{what}: metadata '{key}' is not the expected JSON: {e}") })
+}
+
+impl Policy {
+    /// Loads the spec's model (or `model_override`), checks the tensor contract, resolves joints/gains/scales and
+    /// the observation layout, and runs one warm-up inference (zeros).
+    pub fn load(spec: PolicySpec, spec_path: &Path, model_override: Option<&Path>) -> Result<Self, TrackerError> {
+        let model_path = model_override.map(Path::to_path_buf).unwrap_or_else(|| spec.model.clone());
+        let mut model = Model::load(&model_path, &spec.inputs, &spec.outputs)?;
+        let sp = spec_path.display().to_string();
+        let inv = |key: &str, message: String| TrackerError::Spec(rt_common::config::ConfigError::Invalid { path: spec_path.into(), key: key.into(), message });
+
+        let joint_names: Vec<String> = match (&spec.joints.names, &spec.joints.names_from_metadata) {
+            (Some(n), _) => n.clone(),
+            (None, Some(k)) => meta_list(&model, k, "joints.names_from_metadata")?,
+            _ => unreachable!("validated"),
+        };
+        let n = joint_names.len();
+        let n_check = |key: &str, len: usize| -> Result<(), TrackerError> {
+            if len != n {
+                Err(inv(key, format!("has {len} values for {n} policy joints")))
+            } else {
+                Ok(())
+            }
+        };
+        n_check("joints.default_q_rad", spec.joints.default_q_rad.len())?;
+        let kp: Vec<f64> = match (&spec.gains.kp_nm_rad, &spec.gains.kp_from_metadata) {
+            (Some(v), _) => v.clone(),
+            (None, Some(k)) => meta_list(&model, k, "gains.kp_from_metadata")?,
+            _ => unreachable!(),
+        };
+        let kd: Vec<f64> = match (&spec.gains.kd_nm_s_rad, &spec.gains.kd_from_metadata) {
+            (Some(v), _) => v.clone(),
+            (None, Some(k)) => meta_list(&model, k, "gains.kd_from_metadata")?,
+            _ => unreachable!(),
+        };
+        n_check("gains.kp", kp.len())?;
+        n_check("gains.kd", kd.len())?;
+        let action_scale = match &spec.action.scale {
+            ActionScale::Scalar(s) => vec![*s; n],
+            ActionScale::PerJoint(v) => {
+                n_check("action.scale", v.len())?;
+                v.clone()
+            }
+            ActionScale::EffortOverKp { effort_over_kp, effort_nm } => {
+                n_check("action.scale.effort_nm", effort_nm.len())?;
+                effort_nm.iter().zip(&kp).map(|(e, k)| effort_over_kp * e / k).collect()
+            }
+        };
+        let action_offset = match &spec.action.offset {
+            Offset::Named(s) if s == "default" => spec.joints.default_q_rad.clone(),
+            Offset::Named(s) => return Err(inv("action.offset", format!("unknown offset '{s}' (use \"default\" or a list)"))),
+            Offset::PerJoint(v) => {
+                n_check("action.offset", v.len())?;
+                v.clone()
+            }
+        };
+
+        // Observation terms.
+        let n_phase = match &spec.phase {
+            Some(PhaseSpec::SimTime { .. }) => 1,
+            Some(PhaseSpec::Holosoma { start_rad, .. }) => start_rad.len(),
+            None => 0,
+        };
+        let mut terms = Vec::new();
+        let mut off = 0;
+        for (i, t) in spec.ordered_terms().into_iter().enumerate() {
+            let source = t.source().expect("validated");
+            let natural = match source {
+                Source::BaseAngVel | Source::BaseLinVel | Source::ProjectedGravity | Source::Command => 3,
+                Source::CommandLinVel => 2,
+                Source::CommandAngVel => 1,
+                Source::DofPos | Source::DofVel | Source::Actions => n,
+                Source::SinPhase | Source::CosPhase => n_phase,
+                Source::MotionCommand => 2 * n,
+                Source::MotionRefOriB => 6,
+                Source::Zeros => t.size.unwrap_or(0),
+            };
+            if let Some(s) = t.size {
+                if s != natural {
+                    return Err(inv(&format!("observation.term '{}'.size", t.name), format!("is {s}, but source {source:?} gives {natural} values (term #{i} in observation order)")));
+                }
+            }
+            let scale = match &t.scale {
+                None => vec![1.0; natural],
+                Some(Scale::Scalar(s)) => vec![*s; natural],
+                Some(Scale::PerElement(v)) if v.len() == natural => v.clone(),
+                Some(Scale::PerElement(v)) => {
+                    return Err(inv(&format!("observation.term '{}'.scale", t.name), format!("has {} values, the term has {natural}", v.len())))
+                }
+            };
+            terms.push(Term { name: t.name.clone(), source, size: natural, scale, clip: t.clip, offset: off });
+            off += natural;
+        }
+        let frame_len = off;
+        let obs_spec = spec.obs_input();
+        let want = frame_len * spec.observation.history;
+        if want != obs_spec.len() {
+            let layout: Vec<String> = terms.iter().map(|t| format!("{}({})", t.name, t.size)).collect();
+            return Err(TrackerError::ObsSize {
+                spec: sp,
+                tensor: obs_spec.name.clone(),
+                expected: obs_spec.len(),
+                found: want,
+                layout: format!("{} × history {}", layout.join(" + "), spec.observation.history),
+            });
+        }
+        let obs_in = spec.inputs.iter().position(|t| t.role == TensorRole::Observation).expect("validated");
+        let time_step_in = spec.inputs.iter().position(|t| t.role == TensorRole::MotionTimeStep);
+        let out_idx = |name: &str| spec.outputs.iter().position(|o| o.name == name).expect("validated");
+        let recurrent = spec
+            .inputs
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.role == TensorRole::Recurrent)
+            .map(|(i, t)| (i, out_idx(t.from_output.as_deref().expect("validated"))))
+            .collect();
+        let find_role = |r: TensorRole| spec.outputs.iter().position(|o| o.role == r);
+        let action_out = find_role(TensorRole::Action).expect("validated");
+        if spec.outputs[action_out].len() != n {
+            return Err(inv("output.action.shape", format!("action output '{}' has {} values for {n} policy joints", spec.outputs[action_out].name, spec.outputs[action_out].len())));
+        }
+        let motion_pos_out = find_role(TensorRole::MotionJointPos);
+        let motion_vel_out = find_role(TensorRole::MotionJointVel);
+        let motion_quat_out = find_role(TensorRole::MotionRefQuatXyzw);
+        if let Some(m) = &spec.motion {
+            if m.reference == Reference::Clip && (motion_pos_out.is_none() || motion_vel_out.is_none() || motion_quat_out.is_none()) {
+                return Err(inv("motion.reference", "\"clip\" needs outputs with roles motion_joint_pos, motion_joint_vel, motion_ref_quat_xyzw".into()));
+            }
+        }
+        // Warm-up: zeros in every input (the motion time step at its start).
+        for i in 0..spec.inputs.len() {
+            model.input_mut(i).fill(0.0);
+        }
+        model.run()?;
+        Ok(Self {
+            spec,
+            spec_path: spec_path.into(),
+            model,
+            joint_names,
+            default_q: Vec::new(),
+            kp,
+            kd,
+            action_scale,
+            action_offset,
+            terms,
+            frame_len,
+            obs_in,
+            time_step_in,
+            recurrent,
+            action_out,
+            motion_pos_out,
+            motion_vel_out,
+            motion_quat_out,
+        })
+        .map(|mut p| {
+            p.default_q = p.spec.joints.default_q_rad.clone();
+            p
+        })
+    }
+
+    /// Observation size (one frame × history).
+    pub fn obs_size(&self) -> usize {
+        self.frame_len * self.spec.observation.history
+    }
+
+    /// "name(size)" of every term in observation order.
+    pub fn layout(&self) -> Vec<String> {
+        self.terms.iter().map(|t| format!("{}({})", t.name, t.size)).collect()
+    }
+}
+
+/// Options from the pipeline's `[tracker]`.
+#[derive(Debug, Clone, Default)]
+pub struct TrackerOptions {
+    /// Robot joints whose targets come from an external motion goal.
+    pub external_joints: Vec<String>,
+}
+
+/// Result of one tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TickInfo {
+    /// The policy ran (false: default pose at start).
+    pub ran: bool,
+    /// Inference time, ns (0 when it did not run).
+    pub inference_ns: u64,
+    /// Mean |q − q_ref| over the policy joints at this tick (when a joint reference exists).
+    pub q_ref_err: Option<f64>,
+}
+
+/// A policy bound to a robot's joints; all buffers preallocated.
+pub struct Tracker {
+    /// The policy.
+    pub policy: Policy,
+    n: usize,
+    n_robot: usize,
+    /// Robot index of policy joint i.
+    map: Vec<usize>,
+    /// Robot joints with external targets.
+    external: Vec<usize>,
+    goal_q: [f64; MAX_JOINTS],
+    goal_mask: [u8; MAX_JOINTS],
+    q_init: [f64; MAX_JOINTS],
+    // State.
+    prev_action: Vec<f64>,
+    target: Vec<f64>,
+    frame: Vec<f32>,
+    history: Vec<f32>,
+    hist_head: usize,
+    phase: Vec<f64>,
+    standing: bool,
+    started: bool,
+    motion_cmd: Vec<f64>,
+    motion_cmd0: Vec<f64>,
+    ref_quat_wxyz: [f64; 4],
+    ref_quat0_wxyz: [f64; 4],
+    motion_yaw: f64,
+    robot_yaw: f64,
+    time_step: u32,
+    q_ref_valid: bool,
+    command: [f64; 3],
+}
+
+fn state_q(s: &RobotState, i: usize) -> f64 {
+    s.q_rad[i]
+}
+
+impl Tracker {
+    /// Binds `policy` to the robot joints `robot_joints` (robot order). A policy joint missing from the robot is an
+    /// error naming it. `q_init` (robot order) is the pose sent for robot joints the policy does not command.
+    pub fn new(policy: Policy, robot_joints: &[String], q_init: Option<&[f64]>, opts: &TrackerOptions) -> Result<Self, TrackerError> {
+        let n = policy.joint_names.len();
+        if robot_joints.len() > MAX_JOINTS {
+            return Err(TrackerError::Joint(format!("the robot has {} joints, more than the payload capacity {MAX_JOINTS}", robot_joints.len())));
+        }
+        let mut map = Vec::with_capacity(n);
+        for name in &policy.joint_names {
+            match robot_joints.iter().position(|r| r == name) {
+                Some(i) => {
+                    if map.contains(&i) {
+                        return Err(TrackerError::Joint(format!("policy joint '{name}' appears twice in the policy's joint list")));
+                    }
+                    map.push(i)
+                }
+                None => {
+                    return Err(TrackerError::Joint(format!(
+                        "policy joint '{name}' (spec {}) is not a joint of the robot; the robot has: {}",
+                        policy.spec_path.display(),
+                        robot_joints.join(", ")
+                    )))
+                }
+            }
+        }
+        let mut external = Vec::new();
+        for name in &opts.external_joints {
+            let Some(r) = robot_joints.iter().position(|j| j == name) else {
+                return Err(TrackerError::Joint(format!("tracker.external_joints: '{name}' is not a joint of the robot; the robot has: {}", robot_joints.join(", "))));
+            };
+            if !map.contains(&r) {
+                return Err(TrackerError::Joint(format!("tracker.external_joints: '{name}' is not a joint of policy {} (its gains are unknown)", policy.spec.name)));
+            }
+            external.push(r);
+        }
+        let mut qi = [0.0; MAX_JOINTS];
+        if let Some(q) = q_init {
+            for (d, s) in qi.iter_mut().zip(q) {
+                *d = *s;
+            }
+        }
+        let frame_len = policy.frame_len;
+        let hist = policy.spec.observation.history;
+        let mut t = Self {
+            n,
+            n_robot: robot_joints.len(),
+            map,
+            external,
+            goal_q: [0.0; MAX_JOINTS],
+            goal_mask: [0; MAX_JOINTS],
+            q_init: qi,
+            prev_action: vec![0.0; n],
+            target: policy.action_offset.clone(),
+            frame: vec![0.0; frame_len],
+            history: vec![0.0; frame_len * hist],
+            hist_head: 0,
+            phase: Vec::new(),
+            standing: false,
+            started: false,
+            motion_cmd: vec![0.0; 2 * n],
+            motion_cmd0: vec![0.0; 2 * n],
+            ref_quat_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ref_quat0_wxyz: [1.0, 0.0, 0.0, 0.0],
+            motion_yaw: 0.0,
+            robot_yaw: 0.0,
+            time_step: 0,
+            q_ref_valid: false,
+            command: [0.0; 3],
+            policy,
+        };
+        t.init_motion()?;
+        t.reset();
+        Ok(t)
+    }
+
+    /// The clip's reference at its start step (clip mode), from one inference with zero observation.
+    fn init_motion(&mut self) -> Result<(), TrackerError> {
+        let Some(m) = self.policy.spec.motion.clone() else { return Ok(()) };
+        let n = self.n;
+        match m.reference {
+            Reference::Clip => {
+                let p = &mut self.policy;
+                for i in 0..p.spec.inputs.len() {
+                    p.model.input_mut(i).fill(0.0);
+                }
+                if let Some(ts) = p.time_step_in {
+                    p.model.input_mut(ts).fill(m.start_step as f32);
+                }
+                p.model.run()?;
+                let pos = p.model.output(p.motion_pos_out.expect("checked"));
+                let vel = p.model.output(p.motion_vel_out.expect("checked"));
+                for i in 0..n {
+                    self.motion_cmd0[i] = pos[i] as f64;
+                    self.motion_cmd0[n + i] = vel[i] as f64;
+                }
+                let q = p.model.output(p.motion_quat_out.expect("checked"));
+                self.ref_quat0_wxyz = [q[3] as f64, q[0] as f64, q[1] as f64, q[2] as f64];
+            }
+            Reference::DefaultPose => {
+                for i in 0..n {
+                    self.motion_cmd0[i] = self.policy.default_q[i];
+                    self.motion_cmd0[n + i] = 0.0;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Back to the start: zero previous action, recurrent state, history, phase, motion clip at its start.
+    pub fn reset(&mut self) {
+        self.prev_action.fill(0.0);
+        self.target.copy_from_slice(&self.policy.action_offset);
+        self.history.fill(0.0);
+        self.hist_head = 0;
+        for (inp, _) in self.policy.recurrent.clone() {
+            self.policy.model.input_mut(inp).fill(0.0);
+        }
+        self.phase = match &self.policy.spec.phase {
+            Some(PhaseSpec::Holosoma { start_rad, .. }) => start_rad.clone(),
+            Some(PhaseSpec::SimTime { .. }) => vec![0.0],
+            None => Vec::new(),
+        };
+        self.standing = false;
+        self.started = false;
+        self.motion_cmd.copy_from_slice(&self.motion_cmd0);
+        self.ref_quat_wxyz = self.ref_quat0_wxyz;
+        self.time_step = self.policy.spec.motion.as_ref().map(|m| m.start_step).unwrap_or(0);
+        self.q_ref_valid = false;
+    }
+
+    /// Policy joints.
+    pub fn n_policy(&self) -> usize {
+        self.n
+    }
+
+    /// The policy joint → robot index map.
+    pub fn joint_map(&self) -> &[usize] {
+        &self.map
+    }
+
+    /// The observation fed at the last tick that ran (the model's input buffer).
+    pub fn last_obs(&self) -> &[f32] {
+        self.policy.model.input(self.policy.obs_in)
+    }
+
+    /// The last raw action (after clipping), policy order.
+    pub fn last_action(&self) -> &[f64] {
+        &self.prev_action
+    }
+
+    /// The last targets, policy order (before external overrides).
+    pub fn last_target(&self) -> &[f64] {
+        &self.target
+    }
+
+    /// The joint reference followed at the last tick (policy order), when the policy has one.
+    pub fn q_ref(&self) -> Option<&[f64]> {
+        self.q_ref_valid.then(|| &self.motion_cmd[..self.n])
+    }
+
+    /// Sets the external motion goal (robot order) for `external_joints`.
+    pub fn set_external_goal(&mut self, g: &MotionGoal) {
+        self.goal_q = g.q_ref_rad;
+        self.goal_mask = g.q_ref_mask;
+        let n = (g.n_joints as usize).min(MAX_JOINTS);
+        for m in self.goal_mask[n..].iter_mut() {
+            *m = 0;
+        }
+    }
+
+    fn body_quat(&self, s: &RobotState) -> [f64; 4] {
+        match self.policy.spec.motion.as_ref().map(|m| m.body) {
+            Some(BodyOrientation::Imu) => s.imu_quat_wxyz,
+            _ => s.torso_quat_wxyz,
+        }
+    }
+
+    /// One policy tick on state `s` with velocity command `command` (vx, vy, yaw rate). With `run == false` the
+    /// targets are the default pose (zero action) and nothing advances (recurrent state, phase, clip).
+    #[inline]
+    pub fn tick(&mut self, s: &RobotState, command: [f64; 3], run: bool) -> Result<TickInfo, TrackerError> {
+        if !run {
+            self.target.copy_from_slice(&self.policy.action_offset);
+            return Ok(TickInfo::default());
+        }
+        let mut cmd = command;
+        if let Some(c) = self.policy.spec.command.clamp {
+            for i in 0..3 {
+                cmd[i] = cmd[i].clamp(-c[i], c[i]);
+            }
+        }
+        self.command = cmd;
+        let n = self.n;
+        // First tick that runs: capture yaw offsets (holosoma captures them when the policy starts).
+        if !self.started {
+            self.started = true;
+            if let Some(m) = self.policy.spec.motion.clone() {
+                let body = self.body_quat(s);
+                if m.reference == Reference::DefaultPose {
+                    self.ref_quat0_wxyz = body;
+                    self.ref_quat_wxyz = body;
+                }
+                if m.remove_yaw_offset {
+                    self.robot_yaw = math::yaw(body);
+                    self.motion_yaw = math::yaw(self.ref_quat_wxyz);
+                } else {
+                    self.robot_yaw = 0.0;
+                    self.motion_yaw = 0.0;
+                }
+            }
+        }
+        // Phase (holosoma advances it before building the observation).
+        match &self.policy.spec.phase {
+            Some(PhaseSpec::Holosoma { rate_hz, gait_period_s, start_rad, stand_threshold }) => {
+                let dphi = 2.0 * std::f64::consts::PI / (rate_hz * gait_period_s);
+                let pi = std::f64::consts::PI;
+                for p in self.phase.iter_mut() {
+                    *p = (*p + dphi + pi) % (2.0 * pi) - pi;
+                }
+                if (cmd[0] * cmd[0] + cmd[1] * cmd[1]).sqrt() < *stand_threshold && cmd[2].abs() < *stand_threshold {
+                    self.phase.fill(pi);
+                    self.standing = true;
+                } else if self.standing {
+                    self.phase.copy_from_slice(start_rad);
+                    self.standing = false;
+                }
+            }
+            Some(PhaseSpec::SimTime { period_s }) => {
+                let t = s.header.sim_time_ns as f64 * 1e-9;
+                self.phase[0] = (t % period_s) / period_s;
+            }
+            None => {}
+        }
+        let two_pi_mul = matches!(self.policy.spec.phase, Some(PhaseSpec::SimTime { .. }));
+        // Frame.
+        let ori6 = if self.policy.terms.iter().any(|t| t.source == Source::MotionRefOriB) {
+            let body = math::remove_yaw(self.body_quat(s), self.robot_yaw);
+            let reference = math::remove_yaw(self.ref_quat_wxyz, self.motion_yaw);
+            math::ori_6d(body, reference)
+        } else {
+            [0.0; 6]
+        };
+        let p = &self.policy;
+        for t in &p.terms {
+            let dst = &mut self.frame[t.offset..t.offset + t.size];
+            for k in 0..t.size {
+                let v = match t.source {
+                    Source::BaseAngVel => s.imu_gyro_rad_s[k],
+                    Source::BaseLinVel => math::rotate_inverse(s.base_quat_wxyz_in_world, s.base_lin_vel_in_world_m_s)[k],
+                    Source::ProjectedGravity => math::projected_gravity(s.imu_quat_wxyz)[k],
+                    Source::Command => cmd[k],
+                    Source::CommandLinVel => cmd[k],
+                    Source::CommandAngVel => cmd[2],
+                    Source::DofPos => state_q(s, self.map[k]) - p.default_q[k],
+                    Source::DofVel => s.dq_rad_s[self.map[k]],
+                    Source::Actions => self.prev_action[k],
+                    Source::SinPhase => {
+                        if two_pi_mul {
+                            (2.0 * std::f64::consts::PI * self.phase[k]).sin()
+                        } else {
+                            self.phase[k].sin()
+                        }
+                    }
+                    Source::CosPhase => {
+                        if two_pi_mul {
+                            (2.0 * std::f64::consts::PI * self.phase[k]).cos()
+                        } else {
+                            self.phase[k].cos()
+                        }
+                    }
+                    Source::MotionCommand => self.motion_cmd[k],
+                    Source::MotionRefOriB => ori6[k],
+                    Source::Zeros => 0.0,
+                };
+                let mut v = v * t.scale[k];
+                if let Some(c) = t.clip {
+                    v = v.clamp(-c, c);
+                }
+                dst[k] = v as f32;
+            }
+        }
+        // History → observation input.
+        let h = p.spec.observation.history;
+        let fl = p.frame_len;
+        let layout = p.spec.observation.history_layout;
+        let obs_in = p.obs_in;
+        {
+            let head = self.hist_head;
+            self.history[head * fl..(head + 1) * fl].copy_from_slice(&self.frame);
+            self.hist_head = (head + 1) % h;
+            let obs = self.policy.model.input_mut(obs_in);
+            // Frames oldest → newest: slots hist_head, hist_head+1, … (mod h).
+            match layout {
+                HistoryLayout::PerFrame => {
+                    for j in 0..h {
+                        let slot = (self.hist_head + j) % h;
+                        obs[j * fl..(j + 1) * fl].copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
+                    }
+                }
+                HistoryLayout::PerTerm => {
+                    let mut o = 0;
+                    for t in &self.policy.terms {
+                        for j in 0..h {
+                            let slot = (self.hist_head + j) % h;
+                            let src = slot * fl + t.offset;
+                            obs[o..o + t.size].copy_from_slice(&self.history[src..src + t.size]);
+                            o += t.size;
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(ts) = self.policy.time_step_in {
+            let v = self.time_step as f32;
+            self.policy.model.input_mut(ts).fill(v);
+        }
+        // The joint reference this tick follows (for the report and the motion goal).
+        self.q_ref_valid = self.policy.spec.motion.is_some();
+        let q_ref_err = if self.q_ref_valid {
+            let mut e = 0.0;
+            for i in 0..n {
+                e += (state_q(s, self.map[i]) - self.motion_cmd[i]).abs();
+            }
+            Some(e / n as f64)
+        } else {
+            None
+        };
+        // Inference.
+        let t0 = rt_common::time::monotonic_ns();
+        self.policy.model.run()?;
+        let inference_ns = rt_common::time::monotonic_ns() - t0;
+        // Recurrent state.
+        for k in 0..self.policy.recurrent.len() {
+            let (inp, out) = self.policy.recurrent[k];
+            self.policy.model.feed_back(out, inp);
+        }
+        // Action.
+        let p = &self.policy;
+        let a = p.model.output(p.action_out);
+        for i in 0..n {
+            let mut v = a[i] as f64;
+            if let Some(c) = p.spec.action.clip {
+                v = v.clamp(-c, c);
+            }
+            self.prev_action[i] = v;
+            self.target[i] = p.action_offset[i] + p.action_scale[i] * v;
+        }
+        // Motion reference feedback (clip mode).
+        if let Some(m) = &p.spec.motion {
+            if m.reference == Reference::Clip {
+                let pos = p.model.output(p.motion_pos_out.expect("checked"));
+                let vel = p.model.output(p.motion_vel_out.expect("checked"));
+                for i in 0..n {
+                    self.motion_cmd[i] = pos[i] as f64;
+                    self.motion_cmd[n + i] = vel[i] as f64;
+                }
+                let q = p.model.output(p.motion_quat_out.expect("checked"));
+                self.ref_quat_wxyz = [q[3] as f64, q[0] as f64, q[1] as f64, q[2] as f64];
+                let next = self.time_step + 1;
+                self.time_step = match m.end_step {
+                    Some(e) if next > e => e,
+                    _ => next,
+                };
+            }
+        }
+        Ok(TickInfo { ran: true, inference_ns, q_ref_err })
+    }
+
+    /// Writes the targets of the last tick (robot order) into `out` (header fields other than those set by the
+    /// caller are left alone). Policy joints get mask 1; external joints take the latest motion goal's q_ref where
+    /// its mask is set.
+    #[inline]
+    pub fn fill_targets(&self, out: &mut JointTargets) {
+        out.n_joints = self.n_robot as u32;
+        for j in 0..self.n_robot {
+            out.q_rad[j] = self.q_init[j];
+            out.dq_rad_s[j] = 0.0;
+            out.kp_nm_rad[j] = 0.0;
+            out.kd_nm_s_rad[j] = 0.0;
+            out.tau_ff_nm[j] = 0.0;
+            out.mask[j] = 0;
+        }
+        let p = &self.policy;
+        for i in 0..self.n {
+            let r = self.map[i];
+            out.q_rad[r] = self.target[i];
+            out.kp_nm_rad[r] = p.kp[i];
+            out.kd_nm_s_rad[r] = p.kd[i];
+            out.mask[r] = 1;
+        }
+        for &r in &self.external {
+            if self.goal_mask[r] != 0 {
+                out.q_rad[r] = self.goal_q[r];
+            }
+        }
+    }
+
+    /// Writes what the tracker follows: the velocity command and, when the policy has one, the joint reference.
+    #[inline]
+    pub fn fill_motion_goal(&self, out: &mut MotionGoal) {
+        out.vx_m_s = self.command[0];
+        out.vy_m_s = self.command[1];
+        out.yaw_rate_rad_s = self.command[2];
+        out.n_joints = self.n_robot as u32;
+        if self.q_ref_valid {
+            let n = self.n;
+            for i in 0..n {
+                let r = self.map[i];
+                out.q_ref_rad[r] = self.motion_cmd[i];
+                out.dq_ref_rad_s[r] = self.motion_cmd[n + i];
+                out.q_ref_mask[r] = 1;
+            }
+        }
+    }
+}
