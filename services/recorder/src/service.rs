@@ -98,7 +98,7 @@ pub struct Report {
     pub acks: u64,
     /// Receive errors (layout mismatch...).
     pub receive_errors: u64,
-    /// Seconds from the first state to the end.
+    /// Seconds from the first state taken to the last.
     pub recording_s: f64,
     /// Messages written per second of `recording_s`.
     pub messages_per_s: f64,
@@ -140,9 +140,13 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     meta.extra.insert("physics_dt_ns".into(), pipeline.physics_dt_ns().to_string());
     meta.extra.insert("recorder_epoch".into(), sa.epoch.to_string());
     meta.extra.insert("started_unix_ns".into(), crate::writer::realtime_ns().to_string());
-    let file = McapFile::create(&args.out, &meta)?;
+    let file = McapFile::create_unclobbered(&args.out, sa.epoch, &meta)?;
+    let out = file.path().to_path_buf();
     let mut rec = Recorder::new(file, pipeline.recorder.clone());
-    rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", args.out.display(), meta.git_commit));
+    rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", out.display(), meta.git_commit));
+    if out != args.out {
+        rec.own_log(level::WARNING, &format!("recorder: {} is held by another live recorder; writing {} instead", args.out.display(), out.display()));
+    }
 
     let pid = std::process::id();
     let mut state = service_state::READY;
@@ -162,6 +166,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let mut last_hb = Instant::now();
     let mut end_at: Option<Instant> = None;
     let mut first_state: Option<Instant> = None;
+    let mut last_state: Option<Instant> = None;
     let mut acks = 0u64;
     let mut last_ack = None;
     let mut recv_errors = 0u64;
@@ -214,6 +219,9 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
             }
         }
         got += n_states;
+        if n_states > 0 {
+            last_state = Some(Instant::now());
+        }
         loop {
             match commands.recv() {
                 Ok(Some(c)) => {
@@ -292,7 +300,10 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     };
 
     send_status(service_state::STOPPING, rec.sim_ns, rec.file.messages());
-    let recording_s = first_state.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
+    let recording_s = match (first_state, last_state) {
+        (Some(a), Some(b)) => b.duration_since(a).as_secs_f64(),
+        _ => 0.0,
+    };
     let stop_line = format!(
         "recorder: stopping ({:?}): {} states, {} commands taken, {} messages written, {} state gaps",
         reason,

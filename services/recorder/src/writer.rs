@@ -211,6 +211,30 @@ pub mod metadata_names {
     pub const PIPELINE: &str = "pipeline";
 }
 
+/// The output file is being written by another live recorder (it holds the file's `flock`).
+#[derive(Debug, thiserror::Error)]
+#[error("{0} is being written by another recorder")]
+pub struct FileBusy(pub PathBuf);
+
+/// Opens `path` for writing under an exclusive `flock` (held until the file is closed, released by
+/// the kernel when the process dies), then truncates it. A second recorder on the same path (a swap
+/// starts the new instance before stopping the old) gets [`FileBusy`] instead of clobbering the file.
+fn open_locked(path: &Path) -> anyhow::Result<File> {
+    use std::os::fd::AsRawFd;
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
+    // SAFETY: flock on a valid open descriptor.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return Err(FileBusy(path.to_path_buf()).into());
+    }
+    file.set_len(0).map_err(|e| anyhow::anyhow!("cannot truncate {}: {e}", path.display()))?;
+    Ok(file)
+}
+
 /// An open MCAP recording.
 pub struct McapFile {
     path: PathBuf,
@@ -263,7 +287,7 @@ impl McapFile {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
         }
-        let file = File::create(path).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
+        let file = open_locked(path)?;
         let ctx = Context::new();
         // zstd at its default level; chunks close at 768 KiB or at every flush.
         let opts = McapWriteOptions::new().compression(Some(McapCompression::Zstd)).profile("");
@@ -397,6 +421,27 @@ impl McapFile {
     /// File path.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Creates `path`, or, when another live recorder holds it, `<stem>.e<epoch>.mcap` beside it (then
+    /// `<stem>.e<epoch>-<pid>.mcap`).
+    pub fn create_unclobbered(path: &Path, epoch: u32, meta: &RunMetadata) -> anyhow::Result<Self> {
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "recording".into());
+        let ext = path.extension().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mcap".into());
+        let candidates = [
+            path.to_path_buf(),
+            path.with_file_name(format!("{stem}.e{epoch}.{ext}")),
+            path.with_file_name(format!("{stem}.e{epoch}-{}.{ext}", std::process::id())),
+        ];
+        let mut last = None;
+        for c in candidates {
+            match Self::create(&c, meta) {
+                Ok(f) => return Ok(f),
+                Err(e) if e.downcast_ref::<FileBusy>().is_some() => last = Some(e),
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last.expect("tried a path"))
     }
 
     /// Leaves the file as a kill -9 would (no summary, nothing more written): for tests.

@@ -140,7 +140,7 @@ fn fake_run_round_trips_topics_schemas_times_and_quaternion_order() {
         .map(|v| v["stage"].as_str().unwrap().to_string())
         .collect();
     assert_eq!(stages, ["waiting", "running", "hold", "damp"]);
-    std::fs::remove_dir_all(dir).ok();
+    cleanup(&dir);
 }
 
 #[test]
@@ -174,7 +174,7 @@ fn flushed_but_unfinished_file_yields_every_message_before_the_flush() {
     let info = reader::info(&full);
     assert!(info.finished);
     assert_eq!(info.topics[topics::BASE_POSE].messages, 90);
-    std::fs::remove_dir_all(dir).ok();
+    cleanup(&dir);
 }
 
 #[test]
@@ -191,7 +191,7 @@ fn abandoned_writer_leaves_a_readable_file() {
     let info = reader::info(&buf);
     assert!(!info.finished);
     assert_eq!(info.topics[topics::BASE_POSE].messages, 40);
-    std::fs::remove_dir_all(dir).ok();
+    cleanup(&dir);
 }
 
 /// Writer throughput (printed; run with --nocapture to see it).
@@ -220,5 +220,25 @@ fn writer_throughput() {
         st.flush_ms_max
     );
     assert_eq!(reader::info(&std::fs::read(&path).unwrap()).topics[topics::BASE_POSE].messages, steps);
-    std::fs::remove_dir_all(dir).ok();
+    cleanup(&dir);
+}
+
+#[test]
+fn a_second_recorder_on_a_held_file_does_not_clobber_it() {
+    let dir = scratch("busy");
+    let path = dir.join("rec.mcap");
+    let mut a = recorder(&path, RecorderConfig::default());
+    fake_run(&mut a, 0, 10);
+    let mut b = Recorder::new(McapFile::create_unclobbered(&path, 2, &meta()).unwrap(), RecorderConfig::default());
+    assert_eq!(b.file.path(), dir.join("rec.e2.mcap"));
+    fake_run(&mut b, 0, 5);
+    a.file.finish().unwrap();
+    b.file.finish().unwrap();
+    assert_eq!(reader::info(&std::fs::read(&path).unwrap()).topics[topics::BASE_POSE].messages, 10);
+    assert_eq!(reader::info(&std::fs::read(dir.join("rec.e2.mcap")).unwrap()).topics[topics::BASE_POSE].messages, 5);
+    // Once closed, the path is free again (a rerun overwrites it).
+    let c = McapFile::create_unclobbered(&path, 3, &meta()).unwrap();
+    assert_eq!(c.path(), path);
+    drop(c);
+    cleanup(&dir);
 }

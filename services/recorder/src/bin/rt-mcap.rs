@@ -51,6 +51,9 @@ fn main() {
         Ok(())
     })();
     if let Err(e) = res.and_then(|_| out.flush().map_err(Into::into)) {
+        if e.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) {
+            return; // `| head`
+        }
         eprintln!("rt-mcap: {e:#}");
         std::process::exit(1);
     }

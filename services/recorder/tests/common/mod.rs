@@ -16,6 +16,27 @@ pub fn scratch(tag: &str) -> PathBuf {
     d
 }
 
+/// Removes a scratch folder unless `RT_RECORDER_KEEP` is set (then prints where it is).
+pub fn cleanup(dir: &std::path::Path) {
+    if std::env::var_os("RT_RECORDER_KEEP").is_some() {
+        eprintln!("kept {}", dir.display());
+    } else {
+        std::fs::remove_dir_all(dir).ok();
+    }
+}
+
+/// Removes the 16-byte iceoryx2 global management segment a finished test namespace leaves in /dev/shm.
+pub fn remove_namespace_shm(run_id: &str) {
+    let prefix = format!("g1rt_{}_", rt_common::ipc::sanitize(run_id));
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                std::fs::remove_file(e.path()).ok();
+            }
+        }
+    }
+}
+
 pub fn joint_name(i: usize) -> String {
     format!("j{i:02}_joint")
 }
