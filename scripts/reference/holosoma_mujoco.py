@@ -17,7 +17,9 @@ qpos[3:7] / qvel[3:6], which equal the IMU's framequat / gyro for that site but 
 after mj_step lags by one step). The WBT's reference body is torso_link (holosoma: pinocchio FK from the URDF;
 here MuJoCo's xquat after mj_kinematics).
 
-  --golden FILE  dump the first --golden-ticks policy ticks (state inputs, obs, raw action, target)
+  --golden FILE  dump the first --golden-ticks policy ticks (state inputs, obs, raw action, target); the checked-in
+                 loco golden uses --stand-s 1 so that its 100 ticks cover standing (phase held at π), the phase reset
+                 when the command starts, and walking
 Last stdout line: JSON figures.
 """
 import time
@@ -77,6 +79,7 @@ def main():
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--golden", default=None)
     ap.add_argument("--golden-ticks", type=int, default=100)
+    ap.add_argument("--stand-s", type=float, default=5.0, help="loco: seconds of zero command before vx 0.5")
     args = ap.parse_args()
     loco = args.mode == "loco"
     model = args.model or (
@@ -119,7 +122,7 @@ def main():
         timestep = 0
 
     def command_at(t):
-        return np.array([0.5, 0.0, 0.0]) if (loco and t >= 5.0 - 1e-12) else np.zeros(3)
+        return np.array([0.5, 0.0, 0.0]) if (loco and t >= args.stand_s - 1e-12) else np.zeros(3)
 
     golden, qerr, qerr_next, z_min = [], [], [], float("inf")
     pos_t5 = None
@@ -216,7 +219,7 @@ def main():
         "base_pos_t5": [round(v, 4) for v in pos_t5.tolist()] if pos_t5 is not None else None,
         "base_pos_end": [round(v, 4) for v in d.qpos[0:3].tolist()],
     }
-    if loco and pos_t5 is not None:
+    if loco and pos_t5 is not None and args.stand_s == 5.0:
         res["walked_after_t5_m"] = round(float(np.linalg.norm(d.qpos[0:2] - pos_t5[0:2])), 4)
     if not loco:
         res["q_ref_err_mean_rad"] = round(float(np.mean(qerr)), 4)
