@@ -22,16 +22,27 @@ pub fn init_runtime() -> Result<&'static ort::environment::Environment, TrackerE
         return Ok(e);
     }
     let hint = "run scripts/setup, then `source scripts/env.sh` (it sets ORT_DYLIB_PATH to build/lib/libonnxruntime.so.1.31.1)";
-    let path = std::env::var_os("ORT_DYLIB_PATH").ok_or_else(|| TrackerError::Runtime(format!("ORT_DYLIB_PATH is not set; {hint}")))?;
+    let path = std::env::var_os("ORT_DYLIB_PATH")
+        .ok_or_else(|| TrackerError::Runtime(format!("ORT_DYLIB_PATH is not set; {hint}")))?;
     let path = std::path::PathBuf::from(path);
     if !path.exists() {
-        return Err(TrackerError::Runtime(format!("ONNX Runtime library {} (ORT_DYLIB_PATH) does not exist; {hint}", path.display())));
+        return Err(TrackerError::Runtime(format!(
+            "ONNX Runtime library {} (ORT_DYLIB_PATH) does not exist; {hint}",
+            path.display()
+        )));
     }
     let env = ort::init_from(&path)
-        .map_err(|e| TrackerError::Runtime(format!("cannot load ONNX Runtime from {}: {e}; {hint}", path.display())))?
+        .map_err(|e| {
+            TrackerError::Runtime(format!(
+                "cannot load ONNX Runtime from {}: {e}; {hint}",
+                path.display()
+            ))
+        })?
         .with_name("rt-tracker")
         .build()
-        .map_err(|e| TrackerError::Runtime(format!("cannot create the ONNX Runtime environment: {e}")))?;
+        .map_err(|e| {
+            TrackerError::Runtime(format!("cannot create the ONNX Runtime environment: {e}"))
+        })?;
     let _ = ENV.set(env);
     Ok(ENV.get().expect("just set"))
 }
@@ -57,13 +68,23 @@ fn dims_match(expected: &[i64], found: &[i64]) -> bool {
 impl Model {
     /// Loads `path` and checks that every spec tensor exists with the expected shape and f32 type, and that every
     /// model input is in the spec. Single-threaded (intra/inter op 1): the tracker shares a small machine.
-    pub fn load(path: &Path, spec_inputs: &[TensorSpec], spec_outputs: &[TensorSpec]) -> Result<Self, TrackerError> {
+    pub fn load(
+        path: &Path,
+        spec_inputs: &[TensorSpec],
+        spec_outputs: &[TensorSpec],
+    ) -> Result<Self, TrackerError> {
         let env = init_runtime()?;
         let p = path.display().to_string();
         if !path.exists() {
-            return Err(TrackerError::Model { model: p, message: "file not found (run scripts/setup for holosoma's models)".into() });
+            return Err(TrackerError::Model {
+                model: p,
+                message: "file not found (run scripts/setup for holosoma's models)".into(),
+            });
         }
-        let merr = |m: String| TrackerError::Model { model: p.clone(), message: m };
+        let merr = |m: String| TrackerError::Model {
+            model: p.clone(),
+            message: m,
+        };
         let session = Session::builder(env)
             .map_err(|e| merr(format!("session builder: {e}")))?
             .with_intra_threads(1)
@@ -76,22 +97,39 @@ impl Model {
         let describe = |outlets: &[ort::value::Outlet]| -> String {
             outlets
                 .iter()
-                .map(|o| format!("{} {:?}", o.name(), o.dtype().tensor_shape().map(|s| s.to_vec()).unwrap_or_default()))
+                .map(|o| {
+                    format!(
+                        "{} {:?}",
+                        o.name(),
+                        o.dtype()
+                            .tensor_shape()
+                            .map(|s| s.to_vec())
+                            .unwrap_or_default()
+                    )
+                })
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let check = |kind: &str, spec: &TensorSpec, outlets: &[ort::value::Outlet]| -> Result<usize, TrackerError> {
+        let check = |kind: &str,
+                     spec: &TensorSpec,
+                     outlets: &[ort::value::Outlet]|
+         -> Result<usize, TrackerError> {
             let Some(i) = outlets.iter().position(|o| o.name() == spec.name) else {
                 return Err(TrackerError::Contract {
                     model: p.clone(),
                     tensor: spec.name.clone(),
                     expected: format!("{kind} of shape {:?}", spec.shape),
-                    found: format!("no such {kind}; the model has {kind}s: {}", describe(outlets)),
+                    found: format!(
+                        "no such {kind}; the model has {kind}s: {}",
+                        describe(outlets)
+                    ),
                 });
             };
             let dt = outlets[i].dtype();
             let found: Vec<i64> = dt.tensor_shape().map(|s| s.to_vec()).unwrap_or_default();
-            if dt.tensor_type() != Some(TensorElementType::Float32) || !dims_match(&spec.shape, &found) {
+            if dt.tensor_type() != Some(TensorElementType::Float32)
+                || !dims_match(&spec.shape, &found)
+            {
                 return Err(TrackerError::Contract {
                     model: p.clone(),
                     tensor: spec.name.clone(),
@@ -111,7 +149,11 @@ impl Model {
                     model: p.clone(),
                     tensor: o.name().to_string(),
                     expected: "every model input listed in the spec's [[input]]".into(),
-                    found: format!("model input '{}' {:?} is not in the spec", o.name(), o.dtype().tensor_shape().map(|s| s.to_vec())),
+                    found: format!(
+                        "model input '{}' {:?} is not in the spec",
+                        o.name(),
+                        o.dtype().tensor_shape().map(|s| s.to_vec())
+                    ),
                 });
             }
         }
@@ -120,10 +162,14 @@ impl Model {
         }
         let mut inputs = Vec::new();
         for o in session.inputs() {
-            let spec = &spec_inputs[spec_input_slot.iter().position(|&k| k == inputs.len()).expect("every input mapped")];
+            let spec = &spec_inputs[spec_input_slot
+                .iter()
+                .position(|&k| k == inputs.len())
+                .expect("every input mapped")];
             let _ = o;
             let shape: Vec<i64> = spec.shape.clone();
-            let t = Tensor::from_array((shape, vec![0f32; spec.len()].into_boxed_slice())).map_err(|e| merr(format!("tensor: {e}")))?;
+            let t = Tensor::from_array((shape, vec![0f32; spec.len()].into_boxed_slice()))
+                .map_err(|e| merr(format!("tensor: {e}")))?;
             inputs.push(t);
         }
         let mut metadata = HashMap::new();
@@ -174,7 +220,10 @@ impl Model {
     #[inline]
     pub fn feed_back(&mut self, out: usize, inp: usize) {
         let slot = self.spec_input_slot[inp];
-        self.inputs[slot].extract_tensor_mut().1.copy_from_slice(&self.outputs[out]);
+        self.inputs[slot]
+            .extract_tensor_mut()
+            .1
+            .copy_from_slice(&self.outputs[out]);
     }
 
     /// A metadata_props value.
@@ -189,20 +238,47 @@ impl Model {
         let res = match inputs.len() {
             1 => self.session.run([(&inputs[0]).into()]),
             2 => self.session.run([(&inputs[0]).into(), (&inputs[1]).into()]),
-            3 => self.session.run([(&inputs[0]).into(), (&inputs[1]).into(), (&inputs[2]).into()]),
-            4 => self.session.run([(&inputs[0]).into(), (&inputs[1]).into(), (&inputs[2]).into(), (&inputs[3]).into()]),
-            n => return Err(TrackerError::Model { model: self.path.clone(), message: format!("{n} inputs: at most 4 supported") }),
+            3 => self.session.run([
+                (&inputs[0]).into(),
+                (&inputs[1]).into(),
+                (&inputs[2]).into(),
+            ]),
+            4 => self.session.run([
+                (&inputs[0]).into(),
+                (&inputs[1]).into(),
+                (&inputs[2]).into(),
+                (&inputs[3]).into(),
+            ]),
+            n => {
+                return Err(TrackerError::Model {
+                    model: self.path.clone(),
+                    message: format!("{n} inputs: at most 4 supported"),
+                })
+            }
         };
-        let outs = res.map_err(|e| TrackerError::Model { model: self.path.clone(), message: format!("inference failed: {e}") })?;
+        let outs = res.map_err(|e| TrackerError::Model {
+            model: self.path.clone(),
+            message: format!("inference failed: {e}"),
+        })?;
         for (buf, name) in self.outputs.iter_mut().zip(&self.output_names) {
-            let v = outs.get(name.as_str()).ok_or_else(|| TrackerError::Model { model: self.path.clone(), message: format!("output '{name}' missing") })?;
+            let v = outs.get(name.as_str()).ok_or_else(|| TrackerError::Model {
+                model: self.path.clone(),
+                message: format!("output '{name}' missing"),
+            })?;
             let (_, data) = v
                 .try_extract_tensor::<f32>()
-                .map_err(|e| TrackerError::Model { model: self.path.clone(), message: format!("output '{name}': {e}") })?;
+                .map_err(|e| TrackerError::Model {
+                    model: self.path.clone(),
+                    message: format!("output '{name}': {e}"),
+                })?;
             if data.len() != buf.len() {
                 return Err(TrackerError::Model {
                     model: self.path.clone(),
-                    message: format!("output '{name}' has {} elements, expected {}", data.len(), buf.len()),
+                    message: format!(
+                        "output '{name}' has {} elements, expected {}",
+                        data.len(),
+                        buf.len()
+                    ),
                 });
             }
             buf.copy_from_slice(data);

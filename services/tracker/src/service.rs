@@ -8,8 +8,8 @@ use rt_common::ipc::{self, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff};
 use rt_common::ServiceArgs;
 use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, JointTargets, MotionGoal, Payload, RobotInfo,
-    RobotState, ServiceStatus,
+    control_kind, names, service_kind, service_state, state_flags, Control, JointTargets,
+    MotionGoal, Payload, RobotInfo, RobotState, ServiceStatus,
 };
 use std::time::Duration;
 
@@ -79,7 +79,11 @@ fn status(pubr: &mut Pub<ServiceStatus>, state: u32, counter: u64) {
 }
 
 /// Waits for the latched RobotInfo.
-pub fn wait_robot_info(sub: &Sub<RobotInfo>, service: &str, timeout: Duration) -> anyhow::Result<RobotInfo> {
+pub fn wait_robot_info(
+    sub: &Sub<RobotInfo>,
+    service: &str,
+    timeout: Duration,
+) -> anyhow::Result<RobotInfo> {
     let t0 = std::time::Instant::now();
     loop {
         sub.refresh();
@@ -104,11 +108,13 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let spec = PolicySpec::load(&tc.policy)?;
 
     let node = ipc::node(run, "tracker")?;
-    let mut status_pub = Pub::<ServiceStatus>::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?;
+    let mut status_pub =
+        Pub::<ServiceStatus>::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?;
     status(&mut status_pub, service_state::STARTING, 0);
 
     // Model: load, contract, warm-up inference.
-    let policy = Policy::load(spec, &tc.policy, tc.model.as_deref()).with_context(|| format!("policy {}", tc.policy.display()))?;
+    let policy = Policy::load(spec, &tc.policy, tc.model.as_deref())
+        .with_context(|| format!("policy {}", tc.policy.display()))?;
     status(&mut status_pub, service_state::WARMING, 0);
 
     let info_name = names::robot_info(run);
@@ -116,15 +122,26 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let info = wait_robot_info(&info_sub, &info_name, ROBOT_INFO_WAIT)?;
     let n_robot = info.n_joints as usize;
     shared_types::check_joint_count(n_robot).map_err(anyhow::Error::msg)?;
-    let robot_joints: Vec<String> = (0..n_robot).map(|i| info.joint_name(i).to_string()).collect();
-    let opts = TrackerOptions { external_joints: tc.external_joints.clone() };
-    let mut tracker = Tracker::new(policy, &robot_joints, Some(&info.q_init_rad[..n_robot]), &opts)?;
+    let robot_joints: Vec<String> = (0..n_robot)
+        .map(|i| info.joint_name(i).to_string())
+        .collect();
+    let opts = TrackerOptions {
+        external_joints: tc.external_joints.clone(),
+    };
+    let mut tracker = Tracker::new(
+        policy,
+        &robot_joints,
+        Some(&info.q_init_rad[..n_robot]),
+        &opts,
+    )?;
 
     let state_sub = Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, 16)?;
     let control_sub = Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, 16)?;
     let goal_sub = Sub::<MotionGoal>::new(&node, &goal_input(run), Qos::POLICY, 4)?;
-    let mut targets_pub = Pub::<JointTargets>::new(&node, &names::joint_targets(run), Qos::POLICY, args.epoch)?;
-    let mut goal_pub = Pub::<MotionGoal>::new(&node, &names::motion_goal(run), Qos::POLICY, args.epoch)?;
+    let mut targets_pub =
+        Pub::<JointTargets>::new(&node, &names::joint_targets(run), Qos::POLICY, args.epoch)?;
+    let mut goal_pub =
+        Pub::<MotionGoal>::new(&node, &names::motion_goal(run), Qos::POLICY, args.epoch)?;
 
     if let Some(cpu) = tc.cpu {
         if pipeline.mode == Mode::Realtime {
@@ -135,7 +152,10 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     status(&mut status_pub, service_state::READY, 0);
 
     let lockstep = pipeline.mode == Mode::Lockstep;
-    let mut stats = RunStats { stop_reason: "signal", ..Default::default() };
+    let mut stats = RunStats {
+        stop_reason: "signal",
+        ..Default::default()
+    };
     let mut backoff = Backoff::new();
     let mut override_cmd: Option<[f64; 3]> = None;
     let mut next_beat = monotonic_ns() + HEARTBEAT_NS;
@@ -209,7 +229,15 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         let now = monotonic_ns();
         if now >= next_beat {
             next_beat = now + HEARTBEAT_NS;
-            status(&mut status_pub, if running { service_state::RUNNING } else { service_state::READY }, stats.ticks);
+            status(
+                &mut status_pub,
+                if running {
+                    service_state::RUNNING
+                } else {
+                    service_state::READY
+                },
+                stats.ticks,
+            );
             targets_pub.refresh();
         }
         if got {

@@ -51,24 +51,44 @@ struct Term {
     offset: usize,
 }
 
-fn meta_list<T: serde::de::DeserializeOwned>(model: &Model, key: &str, what: &str) -> Result<T, TrackerError> {
+fn meta_list<T: serde::de::DeserializeOwned>(
+    model: &Model,
+    key: &str,
+    what: &str,
+) -> Result<T, TrackerError> {
     let raw = model.metadata(key).ok_or_else(|| TrackerError::Model {
         model: model.path().into(),
         message: format!("{what}: metadata_props has no key '{key}'"),
     })?;
-    serde_json::from_str(raw).map_err(|e| TrackerError::Model { model: model.path().into(), message: format!("{what}: metadata '{key}' is not the expected JSON: {e}") })
+    serde_json::from_str(raw).map_err(|e| TrackerError::Model {
+        model: model.path().into(),
+        message: format!("{what}: metadata '{key}' is not the expected JSON: {e}"),
+    })
 }
 
 impl Policy {
     /// Loads the spec's model (or `model_override`), checks the tensor contract, resolves joints/gains/scales and
     /// the observation layout, and runs one warm-up inference (zeros).
-    pub fn load(spec: PolicySpec, spec_path: &Path, model_override: Option<&Path>) -> Result<Self, TrackerError> {
-        let model_path = model_override.map(Path::to_path_buf).unwrap_or_else(|| spec.model.clone());
+    pub fn load(
+        spec: PolicySpec,
+        spec_path: &Path,
+        model_override: Option<&Path>,
+    ) -> Result<Self, TrackerError> {
+        let model_path = model_override
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| spec.model.clone());
         let mut model = Model::load(&model_path, &spec.inputs, &spec.outputs)?;
         let sp = spec_path.display().to_string();
-        let inv = |key: &str, message: String| TrackerError::Spec(rt_common::config::ConfigError::Invalid { path: spec_path.into(), key: key.into(), message });
+        let inv = |key: &str, message: String| {
+            TrackerError::Spec(rt_common::config::ConfigError::Invalid {
+                path: spec_path.into(),
+                key: key.into(),
+                message,
+            })
+        };
 
-        let joint_names: Vec<String> = match (&spec.joints.names, &spec.joints.names_from_metadata) {
+        let joint_names: Vec<String> = match (&spec.joints.names, &spec.joints.names_from_metadata)
+        {
             (Some(n), _) => n.clone(),
             (None, Some(k)) => meta_list(&model, k, "joints.names_from_metadata")?,
             _ => unreachable!("validated"),
@@ -100,14 +120,26 @@ impl Policy {
                 n_check("action.scale", v.len())?;
                 v.clone()
             }
-            ActionScale::EffortOverKp { effort_over_kp, effort_nm } => {
+            ActionScale::EffortOverKp {
+                effort_over_kp,
+                effort_nm,
+            } => {
                 n_check("action.scale.effort_nm", effort_nm.len())?;
-                effort_nm.iter().zip(&kp).map(|(e, k)| effort_over_kp * e / k).collect()
+                effort_nm
+                    .iter()
+                    .zip(&kp)
+                    .map(|(e, k)| effort_over_kp * e / k)
+                    .collect()
             }
         };
         let action_offset = match &spec.action.offset {
             Offset::Named(s) if s == "default" => spec.joints.default_q_rad.clone(),
-            Offset::Named(s) => return Err(inv("action.offset", format!("unknown offset '{s}' (use \"default\" or a list)"))),
+            Offset::Named(s) => {
+                return Err(inv(
+                    "action.offset",
+                    format!("unknown offset '{s}' (use \"default\" or a list)"),
+                ))
+            }
             Offset::PerJoint(v) => {
                 n_check("action.offset", v.len())?;
                 v.clone()
@@ -125,7 +157,10 @@ impl Policy {
         for (i, t) in spec.ordered_terms().into_iter().enumerate() {
             let source = t.source().expect("validated");
             let natural = match source {
-                Source::BaseAngVel | Source::BaseLinVel | Source::ProjectedGravity | Source::Command => 3,
+                Source::BaseAngVel
+                | Source::BaseLinVel
+                | Source::ProjectedGravity
+                | Source::Command => 3,
                 Source::CommandLinVel => 2,
                 Source::CommandAngVel => 1,
                 Source::DofPos | Source::DofVel | Source::Actions => n,
@@ -144,28 +179,57 @@ impl Policy {
                 Some(Scale::Scalar(s)) => vec![*s; natural],
                 Some(Scale::PerElement(v)) if v.len() == natural => v.clone(),
                 Some(Scale::PerElement(v)) => {
-                    return Err(inv(&format!("observation.term '{}'.scale", t.name), format!("has {} values, the term has {natural}", v.len())))
+                    return Err(inv(
+                        &format!("observation.term '{}'.scale", t.name),
+                        format!("has {} values, the term has {natural}", v.len()),
+                    ))
                 }
             };
-            terms.push(Term { name: t.name.clone(), source, size: natural, scale, clip: t.clip, offset: off });
+            terms.push(Term {
+                name: t.name.clone(),
+                source,
+                size: natural,
+                scale,
+                clip: t.clip,
+                offset: off,
+            });
             off += natural;
         }
         let frame_len = off;
         let obs_spec = spec.obs_input();
         let want = frame_len * spec.observation.history;
         if want != obs_spec.len() {
-            let layout: Vec<String> = terms.iter().map(|t| format!("{}({})", t.name, t.size)).collect();
+            let layout: Vec<String> = terms
+                .iter()
+                .map(|t| format!("{}({})", t.name, t.size))
+                .collect();
             return Err(TrackerError::ObsSize {
                 spec: sp,
                 tensor: obs_spec.name.clone(),
                 expected: obs_spec.len(),
                 found: want,
-                layout: format!("{} × history {}", layout.join(" + "), spec.observation.history),
+                layout: format!(
+                    "{} × history {}",
+                    layout.join(" + "),
+                    spec.observation.history
+                ),
             });
         }
-        let obs_in = spec.inputs.iter().position(|t| t.role == TensorRole::Observation).expect("validated");
-        let time_step_in = spec.inputs.iter().position(|t| t.role == TensorRole::MotionTimeStep);
-        let out_idx = |name: &str| spec.outputs.iter().position(|o| o.name == name).expect("validated");
+        let obs_in = spec
+            .inputs
+            .iter()
+            .position(|t| t.role == TensorRole::Observation)
+            .expect("validated");
+        let time_step_in = spec
+            .inputs
+            .iter()
+            .position(|t| t.role == TensorRole::MotionTimeStep);
+        let out_idx = |name: &str| {
+            spec.outputs
+                .iter()
+                .position(|o| o.name == name)
+                .expect("validated")
+        };
         let recurrent = spec
             .inputs
             .iter()
@@ -176,13 +240,24 @@ impl Policy {
         let find_role = |r: TensorRole| spec.outputs.iter().position(|o| o.role == r);
         let action_out = find_role(TensorRole::Action).expect("validated");
         if spec.outputs[action_out].len() != n {
-            return Err(inv("output.action.shape", format!("action output '{}' has {} values for {n} policy joints", spec.outputs[action_out].name, spec.outputs[action_out].len())));
+            return Err(inv(
+                "output.action.shape",
+                format!(
+                    "action output '{}' has {} values for {n} policy joints",
+                    spec.outputs[action_out].name,
+                    spec.outputs[action_out].len()
+                ),
+            ));
         }
         let motion_pos_out = find_role(TensorRole::MotionJointPos);
         let motion_vel_out = find_role(TensorRole::MotionJointVel);
         let motion_quat_out = find_role(TensorRole::MotionRefQuatXyzw);
         if let Some(m) = &spec.motion {
-            if m.reference == Reference::Clip && (motion_pos_out.is_none() || motion_vel_out.is_none() || motion_quat_out.is_none()) {
+            if m.reference == Reference::Clip
+                && (motion_pos_out.is_none()
+                    || motion_vel_out.is_none()
+                    || motion_quat_out.is_none())
+            {
                 return Err(inv("motion.reference", "\"clip\" needs outputs with roles motion_joint_pos, motion_joint_vel, motion_ref_quat_xyzw".into()));
             }
         }
@@ -224,7 +299,10 @@ impl Policy {
 
     /// "name(size)" of every term in observation order.
     pub fn layout(&self) -> Vec<String> {
-        self.terms.iter().map(|t| format!("{}({})", t.name, t.size)).collect()
+        self.terms
+            .iter()
+            .map(|t| format!("{}({})", t.name, t.size))
+            .collect()
     }
 }
 
@@ -286,10 +364,18 @@ fn state_q(s: &RobotState, i: usize) -> f64 {
 impl Tracker {
     /// Binds `policy` to the robot joints `robot_joints` (robot order). A policy joint missing from the robot is an
     /// error naming it. `q_init` (robot order) is the pose sent for robot joints the policy does not command.
-    pub fn new(policy: Policy, robot_joints: &[String], q_init: Option<&[f64]>, opts: &TrackerOptions) -> Result<Self, TrackerError> {
+    pub fn new(
+        policy: Policy,
+        robot_joints: &[String],
+        q_init: Option<&[f64]>,
+        opts: &TrackerOptions,
+    ) -> Result<Self, TrackerError> {
         let n = policy.joint_names.len();
         if robot_joints.len() > MAX_JOINTS {
-            return Err(TrackerError::Joint(format!("the robot has {} joints, more than the payload capacity {MAX_JOINTS}", robot_joints.len())));
+            return Err(TrackerError::Joint(format!(
+                "the robot has {} joints, more than the payload capacity {MAX_JOINTS}",
+                robot_joints.len()
+            )));
         }
         let mut map = Vec::with_capacity(n);
         for name in &policy.joint_names {
@@ -361,7 +447,9 @@ impl Tracker {
 
     /// The clip's reference at its start step (clip mode), from one inference with zero observation.
     fn init_motion(&mut self) -> Result<(), TrackerError> {
-        let Some(m) = self.policy.spec.motion.clone() else { return Ok(()) };
+        let Some(m) = self.policy.spec.motion.clone() else {
+            return Ok(());
+        };
         let n = self.n;
         match m.reference {
             Reference::Clip => {
@@ -410,7 +498,13 @@ impl Tracker {
         self.started = false;
         self.motion_cmd.copy_from_slice(&self.motion_cmd0);
         self.ref_quat_wxyz = self.ref_quat0_wxyz;
-        self.time_step = self.policy.spec.motion.as_ref().map(|m| m.start_step).unwrap_or(0);
+        self.time_step = self
+            .policy
+            .spec
+            .motion
+            .as_ref()
+            .map(|m| m.start_step)
+            .unwrap_or(0);
         self.q_ref_valid = false;
     }
 
@@ -464,7 +558,12 @@ impl Tracker {
     /// One policy tick on state `s` with velocity command `command` (vx, vy, yaw rate). With `run == false` the
     /// targets are the default pose (zero action) and nothing advances (recurrent state, phase, clip).
     #[inline]
-    pub fn tick(&mut self, s: &RobotState, command: [f64; 3], run: bool) -> Result<TickInfo, TrackerError> {
+    pub fn tick(
+        &mut self,
+        s: &RobotState,
+        command: [f64; 3],
+        run: bool,
+    ) -> Result<TickInfo, TrackerError> {
         if !run {
             self.target.copy_from_slice(&self.policy.action_offset);
             return Ok(TickInfo::default());
@@ -497,13 +596,20 @@ impl Tracker {
         }
         // Phase (holosoma advances it before building the observation).
         match &self.policy.spec.phase {
-            Some(PhaseSpec::Holosoma { rate_hz, gait_period_s, start_rad, stand_threshold }) => {
+            Some(PhaseSpec::Holosoma {
+                rate_hz,
+                gait_period_s,
+                start_rad,
+                stand_threshold,
+            }) => {
                 let dphi = 2.0 * std::f64::consts::PI / (rate_hz * gait_period_s);
                 let pi = std::f64::consts::PI;
                 for p in self.phase.iter_mut() {
                     *p = (*p + dphi + pi) % (2.0 * pi) - pi;
                 }
-                if (cmd[0] * cmd[0] + cmd[1] * cmd[1]).sqrt() < *stand_threshold && cmd[2].abs() < *stand_threshold {
+                if (cmd[0] * cmd[0] + cmd[1] * cmd[1]).sqrt() < *stand_threshold
+                    && cmd[2].abs() < *stand_threshold
+                {
                     self.phase.fill(pi);
                     self.standing = true;
                 } else if self.standing {
@@ -519,7 +625,12 @@ impl Tracker {
         }
         let two_pi_mul = matches!(self.policy.spec.phase, Some(PhaseSpec::SimTime { .. }));
         // Frame.
-        let ori6 = if self.policy.terms.iter().any(|t| t.source == Source::MotionRefOriB) {
+        let ori6 = if self
+            .policy
+            .terms
+            .iter()
+            .any(|t| t.source == Source::MotionRefOriB)
+        {
             let body = math::remove_yaw(self.body_quat(s), self.robot_yaw);
             let reference = math::remove_yaw(self.ref_quat_wxyz, self.motion_yaw);
             math::ori_6d(body, reference)
@@ -532,7 +643,10 @@ impl Tracker {
             for k in 0..t.size {
                 let v = match t.source {
                     Source::BaseAngVel => s.imu_gyro_rad_s[k],
-                    Source::BaseLinVel => math::rotate_inverse(s.base_quat_wxyz_in_world, s.base_lin_vel_in_world_m_s)[k],
+                    Source::BaseLinVel => {
+                        math::rotate_inverse(s.base_quat_wxyz_in_world, s.base_lin_vel_in_world_m_s)
+                            [k]
+                    }
                     Source::ProjectedGravity => math::projected_gravity(s.imu_quat_wxyz)[k],
                     Source::Command => cmd[k],
                     Source::CommandLinVel => cmd[k],
@@ -580,7 +694,8 @@ impl Tracker {
                 HistoryLayout::PerFrame => {
                     for j in 0..h {
                         let slot = (self.hist_head + j) % h;
-                        obs[j * fl..(j + 1) * fl].copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
+                        obs[j * fl..(j + 1) * fl]
+                            .copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
                     }
                 }
                 HistoryLayout::PerTerm => {
@@ -623,8 +738,8 @@ impl Tracker {
         // Action.
         let p = &self.policy;
         let a = p.model.output(p.action_out);
-        for i in 0..n {
-            let mut v = a[i] as f64;
+        for (i, &ai) in a.iter().enumerate().take(n) {
+            let mut v = ai as f64;
             if let Some(c) = p.spec.action.clip {
                 v = v.clamp(-c, c);
             }
@@ -649,7 +764,11 @@ impl Tracker {
                 };
             }
         }
-        Ok(TickInfo { ran: true, inference_ns, q_ref_err })
+        Ok(TickInfo {
+            ran: true,
+            inference_ns,
+            q_ref_err,
+        })
     }
 
     /// Writes the targets of the last tick (robot order) into `out` (header fields other than those set by the
