@@ -4,7 +4,7 @@
 //! One thread. Each pass: control, robot info, **states, then commands** (the order the ack relies
 //! on, see [`crate::flow`]), then the low-rate topics; publish the ack when it advanced (at least
 //! every 64 states while busy, and at once when caught up); flush every `recorder.flush_ms`; a 2 Hz
-//! heartbeat; sleep 200 µs when nothing came.
+//! heartbeat; sleep 200 µs when nothing came (2 ms once idle for 200 ms).
 
 use crate::record::Recorder;
 use crate::writer::{level, McapFile, RunMetadata};
@@ -24,6 +24,8 @@ pub const ACK_EVERY: u64 = 64;
 pub const STATES_PER_PASS: usize = 256;
 /// After the END state, keep draining this long (the PD's last command, the supervisor's last lines).
 pub const END_LINGER: Duration = Duration::from_millis(150);
+/// Without data this long, the idle sleep grows from 200 µs to 2 ms.
+pub const IDLE_AFTER: Duration = Duration::from_millis(200);
 /// Waiting for the robot description when a state comes first, at most.
 pub const INFO_WAIT: Duration = Duration::from_secs(2);
 
@@ -167,6 +169,11 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let mut end_at: Option<Instant> = None;
     let mut first_state: Option<Instant> = None;
     let mut last_state: Option<Instant> = None;
+    let mut last_data = Instant::now();
+    let busy_sleep = match pipeline.mode {
+        rt_common::config::Mode::Lockstep => Duration::from_micros(200),
+        rt_common::config::Mode::Realtime => Duration::from_millis(1),
+    };
     let mut acks = 0u64;
     let mut last_ack = None;
     let mut recv_errors = 0u64;
@@ -295,7 +302,13 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
             }
         }
         if got == 0 {
-            std::thread::sleep(Duration::from_micros(200));
+            // 200 µs while data flows in lockstep (1 ms in realtime: nobody waits for the recorder there); when nothing came for a while (before GO, paused), 2 ms, so an
+            // idle recorder costs little CPU on a 2-core machine. Either is far below what fills half of
+            // the 1024-sample buffer the sim waits on.
+            let quiet = last_data.elapsed();
+            std::thread::sleep(if quiet < IDLE_AFTER { busy_sleep } else { Duration::from_millis(2) });
+        } else {
+            last_data = Instant::now();
         }
     };
 

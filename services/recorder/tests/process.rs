@@ -20,9 +20,13 @@ struct Run {
 }
 
 fn start(tag: &str) -> Run {
+    start_with(tag, MIN_PIPELINE)
+}
+
+fn start_with(tag: &str, pipeline_text: &str) -> Run {
     let dir = scratch(tag);
     let pipeline = dir.join("pipeline.toml");
-    std::fs::write(&pipeline, MIN_PIPELINE).unwrap();
+    std::fs::write(&pipeline, pipeline_text).unwrap();
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
     let id = format!("rectest-{tag}-{}-{}", std::process::id(), nanos % 1_000_000);
     let out = dir.join("rec.mcap");
@@ -253,4 +257,41 @@ fn recorder_stops_on_control_stop() {
     drop(node);
     cleanup(&run.dir);
     remove_namespace_shm(&run.id);
+}
+
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    let fields: Vec<&str> = stat.rsplit_once(')').unwrap().1.split_whitespace().collect();
+    fields[11].parse::<u64>().unwrap() + fields[12].parse::<u64>().unwrap()
+}
+
+/// CPU the recorder takes while states come at 200 Hz for 3 s (printed; `--ignored` to run).
+#[test]
+#[ignore]
+fn cpu_at_200_hz() {
+    for mode in ["lockstep", "realtime"] {
+        let mut run = start_with(&format!("cpu-{mode}"), &MIN_PIPELINE.replace("mode = \"lockstep\"", &format!("mode = \"{mode}\"")));
+        let node = ipc::node(&run.id, "testpub").unwrap();
+        let mut p = Publisher::new(&node, &run.id);
+        p.wait_ready();
+        p.info.send(&robot_info()).unwrap();
+        let pid = run.child.id();
+        let a = cpu_ticks(pid);
+        let t0 = Instant::now();
+        let n = 600u64;
+        let start = rt_common::time::monotonic_ns();
+        for k in 0..n {
+            rt_common::time::sleep_until_ns(start + k * DT_NS);
+            p.states.send(&state(k, n - 1)).unwrap();
+            p.commands.send(&command(k)).unwrap();
+        }
+        let b = cpu_ticks(pid);
+        let s = t0.elapsed().as_secs_f64();
+        eprintln!("{mode}: recorder CPU at 200 Hz: {:.1} % of one core", (b - a) as f64 / 100.0 / s * 100.0);
+        run.child.wait().unwrap();
+        drop(p);
+        drop(node);
+        cleanup(&run.dir);
+        remove_namespace_shm(&run.id);
+    }
 }

@@ -1,4 +1,5 @@
 //! Helpers shared by the recorder's tests: made-up payloads and scratch folders.
+#![allow(unknown_lints, clippy::manual_is_multiple_of)]
 #![allow(dead_code)]
 
 use shared_types::{name_to_bytes, state_flags, MotorCommand, Payload, RobotInfo, RobotState};
