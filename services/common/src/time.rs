@@ -83,7 +83,15 @@ pub fn lock_memory() -> bool {
 /// peer on the same core run), then short sleeps (when the peer is slow, e.g. loading).
 pub struct Backoff {
     n: u32,
+    spin: u32,
+    yield_until: u32,
 }
+
+fn env_u32(key: &str, default: u32) -> u32 {
+    std::env::var(key).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+static SPIN: std::sync::OnceLock<(u32, u32)> = std::sync::OnceLock::new();
 
 impl Default for Backoff {
     fn default() -> Self {
@@ -93,8 +101,9 @@ impl Default for Backoff {
 
 impl Backoff {
     /// A fresh backoff.
-    pub const fn new() -> Self {
-        Self { n: 0 }
+    pub fn new() -> Self {
+        let (spin, y) = *SPIN.get_or_init(|| (env_u32("G1RT_SPIN", 0), env_u32("G1RT_YIELD", 20_000)));
+        Self { n: 0, spin, yield_until: y }
     }
     /// Resets after progress.
     #[inline]
@@ -105,9 +114,9 @@ impl Backoff {
     #[inline]
     pub fn snooze(&mut self) {
         self.n = self.n.saturating_add(1);
-        if self.n < 64 {
+        if self.n < self.spin {
             core::hint::spin_loop();
-        } else if self.n < 20_000 {
+        } else if self.n < self.yield_until {
             // SAFETY: sched_yield has no preconditions.
             unsafe { libc::sched_yield() };
         } else {

@@ -94,7 +94,7 @@ impl SimCore {
                 detail: "file not found (holosoma's models are linked under build/assets by scripts/setup; run it)".into(),
             });
         }
-        let mut model = MjModel::from_xml(mjcf).map_err(|e| SimError::Load { path: mjcf.into(), detail: format!("{e}") })?;
+        let mut model = load_cached(mjcf)?;
         model.opt_mut().timestep = p.sim.timestep_s;
         let m = &model;
         let nu = m.ffi().nu as usize;
@@ -348,4 +348,66 @@ impl SimCore {
         let b = self.base_qpos_adr;
         [q[b], q[b + 1], q[b + 2]]
     }
+}
+
+/// Where compiled models are cached (MuJoCo's binary MJB format).
+pub const MJB_CACHE_DIR: &str = "build/mjb-cache";
+
+fn fnv1a(h: &mut u64, bytes: &[u8]) {
+    for b in bytes {
+        *h ^= *b as u64;
+        *h = h.wrapping_mul(0x100000001b3);
+    }
+}
+
+/// Hash of an MJCF and every file it includes (recursively), plus the MuJoCo version.
+fn mjcf_hash(mjcf: &Path) -> Option<u64> {
+    let mut h = 0xcbf29ce484222325u64;
+    fnv1a(&mut h, b"mujoco-3.17.0");
+    let mut stack = vec![mjcf.to_path_buf()];
+    let mut seen = 0;
+    while let Some(f) = stack.pop() {
+        seen += 1;
+        if seen > 64 {
+            return None;
+        }
+        let text = std::fs::read_to_string(&f).ok()?;
+        fnv1a(&mut h, f.to_string_lossy().as_bytes());
+        fnv1a(&mut h, text.as_bytes());
+        let dir = f.parent().unwrap_or(Path::new("."));
+        let mut rest = text.as_str();
+        while let Some(i) = rest.find("<include") {
+            rest = &rest[i..];
+            let Some(a) = rest.find("file=\"") else { break };
+            let tail = &rest[a + 6..];
+            let Some(b) = tail.find('"') else { break };
+            stack.push(dir.join(&tail[..b]));
+            rest = &tail[b..];
+        }
+    }
+    Some(h)
+}
+
+/// Loads an MJCF, compiling it only when its text (or an included file's) changed since the
+/// last compile: MuJoCo's mesh processing makes compiling the G1 take ~1 s, loading the cached
+/// binary model a few ms. The compiled model is the same either way.
+pub fn load_cached(mjcf: &Path) -> Result<MjModel, SimError> {
+    let compile = || MjModel::from_xml(mjcf).map_err(|e| SimError::Load { path: mjcf.into(), detail: format!("{e}") });
+    let Some(h) = mjcf_hash(mjcf) else { return compile() };
+    let cache = Path::new(MJB_CACHE_DIR).join(format!("{h:016x}.mjb"));
+    if cache.exists() {
+        if let Ok(m) = MjModel::from_mjb(&cache) {
+            return Ok(m);
+        }
+    }
+    let m = compile()?;
+    if std::fs::create_dir_all(MJB_CACHE_DIR).is_ok() {
+        let tmp = cache.with_extension(format!("tmp{}", std::process::id()));
+        if m.save_to_file(&tmp).is_ok() && std::fs::metadata(&tmp).map(|md| md.len() > 0).unwrap_or(false) {
+            let _ = std::fs::rename(&tmp, &cache);
+        } else {
+            let _ = std::fs::remove_file(&tmp);
+        }
+    }
+    Ok(m)
 }
