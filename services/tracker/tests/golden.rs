@@ -178,3 +178,27 @@ fn wrong_gait_phase_fails_golden() {
         "standing ticks agree; the first walking tick differs"
     );
 }
+
+/// Inference latency of each shipped policy (single-threaded ONNX Runtime), printed for the record.
+#[test]
+fn inference_latency_per_policy() {
+    for (spec, gf) in [
+        ("unitree_rlgym_g1_walk.toml", "rlgym_walk.json"),
+        ("holosoma_g1_29dof_loco.toml", "holosoma_loco.json"),
+        ("holosoma_g1_29dof_dance.toml", "holosoma_dance.json"),
+    ] {
+        let g = golden(gf);
+        let mut t = tracker(policy_from(spec, &spec_text(spec)).unwrap(), &g, &TrackerOptions::default());
+        let mut h = rt_tracker::stats::LatencyHist::new();
+        for _ in 0..5 {
+            t.reset();
+            for tk in &g.ticks {
+                let i = t.tick(&state_of(tk), command_of(tk), true).unwrap();
+                h.record_ns(i.inference_ns);
+            }
+        }
+        let (p50, p99) = (h.quantile_us(0.5).unwrap(), h.quantile_us(0.99).unwrap());
+        eprintln!("{spec}: inference p50 {p50} µs, p99 {p99} µs, max {} µs over {} runs", h.max_us(), h.len());
+        assert!(p50 < 5_000, "{spec}: p50 {p50} µs");
+    }
+}
