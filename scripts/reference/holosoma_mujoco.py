@@ -79,6 +79,7 @@ def main():
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--golden", default=None)
     ap.add_argument("--golden-ticks", type=int, default=100)
+    ap.add_argument("--static", action="store_true", help="dance: static default-pose reference instead of the clip")
     ap.add_argument("--stand-s", type=float, default=5.0, help="loco: seconds of zero command before vx 0.5")
     args = ap.parse_args()
     loco = args.mode == "loco"
@@ -161,6 +162,10 @@ def main():
             else:
                 if robot_yaw_offset is None:  # captured when the policy starts
                     robot_yaw_offset = quat_yaw(torso_quat)
+                    if args.static:  # reference = default pose, zero velocity, the robot's initial orientation
+                        motion_command = np.concatenate([DEFAULT, np.zeros(n)])[None, :].astype(np.float32)
+                        ref_quat_xyzw = np.concatenate([torso_quat[:, 1:], torso_quat[:, :1]], axis=1)
+                        motion_yaw_offset = robot_yaw_offset
                 motion_ref_ori = remove_yaw_offset(xyzw_to_wxyz(ref_quat_xyzw), motion_yaw_offset)
                 robot_ref_ori = remove_yaw_offset(torso_quat, robot_yaw_offset)
                 ori_b = matrix_from_quat(subtract_frame_transforms(robot_ref_ori, motion_ref_ori))
@@ -178,10 +183,11 @@ def main():
                 out = sess.run(["actions", "joint_pos", "joint_vel", "ref_quat_xyzw"],
                                {"obs": obs, "time_step": np.array([[timestep]], dtype=np.float32)})
                 action = np.clip(out[0], -100, 100)
-                motion_command = np.concatenate(out[1:3], axis=1)
-                ref_quat_xyzw = out[3]
-                qerr_next.append(float(np.mean(np.abs(q - out[1][0].astype(np.float64)))))
-                timestep += 1
+                if not args.static:
+                    motion_command = np.concatenate(out[1:3], axis=1)
+                    ref_quat_xyzw = out[3]
+                    qerr_next.append(float(np.mean(np.abs(q - out[1][0].astype(np.float64)))))
+                    timestep += 1
                 scaled = action * WBT_ACTION_SCALE
             last_action = action.copy()
             target = (scaled + DEFAULT)[0]
@@ -204,7 +210,7 @@ def main():
     if args.golden:
         with open(args.golden, "w") as f:
             json.dump({
-                "policy": f"config/policies/holosoma_g1_29dof_{'loco' if loco else 'dance'}.toml",
+                "policy": f"config/policies/holosoma_g1_29dof_{'loco' if loco else 'dance'}{'_static' if args.static else ''}.toml",
                 "physics_dt_ns": 5_000_000, "decimation": decimation, "run_at_start": True,
                 "joint_names": [m.actuator(i).name for i in range(m.nu)], "ticks": golden,
             }, f, separators=(",", ":"))
@@ -223,7 +229,9 @@ def main():
         res["walked_after_t5_m"] = round(float(np.linalg.norm(d.qpos[0:2] - pos_t5[0:2])), 4)
     if not loco:
         res["q_ref_err_mean_rad"] = round(float(np.mean(qerr)), 4)
-        res["q_ref_err_mean_vs_output_rad"] = round(float(np.mean(qerr_next)), 4)
+        if qerr_next:
+            res["q_ref_err_mean_vs_output_rad"] = round(float(np.mean(qerr_next)), 4)
+        res["reference"] = "default_pose" if args.static else "clip"
     print(json.dumps(res))
 
 

@@ -43,6 +43,11 @@ fn golden_holosoma_dance_matches_reference() {
     check("holosoma_g1_29dof_dance.toml", "holosoma_dance.json");
 }
 
+#[test]
+fn golden_holosoma_dance_static_reference_matches_reference() {
+    check("holosoma_g1_29dof_dance_static.toml", "holosoma_dance_static.json");
+}
+
 /// Swapping two terms of equal size in an explicit order (dof_pos ↔ dof_vel) changes the observation: detected.
 #[test]
 fn swapped_term_order_fails_golden() {
