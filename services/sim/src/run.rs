@@ -209,9 +209,14 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     let mut stopped = false;
     while t.r.steps < total {
         // Control is checked every 64 steps (cheap) so STOP/RESET take effect promptly.
-        if seq % 64 == 0 && handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
-            stopped = true;
-            break;
+        if seq % 64 == 0 {
+            // A restarted or swapped-in service subscribes late: re-reading the subscriber list
+            // delivers the latched robot description to it (iceoryx2 #923).
+            ports.info.refresh();
+            if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
+                stopped = true;
+                break;
+            }
         }
         let flags = flags_for(p, n, true) | std::mem::take(&mut reset_flag);
         core.fill_state(&mut st, seq, flags);
@@ -363,6 +368,10 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
         st.header.wall_time_ns = monotonic_ns();
         ports.state.send(&st)?;
         seq += 1;
+        if seq % 8 == 0 {
+            // Late subscribers (restarts, swaps) get the latched robot description (iceoryx2 #923).
+            ports.info.refresh();
+        }
         if now - last_beat > 500_000_000 {
             status(&mut ports.status, service_state::RUNNING, t.r.steps);
             last_beat = now;
