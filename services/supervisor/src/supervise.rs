@@ -381,7 +381,18 @@ pub fn check(r: &crate::resolve::Resolved, bin_dir: &Path) -> anyhow::Result<ser
     let mut ok = true;
     for s in ["sim", "pd", "tracker"] {
         let bin = binary(bin_dir, s);
-        let out = Command::new(&bin).arg("--check").arg("--pipeline").arg(&file).arg("--run-dir").arg(&dir).output();
+        let mut cmd = Command::new(&bin);
+        if s == "tracker" {
+            // The tracker checks its spec and ONNX contract against the robot's joints.
+            let p = &r.pipeline;
+            cmd.arg("--check-spec").arg(&p.tracker.policy).arg("--robot").arg(&p.sim.robot);
+            if let Some(m) = &p.tracker.model {
+                cmd.arg("--model").arg(m);
+            }
+        } else {
+            cmd.arg("--check").arg("--pipeline").arg(&file).arg("--run-dir").arg(&dir);
+        }
+        let out = cmd.output();
         let (good, msg) = match out {
             Ok(o) => (o.status.success(), String::from_utf8_lossy(&o.stderr).trim().to_string()),
             Err(e) => (false, format!("cannot run {}: {e} (run scripts/setup)", bin.display())),
