@@ -310,3 +310,24 @@ pub fn alive_nodes(run_id: &str) -> Vec<(String, u32)> {
     });
     out
 }
+
+/// Removes what is left of a run's namespace once no process uses it: dead nodes' resources,
+/// then iceoryx2's per-namespace management segment (`/dev/shm/g1rt_<run>_…global_mgmt`), which
+/// iceoryx2 keeps after the last node is gone. Returns true when the namespace is gone.
+pub fn remove_namespace_if_unused(run_id: &str) -> bool {
+    cleanup_dead_nodes(run_id);
+    let cfg = run_config(run_id);
+    let mut any = false;
+    let _ = Node::<Svc>::list(&cfg, |state| {
+        if !matches!(state, NodeState::Dead(_)) {
+            any = true;
+        }
+        CallbackProgression::Continue
+    });
+    if any {
+        return false;
+    }
+    // SAFETY: no node (alive, inaccessible or undefined) of this namespace exists, so no process
+    // uses its management segment; iceoryx2's precondition for removing it.
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Svc>(&cfg).is_ok() }
+}

@@ -51,6 +51,8 @@ pub fn cleanup_all_stale() -> (usize, usize) {
         let (f, c) = rt_common::ipc::cleanup_dead_nodes(&run);
         found += f;
         cleaned += c;
+        // A namespace nobody uses any more (an aborted run): remove its management segment too.
+        rt_common::ipc::remove_namespace_if_unused(&run);
     }
     (found, cleaned)
 }

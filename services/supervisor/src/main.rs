@@ -84,7 +84,16 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     let record = cli.record.map(|p| if p.is_absolute() { p } else { root.join(p) });
     let spec = supervise::RunSpec { run_id, run_dir: run_dir.clone(), pipeline_file, pipeline: r.pipeline, record, bin_dir, t0_ns };
     eprintln!("supervisor: run {} → {}", spec.run_id, run_dir.display());
-    let summary = supervise::run(&spec)?;
+    let result = supervise::run(&spec);
+    // Every process of the run has exited and the supervisor's node is dropped: leave nothing of
+    // this run in /dev/shm or /tmp/iceoryx2.
+    let leftovers = if rt_common::ipc::remove_namespace_if_unused(&spec.run_id) {
+        0
+    } else {
+        rt_supervisor::cleanup::files_of_run(&spec.run_id).len()
+    };
+    let mut summary = result?;
+    summary["ipc_leftover_files"] = serde_json::json!(rt_supervisor::cleanup::files_of_run(&spec.run_id).len().max(leftovers));
     std::fs::write(run_dir.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
     Ok(summary)
 }
