@@ -21,8 +21,10 @@ pub const MAX_JOINTS: usize = 48;
 pub const MAX_KEYPOINTS: usize = 16;
 /// Bytes per joint name in [`RobotInfo`].
 pub const NAME_BYTES: usize = 48;
-/// Layout version of every payload in this crate. Bump it whenever any payload layout changes.
-pub const LAYOUT_VERSION: u32 = 1;
+/// Layout version of this crate's payloads, carried in every header. Bump it whenever any payload
+/// layout changes; the iceoryx2 type name of the changed payload gets the new version as well
+/// (v2: `MotorCommand` carries the stamps of the targets it was computed from).
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// Refusal of a sample written by a peer built against another layout.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -225,7 +227,7 @@ pub mod pd_stage {
 /// The command the PD applied (what reaches the motors), published at the PD rate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("g1rt.MotorCommand.v1")]
+#[type_name("g1rt.MotorCommand.v2")]
 pub struct MotorCommand {
     /// Header; `source_seq` is the state the torque was computed from.
     pub header: Header,
@@ -249,6 +251,12 @@ pub struct MotorCommand {
     pub reserved: u32,
     /// Sequence number of the targets used.
     pub targets_seq: u64,
+    /// `source_seq` of the targets used: the state the tracker computed them from.
+    pub targets_source_seq: u64,
+    /// Monotonic stamp of that state, ns (pipeline latency starts here).
+    pub targets_source_wall_ns: u64,
+    /// Monotonic stamp when the targets were published, ns.
+    pub targets_wall_ns: u64,
 }
 payload!(MotorCommand, "MotorCommand");
 

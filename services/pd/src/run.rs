@@ -170,6 +170,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
     let mut beat = monotonic_ns();
     let mut b = Backoff::new();
     let mut targets_for: u64 = u64::MAX; // source_seq of the newest accepted targets
+    let mut used = shared_types::Header::default(); // header of the targets in use
     heartbeat(&mut ports.status, service_state::RUNNING, 0);
     'outer: loop {
         let Some(s) = ports.state.recv()? else {
@@ -209,6 +210,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
                 // Freshness in sim time: the targets are as old as the state they were computed from.
                 if pd.offer(&t, t.header.sim_time_ns).is_ok() {
                     targets_for = t.header.source_seq;
+                    used = t.header;
                 }
             }
             if !need || targets_for == s.header.seq {
@@ -224,6 +226,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
             wb.snooze();
         }
         pd.compute(&s, sim_ns, &mut out);
+        stamp_targets(&mut out, &used);
         out.header.sim_time_ns = sim_ns;
         out.header.source_seq = s.header.seq;
         out.header.source_wall_ns = s.header.wall_time_ns;
@@ -267,6 +270,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
     let mut out = MotorCommand::zeroed();
     let mut filt = EpochFilter { follow: None, newest: 0 };
     let mut last_state: Option<RobotState> = None;
+    let mut used = shared_types::Header::default();
     let mut last_stage = pd.stage();
     let mut clock = Periodic::new(period_ns, monotonic_ns() + period_ns);
     let mut beat = monotonic_ns();
@@ -292,8 +296,8 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             last_state = Some(s);
         }
         while let Some(t) = ports.targets.recv()? {
-            if filt.accept(t.header.epoch) {
-                let _ = pd.offer(&t, now);
+            if filt.accept(t.header.epoch) && pd.offer(&t, now).is_ok() {
+                used = t.header;
             }
         }
         let Some(s) = last_state.as_ref() else { continue };
@@ -305,6 +309,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             break;
         }
         pd.compute(s, now, &mut out);
+        stamp_targets(&mut out, &used);
         out.header.sim_time_ns = s.header.sim_time_ns;
         out.header.source_seq = s.header.seq;
         out.header.source_wall_ns = s.header.wall_time_ns;
@@ -344,6 +349,16 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         period_err_hist_b64: b64,
         ..Default::default()
     })
+}
+
+/// Which targets the command was computed from (for pipeline latency and swap accounting).
+#[inline]
+fn stamp_targets(out: &mut MotorCommand, used: &shared_types::Header) {
+    out.targets_seq = used.seq;
+    out.targets_epoch = used.epoch;
+    out.targets_source_seq = used.source_seq;
+    out.targets_source_wall_ns = used.source_wall_ns;
+    out.targets_wall_ns = used.wall_time_ns;
 }
 
 fn base64_encode(data: &[u8]) -> String {

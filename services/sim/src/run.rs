@@ -51,6 +51,76 @@ pub struct SimReport {
     pub resets: u64,
     /// Stopped early (STOP/signal) rather than at the end of the duration.
     pub stopped_early: bool,
+    /// Pipeline latency: from the stamp of the state a tracker output was computed from to this
+    /// process applying the first torque computed from that output.
+    pub pipeline_latency: LatencyReport,
+}
+
+/// Pipeline latency figures, with the mean of each hop.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct LatencyReport {
+    /// Tracker outputs whose first torque was applied.
+    pub samples: u64,
+    /// Median, ns.
+    pub p50_ns: u64,
+    /// 99th percentile, ns.
+    pub p99_ns: u64,
+    /// Maximum, ns.
+    pub max_ns: u64,
+    /// Mean state stamp → targets published (tracker wake-up + observation + inference), ns.
+    pub mean_tracker_ns: f64,
+    /// Mean targets published → PD command published (the PD's wait for its next tick), ns.
+    pub mean_pd_ns: f64,
+    /// Mean PD command published → applied by the sim (the sim's wait for its next step), ns.
+    pub mean_sim_ns: f64,
+}
+
+/// Records pipeline latency without allocating.
+pub struct LatencyMeter {
+    hist: hdrhistogram::Histogram<u64>,
+    last_source_seq: u64,
+    sums: [f64; 3],
+}
+
+impl Default for LatencyMeter {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl LatencyMeter {
+    /// A meter for latencies from 1 ns to 10 s.
+    pub fn new() -> Self {
+        Self { hist: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("bounds"), last_source_seq: u64::MAX, sums: [0.0; 3] }
+    }
+    /// Called when the sim applies `c` at `now_ns`; counts the first application of each tracker output.
+    #[inline]
+    pub fn applied(&mut self, c: &MotorCommand, now_ns: u64) {
+        if c.targets_source_wall_ns == 0 || c.targets_source_seq == self.last_source_seq {
+            return;
+        }
+        self.last_source_seq = c.targets_source_seq;
+        let _ = self.hist.record(now_ns.saturating_sub(c.targets_source_wall_ns).max(1));
+        self.sums[0] += c.targets_wall_ns.saturating_sub(c.targets_source_wall_ns) as f64;
+        self.sums[1] += c.header.wall_time_ns.saturating_sub(c.targets_wall_ns) as f64;
+        self.sums[2] += now_ns.saturating_sub(c.header.wall_time_ns) as f64;
+    }
+    /// The figures.
+    pub fn report(&self) -> LatencyReport {
+        let n = self.hist.len();
+        if n == 0 {
+            return LatencyReport::default();
+        }
+        LatencyReport {
+            samples: n,
+            p50_ns: self.hist.value_at_quantile(0.5),
+            p99_ns: self.hist.value_at_quantile(0.99),
+            max_ns: self.hist.max(),
+            mean_tracker_ns: self.sums[0] / n as f64,
+            mean_pd_ns: self.sums[1] / n as f64,
+            mean_sim_ns: self.sums[2] / n as f64,
+        }
+    }
 }
 
 struct Ports {
@@ -201,6 +271,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     let mut n: u64 = 0;
     let mut seq: u64 = 0;
     let mut acked: Option<u64> = None;
+    let mut meter = LatencyMeter::new();
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
     let mut reset_flag = 0u32;
     let mut wait_pd_ns = 0u64;
@@ -256,6 +327,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
                     if c.header.source_seq == state_seq {
                         tau[..c.n_joints as usize].copy_from_slice(&c.tau_nm[..c.n_joints as usize]);
                         got = true;
+                        meter.applied(&c, monotonic_ns());
                     }
                 }
                 if !got {
@@ -293,6 +365,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     t.r.sim_time_s = core.time_s();
     t.r.nonfinite_torques = core.nonfinite_torques;
     t.r.wait_pd_s = wait_pd_ns as f64 * 1e-9;
+    t.r.pipeline_latency = meter.report();
     t.r.wait_recorder_s = wait_rec_ns as f64 * 1e-9;
     t.r.physics_s = phys_ns as f64 * 1e-9;
     t.r.stopped_early = stopped;
@@ -340,6 +413,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     ports.state.send(&st)?;
     seq += 1;
     let mut clock = Periodic::new(dt_ns, monotonic_ns() + dt_ns);
+    let mut meter = LatencyMeter::new();
     while t.r.steps < total {
         clock.wait();
         if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
@@ -347,16 +421,17 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
             break;
         }
         // The newest command holds until a newer one arrives.
-        let mut fresh = false;
+        let mut fresh = None;
         while let Some(c) = ports.cmd.recv()? {
             let k = c.n_joints as usize;
             tau[..k].copy_from_slice(&c.tau_nm[..k]);
-            fresh = true;
-        }
-        if !fresh {
-            t.r.steps_without_new_command += 1;
+            fresh = Some(c);
         }
         core.apply_torques(&tau);
+        match fresh {
+            Some(c) => meter.applied(&c, monotonic_ns()),
+            None => t.r.steps_without_new_command += 1,
+        }
         let p0 = monotonic_ns();
         core.step();
         let now = monotonic_ns();
@@ -382,6 +457,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     ports.state.send(&st)?;
     t.r.sim_time_s = core.time_s();
     t.r.step_deadline_misses = clock.misses;
+    t.r.pipeline_latency = meter.report();
     t.r.nonfinite_torques = core.nonfinite_torques;
     t.r.physics_s = phys_ns as f64 * 1e-9;
     t.r.stopped_early = stopped;

@@ -88,6 +88,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>) -> anyhow::Result
         "record": spec.record.as_ref().map(|r| r.display().to_string()),
         "q_ref_err_mean_rad": q_ref_err,
         "swaps": [],
+        "pipeline_latency": sim.get("pipeline_latency").cloned().unwrap_or(Value::Null),
         "run_id": spec.run_id,
         "run_dir": spec.run_dir.display().to_string(),
         "sim": sim,
