@@ -428,11 +428,15 @@ impl McapFile {
     pub fn create_unclobbered(path: &Path, epoch: u32, meta: &RunMetadata) -> anyhow::Result<Self> {
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "recording".into());
         let ext = path.extension().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mcap".into());
-        let candidates = [
-            path.to_path_buf(),
+        // A later instance (restart after a crash, swap) never reuses the first instance's path: after
+        // a kill -9 the lock is gone but the file holds the run so far and must stay readable.
+        let mut candidates = vec![
             path.with_file_name(format!("{stem}.e{epoch}.{ext}")),
             path.with_file_name(format!("{stem}.e{epoch}-{}.{ext}", std::process::id())),
         ];
+        if epoch <= 1 {
+            candidates.insert(0, path.to_path_buf());
+        }
         let mut last = None;
         for c in candidates {
             match Self::create(&c, meta) {

@@ -31,7 +31,7 @@ fn start_with(tag: &str, pipeline_text: &str) -> Run {
     let id = format!("rectest-{tag}-{}-{}", std::process::id(), nanos % 1_000_000);
     let out = dir.join("rec.mcap");
     let child = Command::new(env!("CARGO_BIN_EXE_rt-recorder"))
-        .args(["--pipeline", pipeline.to_str().unwrap(), "--run-id", &id, "--epoch", "3", "--run-dir", dir.to_str().unwrap()])
+        .args(["--pipeline", pipeline.to_str().unwrap(), "--run-id", &id, "--epoch", "1", "--run-dir", dir.to_str().unwrap()])
         .args(["--out", out.to_str().unwrap()])
         .env("G1RT_GIT", "feedface")
         .stderr(Stdio::from(std::fs::File::create(dir.join("recorder.log")).unwrap()))
