@@ -75,7 +75,7 @@ impl Publisher {
         wait_until("recorder READY", Duration::from_secs(10), || {
             while let Some(s) = self.status.recv().unwrap() {
                 if s.kind == service_kind::RECORDER && s.state == service_state::READY {
-                    assert_eq!(s.header.epoch, 3);
+                    assert_eq!(s.header.epoch, 1);
                     return true;
                 }
             }
