@@ -176,7 +176,7 @@ fn recorder_finishes_on_end_and_reports_throughput() {
     assert!(info.finished);
     assert_eq!(info.topics[topics::BASE_POSE].messages, n);
     assert_eq!(info.topics[topics::TORQUES].messages, n);
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(run.dir.join("recorder.3.json")).unwrap()).unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(run.dir.join("recorder.1.json")).unwrap()).unwrap();
     assert_eq!(report["stop_reason"], "end");
     assert_eq!(report["taken"]["states"], n);
     assert_eq!(report["taken"]["state_gaps"], 0);
@@ -220,7 +220,7 @@ fn recorder_finishes_on_sigterm() {
     let info = reader::info(&buf);
     assert!(info.finished);
     assert_eq!(info.topics[topics::BASE_POSE].messages, 50);
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(run.dir.join("recorder.3.json")).unwrap()).unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(run.dir.join("recorder.1.json")).unwrap()).unwrap();
     assert_eq!(report["stop_reason"], "signal");
     drop(p);
     drop(node);
