@@ -1,0 +1,296 @@
+//! The orchestrator: runs each case in child processes of this binary (subscriber, publisher, PD
+//! rows, load generator), collects their JSON lines and cleans up after them.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde_json::{json, Value};
+
+use crate::ipc::{IpcResult, Payload, Transport};
+use crate::pd_loop::Row;
+
+/// How many samples and how fast.
+#[derive(Debug, Clone)]
+pub struct IpcPlan {
+    /// Recorded joint_targets messages per transport.
+    pub jt_samples: u64,
+    /// Recorded frame_pair messages per transport.
+    pub fp_samples: u64,
+    /// Discarded first.
+    pub warmup: u64,
+    /// joint_targets publisher rate, Hz.
+    pub jt_rate_hz: f64,
+    /// frame_pair publisher rate, Hz.
+    pub fp_rate_hz: f64,
+    /// Pin subscriber and publisher to different cores.
+    pub pin: bool,
+}
+
+/// CPUs to pin (subscriber, publisher) on when there are at least two.
+pub fn cpus(pin: bool) -> (Option<usize>, Option<usize>) {
+    let n = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if pin && n >= 2 {
+        (Some(1), Some(0))
+    } else {
+        (None, None)
+    }
+}
+
+fn unique_run_id(tag: &str) -> String {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    format!("bench-{}-{}-{}-{tag}", std::process::id(), rt_common::time::monotonic_ns() % 1_000_000_000, n)
+}
+
+/// Kills a child we started (by its handle) and reaps it.
+fn kill(c: &mut Child) {
+    let _ = c.kill();
+    let _ = c.wait();
+}
+
+fn wait_timeout(c: &mut Child, timeout: Duration) -> Result<std::process::ExitStatus> {
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(s) = c.try_wait()? {
+            return Ok(s);
+        }
+        if t0.elapsed() > timeout {
+            kill(c);
+            bail!("child {} did not exit within {:?}", c.id(), timeout);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Reads a child's stdout lines on a thread.
+fn lines(c: &mut Child) -> mpsc::Receiver<String> {
+    let out = c.stdout.take().expect("piped stdout");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn opt(v: Option<usize>) -> String {
+    v.map(|c| c.to_string()).unwrap_or_else(|| "-".into())
+}
+
+/// One IPC case in two processes (or one, for crossbeam).
+pub fn ipc_case(exe: &Path, t: Transport, p: Payload, samples: u64, warmup: u64, rate_hz: f64, pin: bool) -> Result<IpcResult> {
+    let run_id = unique_run_id(t.name());
+    let (sub_cpu, pub_cpu) = cpus(pin);
+    let common = |role: &str, cpu: Option<usize>, peer: Option<usize>| {
+        let mut c = Command::new(exe);
+        c.args([role, "--transport", t.name(), "--payload", p.name(), "--run-id", &run_id])
+            .args(["--samples", &samples.to_string(), "--warmup", &warmup.to_string(), "--rate-hz", &rate_hz.to_string()])
+            .args(["--cpu", &opt(cpu), "--peer-cpu", &opt(peer)]);
+        c
+    };
+    let mut sub = common("ipc-sub", sub_cpu, pub_cpu).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().context("spawn subscriber")?;
+    let rx = lines(&mut sub);
+    let budget = Duration::from_secs_f64((samples + warmup) as f64 / rate_hz + 30.0);
+    let outcome = (|| -> Result<(IpcResult, Option<Child>)> {
+        let ready = rx.recv_timeout(Duration::from_secs(15)).map_err(|_| anyhow!("subscriber never got ready"))?;
+        let port = ready.strip_prefix("READY ").ok_or_else(|| anyhow!("subscriber said '{ready}'"))?.trim().to_string();
+        let publisher = if t == Transport::Crossbeam {
+            None
+        } else {
+            Some(common("ipc-pub", pub_cpu, sub_cpu).args(["--port", &port]).stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().context("spawn publisher")?)
+        };
+        let line = loop {
+            match rx.recv_timeout(budget) {
+                Ok(l) if l.starts_with('{') => break l,
+                Ok(_) => continue,
+                Err(_) => {
+                    let mut p = publisher;
+                    if let Some(p) = p.as_mut() {
+                        kill(p);
+                    }
+                    bail!("no result from the subscriber within {budget:?}");
+                }
+            }
+        };
+        Ok((serde_json::from_str(&line).context("subscriber JSON")?, publisher))
+    })();
+    let result = match outcome {
+        Ok((r, publisher)) => {
+            wait_timeout(&mut sub, Duration::from_secs(15))?;
+            if let Some(mut pb) = publisher {
+                let st = wait_timeout(&mut pb, Duration::from_secs(15))?;
+                if !st.success() {
+                    eprintln!("rt-bench: {} {} publisher exited with {st}", t.name(), p.name());
+                }
+            }
+            Ok(r)
+        }
+        Err(e) => {
+            kill(&mut sub);
+            Err(e)
+        }
+    };
+    rt_common::ipc::remove_namespace_if_unused(&run_id);
+    result
+}
+
+/// The `ipc` section: every transport × both payloads. Returns the rows and their quantiles.
+pub fn ipc_section(exe: &Path, plan: &IpcPlan) -> (Vec<Value>, Value) {
+    let mut rows = Vec::new();
+    let mut quant = serde_json::Map::new();
+    for p in Payload::ALL {
+        let (samples, rate) = match p {
+            Payload::JointTargets => (plan.jt_samples, plan.jt_rate_hz),
+            Payload::FramePair => (plan.fp_samples, plan.fp_rate_hz),
+        };
+        for t in Transport::ALL {
+            eprintln!("rt-bench: ipc {} {} ({samples} samples at {rate} Hz)…", t.name(), p.name());
+            match ipc_case(exe, t, p, samples, plan.warmup, rate, plan.pin) {
+                Ok(r) => {
+                    let s = r.summary;
+                    rows.push(json!({"transport": r.transport, "payload": r.payload, "bytes": r.bytes, "samples": s.samples,
+                        "p50_ns": s.p50_ns, "p90_ns": s.p90_ns, "p99_ns": s.p99_ns, "p999_ns": s.p999_ns, "max_ns": s.max_ns}));
+                    quant.insert(format!("{}/{}", t.name(), p.name()), json!({"rate_hz": r.rate_hz, "warmup": r.warmup, "cpus": r.cpus, "quantiles": r.quantiles}));
+                }
+                Err(e) => {
+                    eprintln!("rt-bench: ipc {} {} failed: {e:#}", t.name(), p.name());
+                    rows.push(json!({"transport": t.name(), "payload": p.name(), "bytes": p.bytes(), "samples": 0,
+                        "p50_ns": 0, "p90_ns": 0, "p99_ns": 0, "p999_ns": 0, "max_ns": 0, "error": format!("{e:#}")}));
+                }
+            }
+        }
+    }
+    (rows, Value::Object(quant))
+}
+
+/// The `pd_loop` section: 8 rows, each in its own child process; a pinned busy-loop load process
+/// on the other core for `load = cpu`.
+pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value) {
+    let (pd_cpu, load_cpu) = cpus(true);
+    let mut rows = Vec::new();
+    let mut quant = serde_json::Map::new();
+    for absolute in [true, false] {
+        for fifo in [true, false] {
+            for load in [false, true] {
+                let (tm, sc, ld) = (if absolute { "absolute" } else { "relative" }, if fifo { "fifo" } else { "other" }, if load { "cpu" } else { "none" });
+                eprintln!("rt-bench: pd_loop {tm} {sc} load={ld} ({seconds} s)…");
+                let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu);
+                match row {
+                    Ok(r) => {
+                        rows.push(json!({"timing": r.timing, "sched": r.sched, "load": r.load, "skipped": r.skipped, "samples": r.samples,
+                            "p50_ns": r.p50_ns, "p99_ns": r.p99_ns, "max_ns": r.max_ns, "missed": r.missed}));
+                        quant.insert(format!("{tm}/{sc}/{ld}"), json!({"drift_ns": r.drift_ns, "note": r.note, "quantiles": r.quantiles}));
+                    }
+                    Err(e) => {
+                        eprintln!("rt-bench: pd_loop row failed: {e:#}");
+                        rows.push(json!({"timing": tm, "sched": sc, "load": ld, "skipped": true, "samples": 0,
+                            "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "missed": 0, "error": format!("{e:#}")}));
+                    }
+                }
+            }
+        }
+    }
+    (rows, Value::Object(quant))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warmup_s: f64, cpu: Option<usize>, load_cpu: Option<usize>) -> Result<Row> {
+    let mut loader = if load {
+        Some(Command::new(exe).args(["load", "--cpu", &opt(load_cpu)]).stdout(Stdio::null()).spawn().context("spawn load generator")?)
+    } else {
+        None
+    };
+    if loader.is_some() {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = Command::new(exe)
+        .args(["pd-row", "--timing", if absolute { "absolute" } else { "relative" }, "--sched", if fifo { "fifo" } else { "other" }])
+        .args(["--load", if load { "cpu" } else { "none" }, "--seconds", &seconds.to_string(), "--warmup-s", &warmup_s.to_string(), "--cpu", &opt(cpu)])
+        .stderr(Stdio::inherit())
+        .output();
+    if let Some(l) = loader.as_mut() {
+        kill(l);
+    }
+    let out = out.context("run pd-row")?;
+    if !out.status.success() {
+        bail!("pd-row exited with {}", out.status);
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().rev().find(|l| l.starts_with('{')).ok_or_else(|| anyhow!("pd-row printed no JSON"))?;
+    Ok(serde_json::from_str(line)?)
+}
+
+/// The `pipeline` section: `scripts/start walk-g1 --realtime --duration D`, then the summary's
+/// `pipeline_latency` {samples, p50_ns, p99_ns, max_ns}.
+pub fn pipeline_section(root: &Path, duration_s: u32, log: &Path) -> Value {
+    let na = |why: String| json!({"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": format!("not available: {why}")});
+    eprintln!("rt-bench: pipeline: scripts/start walk-g1 --realtime --duration {duration_s} (log: {})…", log.display());
+    let err = std::fs::File::create(log).map(Stdio::from).unwrap_or_else(|_| Stdio::null());
+    let out = Command::new(root.join("scripts/start"))
+        .args(["walk-g1", "--realtime", "--duration", &duration_s.to_string()])
+        .current_dir(root)
+        .stdin(Stdio::null())
+        .stderr(err)
+        .output();
+    let out = match out {
+        Ok(o) => o,
+        Err(e) => return na(format!("cannot run scripts/start: {e}")),
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    let Some(line) = text.lines().rev().find(|l| !l.trim().is_empty()) else {
+        return na(format!("scripts/start printed no summary (exit {}; see {})", out.status, log.display()));
+    };
+    let summary: Value = match serde_json::from_str(line) {
+        Ok(v) => v,
+        Err(e) => return na(format!("summary is not JSON ({e})")),
+    };
+    pipeline_from_summary(&summary, out.status.success())
+}
+
+/// Reads `pipeline_latency` out of a supervisor summary.
+pub fn pipeline_from_summary(summary: &Value, ok: bool) -> Value {
+    let pl = summary.get("pipeline_latency");
+    match pl {
+        Some(Value::Object(m)) if m.get("samples").and_then(Value::as_u64).unwrap_or(0) > 0 => {
+            let g = |k: &str| m.get(k).and_then(|v| v.as_u64().or_else(|| v.as_f64().map(|f| f.round() as u64))).unwrap_or(0);
+            let mut v = json!({"samples": g("samples"), "p50_ns": g("p50_ns"), "p99_ns": g("p99_ns"), "max_ns": g("max_ns")});
+            if !ok {
+                v["note"] = json!("scripts/start exited non-zero");
+            }
+            v
+        }
+        Some(Value::Object(_)) => json!({"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": "not available: the summary's pipeline_latency has no samples"}),
+        _ => json!({"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": "not available: the supervisor summary has no \"pipeline_latency\" key yet"}),
+    }
+}
+
+/// This binary's path.
+pub fn self_exe() -> PathBuf {
+    std::env::current_exe().expect("current exe")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pipeline_key_read_or_noted() {
+        let s = json!({"pipeline_latency": {"samples": 12, "p50_ns": 5_000_000, "p99_ns": 9_000_000.0, "max_ns": 11_000_000}});
+        let v = pipeline_from_summary(&s, true);
+        assert_eq!(v["samples"], 12);
+        assert_eq!(v["p99_ns"], 9_000_000);
+        assert!(v.get("note").is_none());
+        let v = pipeline_from_summary(&json!({"pipeline": "walk-g1"}), true);
+        assert_eq!(v["samples"], 0);
+        assert!(v["note"].as_str().unwrap().contains("not available"));
+        let v = pipeline_from_summary(&json!({"pipeline_latency": null}), true);
+        assert_eq!(v["samples"], 0);
+    }
+}

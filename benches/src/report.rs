@@ -1,0 +1,378 @@
+//! `rt-bench run`: runs the asked sections, merges them into `latest.json` (other sections kept),
+//! and writes `latest.md` (tables + acceptance ratios), `details.json` (quantile points, per-row
+//! notes) and the PNG plots.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+use serde_json::{json, Map, Value};
+
+use crate::orchestrate::{self, IpcPlan};
+use crate::plot;
+
+/// Every section of `latest.json`, in order.
+pub const SECTIONS: [&str; 6] = ["ipc", "pd_loop", "pipeline", "camera", "hit", "monitor"];
+/// Sections that later issues implement.
+pub const NOT_YET: [&str; 3] = ["camera", "hit", "monitor"];
+const NOT_YET_NOTE: &str = "not implemented yet (a later issue)";
+
+/// What `run` does.
+#[derive(Debug, Clone)]
+pub struct RunArgs {
+    /// Short run.
+    pub quick: bool,
+    /// Sections (empty: all).
+    pub only: Vec<String>,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Repository root.
+    pub root: PathBuf,
+    /// Override of IPC samples.
+    pub ipc_samples: Option<u64>,
+    /// Override of pd_loop seconds per row.
+    pub pd_seconds: Option<f64>,
+    /// Pin IPC sides.
+    pub pin: bool,
+}
+
+/// The document before any section ran.
+pub fn skeleton() -> Value {
+    json!({
+        "machine": {"cpus": 0, "kernel": "", "git": ""},
+        "ipc": [],
+        "pd_loop": [],
+        "pipeline": {"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": "not run yet"},
+        "camera": [],
+        "hit": null,
+        "monitor": [],
+        "notes": {"camera": NOT_YET_NOTE, "hit": NOT_YET_NOTE, "monitor": NOT_YET_NOTE}
+    })
+}
+
+/// `{cpus, kernel, git}` of this machine and checkout.
+pub fn machine(root: &Path) -> Value {
+    let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default().trim().to_string();
+    let git = Command::new("git")
+        .args(["describe", "--always", "--dirty"])
+        .current_dir(root)
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into());
+    json!({"cpus": cpus, "kernel": kernel, "git": git})
+}
+
+/// The CPU model from /proc/cpuinfo.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Replaces the sections in `new` in `old` (the others are kept), keeping the skeleton's keys.
+pub fn merge(old: Value, new: &Map<String, Value>) -> Value {
+    let mut doc = match old {
+        Value::Object(m) => m,
+        _ => Map::new(),
+    };
+    if let Value::Object(sk) = skeleton() {
+        for (k, v) in sk {
+            doc.entry(k).or_insert(v);
+        }
+    }
+    for (k, v) in new {
+        doc.insert(k.clone(), v.clone());
+    }
+    Value::Object(doc)
+}
+
+fn read_json(p: &Path) -> Option<Value> {
+    std::fs::read_to_string(p).ok().and_then(|s| serde_json::from_str(&s).ok())
+}
+
+/// The whole `scripts/bench` run.
+pub fn run(a: &RunArgs) -> Result<()> {
+    let asked: Vec<String> = if a.only.is_empty() { SECTIONS.iter().map(|s| s.to_string()).collect() } else { a.only.clone() };
+    for s in &asked {
+        if !SECTIONS.contains(&s.as_str()) {
+            bail!("unknown section '{s}' (ipc pd_loop pipeline camera hit monitor)");
+        }
+    }
+    for s in asked.iter().filter(|s| NOT_YET.contains(&s.as_str())) {
+        eprintln!("rt-bench: section '{s}' is not implemented yet (a later issue); latest.json keeps it as it is");
+    }
+    let todo: Vec<&str> = SECTIONS.iter().copied().filter(|s| asked.iter().any(|x| x == s) && !NOT_YET.contains(s)).collect();
+    if todo.is_empty() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
+    let json_path = a.out.join("latest.json");
+    let details_path = a.out.join("details.json");
+    let mut details = read_json(&details_path).unwrap_or_else(|| json!({}));
+    let exe = orchestrate::self_exe();
+    let t0 = std::time::Instant::now();
+    let mut new = Map::new();
+    new.insert("machine".into(), machine(&a.root));
+    let mode = if a.quick { "quick" } else { "full" };
+    let mut timings = Map::new();
+    for s in &todo {
+        let ts = std::time::Instant::now();
+        match *s {
+            "ipc" => {
+                let plan = IpcPlan {
+                    jt_samples: a.ipc_samples.unwrap_or(if a.quick { 3000 } else { 20_000 }),
+                    fp_samples: a.ipc_samples.unwrap_or(if a.quick { 1000 } else { 6000 }),
+                    warmup: 100,
+                    jt_rate_hz: 1000.0,
+                    fp_rate_hz: 250.0,
+                    pin: a.pin,
+                };
+                let (rows, q) = orchestrate::ipc_section(&exe, &plan);
+                new.insert("ipc".into(), Value::Array(rows));
+                details["ipc"] = json!({"mode": mode, "pinned": a.pin, "warmup": plan.warmup, "cases": q});
+            }
+            "pd_loop" => {
+                let secs = a.pd_seconds.unwrap_or(if a.quick { 5.0 } else { 30.0 });
+                let (rows, q) = orchestrate::pd_section(&exe, secs, 0.25);
+                new.insert("pd_loop".into(), Value::Array(rows));
+                details["pd_loop"] = json!({"mode": mode, "seconds_per_row": secs, "rate_hz": crate::pd_loop::RATE_HZ, "rows": q});
+            }
+            "pipeline" => {
+                let d = if a.quick { 10 } else { 30 };
+                let v = orchestrate::pipeline_section(&a.root, d, &a.out.join("pipeline.log"));
+                new.insert("pipeline".into(), v);
+                details["pipeline"] = json!({"mode": mode, "duration_s": d, "command": format!("scripts/start walk-g1 --realtime --duration {d}")});
+            }
+            _ => unreachable!(),
+        }
+        timings.insert(s.to_string(), json!((ts.elapsed().as_secs_f64() * 10.0).round() / 10.0));
+    }
+    let old = read_json(&json_path).unwrap_or_else(skeleton);
+    let doc = merge(old, &new);
+    details["cpu_model"] = json!(cpu_model());
+    for (k, v) in timings {
+        details["wall_s"][k] = v;
+    }
+    std::fs::write(&json_path, serde_json::to_string_pretty(&doc)? + "\n")?;
+    std::fs::write(&details_path, serde_json::to_string_pretty(&details)? + "\n")?;
+    let plots = plot::write_plots(&a.out, &doc, &details);
+    std::fs::write(a.out.join("latest.md"), markdown(&doc, &details, &plots))?;
+    eprintln!("rt-bench: wrote {} ({} s)", a.out.display(), t0.elapsed().as_secs());
+    Ok(())
+}
+
+fn us(ns: &Value) -> String {
+    let v = ns.as_f64().unwrap_or(0.0) / 1000.0;
+    if v < 10.0 {
+        format!("{v:.2}")
+    } else if v < 1000.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.0}")
+    }
+}
+
+fn find<'a>(doc: &'a Value, t: &str, p: &str) -> Option<&'a Value> {
+    doc["ipc"].as_array()?.iter().find(|r| r["transport"] == t && r["payload"] == p && r["samples"].as_u64().unwrap_or(0) > 0)
+}
+
+/// One acceptance check.
+#[derive(Debug, Clone)]
+pub struct Check {
+    /// What.
+    pub what: String,
+    /// The figure, as text.
+    pub figure: String,
+    /// Met (None: not measurable in this document).
+    pub pass: Option<bool>,
+}
+
+/// The acceptance checks of the bench issue, computed from one document.
+pub fn acceptance(doc: &Value) -> Vec<Check> {
+    let mut out = Vec::new();
+    let f = |t: &str, p: &str, k: &str| find(doc, t, p).and_then(|r| r[k].as_f64());
+    match (f("iceoryx2", "frame_pair", "p50_ns"), f("iceoryx2", "joint_targets", "p50_ns")) {
+        (Some(fp), Some(jt)) => out.push(Check {
+            what: "iceoryx2 frame_pair p50 ≤ 3 × iceoryx2 joint_targets p50".into(),
+            figure: format!("{:.2} µs / {:.2} µs = {:.2}×", fp / 1e3, jt / 1e3, fp / jt),
+            pass: Some(fp <= 3.0 * jt),
+        }),
+        _ => out.push(Check { what: "iceoryx2 frame_pair p50 ≤ 3 × joint_targets p50".into(), figure: "not measured".into(), pass: None }),
+    }
+    for s in ["uds", "tcp"] {
+        match (f(s, "frame_pair", "p50_ns"), f("iceoryx2", "frame_pair", "p50_ns")) {
+            (Some(x), Some(i)) => out.push(Check {
+                what: format!("{s} frame_pair p50 ≥ 20 × iceoryx2 frame_pair p50"),
+                figure: format!("{:.1} µs / {:.2} µs = {:.0}×", x / 1e3, i / 1e3, x / i),
+                pass: Some(x >= 20.0 * i),
+            }),
+            _ => out.push(Check { what: format!("{s} frame_pair p50 ≥ 20 × iceoryx2 frame_pair p50"), figure: "not measured".into(), pass: None }),
+        }
+    }
+    match (f("iceoryx2", "joint_targets", "p99_ns"), f("uds", "joint_targets", "p99_ns")) {
+        (Some(i), Some(u)) => out.push(Check {
+            what: "iceoryx2 busy-poll joint_targets p99 < uds joint_targets p99".into(),
+            figure: format!("{:.2} µs vs {:.2} µs ({:.1}× lower)", i / 1e3, u / 1e3, u / i),
+            pass: Some(i < u),
+        }),
+        _ => out.push(Check { what: "iceoryx2 joint_targets p99 < uds joint_targets p99".into(), figure: "not measured".into(), pass: None }),
+    }
+    let pd = |timing: &str| {
+        doc["pd_loop"].as_array().and_then(|rows| {
+            rows.iter().find(|r| r["timing"] == timing && r["sched"] == "fifo" && r["load"] == "none" && r["skipped"] == false && r["samples"].as_u64().unwrap_or(0) > 0)
+        })
+    };
+    match pd("absolute") {
+        Some(r) => {
+            let p99 = r["p99_ns"].as_f64().unwrap_or(0.0);
+            let rel = pd("relative").map(|x| format!("; relative sleep beside it: p99 {} µs, p50 {} µs", us(&x["p99_ns"]), us(&x["p50_ns"]))).unwrap_or_default();
+            out.push(Check {
+                what: "PD loop absolute, no load, SCHED_FIFO: period error p99 ≤ 200 µs".into(),
+                figure: format!("p99 {} µs, p50 {} µs{rel}", us(&r["p99_ns"]), us(&r["p50_ns"])),
+                pass: Some(p99 <= 200_000.0),
+            });
+        }
+        None => out.push(Check { what: "PD loop absolute, no load, SCHED_FIFO: period error p99 ≤ 200 µs".into(), figure: "not measured (row skipped or not run)".into(), pass: None }),
+    }
+    out
+}
+
+/// `latest.md`.
+pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
+    let m = &doc["machine"];
+    let mut s = String::new();
+    s.push_str("# Bench results\n\n");
+    s.push_str(&format!(
+        "Machine: {} CPUs, kernel {}, {}; git {}. Written by `scripts/bench`; the JSON is `latest.json`, quantile points and per-row notes are in `details.json`.\n\n",
+        m["cpus"], m["kernel"].as_str().unwrap_or(""), details["cpu_model"].as_str().unwrap_or("unknown CPU"), m["git"].as_str().unwrap_or("")
+    ));
+    if let Some(w) = details["wall_s"].as_object() {
+        let parts: Vec<String> = w.iter().map(|(k, v)| format!("{k} {v} s")).collect();
+        s.push_str(&format!("Section wall times (last run of each): {}.\n\n", parts.join(", ")));
+    }
+
+    s.push_str("## Acceptance (ratios from the same run)\n\n");
+    for c in acceptance(doc) {
+        let mark = match c.pass {
+            Some(true) => "met",
+            Some(false) => "MISSED",
+            None => "n/a",
+        };
+        s.push_str(&format!("- {}: {} — **{mark}**\n", c.what, c.figure));
+    }
+    s.push('\n');
+
+    let ipc = &details["ipc"];
+    s.push_str("## IPC one-way latency (µs)\n\n");
+    s.push_str(&format!(
+        "Mode {}, {} warm-up messages discarded, publisher and subscriber {}. From the publisher's CLOCK_MONOTONIC read just before send (message already written in the loan / send buffer) to the subscriber's clock read when it first touches the payload (sockets: once the whole message is read). iceoryx2 and crossbeam receivers busy-poll; iceoryx2_event blocks on an iceoryx2 Listener; crossbeam is two threads of one process (the floor).\n\n",
+        ipc["mode"].as_str().unwrap_or("?"),
+        ipc["warmup"],
+        if ipc["pinned"] == true { "pinned to different cores" } else { "not pinned" }
+    ));
+    s.push_str("| transport | payload | bytes | rate Hz | samples | p50 | p90 | p99 | p99.9 | max |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in doc["ipc"].as_array().cloned().unwrap_or_default() {
+        let key = format!("{}/{}", r["transport"].as_str().unwrap_or(""), r["payload"].as_str().unwrap_or(""));
+        let rate = ipc["cases"][&key]["rate_hz"].as_f64().map(|r| format!("{r:.0}")).unwrap_or_else(|| "".into());
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |{}\n",
+            r["transport"].as_str().unwrap_or(""),
+            r["payload"].as_str().unwrap_or(""),
+            r["bytes"],
+            rate,
+            r["samples"],
+            us(&r["p50_ns"]),
+            us(&r["p90_ns"]),
+            us(&r["p99_ns"]),
+            us(&r["p999_ns"]),
+            us(&r["max_ns"]),
+            r.get("error").and_then(Value::as_str).map(|e| format!(" error: {e}")).unwrap_or_default()
+        ));
+    }
+    s.push('\n');
+
+    let pd = &details["pd_loop"];
+    s.push_str("## PD loop period error at 200 Hz (µs)\n\n");
+    s.push_str(&format!(
+        "Mode {}, {} s per row (each row in its own process, 0.25 s warm-up not recorded). Each tick runs `PdController::compute` on a fixed RobotState (fresh targets every 4th tick). `absolute` = `rt_common::time::Periodic` (clock_nanosleep TIMER_ABSTIME), as the PD service; `relative` = `sleep(period)` after the work. Pinned to one core, timer slack 1 ns, mlockall; `load = cpu` runs a busy-loop process pinned to the other core. Period error = |actual − nominal period|, recorded with HdrHistogram `record_correct` (a stall of k periods also counts the ticks it swallowed). `missed` = ticks started more than one period late (absolute: against the schedule, as the PD service counts; relative: more than one period after the previous tick + period). `drift` = last tick start − its nominal time.\n\n",
+        pd["mode"].as_str().unwrap_or("?"),
+        pd["seconds_per_row"]
+    ));
+    s.push_str("| timing | sched | load | skipped | samples | p50 | p99 | max | missed | drift ms |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|\n");
+    for r in doc["pd_loop"].as_array().cloned().unwrap_or_default() {
+        let key = format!("{}/{}/{}", r["timing"].as_str().unwrap_or(""), r["sched"].as_str().unwrap_or(""), r["load"].as_str().unwrap_or(""));
+        let drift = pd["rows"][&key]["drift_ns"].as_f64().map(|d| format!("{:+.2}", d / 1e6)).unwrap_or_default();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |{}\n",
+            r["timing"].as_str().unwrap_or(""),
+            r["sched"].as_str().unwrap_or(""),
+            r["load"].as_str().unwrap_or(""),
+            r["skipped"],
+            r["samples"],
+            us(&r["p50_ns"]),
+            us(&r["p99_ns"]),
+            us(&r["max_ns"]),
+            r["missed"],
+            drift,
+            r.get("error").and_then(Value::as_str).map(|e| format!(" error: {e}")).unwrap_or_default()
+        ));
+    }
+    s.push('\n');
+
+    let p = &doc["pipeline"];
+    s.push_str("## Pipeline latency\n\n");
+    s.push_str(&format!(
+        "`{}`: from the stamp of the sim state a tracker output was computed from to the sim applying the first torque computed from that output (the supervisor summary's `pipeline_latency`).\n\n",
+        details["pipeline"]["command"].as_str().unwrap_or("scripts/start walk-g1 --realtime")
+    ));
+    s.push_str("| samples | p50 ms | p99 ms | max ms |\n|---:|---:|---:|---:|\n");
+    let ms = |v: &Value| format!("{:.2}", v.as_f64().unwrap_or(0.0) / 1e6);
+    s.push_str(&format!("| {} | {} | {} | {} |\n\n", p["samples"], ms(&p["p50_ns"]), ms(&p["p99_ns"]), ms(&p["max_ns"])));
+    if let Some(n) = p.get("note").and_then(Value::as_str) {
+        s.push_str(&format!("Note: {n}.\n\n"));
+    }
+
+    s.push_str("## camera, hit, monitor\n\nNot implemented yet: they belong to later issues (`latest.json` holds `camera: []`, `hit: null`, `monitor: []` with a note in `notes`).\n\n");
+    if !plots.is_empty() {
+        s.push_str("## Plots\n\n");
+        for p in plots {
+            s.push_str(&format!("![{p}]({p})\n"));
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn merge_replaces_only_the_given_sections() {
+        let mut old = skeleton();
+        old["ipc"] = json!([{"transport": "uds"}]);
+        old["pd_loop"] = json!([{"timing": "absolute"}]);
+        let mut new = Map::new();
+        new.insert("pd_loop".into(), json!([{"timing": "relative"}]));
+        let doc = merge(old, &new);
+        assert_eq!(doc["ipc"][0]["transport"], "uds");
+        assert_eq!(doc["pd_loop"][0]["timing"], "relative");
+        for k in SECTIONS {
+            assert!(doc.get(k).is_some(), "{k}");
+        }
+    }
+
+    #[test]
+    fn acceptance_reads_ratios() {
+        let mut doc = skeleton();
+        let row = |t: &str, p: &str, p50: u64, p99: u64| json!({"transport": t, "payload": p, "samples": 10, "p50_ns": p50, "p99_ns": p99});
+        doc["ipc"] = json!([row("iceoryx2", "joint_targets", 1000, 2000), row("iceoryx2", "frame_pair", 1500, 3000), row("uds", "frame_pair", 300_000, 1), row("tcp", "frame_pair", 400_000, 1), row("uds", "joint_targets", 5000, 9000)]);
+        let c = acceptance(&doc);
+        assert_eq!(c.len(), 5);
+        assert!(c[..4].iter().all(|c| c.pass == Some(true)), "{c:?}");
+        assert_eq!(c[4].pass, None);
+    }
+}
