@@ -23,8 +23,9 @@ pub const MAX_KEYPOINTS: usize = 16;
 pub const NAME_BYTES: usize = 48;
 /// Layout version of this crate's payloads, carried in every header. Bump it whenever any payload
 /// layout changes; the iceoryx2 type name of the changed payload gets the new version as well
-/// (v2: `MotorCommand` carries the stamps of the targets it was computed from).
-pub const LAYOUT_VERSION: u32 = 2;
+/// (v2: `MotorCommand` carries the stamps of the targets it was computed from; v3: `PdStatus` has a
+/// windowed target gap, `CtlRequest`/`CtlResponse` added).
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// Refusal of a sample written by a peer built against another layout.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -291,7 +292,7 @@ payload!(MotionGoal, "MotionGoal");
 /// PD status, published a few times per second and at every stage change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("g1rt.PdStatus.v1")]
+#[type_name("g1rt.PdStatus.v3")]
 pub struct PdStatus {
     /// Header.
     pub header: Header,
@@ -309,6 +310,10 @@ pub struct PdStatus {
     pub target_age_ns: u64,
     /// Largest gap between two fresh targets so far, ns.
     pub max_target_gap_ns: u64,
+    /// Largest gap between two fresh targets since the last `Control::MARK_WINDOW`, ns.
+    pub window_max_target_gap_ns: u64,
+    /// Sequence number of the last `MARK_WINDOW` seen (0: none).
+    pub window_mark: u64,
 }
 payload!(PdStatus, "PdStatus");
 
@@ -438,6 +443,84 @@ pub mod control_kind {
     pub const SET_COMMAND: u32 = 6;
     /// PD: follow targets of `epoch` for service `target_kind` from now on.
     pub const FOLLOW_EPOCH: u32 = 7;
+    /// PD: start a new measurement window (windowed max target gap); `args[0]` = mark id.
+    pub const MARK_WINDOW: u32 = 8;
+}
+
+/// `scripts/ctl` requests.
+pub mod ctl_kind {
+    /// `status`.
+    pub const STATUS: u32 = 1;
+    /// `swap SERVICE [--set K=V]…` (`text` = newline-separated K=V).
+    pub const SWAP: u32 = 2;
+    /// `cmd VX VY YAW_RATE` (`args[0..3]`).
+    pub const CMD: u32 = 3;
+    /// `damp`.
+    pub const DAMP: u32 = 4;
+    /// `resume`.
+    pub const RESUME: u32 = 5;
+    /// `reset`.
+    pub const RESET: u32 = 6;
+}
+
+/// Bytes of text in a [`CtlRequest`].
+pub const CTL_TEXT_BYTES: usize = 2048;
+/// Bytes of JSON in a [`CtlResponse`].
+pub const CTL_REPLY_BYTES: usize = 8192;
+
+/// A `scripts/ctl` request to the supervisor.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.CtlRequest.v3")]
+pub struct CtlRequest {
+    /// Header.
+    pub header: Header,
+    /// Random id chosen by the client; the reply carries it.
+    pub request_id: u64,
+    /// [`ctl_kind`].
+    pub kind: u32,
+    /// Bytes used in `text`.
+    pub text_len: u32,
+    /// Numeric arguments.
+    pub args: [f64; 4],
+    /// Service addressed (NUL-padded).
+    pub service: [u8; NAME_BYTES],
+    /// Text argument (UTF-8).
+    pub text: [u8; CTL_TEXT_BYTES],
+}
+payload!(CtlRequest, "CtlRequest");
+
+/// The supervisor's reply: one JSON object.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.CtlResponse.v3")]
+pub struct CtlResponse {
+    /// Header.
+    pub header: Header,
+    /// The request's id.
+    pub request_id: u64,
+    /// 1 = ok.
+    pub ok: u32,
+    /// Bytes used in `json`.
+    pub len: u32,
+    /// UTF-8 JSON.
+    pub json: [u8; CTL_REPLY_BYTES],
+}
+payload!(CtlResponse, "CtlResponse");
+
+/// Copies `s` into `buf`, truncating at a char boundary; returns the bytes used.
+pub fn write_text(buf: &mut [u8], s: &str) -> usize {
+    let mut end = s.len().min(buf.len());
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    buf[..end].copy_from_slice(&s.as_bytes()[..end]);
+    end
+}
+
+/// Reads `len` bytes of UTF-8 text from `buf`.
+pub fn read_text(buf: &[u8], len: usize) -> &str {
+    core::str::from_utf8(&buf[..len.min(buf.len())]).unwrap_or("<invalid utf-8>")
 }
 
 /// A control message from the supervisor.

@@ -45,3 +45,11 @@ pub fn run_lock(run: &str) -> String {
 pub fn supervisor_log(run: &str) -> String {
     format!("{run}/supervisor/log")
 }
+/// `scripts/ctl` requests (ctl → supervisor).
+pub fn ctl_request(run: &str) -> String {
+    format!("{run}/supervisor/ctl_request")
+}
+/// `scripts/ctl` replies (supervisor → ctl).
+pub fn ctl_response(run: &str) -> String {
+    format!("{run}/supervisor/ctl_response")
+}

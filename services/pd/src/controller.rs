@@ -149,6 +149,8 @@ pub struct PdController {
     pub nonfinite_out: u64,
     /// Largest gap between fresh targets, ns.
     pub max_gap_ns: u64,
+    /// Largest gap between fresh targets since [`PdController::mark_window`], ns.
+    pub window_max_gap_ns: u64,
     /// Stage changes (bounded; preallocated).
     pub transitions: Vec<Transition>,
     /// Number of times the damping stage was entered.
@@ -179,6 +181,7 @@ impl PdController {
             ticks: 0,
             nonfinite_out: 0,
             max_gap_ns: 0,
+            window_max_gap_ns: 0,
             transitions: Vec::with_capacity(MAX_TRANSITIONS),
             damp_entries: 0,
             hold_entries: 0,
@@ -237,9 +240,8 @@ impl PdController {
             Ok(c) => {
                 if self.have_good {
                     let gap = now_ns.saturating_sub(self.last_fresh_ns);
-                    if gap > self.max_gap_ns {
-                        self.max_gap_ns = gap;
-                    }
+                    self.max_gap_ns = self.max_gap_ns.max(gap);
+                    self.window_max_gap_ns = self.window_max_gap_ns.max(gap);
                 }
                 // Leaving hold/damp only on fresh targets, ramping from the held command.
                 match self.stage {
@@ -283,6 +285,11 @@ impl PdController {
                 self.transitions.push(Transition { stage: pd_stage::name(s), at_ns: now_ns, target_age_ns: self.target_age_ns(now_ns) });
             }
         }
+    }
+
+    /// Starts a new measurement window for the windowed max target gap.
+    pub fn mark_window(&mut self) {
+        self.window_max_gap_ns = 0;
     }
 
     /// E-stop: damping now, until [`PdController::resume`].

@@ -56,6 +56,7 @@ struct Ports {
     cmd: Pub<MotorCommand>,
     pd_status: Pub<PdStatus>,
     status: Pub<ServiceStatus>,
+    window_mark: u64,
 }
 
 fn heartbeat(p: &mut Pub<ServiceStatus>, state: u32, ticks: u64) {
@@ -77,6 +78,8 @@ fn publish_status(ports: &mut Ports, pd: &PdController, now_ns: u64, misses: u64
     st.rejected_targets = pd.rejected;
     st.target_age_ns = pd.target_age_ns(now_ns);
     st.max_target_gap_ns = pd.max_gap_ns;
+    st.window_max_target_gap_ns = pd.window_max_gap_ns;
+    st.window_mark = ports.window_mark;
     let _ = ports.pd_status.send(&st);
 }
 
@@ -112,6 +115,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
         pd_status: Pub::new(&node, &names::pd_status(run), Qos::STATUS, args.epoch)?,
         status: Pub::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?,
         state: Sub::new(&node, &names::robot_state(run), Qos::STREAM, 64)?,
+        window_mark: 0,
     };
     let lim = Limits::from_info(&info);
     let tm = Timing::new(&p.pd.watchdog, p.pd.start_ramp_s);
@@ -150,8 +154,15 @@ impl EpochFilter {
     }
 }
 
-fn handle_control(c: &Control, pd: &mut PdController, f: &mut EpochFilter, now: u64) -> bool {
+fn handle_control(c: &Control, pd: &mut PdController, f: &mut EpochFilter, now: u64, mark: &mut u64) -> bool {
+    if c.target_kind != u32::MAX && c.target_kind != service_kind::PD && c.kind != control_kind::FOLLOW_EPOCH {
+        return false;
+    }
     match c.kind {
+        control_kind::MARK_WINDOW => {
+            pd.mark_window();
+            *mark = c.args[0] as u64;
+        }
         control_kind::STOP => return true,
         control_kind::DAMP => pd.damp(now),
         control_kind::RESUME => pd.resume(now),
@@ -178,7 +189,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
                 break;
             }
             if let Some(c) = ports.control.recv()? {
-                if handle_control(&c, pd, &mut filt, 0) {
+                if handle_control(&c, pd, &mut filt, 0, &mut ports.window_mark) {
                     break;
                 }
             }
@@ -282,10 +293,11 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             let _ = hist.record(e.max(1));
         }
         if signals::stop_requested() {
-            break;
+            // SIGTERM (also sent by the kernel when the supervisor dies): damping, then exit.
+            ended = true;
         }
         while let Some(c) = ports.control.recv()? {
-            if handle_control(&c, pd, &mut filt, now) {
+            if handle_control(&c, pd, &mut filt, now, &mut ports.window_mark) {
                 ended = true;
             }
         }

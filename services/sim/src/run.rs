@@ -250,6 +250,9 @@ fn new_track(p: &Pipeline, core: &SimCore) -> Track {
 /// Handles control messages; returns true on STOP.
 fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut u64, reset_flag: &mut u32) -> anyhow::Result<bool> {
     while let Some(c) = ports.control.recv()? {
+        if c.target_kind != u32::MAX && c.target_kind != service_kind::SIM {
+            continue;
+        }
         match c.kind {
             control_kind::STOP => return Ok(true),
             control_kind::RESET => {
@@ -272,6 +275,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     let mut seq: u64 = 0;
     let mut acked: Option<u64> = None;
     let mut meter = LatencyMeter::new();
+    let mut pd_epoch = 0u32;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
     let mut reset_flag = 0u32;
     let mut wait_pd_ns = 0u64;
@@ -324,6 +328,10 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
             let mut warned = false;
             while !got {
                 while let Some(c) = ports.cmd.recv()? {
+                    if c.header.epoch < pd_epoch {
+                        continue;
+                    }
+                    pd_epoch = c.header.epoch;
                     if c.header.source_seq == state_seq {
                         tau[..c.n_joints as usize].copy_from_slice(&c.tau_nm[..c.n_joints as usize]);
                         got = true;
@@ -414,6 +422,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     seq += 1;
     let mut clock = Periodic::new(dt_ns, monotonic_ns() + dt_ns);
     let mut meter = LatencyMeter::new();
+    let mut pd_epoch = 0u32;
     while t.r.steps < total {
         clock.wait();
         if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
@@ -423,6 +432,11 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
         // The newest command holds until a newer one arrives.
         let mut fresh = None;
         while let Some(c) = ports.cmd.recv()? {
+            // During a PD swap two instances publish: follow the newest.
+            if c.header.epoch < pd_epoch {
+                continue;
+            }
+            pd_epoch = c.header.epoch;
             let k = c.n_joints as usize;
             tau[..k].copy_from_slice(&c.tau_nm[..k]);
             fresh = Some(c);

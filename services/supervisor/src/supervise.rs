@@ -1,10 +1,12 @@
 //! Starting, watching, restarting and stopping the service processes of one run.
 
 use crate::summary;
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Pipeline;
 use rt_common::ipc::{self, Pub, Qos, Sub};
 use rt_common::time::monotonic_ns;
-use shared_types::{control_kind, names, pd_stage, service_kind, service_state, Control, LogLine, Payload, PdStatus, ServiceStatus};
+use shared_types::{
+    control_kind, ctl_kind, names, pd_stage, service_kind, service_state, Control, CtlRequest, CtlResponse, LogLine, Payload, PdStatus, ServiceStatus,
+};
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -39,6 +41,10 @@ struct Slot {
     ready: bool,
     restart_at_ns: Option<u64>,
     exited_ok: bool,
+    /// The resolved pipeline this service instance reads (a swap may change it).
+    pipeline_file: PathBuf,
+    /// GO (sim) / the current command (tracker) sent since the instance became ready.
+    go_sent: bool,
 }
 
 fn binary(bin_dir: &Path, service: &str) -> PathBuf {
@@ -81,6 +87,38 @@ impl Logger {
     }
 }
 
+/// A swap in progress.
+struct Swap {
+    request_id: u64,
+    slot: usize,
+    started_ns: u64,
+    at_s: f64,
+    old: Option<(Child, u32, u32)>,
+    new_epoch: u32,
+    phase: SwapPhase,
+    mark: u64,
+    misses_at_start: u64,
+    deadline_ns: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SwapPhase {
+    /// New instance started; waiting for READY.
+    Warming,
+    /// READY; waiting for its consumers to follow it.
+    Following(u64),
+    /// Old instance told to stop; waiting for it to exit.
+    Stopping,
+}
+
+/// A finished swap whose measurement window (until 1 s after it ended) is still open.
+struct SwapWindow {
+    entry: serde_json::Value,
+    close_ns: u64,
+    mark: u64,
+    misses_at_start: u64,
+}
+
 /// Runs the pipeline and returns the summary JSON.
 pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let run = &spec.run_id;
@@ -101,9 +139,17 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let mut control: Pub<Control> = Pub::new(&node, &names::control(run), Qos::STATUS, 1)?;
     let status_sub: Sub<ServiceStatus> = Sub::new(&node, &names::service_status(run), Qos::STATUS, 64)?;
     let pd_status: Sub<PdStatus> = Sub::new(&node, &names::pd_status(run), Qos::STATUS, 64)?;
+    let ctl_req: Sub<CtlRequest> = Sub::new(&node, &names::ctl_request(run), Qos::STATUS, 16)?;
+    let mut ctl_resp: Pub<CtlResponse> = Pub::new(&node, &names::ctl_response(run), Qos::STATUS, 1)?;
     if stale_found > 0 {
         log.info(&format!("removed stale iceoryx2 resources of {stale_cleaned}/{stale_found} dead nodes"));
     }
+    // Where scripts/ctl finds this supervisor.
+    let _ = std::fs::write(
+        spec.run_dir.join("supervisor.json"),
+        serde_json::json!({"pid": std::process::id(), "run_id": run, "pipeline": spec.pipeline.name}).to_string(),
+    );
+    let base_toml: toml::Value = toml::from_str(&std::fs::read_to_string(&spec.pipeline_file)?)?;
 
     let p = &spec.pipeline;
     let mut order: Vec<String> = p.supervisor.start_order.clone();
@@ -113,7 +159,19 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     }
     let mut slots: Vec<Slot> = order
         .iter()
-        .map(|n| Slot { name: n.clone(), child: None, pid: 0, epoch: 0, state: "starting", restarts: 0, ready: false, restart_at_ns: None, exited_ok: false })
+        .map(|n| Slot {
+            name: n.clone(),
+            child: None,
+            pid: 0,
+            epoch: 0,
+            state: "starting",
+            restarts: 0,
+            ready: false,
+            restart_at_ns: None,
+            exited_ok: false,
+            pipeline_file: spec.pipeline_file.clone(),
+            go_sent: false,
+        })
         .collect();
     let mut next_epoch: BTreeMap<String, u32> = BTreeMap::new();
     for s in slots.iter_mut() {
@@ -128,12 +186,12 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         drain_status(&status_sub, &mut slots)?;
         if let Some(dead) = reap(&mut slots) {
             let s = &slots[dead];
-            anyhow::bail!(
-                "{} exited during start-up ({}); see {}",
-                s.name,
-                s.state,
-                spec.run_dir.join(format!("{}.{}.log", s.name, s.epoch)).display()
-            );
+            let log_path = spec.run_dir.join(format!("{}.{}.log", s.name, s.epoch));
+            let tail = log_tail(&log_path, 6);
+            let name = s.name.clone();
+            let state = s.state;
+            stop_all(&mut slots, &mut control, &mut log);
+            anyhow::bail!("{name} exited during start-up ({state}); its log ({}) ends:\n{tail}", log_path.display());
         }
         if slots.iter().all(|s| s.ready) {
             break;
@@ -151,18 +209,21 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     }
     for s in slots.iter_mut() {
         s.state = "running";
+        s.go_sent = true;
     }
     log.info(&format!("all services ready after {:.3} s; GO", (monotonic_ns() - spec.t0_ns) as f64 * 1e-9));
-    let mut go = Control::zeroed();
-    go.kind = control_kind::GO;
-    go.target_kind = u32::MAX;
-    control.send(&go)?;
+    send_control(&mut control, control_kind::GO, u32::MAX, 0, [0.0; 4]);
 
     // Watch until the sim has finished (or Ctrl-C).
-    let mut restarts_total = 0u32;
     let mut last_stage = pd_stage::WAITING;
+    let mut last_pd: Option<PdStatus> = None;
     let mut interrupted = false;
     let mut failed: Option<String> = None;
+    let mut swap: Option<Swap> = None;
+    let mut windows: Vec<SwapWindow> = Vec::new();
+    let mut swaps_done: Vec<serde_json::Value> = Vec::new();
+    let mut command: Option<[f64; 3]> = None;
+    let mut mark_seq = 0u64;
     loop {
         drain_status(&status_sub, &mut slots)?;
         while let Some(st) = pd_status.recv()? {
@@ -171,13 +232,144 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                 log.event(serde_json::json!({"event":"watchdog_stage","stage":pd_stage::name(st.stage),
                     "sim_time_s": st.header.sim_time_ns as f64 * 1e-9, "target_age_ms": st.target_age_ns as f64 * 1e-6}));
             }
+            last_pd = Some(st);
         }
+        let sim_s = last_pd.map(|s| s.header.sim_time_ns as f64 * 1e-9).unwrap_or(0.0);
+        // A restarted sim waits for GO; a restarted/swapped tracker gets the current command.
+        for i in 0..slots.len() {
+            if slots[i].ready && !slots[i].go_sent {
+                slots[i].go_sent = true;
+                slots[i].state = "running";
+                match slots[i].name.as_str() {
+                    "sim" => send_control(&mut control, control_kind::GO, service_kind::SIM, 0, [0.0; 4]),
+                    "tracker" => {
+                        if let Some(c) = command {
+                            send_control(&mut control, control_kind::SET_COMMAND, service_kind::TRACKER, 0, [c[0], c[1], c[2], 0.0]);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        // scripts/ctl requests.
+        while let Some(req) = ctl_req.recv()? {
+            let reply = handle_ctl(&req, spec, &base_toml, &mut slots, &mut next_epoch, &mut control, &mut log, &mut swap, &mut command, &mut mark_seq, sim_s, last_pd.as_ref());
+            if let Some((ok, v)) = reply {
+                send_reply(&mut ctl_resp, req.request_id, ok, &v);
+            }
+        }
+        // Swap progress.
+        if let Some(sw) = swap.as_mut() {
+            let now = monotonic_ns();
+            let slot = &mut slots[sw.slot];
+            let mut finish: Option<(bool, String)> = None;
+            if slot.child.is_none() && sw.phase != SwapPhase::Stopping {
+                finish = Some((false, format!("the new {} (epoch {}) exited while warming; see its log", slot.name, sw.new_epoch)));
+            } else if now > sw.deadline_ns {
+                finish = Some((false, format!("the new {} was not ready within {} s", slot.name, p.supervisor.ready_timeout_s)));
+            } else {
+                match sw.phase {
+                    SwapPhase::Warming if slot.ready => {
+                        slot.go_sent = false; // re-sends the command to a new tracker
+                        sw.phase = SwapPhase::Following(now);
+                    }
+                    SwapPhase::Following(t) => {
+                        // The PD follows the newest tracker epoch at its next tick; the sim the newest PD.
+                        let followed = match slot.name.as_str() {
+                            "tracker" => last_pd.map(|s| s.active_targets_epoch >= sw.new_epoch).unwrap_or(false),
+                            _ => now - t > 100_000_000,
+                        };
+                        if followed || now - t > 2_000_000_000 {
+                            if let Some((_, pid, _)) = sw.old.as_ref() {
+                                // SAFETY: a pid we spawned and have not reaped.
+                                unsafe { libc::kill(*pid as i32, libc::SIGTERM) };
+                            }
+                            sw.phase = SwapPhase::Stopping;
+                        }
+                    }
+                    SwapPhase::Stopping => {
+                        let exited = match sw.old.as_mut() {
+                            Some((c, _, _)) => matches!(c.try_wait(), Ok(Some(_))),
+                            None => true,
+                        };
+                        if exited {
+                            finish = Some((true, String::new()));
+                        } else if now - sw.started_ns > 20_000_000_000 {
+                            if let Some((c, _, _)) = sw.old.as_mut() {
+                                let _ = c.kill();
+                                let _ = c.wait();
+                            }
+                            finish = Some((true, "old instance needed SIGKILL".into()));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            if let Some((ok, why)) = finish {
+                let sw = swap.take().expect("swap");
+                let slot = &mut slots[sw.slot];
+                let took_ms = (monotonic_ns() - sw.started_ns) as f64 * 1e-6;
+                let (old_pid, old_epoch) = sw.old.as_ref().map(|(_, p, e)| (*p, *e)).unwrap_or((0, 0));
+                let mut old = sw.old;
+                if !ok {
+                    // Keep the old instance; drop the new one.
+                    if let Some(c) = slot.child.as_mut() {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                    if let Some((c, p, e)) = old.take() {
+                        slot.child = Some(c);
+                        slot.pid = p;
+                        slot.epoch = e;
+                        slot.ready = true;
+                        slot.state = "running";
+                    }
+                } else if let Some((mut c, _, _)) = old.take() {
+                    let _ = c.try_wait();
+                }
+                let reply = serde_json::json!({"service": slot.name, "ok": ok, "at_s": sw.at_s, "took_ms": took_ms,
+                    "old_pid": old_pid, "new_pid": if ok { slot.pid } else { 0 }, "old_epoch": old_epoch, "new_epoch": sw.new_epoch,
+                    "error": if ok { serde_json::Value::Null } else { serde_json::Value::String(why.clone()) }});
+                log.event(serde_json::json!({"event":"swap","service":slot.name,"ok":ok,"at_s":sw.at_s,"took_ms":took_ms,
+                    "old_pid":old_pid,"new_pid":slot.pid,"new_epoch":sw.new_epoch}));
+                send_reply(&mut ctl_resp, sw.request_id, ok, &reply);
+                windows.push(SwapWindow {
+                    entry: serde_json::json!({"service": slot.name, "at_s": sw.at_s, "took_ms": took_ms, "ok": ok}),
+                    close_ns: monotonic_ns() + 1_000_000_000,
+                    mark: sw.mark,
+                    misses_at_start: sw.misses_at_start,
+                });
+            }
+        }
+        // Close swap measurement windows one second after each swap ended.
+        let now = monotonic_ns();
+        windows.retain(|w| {
+            if now < w.close_ns {
+                return true;
+            }
+            let mut e = w.entry.clone();
+            match last_pd.filter(|s| s.window_mark == w.mark) {
+                Some(s) => {
+                    e["pd_deadline_misses"] = serde_json::json!(s.deadline_misses.saturating_sub(w.misses_at_start));
+                    e["max_target_gap_ms"] = serde_json::json!(s.window_max_target_gap_ns as f64 * 1e-6);
+                }
+                None => {
+                    e["pd_deadline_misses"] = serde_json::Value::Null;
+                    e["max_target_gap_ms"] = serde_json::Value::Null;
+                }
+            }
+            swaps_done.push(e);
+            false
+        });
         if let Some(i) = reap(&mut slots) {
+            let swapping = swap.as_ref().map(|sw| sw.slot == i).unwrap_or(false);
             let s = &mut slots[i];
             if s.name == "sim" && s.exited_ok {
                 break; // the run is over
             }
-            if !s.exited_ok {
+            if swapping {
+                // The new instance of a swap died while warming: the swap keeps the old one.
+            } else if !s.exited_ok || s.name != "recorder" {
                 if s.restarts >= p.supervisor.max_restarts {
                     let msg = format!("{} crashed {} times; giving up on it ({})", s.name, s.restarts + 1, s.state);
                     log.info(&msg);
@@ -189,7 +381,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                     }
                 } else {
                     let backoff = (p.supervisor.restart_backoff_ms << s.restarts.min(10)).min(p.supervisor.restart_backoff_max_ms);
-                    log.info(&format!("{} exited ({}); restarting in {backoff} ms", s.name, s.state));
+                    log.info(&format!("{} exited ({}) at sim t = {sim_s:.2} s; restarting in {backoff} ms", s.name, s.state));
+                    log.event(serde_json::json!({"event":"exited","service":s.name,"how":s.state,"sim_time_s":sim_s}));
                     s.state = "restarting";
                     s.restart_at_ns = Some(monotonic_ns() + backoff * 1_000_000);
                 }
@@ -201,8 +394,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                     let (found, cleaned) = ipc::cleanup_dead_nodes(run);
                     slots[i].restart_at_ns = None;
                     slots[i].restarts += 1;
-                    restarts_total += 1;
                     spawn(spec, &mut slots[i], &mut next_epoch, &mut log)?;
+                    slots[i].go_sent = false;
                     let s = &slots[i];
                     log.event(serde_json::json!({"event":"restart","service":s.name,"pid":s.pid,"epoch":s.epoch,
                         "restarts":s.restarts,"stale_nodes_cleaned":cleaned,"stale_nodes_found":found}));
@@ -216,24 +409,179 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         }
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
+    if let Some(mut sw) = swap.take() {
+        if let Some((c, _, _)) = sw.old.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        send_reply(&mut ctl_resp, sw.request_id, false, &serde_json::json!({"ok": false, "error": "the run ended during the swap"}));
+    }
     if interrupted || failed.is_some() {
         stop_all(&mut slots, &mut control, &mut log);
     } else {
         stop_all_after(&mut slots, &mut control, &mut log, 10_000_000_000);
     }
-    let _ = restarts_total;
+    for w in windows.drain(..) {
+        let mut e = w.entry;
+        e["pd_deadline_misses"] = serde_json::Value::Null;
+        e["max_target_gap_ms"] = serde_json::Value::Null;
+        swaps_done.push(e);
+    }
     let restarts: BTreeMap<String, u32> = slots.iter().map(|s| (s.name.clone(), s.restarts)).collect();
     log.event(serde_json::json!({"event":"end","interrupted":interrupted}));
     drop(log);
     let mut summary = summary::build(spec, &restarts)?;
+    summary["swaps"] = serde_json::Value::Array(swaps_done);
     if let Some(f) = failed {
         summary["error"] = serde_json::Value::String(f);
     }
     if interrupted {
         summary["interrupted"] = serde_json::Value::Bool(true);
     }
-    let _ = (Mode::Lockstep, service_kind::SIM);
     Ok(summary)
+}
+
+fn send_control(control: &mut Pub<Control>, kind: u32, target: u32, epoch: u32, args: [f64; 4]) {
+    let mut c = Control::zeroed();
+    c.kind = kind;
+    c.target_kind = target;
+    c.arg_epoch = epoch;
+    c.args = args;
+    let _ = control.send(&c);
+}
+
+fn send_reply(p: &mut Pub<CtlResponse>, id: u64, ok: bool, v: &serde_json::Value) {
+    let text = v.to_string();
+    let _ = p.send_with(|r| {
+        r.request_id = id;
+        r.ok = ok as u32;
+        r.len = shared_types::write_text(&mut r.json, &text) as u32;
+    });
+}
+
+fn log_tail(path: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// Handles one ctl request; `None` when the reply comes later (swap).
+#[allow(clippy::too_many_arguments)]
+fn handle_ctl(
+    req: &CtlRequest,
+    spec: &RunSpec,
+    base: &toml::Value,
+    slots: &mut [Slot],
+    next_epoch: &mut BTreeMap<String, u32>,
+    control: &mut Pub<Control>,
+    log: &mut Logger,
+    swap: &mut Option<Swap>,
+    command: &mut Option<[f64; 3]>,
+    mark_seq: &mut u64,
+    sim_s: f64,
+    pd: Option<&PdStatus>,
+) -> Option<(bool, serde_json::Value)> {
+    let err = |m: String| Some((false, serde_json::json!({"ok": false, "error": m})));
+    match req.kind {
+        ctl_kind::STATUS => Some((
+            true,
+            serde_json::json!({"pipeline": spec.pipeline.name, "run_id": spec.run_id, "sim_time_s": sim_s, "mode": spec.pipeline.mode.as_str(),
+                "pd_stage": pd.map(|s| pd_stage::name(s.stage)),
+                "services": slots.iter().map(|s| serde_json::json!({"name": s.name, "pid": s.pid, "state": s.state, "restarts": s.restarts, "epoch": s.epoch})).collect::<Vec<_>>()}),
+        )),
+        ctl_kind::CMD => {
+            let c = [req.args[0], req.args[1], req.args[2]];
+            if c.iter().any(|v| !v.is_finite()) {
+                return err(format!("command {c:?} is not finite"));
+            }
+            *command = Some(c);
+            send_control(control, control_kind::SET_COMMAND, service_kind::TRACKER, 0, [c[0], c[1], c[2], 0.0]);
+            log.event(serde_json::json!({"event":"command","vx":c[0],"vy":c[1],"yaw_rate":c[2],"sim_time_s":sim_s}));
+            Some((true, serde_json::json!({"ok": true, "command": c, "at_s": sim_s})))
+        }
+        ctl_kind::DAMP | ctl_kind::RESUME => {
+            let k = if req.kind == ctl_kind::DAMP { control_kind::DAMP } else { control_kind::RESUME };
+            send_control(control, k, service_kind::PD, 0, [0.0; 4]);
+            let what = if req.kind == ctl_kind::DAMP { "damp" } else { "resume" };
+            log.event(serde_json::json!({"event": what, "sim_time_s": sim_s}));
+            Some((true, serde_json::json!({"ok": true, "sent": what, "at_s": sim_s})))
+        }
+        ctl_kind::RESET => {
+            send_control(control, control_kind::RESET, service_kind::SIM, 0, [0.0; 4]);
+            log.event(serde_json::json!({"event":"reset","sim_time_s":sim_s}));
+            Some((true, serde_json::json!({"ok": true, "sent": "reset", "at_s": sim_s})))
+        }
+        ctl_kind::SWAP => {
+            let service = shared_types::name_from_bytes(&req.service).to_string();
+            if swap.is_some() {
+                return err("another swap is in progress".into());
+            }
+            if service == "sim" || service == "supervisor" {
+                return err(format!("{service} cannot be swapped (every service but sim and supervisor can)"));
+            }
+            let Some(idx) = slots.iter().position(|s| s.name == service) else {
+                return err(format!("no service '{service}' in this run (running: {})", slots.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")));
+            };
+            if slots[idx].child.is_none() || !slots[idx].ready {
+                return err(format!("{service} is not running ({}); try again", slots[idx].state));
+            }
+            // The new instance's config: the run's resolved pipeline plus the --set overrides.
+            let sets: Vec<String> = shared_types::read_text(&req.text, req.text_len as usize).lines().filter(|l| !l.trim().is_empty()).map(String::from).collect();
+            let mut value = base.clone();
+            for s in &sets {
+                if let Err(e) = rt_common::config::apply_set(&mut value, s) {
+                    return err(e);
+                }
+            }
+            let label = format!("swap {service} --set {}", sets.join(" "));
+            let parsed: Result<rt_common::config::Pipeline, _> = rt_common::config::from_value(Path::new(&label), value.clone());
+            match parsed {
+                Err(e) => return err(e.to_string()),
+                Ok(pl) => {
+                    if let Err(e) = pl.validate(Path::new(&label)) {
+                        return err(e.to_string());
+                    }
+                }
+            }
+            let epoch = next_epoch.get(&service).copied().unwrap_or(0) + 1;
+            let file = spec.run_dir.join(format!("pipeline.{service}.e{epoch}.toml"));
+            if let Err(e) = std::fs::write(&file, toml::to_string_pretty(&value).unwrap_or_default()) {
+                return err(format!("cannot write {}: {e}", file.display()));
+            }
+            *mark_seq += 1;
+            send_control(control, control_kind::MARK_WINDOW, service_kind::PD, 0, [*mark_seq as f64, 0.0, 0.0, 0.0]);
+            let slot = &mut slots[idx];
+            let old = slot.child.take().map(|c| (c, slot.pid, slot.epoch));
+            slot.pipeline_file = file;
+            if let Err(e) = spawn(spec, slot, next_epoch, log) {
+                if let Some((c, p, e2)) = old {
+                    slot.child = Some(c);
+                    slot.pid = p;
+                    slot.epoch = e2;
+                    slot.ready = true;
+                    slot.state = "running";
+                }
+                return err(format!("cannot start the new {service}: {e}"));
+            }
+            slot.state = "warming";
+            slot.go_sent = true;
+            log.info(&format!("swap {service}: old pid {} → new pid {} (epoch {})", old.as_ref().map(|o| o.1).unwrap_or(0), slot.pid, slot.epoch));
+            *swap = Some(Swap {
+                request_id: req.request_id,
+                slot: idx,
+                started_ns: monotonic_ns(),
+                at_s: sim_s,
+                old,
+                new_epoch: slot.epoch,
+                phase: SwapPhase::Warming,
+                mark: *mark_seq,
+                misses_at_start: pd.map(|s| s.deadline_misses).unwrap_or(0),
+                deadline_ns: monotonic_ns() + (spec.pipeline.supervisor.ready_timeout_s * 1e9) as u64,
+            });
+            None
+        }
+        k => err(format!("unknown ctl request kind {k}")),
+    }
 }
 
 fn spawn(spec: &RunSpec, s: &mut Slot, next_epoch: &mut BTreeMap<String, u32>, log: &mut Logger) -> anyhow::Result<()> {
@@ -247,7 +595,7 @@ fn spawn(spec: &RunSpec, s: &mut Slot, next_epoch: &mut BTreeMap<String, u32>, l
     let logf = std::fs::File::create(spec.run_dir.join(format!("{}.{}.log", s.name, s.epoch)))?;
     let mut cmd = Command::new(&bin);
     cmd.arg("--pipeline")
-        .arg(&spec.pipeline_file)
+        .arg(&s.pipeline_file)
         .arg("--run-id")
         .arg(&spec.run_id)
         .arg("--epoch")
