@@ -342,6 +342,34 @@ impl SimCore {
         self.data.step1();
     }
 
+    /// Writes the full physics state (`[n_step, time, nq, nv, qpos…, qvel…]`) into `buf` (no
+    /// allocation once `buf` has the capacity).
+    pub fn checkpoint(&self, n_step: u64, buf: &mut Vec<f64>) {
+        buf.clear();
+        let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
+        buf.extend_from_slice(&[n_step as f64, self.data.ffi().time, qpos.len() as f64, qvel.len() as f64]);
+        buf.extend_from_slice(qpos);
+        buf.extend_from_slice(qvel);
+    }
+
+    /// Restores a [`SimCore::checkpoint`]; returns the step index, or None when it does not fit this model.
+    pub fn restore(&mut self, c: &[f64]) -> Option<u64> {
+        if c.len() < 4 {
+            return None;
+        }
+        let (nq, nv) = (c[2] as usize, c[3] as usize);
+        if nq != self.data.qpos().len() || nv != self.data.qvel().len() || c.len() != 4 + nq + nv || c.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        self.data.reset();
+        self.data.qpos_mut().copy_from_slice(&c[4..4 + nq]);
+        self.data.qvel_mut().copy_from_slice(&c[4 + nq..]);
+        // SAFETY: time is a plain f64 field of mjData.
+        unsafe { self.data.ffi_mut().time = c[1] };
+        self.data.step1();
+        Some(c[0] as u64)
+    }
+
     /// Pelvis position.
     pub fn base_pos(&self) -> [f64; 3] {
         let q = self.data.qpos();

@@ -144,10 +144,65 @@ fn status(p: &mut Pub<ServiceStatus>, state: u32, counter: u64) {
     let _ = p.send(&s);
 }
 
+/// Writes checkpoints of the physics state off the real-time thread, so a restarted sim (after a
+/// crash) continues the run where it was instead of starting the world over.
+struct Checkpointer {
+    full: std::sync::mpsc::SyncSender<(u64, Vec<f64>)>,
+    free: std::sync::mpsc::Receiver<Vec<f64>>,
+}
+
+impl Checkpointer {
+    fn new(path: std::path::PathBuf) -> Self {
+        let (full_tx, full_rx) = std::sync::mpsc::sync_channel::<(u64, Vec<f64>)>(2);
+        let (free_tx, free_rx) = std::sync::mpsc::sync_channel::<Vec<f64>>(2);
+        for _ in 0..2 {
+            let _ = free_tx.send(Vec::with_capacity(512));
+        }
+        std::thread::spawn(move || {
+            for (_, buf) in full_rx.iter() {
+                let bytes: Vec<u8> = buf.iter().flat_map(|v| v.to_le_bytes()).collect();
+                let tmp = path.with_extension("tmp");
+                if std::fs::write(&tmp, &bytes).is_ok() {
+                    let _ = std::fs::rename(&tmp, &path);
+                }
+                if free_tx.send(buf).is_err() {
+                    break;
+                }
+            }
+        });
+        Self { full: full_tx, free: free_rx }
+    }
+
+    /// Hands the current state to the writer thread when a buffer is free (never blocks).
+    #[inline]
+    fn offer(&self, core: &SimCore, n: u64) {
+        if let Ok(mut buf) = self.free.try_recv() {
+            core.checkpoint(n, &mut buf);
+            let _ = self.full.try_send((n, buf));
+        }
+    }
+}
+
+fn read_checkpoint(path: &std::path::Path) -> Option<Vec<f64>> {
+    let bytes = std::fs::read(path).ok()?;
+    Some(bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect())
+}
+
 /// Runs the sim process to completion.
 pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     let p = Pipeline::load(&args.pipeline)?;
     let mut core = SimCore::from_pipeline(&p)?;
+    let ckpt_path = args.run_dir.join("sim.checkpoint");
+    let mut start_n = 0;
+    if args.epoch > 1 {
+        match read_checkpoint(&ckpt_path).and_then(|c| core.restore(&c)) {
+            Some(n) => {
+                start_n = n;
+                eprintln!("sim: restarted (epoch {}); continuing from the checkpoint at step {n}, t = {:.3} s", args.epoch, core.time_s());
+            }
+            None => eprintln!("sim: restarted (epoch {}) without a usable checkpoint: starting from the initial state", args.epoch),
+        }
+    }
     let node = ipc::node(&args.run_id, "sim")?;
     let run = &args.run_id;
     let mut ports = Ports {
@@ -191,7 +246,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     status(&mut ports.status, service_state::RUNNING, 0);
     match p.mode {
         Mode::Lockstep => lockstep(&p, &mut core, &mut ports),
-        Mode::Realtime => realtime(&p, &mut core, &mut ports),
+        Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path)),
     }
 }
 
@@ -218,7 +273,7 @@ impl Track {
     #[inline]
     fn after_step(&mut self, core: &SimCore, now: u64) {
         let b = core.base_pos();
-        if self.r.steps == 0 {
+        if self.r.first_step_wall_ns == 0 {
             self.r.first_step_wall_ns = now;
             self.r.base_start = b;
         }
@@ -396,7 +451,7 @@ fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool
     Ok(false)
 }
 
-fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Result<SimReport> {
+fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start_n: u64, ckpt: Checkpointer) -> anyhow::Result<SimReport> {
     if p.sim.sched_fifo {
         let _ = rt_common::time::try_sched_fifo(70);
     }
@@ -408,8 +463,9 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     let dt_ns = (core.dt_s * 1e9).round() as u64;
     let mut t = new_track(p, core);
     let mut st = RobotState::zeroed();
-    let mut n: u64 = 0;
+    let mut n: u64 = start_n;
     let mut seq: u64 = 0;
+    t.r.steps = start_n;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
     let mut reset_flag = 0u32;
     let mut phys_ns = 0u64;
@@ -457,6 +513,9 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
         st.header.wall_time_ns = monotonic_ns();
         ports.state.send(&st)?;
         seq += 1;
+        if n % 20 == 0 {
+            ckpt.offer(core, n);
+        }
         if seq % 8 == 0 {
             // Late subscribers (restarts, swaps) get the latched robot description (iceoryx2 #923).
             ports.info.refresh();

@@ -39,8 +39,13 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>) -> anyhow::Result
     let pds = reports(&spec.run_dir, "pd");
     let trackers = reports(&spec.run_dir, "tracker");
     let recorders = reports(&spec.run_dir, "recorder");
-    let first = u(&sim, "first_step_wall_ns");
-    let last = u(&sim, "last_step_wall_ns");
+    // A restarted sim continues from its checkpoint: the run spans every sim instance.
+    let first = sims.iter().map(|(_, v)| u(v, "first_step_wall_ns")).filter(|&x| x > 0).min().unwrap_or(0);
+    let last = sims.iter().map(|(_, v)| u(v, "last_step_wall_ns")).max().unwrap_or(0);
+    let fell_any = sims.iter().any(|(_, v)| v.get("fell").and_then(Value::as_bool).unwrap_or(false));
+    let fell_at = sims.iter().find_map(|(_, v)| v.get("fell_at_s").filter(|x| !x.is_null()).cloned()).unwrap_or(Value::Null);
+    let min_z = sims.iter().map(|(_, v)| f(v, "min_base_z")).fold(f64::INFINITY, f64::min);
+    let base_start = sims.first().and_then(|(_, v)| v.get("base_start").cloned()).unwrap_or(json!([0.0, 0.0, 0.0]));
     let realtime = p.mode == rt_common::config::Mode::Realtime;
     let pd_ticks: u64 = pds.iter().map(|(_, v)| u(v, "ticks")).sum();
     let misses: u64 = if realtime { pds.iter().map(|(_, v)| u(v, "deadline_misses")).sum() } else { 0 };
@@ -73,11 +78,11 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>) -> anyhow::Result
         "startup_s": if first > spec.t0_ns { (first - spec.t0_ns) as f64 * 1e-9 } else { 0.0 },
         "wall_time_s": wall,
         "realtime_factor": if wall > 0.0 { sim_time / wall } else { 0.0 },
-        "fell": sim.get("fell").cloned().unwrap_or(Value::Bool(false)),
-        "fell_at_s": sim.get("fell_at_s").cloned().unwrap_or(Value::Null),
-        "base_start": sim.get("base_start").cloned().unwrap_or(json!([0.0, 0.0, 0.0])),
+        "fell": fell_any,
+        "fell_at_s": fell_at,
+        "base_start": base_start,
         "base_end": sim.get("base_end").cloned().unwrap_or(json!([0.0, 0.0, 0.0])),
-        "min_base_z": f(&sim, "min_base_z"),
+        "min_base_z": if min_z.is_finite() { min_z } else { 0.0 },
         "pd_ticks": pd_ticks,
         "pd_deadline_misses": misses,
         "pd_period_err_p50_us": p50,
