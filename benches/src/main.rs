@@ -129,6 +129,9 @@ enum Cmd {
         seconds: f64,
         #[arg(long, default_value_t = 0.25)]
         warmup_s: f64,
+        /// Hold /dev/cpu_dma_latency at 0 during the row (investigation; the PD service does not).
+        #[arg(long)]
+        dma_latency_zero: bool,
         #[arg(long, default_value = "-")]
         cpu: String,
     },
@@ -170,7 +173,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Cmd::IpcPub(a) => ipc::run_pub(&a.case()?),
-        Cmd::PdRow { timing, sched, load, seconds, warmup_s, cpu } => {
+        Cmd::PdRow { timing, sched, load, seconds, warmup_s, cpu, dma_latency_zero } => {
             let absolute = match timing.as_str() {
                 "absolute" => true,
                 "relative" => false,
@@ -186,7 +189,7 @@ fn main() -> Result<()> {
                 "none" => false,
                 o => bail!("--load none|cpu, not '{o}'"),
             };
-            let r = pd_loop::run_row(&pd_loop::RowArgs { absolute, fifo, load, seconds, warmup_s, cpu: cpu_arg(&cpu)? })?;
+            let r = pd_loop::run_row(&pd_loop::RowArgs { absolute, fifo, load, seconds, warmup_s, cpu: cpu_arg(&cpu)?, dma_latency_zero })?;
             println!("{}", serde_json::to_string(&r)?);
             Ok(())
         }

@@ -181,7 +181,7 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
             for load in [false, true] {
                 let (tm, sc, ld) = (if absolute { "absolute" } else { "relative" }, if fifo { "fifo" } else { "other" }, if load { "cpu" } else { "none" });
                 eprintln!("rt-bench: pd_loop {tm} {sc} load={ld} ({seconds} s)…");
-                let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu);
+                let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu, false);
                 match row {
                     Ok(r) => {
                         rows.push(json!({"timing": r.timing, "sched": r.sched, "load": r.load, "skipped": r.skipped, "samples": r.samples,
@@ -197,11 +197,20 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
             }
         }
     }
+    // Investigation beside the 8 rows (details.json / latest.md only): the absolute, SCHED_FIFO,
+    // no-load row again with /dev/cpu_dma_latency held at 0, which keeps this VM's haltpoll cpuidle
+    // from halting the vCPU between ticks.
+    eprintln!("rt-bench: pd_loop absolute fifo load=none with /dev/cpu_dma_latency = 0 ({seconds} s, investigation)…");
+    let extra = match pd_row(exe, true, true, false, seconds, warmup_s, pd_cpu, load_cpu, true) {
+        Ok(r) => json!({"p50_ns": r.p50_ns, "p99_ns": r.p99_ns, "max_ns": r.max_ns, "missed": r.missed, "samples": r.samples, "skipped": r.skipped, "note": r.note, "quantiles": r.quantiles}),
+        Err(e) => json!({"error": format!("{e:#}")}),
+    };
+    quant.insert("dma_latency_zero".into(), extra);
     (rows, Value::Object(quant))
 }
 
 #[allow(clippy::too_many_arguments)]
-fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warmup_s: f64, cpu: Option<usize>, load_cpu: Option<usize>) -> Result<Row> {
+fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warmup_s: f64, cpu: Option<usize>, load_cpu: Option<usize>, dma0: bool) -> Result<Row> {
     let mut loader = if load {
         Some(Command::new(exe).args(["load", "--cpu", &opt(load_cpu)]).stdout(Stdio::null()).spawn().context("spawn load generator")?)
     } else {
@@ -213,6 +222,7 @@ fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warm
     let out = Command::new(exe)
         .args(["pd-row", "--timing", if absolute { "absolute" } else { "relative" }, "--sched", if fifo { "fifo" } else { "other" }])
         .args(["--load", if load { "cpu" } else { "none" }, "--seconds", &seconds.to_string(), "--warmup-s", &warmup_s.to_string(), "--cpu", &opt(cpu)])
+        .args(if dma0 { &["--dma-latency-zero"][..] } else { &[][..] })
         .stderr(Stdio::inherit())
         .output();
     if let Some(l) = loader.as_mut() {

@@ -60,6 +60,9 @@ pub struct RowArgs {
     pub warmup_s: f64,
     /// CPU to pin the loop to.
     pub cpu: Option<usize>,
+    /// Hold `/dev/cpu_dma_latency` at 0 during the row (PM QoS, as cyclictest does by default; the
+    /// PD service does not): an investigation row, not one of the 8.
+    pub dma_latency_zero: bool,
 }
 
 fn fixed_inputs() -> (Limits, Timing, RobotState, JointTargets) {
@@ -124,6 +127,22 @@ pub fn run_row(a: &RowArgs) -> Result<Row> {
     if rt_common::time::lock_memory() {
         row.note.push_str(", mlockall");
     }
+    // Kept open for the whole row: the kernel drops the request when the file is closed.
+    let _qos = if a.dma_latency_zero {
+        use std::io::Write;
+        match std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency").and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|_| f)) {
+            Ok(f) => {
+                row.note.push_str(", /dev/cpu_dma_latency = 0");
+                Some(f)
+            }
+            Err(e) => {
+                row.note.push_str(&format!(", /dev/cpu_dma_latency not set ({e})"));
+                None
+            }
+        }
+    } else {
+        None
+    };
 
     let (lim, tm, state, targets) = fixed_inputs();
     let mut pd = PdController::new(lim, tm);

@@ -120,6 +120,7 @@ pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Vec<String> {
     if let Some(rows) = details["pd_loop"]["rows"].as_object() {
         let lines: Vec<(String, Vec<[f64; 2]>)> = rows
             .iter()
+            .filter(|(k, _)| k.contains('/'))
             .filter_map(|(k, v)| Some((k.replace('/', " "), serde_json::from_value::<Vec<[f64; 2]>>(v["quantiles"].clone()).ok()?)))
             .collect();
         let name = "pd_loop.png".to_string();

@@ -264,6 +264,13 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
         };
         s.push_str(&format!("- {}: {} — **{mark}**\n", c.what, c.figure));
     }
+    let x = &details["pd_loop"]["rows"]["dma_latency_zero"];
+    if x["p99_ns"].is_u64() && x["skipped"] == false {
+        s.push_str(&format!(
+            "- Investigation, not one of the 8 rows: the same absolute / SCHED_FIFO / no-load loop with `/dev/cpu_dma_latency` held at 0 (PM QoS, what cyclictest does by default; the PD service does not do it): p99 {} µs, p50 {} µs, max {} µs. This VM's cpuidle governor is haltpoll: without the request the idle vCPU halts between ticks and its wake-up goes through the hypervisor.\n",
+            us(&x["p99_ns"]), us(&x["p50_ns"]), us(&x["max_ns"])
+        ));
+    }
     s.push('\n');
 
     let ipc = &details["ipc"];
