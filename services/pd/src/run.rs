@@ -47,6 +47,8 @@ pub struct PdReport {
     pub period_err_hist_b64: Option<String>,
     /// Lockstep: ticks whose targets did not arrive within `lockstep_wait_ms`.
     pub lockstep_missing_targets: u64,
+    /// Realtime: a damping command was sent at exit (end of run, STOP, or SIGTERM after the supervisor died).
+    pub exit_damping_sent: bool,
 }
 
 struct Ports {
@@ -287,6 +289,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
     let mut beat = monotonic_ns();
     heartbeat(&mut ports.status, service_state::RUNNING, 0);
     let mut ended = false;
+    let mut exit_damping_sent = false;
     loop {
         let (now, err) = clock.wait();
         if let Some(e) = err {
@@ -312,14 +315,16 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
                 used = t.header;
             }
         }
-        let Some(s) = last_state.as_ref() else { continue };
         if ended {
-            pd.damping_command(s, &mut out);
-            out.header.sim_time_ns = s.header.sim_time_ns;
-            out.header.wall_time_ns = 0;
-            let _ = ports.cmd.send(&out);
+            if let Some(s) = last_state.as_ref() {
+                pd.damping_command(s, &mut out);
+                out.header.sim_time_ns = s.header.sim_time_ns;
+                out.header.wall_time_ns = 0;
+                exit_damping_sent = ports.cmd.send(&out).is_ok();
+            }
             break;
         }
+        let Some(s) = last_state.as_ref() else { continue };
         pd.compute(s, now, &mut out);
         stamp_targets(&mut out, &used);
         out.header.sim_time_ns = s.header.sim_time_ns;
@@ -359,6 +364,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         transitions: pd.transitions.clone(),
         sched,
         period_err_hist_b64: b64,
+        exit_damping_sent,
         ..Default::default()
     })
 }

@@ -10,7 +10,10 @@ fn main() {
             std::process::exit(2);
         }
     };
-    match rt_recorder::service::run(&args) {
+    let result = rt_recorder::service::run(&args);
+    // The last process of a run to exit removes what is left of its iceoryx2 namespace.
+    rt_common::ipc::remove_namespace_if_unused(&args.service.run_id);
+    match result {
         Ok(r) => {
             eprintln!(
                 "rt-recorder: {} messages, {} bytes in {} ({:?})",

@@ -22,7 +22,11 @@ fn main() {
             }
         }
     }
-    match rt_sim::run::run(&args) {
+    let result = rt_sim::run::run(&args);
+    // The last process of a run to exit (e.g. after the supervisor was killed) removes what is
+    // left of the run's iceoryx2 namespace.
+    rt_common::ipc::remove_namespace_if_unused(&args.run_id);
+    match result {
         Ok(report) => {
             if let Err(e) = rt_common::report::write_report(&args.run_dir, "sim", args.epoch, &report) {
                 eprintln!("rt-sim: cannot write report: {e}");

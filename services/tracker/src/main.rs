@@ -21,7 +21,10 @@ fn main() {
     };
     rt_common::die_with_parent();
     rt_common::signals::install();
-    if let Err(e) = rt_tracker::service::run(&args) {
+    let result = rt_tracker::service::run(&args);
+    // The last process of a run to exit removes what is left of its iceoryx2 namespace.
+    rt_common::ipc::remove_namespace_if_unused(&args.run_id);
+    if let Err(e) = result {
         eprintln!("rt-tracker: {e:#}");
         std::process::exit(1);
     }
