@@ -13,6 +13,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod frame;
 pub mod names;
 
 /// Fixed joint capacity of every payload (≥ 43: the G1 with two 7-DoF hands).
@@ -28,7 +29,7 @@ pub const NAME_BYTES: usize = 48;
 pub const LAYOUT_VERSION: u32 = 3;
 
 /// Refusal of a sample written by a peer built against another layout.
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq, Eq)]
 pub enum HeaderError {
     /// The peer's layout version differs from ours.
     #[error(

@@ -45,6 +45,8 @@ struct Slot {
     pipeline_file: PathBuf,
     /// GO (sim) / the current command (tracker) sent since the instance became ready.
     go_sent: bool,
+    /// When the crash of the previous instance was noticed (for restart timing).
+    crashed_at_ns: Option<u64>,
 }
 
 fn binary(bin_dir: &Path, service: &str) -> PathBuf {
@@ -171,6 +173,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             exited_ok: false,
             pipeline_file: spec.pipeline_file.clone(),
             go_sent: false,
+            crashed_at_ns: None,
         })
         .collect();
     let mut next_epoch: BTreeMap<String, u32> = BTreeMap::new();
@@ -187,7 +190,13 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         if let Some(dead) = reap(&mut slots) {
             let s = &slots[dead];
             let log_path = spec.run_dir.join(format!("{}.{}.log", s.name, s.epoch));
-            let tail = log_tail(&log_path, 6);
+            let mut tail = log_tail(&log_path, 6);
+            if tail.contains("error while loading shared libraries") {
+                tail.push_str(
+                    "\n(hint: libmujoco.so.3.17.0 and libonnxruntime.so.1.31.1 come from the PyPI wheels in .venv: run scripts/setup, \
+                     and start through scripts/start, which sets LD_LIBRARY_PATH and ORT_DYLIB_PATH to build/lib)",
+                );
+            }
             let name = s.name.clone();
             let state = s.state;
             stop_all(&mut slots, &mut control, &mut log);
@@ -224,6 +233,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let mut swaps_done: Vec<serde_json::Value> = Vec::new();
     let mut command: Option<[f64; 3]> = None;
     let mut mark_seq = 0u64;
+    let mut restart_ms: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     loop {
         drain_status(&status_sub, &mut slots)?;
         while let Some(st) = pd_status.recv()? {
@@ -240,6 +250,12 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             if slots[i].ready && !slots[i].go_sent {
                 slots[i].go_sent = true;
                 slots[i].state = "running";
+                if let Some(t) = slots[i].crashed_at_ns.take() {
+                    let ms = (monotonic_ns() - t) as f64 * 1e-6;
+                    restart_ms.entry(slots[i].name.clone()).or_default().push(ms);
+                    log.event(serde_json::json!({"event":"restarted","service":slots[i].name,"pid":slots[i].pid,"epoch":slots[i].epoch,
+                        "restart_ms": ms, "sim_time_s": sim_s}));
+                }
                 match slots[i].name.as_str() {
                     "sim" => send_control(&mut control, control_kind::GO, service_kind::SIM, 0, [0.0; 4]),
                     "tracker" => {
@@ -384,6 +400,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                     log.info(&format!("{} exited ({}) at sim t = {sim_s:.2} s; restarting in {backoff} ms", s.name, s.state));
                     log.event(serde_json::json!({"event":"exited","service":s.name,"how":s.state,"sim_time_s":sim_s}));
                     s.state = "restarting";
+                    s.crashed_at_ns = Some(monotonic_ns());
                     s.restart_at_ns = Some(monotonic_ns() + backoff * 1_000_000);
                 }
             }
@@ -432,6 +449,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     drop(log);
     let mut summary = summary::build(spec, &restarts)?;
     summary["swaps"] = serde_json::Value::Array(swaps_done);
+    // From noticing a crash to the restarted instance reporting READY, per service.
+    summary["restart_ms"] = serde_json::json!(restart_ms);
     if let Some(f) = failed {
         summary["error"] = serde_json::Value::String(f);
     }
