@@ -142,6 +142,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let status_sub: Sub<ServiceStatus> = Sub::new(&node, &names::service_status(run), Qos::STATUS, 64)?;
     let pd_status: Sub<PdStatus> = Sub::new(&node, &names::pd_status(run), Qos::STATUS, 64)?;
     let ctl_req: Sub<CtlRequest> = Sub::new(&node, &names::ctl_request(run), Qos::STATUS, 16)?;
+    // The robot's state, to report it in `ctl status` and to count falls as they happen.
+    let state_sub: Sub<shared_types::RobotState> = Sub::new(&node, &names::robot_state(run), Qos::STREAM, 4)?;
     let mut ctl_resp: Pub<CtlResponse> = Pub::new(&node, &names::ctl_response(run), Qos::STATUS, 1)?;
     if stale_found > 0 {
         log.info(&format!("removed stale iceoryx2 resources of {stale_cleaned}/{stale_found} dead nodes"));
@@ -234,11 +236,29 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let mut command: Option<[f64; 3]> = None;
     let mut mark_seq = 0u64;
     let mut restart_ms: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut falls = 0u32;
+    let mut damping_episodes = 0u32;
+    let mut upright = true;
+    let mut base = [0.0f64; 3];
     loop {
+        if let Some(st) = state_sub.latest()? {
+            base = st.base_pos_in_world_m;
+            let z = base[2];
+            if upright && z < p.sim.fall_z_m {
+                upright = false;
+                falls += 1;
+                log.event(serde_json::json!({"event":"fall","sim_time_s": st.header.sim_time_ns as f64 * 1e-9, "base": base, "falls": falls}));
+            } else if !upright && z > p.sim.fall_z_m + 0.1 {
+                upright = true;
+            }
+        }
         drain_status(&status_sub, &mut slots)?;
         while let Some(st) = pd_status.recv()? {
             if st.stage != last_stage {
                 last_stage = st.stage;
+                if st.stage == pd_stage::DAMP {
+                    damping_episodes += 1;
+                }
                 log.event(serde_json::json!({"event":"watchdog_stage","stage":pd_stage::name(st.stage),
                     "sim_time_s": st.header.sim_time_ns as f64 * 1e-9, "target_age_ms": st.target_age_ns as f64 * 1e-6}));
             }
@@ -270,7 +290,13 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         // scripts/ctl requests.
         while let Some(req) = ctl_req.recv()? {
             let reply = handle_ctl(&req, spec, &base_toml, &mut slots, &mut next_epoch, &mut control, &mut log, &mut swap, &mut command, &mut mark_seq, sim_s, last_pd.as_ref());
-            if let Some((ok, v)) = reply {
+            if let Some((ok, mut v)) = reply {
+                if req.kind == ctl_kind::STATUS {
+                    v["base"] = serde_json::json!(base);
+                    v["falls"] = serde_json::json!(falls);
+                    v["upright"] = serde_json::json!(upright);
+                    v["swaps"] = serde_json::json!(swaps_done.len());
+                }
                 send_reply(&mut ctl_resp, req.request_id, ok, &v);
             }
         }
@@ -451,6 +477,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     summary["swaps"] = serde_json::Value::Array(swaps_done);
     // From noticing a crash to the restarted instance reporting READY, per service.
     summary["restart_ms"] = serde_json::json!(restart_ms);
+    summary["falls"] = serde_json::json!(falls);
+    summary["damping_episodes"] = serde_json::json!(damping_episodes);
     if let Some(f) = failed {
         summary["error"] = serde_json::Value::String(f);
     }
