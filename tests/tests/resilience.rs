@@ -221,11 +221,19 @@ fn ctl_without_a_run_or_with_a_bad_request_fails_clearly() {
     let v = summary_of(&out.stdout).unwrap();
     assert_eq!(v["ok"], false);
     assert!(v["error"].as_str().unwrap().contains("no-such-run"));
-    let bg = start_bg("ctl-bad", &["stand-g1", "--realtime", "--duration", "6"]);
+    let bg = start_bg("ctl-bad", &["stand-g1", "--realtime", "--duration", "8"]);
     let (ok, r) = bg.ctl(&["swap", "sim"]);
     assert!(!ok && r["error"].as_str().unwrap().contains("cannot be swapped"), "{r}");
     let (ok, r) = bg.ctl(&["swap", "tracker", "--set", "tracker.no_such_key=1"]);
     assert!(!ok && r["error"].as_str().unwrap().contains("no_such_key"), "{r}");
+    // A new instance that cannot start (missing model) is refused with its reason; the old one keeps running.
+    let (ok, r) = bg.ctl(&["swap", "tracker", "--set", "tracker.model=\"no-such-model.onnx\""]);
+    assert!(!ok && r["error"].as_str().unwrap().contains("no-such-model.onnx"), "{r}");
+    // Another binary path.
+    let copy = tmp("rt-tracker-copy");
+    std::fs::copy(root().join("target/release/rt-tracker"), &copy).unwrap();
+    let (ok, r) = bg.ctl(&["swap", "tracker", "--set", &format!("supervisor.binaries.tracker=\"{}\"", copy.display())]);
+    assert!(ok && r["ok"] == true, "{r}");
     let (ok, r) = bg.ctl(&["cmd", "0.2", "0", "0"]);
     assert!(ok && r["ok"] == true, "{r}");
     let (ok, _) = bg.ctl(&["damp"]);

@@ -337,6 +337,10 @@ pub struct SupervisorConfig {
     /// Largest restart delay, ms.
     #[serde(default = "default_backoff_max")]
     pub restart_backoff_max_ms: u64,
+    /// Per-service binary overrides (service name → executable), e.g. for `scripts/ctl swap tracker
+    /// --set supervisor.binaries.tracker="/opt/rt-tracker-v2"`. Default: `rt-<service>` beside the supervisor.
+    #[serde(default)]
+    pub binaries: std::collections::BTreeMap<String, PathBuf>,
 }
 
 fn default_order() -> Vec<String> {
@@ -363,6 +367,7 @@ impl Default for SupervisorConfig {
             max_restarts: default_max_restarts(),
             restart_backoff_ms: default_backoff(),
             restart_backoff_max_ms: default_backoff_max(),
+            binaries: Default::default(),
         }
     }
 }

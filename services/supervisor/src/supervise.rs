@@ -47,6 +47,8 @@ struct Slot {
     go_sent: bool,
     /// When the crash of the previous instance was noticed (for restart timing).
     crashed_at_ns: Option<u64>,
+    /// Executable override (`supervisor.binaries.<name>`).
+    binary: Option<PathBuf>,
 }
 
 fn binary(bin_dir: &Path, service: &str) -> PathBuf {
@@ -176,6 +178,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             pipeline_file: spec.pipeline_file.clone(),
             go_sent: false,
             crashed_at_ns: None,
+            binary: p.supervisor.binaries.get(n.as_str()).cloned(),
         })
         .collect();
     let mut next_epoch: BTreeMap<String, u32> = BTreeMap::new();
@@ -289,6 +292,12 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         }
         // scripts/ctl requests.
         while let Some(req) = ctl_req.recv()? {
+            if req.kind == ctl_kind::SWAP && swap.is_none() {
+                // The PD keeps one measurement window: close any still-open one (< 1 s) now.
+                for w in windows.drain(..) {
+                    swaps_done.push(close_window(w, last_pd.as_ref()));
+                }
+            }
             let reply = handle_ctl(&req, spec, &base_toml, &mut slots, &mut next_epoch, &mut control, &mut log, &mut swap, &mut command, &mut mark_seq, sim_s, last_pd.as_ref());
             if let Some((ok, mut v)) = reply {
                 if req.kind == ctl_kind::STATUS {
@@ -306,7 +315,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             let slot = &mut slots[sw.slot];
             let mut finish: Option<(bool, String)> = None;
             if slot.child.is_none() && sw.phase != SwapPhase::Stopping {
-                finish = Some((false, format!("the new {} (epoch {}) exited while warming; see its log", slot.name, sw.new_epoch)));
+                let log_path = spec.run_dir.join(format!("{}.{}.log", slot.name, sw.new_epoch));
+                finish = Some((false, format!("the new {} (epoch {}) exited while warming: {}", slot.name, sw.new_epoch, log_tail(&log_path, 3).trim())));
             } else if now > sw.deadline_ns {
                 finish = Some((false, format!("the new {} was not ready within {} s", slot.name, p.supervisor.ready_timeout_s)));
             } else {
@@ -385,24 +395,11 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         }
         // Close swap measurement windows one second after each swap ended.
         let now = monotonic_ns();
-        windows.retain(|w| {
-            if now < w.close_ns {
-                return true;
-            }
-            let mut e = w.entry.clone();
-            match last_pd.filter(|s| s.window_mark == w.mark) {
-                Some(s) => {
-                    e["pd_deadline_misses"] = serde_json::json!(s.deadline_misses.saturating_sub(w.misses_at_start));
-                    e["max_target_gap_ms"] = serde_json::json!(s.window_max_target_gap_ns as f64 * 1e-6);
-                }
-                None => {
-                    e["pd_deadline_misses"] = serde_json::Value::Null;
-                    e["max_target_gap_ms"] = serde_json::Value::Null;
-                }
-            }
-            swaps_done.push(e);
-            false
-        });
+        let (open, closed): (Vec<SwapWindow>, Vec<SwapWindow>) = windows.drain(..).partition(|w| now < w.close_ns);
+        windows = open;
+        for w in closed {
+            swaps_done.push(close_window(w, last_pd.as_ref()));
+        }
         if let Some(i) = reap(&mut slots) {
             let swapping = swap.as_ref().map(|sw| sw.slot == i).unwrap_or(false);
             let s = &mut slots[i];
@@ -465,10 +462,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         stop_all_after(&mut slots, &mut control, &mut log, 10_000_000_000);
     }
     for w in windows.drain(..) {
-        let mut e = w.entry;
-        e["pd_deadline_misses"] = serde_json::Value::Null;
-        e["max_target_gap_ms"] = serde_json::Value::Null;
-        swaps_done.push(e);
+        swaps_done.push(close_window(w, last_pd.as_ref()));
     }
     let restarts: BTreeMap<String, u32> = slots.iter().map(|s| (s.name.clone(), s.restarts)).collect();
     log.event(serde_json::json!({"event":"end","interrupted":interrupted}));
@@ -486,6 +480,22 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         summary["interrupted"] = serde_json::Value::Bool(true);
     }
     Ok(summary)
+}
+
+/// A swap's entry with the PD's figures over its window.
+fn close_window(w: SwapWindow, pd: Option<&PdStatus>) -> serde_json::Value {
+    let mut e = w.entry;
+    match pd.filter(|s| s.window_mark == w.mark) {
+        Some(s) => {
+            e["pd_deadline_misses"] = serde_json::json!(s.deadline_misses.saturating_sub(w.misses_at_start));
+            e["max_target_gap_ms"] = serde_json::json!(s.window_max_target_gap_ns as f64 * 1e-6);
+        }
+        None => {
+            e["pd_deadline_misses"] = serde_json::Value::Null;
+            e["max_target_gap_ms"] = serde_json::Value::Null;
+        }
+    }
+    e
 }
 
 fn send_control(control: &mut Pub<Control>, kind: u32, target: u32, epoch: u32, args: [f64; 4]) {
@@ -582,14 +592,15 @@ fn handle_ctl(
             }
             let label = format!("swap {service} --set {}", sets.join(" "));
             let parsed: Result<rt_common::config::Pipeline, _> = rt_common::config::from_value(Path::new(&label), value.clone());
-            match parsed {
+            let new_binary = match parsed {
                 Err(e) => return err(e.to_string()),
                 Ok(pl) => {
                     if let Err(e) = pl.validate(Path::new(&label)) {
                         return err(e.to_string());
                     }
+                    pl.supervisor.binaries.get(&service).cloned()
                 }
-            }
+            };
             let epoch = next_epoch.get(&service).copied().unwrap_or(0) + 1;
             let file = spec.run_dir.join(format!("pipeline.{service}.e{epoch}.toml"));
             if let Err(e) = std::fs::write(&file, toml::to_string_pretty(&value).unwrap_or_default()) {
@@ -600,6 +611,7 @@ fn handle_ctl(
             let slot = &mut slots[idx];
             let old = slot.child.take().map(|c| (c, slot.pid, slot.epoch));
             slot.pipeline_file = file;
+            slot.binary = new_binary;
             if let Err(e) = spawn(spec, slot, next_epoch, log) {
                 if let Some((c, p, e2)) = old {
                     slot.child = Some(c);
@@ -635,7 +647,7 @@ fn spawn(spec: &RunSpec, s: &mut Slot, next_epoch: &mut BTreeMap<String, u32>, l
     let e = next_epoch.entry(s.name.clone()).or_insert(0);
     *e += 1;
     s.epoch = *e;
-    let bin = binary(&spec.bin_dir, &s.name);
+    let bin = s.binary.clone().unwrap_or_else(|| binary(&spec.bin_dir, &s.name));
     if !bin.exists() {
         anyhow::bail!("service binary {} not found: run scripts/setup (it builds the release binaries)", bin.display());
     }
