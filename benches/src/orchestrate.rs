@@ -181,7 +181,8 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
             for load in [false, true] {
                 let (tm, sc, ld) = (if absolute { "absolute" } else { "relative" }, if fifo { "fifo" } else { "other" }, if load { "cpu" } else { "none" });
                 eprintln!("rt-bench: pd_loop {tm} {sc} load={ld} ({seconds} s)…");
-                let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu, false);
+                // As the PD service runs (pd.cpu_dma_latency_zero defaults to true).
+                let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu, true);
                 match row {
                     Ok(r) => {
                         rows.push(json!({"timing": r.timing, "sched": r.sched, "load": r.load, "skipped": r.skipped, "samples": r.samples,
@@ -197,11 +198,11 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
             }
         }
     }
-    // Investigation beside the 8 rows (details.json / latest.md only): the absolute, SCHED_FIFO,
-    // no-load row again with /dev/cpu_dma_latency held at 0, which keeps this VM's haltpoll cpuidle
-    // from halting the vCPU between ticks.
-    eprintln!("rt-bench: pd_loop absolute fifo load=none with /dev/cpu_dma_latency = 0 ({seconds} s, investigation)…");
-    let extra = match pd_row(exe, true, true, false, seconds, warmup_s, pd_cpu, load_cpu, true) {
+    // Comparison beside the 8 rows (details.json / latest.md only): the absolute, SCHED_FIFO,
+    // no-load row again WITHOUT the /dev/cpu_dma_latency request the PD service makes, which lets
+    // this VM's haltpoll cpuidle halt the vCPU between ticks.
+    eprintln!("rt-bench: pd_loop absolute fifo load=none without /dev/cpu_dma_latency = 0 ({seconds} s, comparison)…");
+    let extra = match pd_row(exe, true, true, false, seconds, warmup_s, pd_cpu, load_cpu, false) {
         Ok(r) => json!({"p50_ns": r.p50_ns, "p99_ns": r.p99_ns, "max_ns": r.max_ns, "missed": r.missed, "samples": r.samples, "skipped": r.skipped, "note": r.note, "quantiles": r.quantiles}),
         Err(e) => json!({"error": format!("{e:#}")}),
     };

@@ -60,8 +60,8 @@ pub struct RowArgs {
     pub warmup_s: f64,
     /// CPU to pin the loop to.
     pub cpu: Option<usize>,
-    /// Hold `/dev/cpu_dma_latency` at 0 during the row (PM QoS, as cyclictest does by default; the
-    /// PD service does not): an investigation row, not one of the 8.
+    /// Hold `/dev/cpu_dma_latency` at 0 during the row (PM QoS, as cyclictest does by default and as
+    /// the PD service does with `pd.cpu_dma_latency_zero`, its default).
     pub dma_latency_zero: bool,
 }
 
@@ -129,8 +129,7 @@ pub fn run_row(a: &RowArgs) -> Result<Row> {
     }
     // Kept open for the whole row: the kernel drops the request when the file is closed.
     let _qos = if a.dma_latency_zero {
-        use std::io::Write;
-        match std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency").and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|_| f)) {
+        match rt_common::time::hold_cpu_dma_latency_zero() {
             Ok(f) => {
                 row.note.push_str(", /dev/cpu_dma_latency = 0");
                 Some(f)

@@ -267,7 +267,7 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
     let x = &details["pd_loop"]["rows"]["dma_latency_zero"];
     if x["p99_ns"].is_u64() && x["skipped"] == false {
         s.push_str(&format!(
-            "- Investigation, not one of the 8 rows: the same absolute / SCHED_FIFO / no-load loop with `/dev/cpu_dma_latency` held at 0 (PM QoS, what cyclictest does by default; the PD service does not do it): p99 {} µs, p50 {} µs, max {} µs. This VM's cpuidle governor is haltpoll: without the request the idle vCPU halts between ticks and its wake-up goes through the hypervisor.\n",
+            "- Comparison, not one of the 8 rows: the same absolute / SCHED_FIFO / no-load loop WITHOUT the `/dev/cpu_dma_latency` = 0 request that the PD service (and the 8 rows) make (PM QoS, what cyclictest does by default): p99 {} µs, p50 {} µs, max {} µs. This VM's cpuidle governor is haltpoll: without the request the idle vCPU halts between ticks and its wake-up goes through the hypervisor.\n",
             us(&x["p99_ns"]), us(&x["p50_ns"]), us(&x["max_ns"])
         ));
     }

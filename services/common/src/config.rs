@@ -183,6 +183,9 @@ pub struct PdConfig {
     /// Realtime: pin to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+    /// Realtime: hold `/dev/cpu_dma_latency` at 0 while running (where permitted).
+    #[serde(default = "yes")]
+    pub cpu_dma_latency_zero: bool,
     /// Publish a status message every this many ticks (and on every stage change).
     #[serde(default = "default_status_every")]
     pub status_every: u32,

@@ -72,6 +72,17 @@ pub fn set_timer_slack_ns(ns: u64) {
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) };
 }
 
+/// Asks the kernel's PM QoS for zero CPU wake-up latency (`/dev/cpu_dma_latency` = 0, what
+/// cyclictest and real-time deployments do) for as long as the returned file stays open. On VMs
+/// whose idle governor halts an idle vCPU (haltpoll), this is the difference between a 200 Hz loop
+/// waking on time and waking through the hypervisor.
+pub fn hold_cpu_dma_latency_zero() -> std::io::Result<std::fs::File> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency")?;
+    f.write_all(&0i32.to_ne_bytes())?;
+    Ok(f)
+}
+
 /// Locks current and future memory (no page faults on the real-time path), where permitted.
 pub fn lock_memory() -> bool {
     // SAFETY: mlockall takes flags only.

@@ -47,6 +47,8 @@ pub struct PdReport {
     pub period_err_hist_b64: Option<String>,
     /// Lockstep: ticks whose targets did not arrive within `lockstep_wait_ms`.
     pub lockstep_missing_targets: u64,
+    /// Realtime: `/dev/cpu_dma_latency` was held at 0.
+    pub cpu_dma_latency_zero: bool,
     /// Realtime: a damping command was sent at exit (end of run, STOP, or SIGTERM after the supervisor died).
     pub exit_damping_sent: bool,
 }
@@ -279,6 +281,8 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
     }
     rt_common::time::set_timer_slack_ns(1);
     rt_common::time::lock_memory();
+    // Kept open for the whole loop: the kernel drops the request when the file closes.
+    let dma_qos = if p.pd.cpu_dma_latency_zero { rt_common::time::hold_cpu_dma_latency_zero().ok() } else { None };
     let mut hist = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("histogram bounds");
     let mut out = MotorCommand::zeroed();
     let mut filt = EpochFilter { follow: None, newest: 0 };
@@ -365,6 +369,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         sched,
         period_err_hist_b64: b64,
         exit_damping_sent,
+        cpu_dma_latency_zero: dma_qos.is_some(),
         ..Default::default()
     })
 }
