@@ -8,7 +8,7 @@ use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
 use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus, RobotInfo,
+    control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus, RobotInfo,
     RobotState, ServiceStatus,
 };
 
@@ -330,6 +330,11 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         }
         let Some(s) = last_state.as_ref() else { continue };
         pd.compute(s, now, &mut out);
+        if pd.stage() == pd_stage::WAITING {
+            // No targets yet (e.g. restarted after a crash): publish nothing, so the sim keeps the
+            // last command of the previous instance instead of a zero torque.
+            continue;
+        }
         stamp_targets(&mut out, &used);
         out.header.sim_time_ns = s.header.sim_time_ns;
         out.header.source_seq = s.header.seq;

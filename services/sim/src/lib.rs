@@ -342,32 +342,35 @@ impl SimCore {
         self.data.step1();
     }
 
-    /// Writes the full physics state (`[n_step, time, nq, nv, qpos…, qvel…]`) into `buf` (no
-    /// allocation once `buf` has the capacity).
-    pub fn checkpoint(&self, n_step: u64, buf: &mut Vec<f64>) {
+    /// Writes the full physics state (`[n_step, time, nq, nv, qpos…, qvel…, steps_total]`) into
+    /// `buf` (no allocation once `buf` has the capacity). `steps_total` counts every step of the run,
+    /// `n_step` those since the last reset.
+    pub fn checkpoint(&self, n_step: u64, steps_total: u64, buf: &mut Vec<f64>) {
         buf.clear();
         let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
         buf.extend_from_slice(&[n_step as f64, self.data.ffi().time, qpos.len() as f64, qvel.len() as f64]);
         buf.extend_from_slice(qpos);
         buf.extend_from_slice(qvel);
+        buf.push(steps_total as f64);
     }
 
-    /// Restores a [`SimCore::checkpoint`]; returns the step index, or None when it does not fit this model.
-    pub fn restore(&mut self, c: &[f64]) -> Option<u64> {
+    /// Restores a [`SimCore::checkpoint`]; returns (step since reset, steps of the run), or None when
+    /// it does not fit this model.
+    pub fn restore(&mut self, c: &[f64]) -> Option<(u64, u64)> {
         if c.len() < 4 {
             return None;
         }
         let (nq, nv) = (c[2] as usize, c[3] as usize);
-        if nq != self.data.qpos().len() || nv != self.data.qvel().len() || c.len() != 4 + nq + nv || c.iter().any(|v| !v.is_finite()) {
+        if nq != self.data.qpos().len() || nv != self.data.qvel().len() || c.len() != 5 + nq + nv || c.iter().any(|v| !v.is_finite()) {
             return None;
         }
         self.data.reset();
         self.data.qpos_mut().copy_from_slice(&c[4..4 + nq]);
-        self.data.qvel_mut().copy_from_slice(&c[4 + nq..]);
+        self.data.qvel_mut().copy_from_slice(&c[4 + nq..4 + nq + nv]);
         // SAFETY: time is a plain f64 field of mjData.
         unsafe { self.data.ffi_mut().time = c[1] };
         self.data.step1();
-        Some(c[0] as u64)
+        Some((c[0] as u64, c[4 + nq + nv] as u64))
     }
 
     /// Pelvis position.

@@ -175,9 +175,9 @@ impl Checkpointer {
 
     /// Hands the current state to the writer thread when a buffer is free (never blocks).
     #[inline]
-    fn offer(&self, core: &SimCore, n: u64) {
+    fn offer(&self, core: &SimCore, n: u64, steps: u64) {
         if let Ok(mut buf) = self.free.try_recv() {
-            core.checkpoint(n, &mut buf);
+            core.checkpoint(n, steps, &mut buf);
             let _ = self.full.try_send((n, buf));
         }
     }
@@ -193,11 +193,11 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     let p = Pipeline::load(&args.pipeline)?;
     let mut core = SimCore::from_pipeline(&p)?;
     let ckpt_path = args.run_dir.join("sim.checkpoint");
-    let mut start_n = 0;
+    let mut start_n = (0, 0);
     if args.epoch > 1 {
         match read_checkpoint(&ckpt_path).and_then(|c| core.restore(&c)) {
-            Some(n) => {
-                start_n = n;
+            Some((n, steps)) => {
+                start_n = (n, steps);
                 eprintln!("sim: restarted (epoch {}); continuing from the checkpoint at step {n}, t = {:.3} s", args.epoch, core.time_s());
             }
             None => eprintln!("sim: restarted (epoch {}) without a usable checkpoint: starting from the initial state", args.epoch),
@@ -451,7 +451,7 @@ fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool
     Ok(false)
 }
 
-fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start_n: u64, ckpt: Checkpointer) -> anyhow::Result<SimReport> {
+fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u64), ckpt: Checkpointer) -> anyhow::Result<SimReport> {
     if p.sim.sched_fifo {
         let _ = rt_common::time::try_sched_fifo(70);
     }
@@ -463,9 +463,9 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start_n: u64, c
     let dt_ns = (core.dt_s * 1e9).round() as u64;
     let mut t = new_track(p, core);
     let mut st = RobotState::zeroed();
-    let mut n: u64 = start_n;
+    let mut n: u64 = start.0;
     let mut seq: u64 = 0;
-    t.r.steps = start_n;
+    t.r.steps = start.1;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
     let mut reset_flag = 0u32;
     let mut phys_ns = 0u64;
@@ -514,7 +514,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start_n: u64, c
         ports.state.send(&st)?;
         seq += 1;
         if n % 20 == 0 {
-            ckpt.offer(core, n);
+            ckpt.offer(core, n, t.r.steps);
         }
         if seq % 8 == 0 {
             // Late subscribers (restarts, swaps) get the latched robot description (iceoryx2 #923).
