@@ -149,9 +149,18 @@ pub struct SimConfig {
     /// Realtime: run the physics thread SCHED_FIFO where permitted.
     #[serde(default)]
     pub sched_fifo: bool,
+    /// Realtime: once no fresh motor command came for this long (e.g. the PD crashed), the sim does
+    /// what the G1's motor drivers do with the last LowCmd: τ = kp·(q* − q) + kd·(dq* − dq) on the
+    /// current state with the last command's targets and gains, instead of a frozen torque. ms.
+    #[serde(default = "default_stale_cmd")]
+    pub stale_command_ms: f64,
     /// Realtime: pin to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+}
+
+fn default_stale_cmd() -> f64 {
+    10.0
 }
 
 fn default_fall_z() -> f64 {

@@ -124,8 +124,12 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
     let lim = Limits::from_info(&info);
     let tm = Timing::new(&p.pd.watchdog, p.pd.start_ramp_s);
     let mut pd = PdController::new(lim, tm);
-    // The PD joining late (restart) must not use the history sample as fresh: drop what is queued.
-    while ports.targets.recv()?.is_some() {}
+    // A PD joining late (restart) may get the latest targets from the service's history. Lockstep
+    // drops them (the sim's next state brings its own); realtime keeps them, aged by their own stamp,
+    // so a restarted PD takes over at once if they are fresh and holds/damps if they are not.
+    if p.mode == Mode::Lockstep {
+        while ports.targets.recv()?.is_some() {}
+    }
     heartbeat(&mut ports.status, service_state::READY, 0);
     let period_ns = info.physics_dt_ns * p.pd.decimation as u64;
     let report = match p.mode {
@@ -315,7 +319,9 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             last_state = Some(s);
         }
         while let Some(t) = ports.targets.recv()? {
-            if filt.accept(t.header.epoch) && pd.offer(&t, now).is_ok() {
+            // Fresh as of its publication (same monotonic clock in every process), not of its receipt.
+            let stamp = if t.header.wall_time_ns > 0 && t.header.wall_time_ns <= now { t.header.wall_time_ns } else { now };
+            if filt.accept(t.header.epoch) && pd.offer(&t, stamp).is_ok() {
                 used = t.header;
             }
         }

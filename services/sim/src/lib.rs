@@ -335,6 +335,19 @@ impl SimCore {
         self.nonfinite_torques += bad;
     }
 
+    /// Motor-driver emulation for a stale command: τ = kp·(q* − q) + kd·(dq* − dq) with the last
+    /// command's targets and gains on the current state, clamped (what the G1's motor drivers do
+    /// with the last LowCmd when the PC side goes quiet). Writes `tau_out`.
+    #[inline]
+    pub fn hold_command(&self, c: &shared_types::MotorCommand, tau_out: &mut [f64]) {
+        let q = self.data.qpos();
+        let dq = self.data.qvel();
+        for i in 0..self.n_joints().min(c.n_joints as usize) {
+            let t = c.kp_nm_rad[i] * (c.q_target_rad[i] - q[self.joints.qpos_adr[i]]) + c.kd_nm_s_rad[i] * (c.dq_target_rad_s[i] - dq[self.joints.dof_adr[i]]);
+            tau_out[i] = if t.is_finite() { t } else { 0.0 };
+        }
+    }
+
     /// Integrates one step (`mj_step2`) and computes the next state's kinematics (`mj_step1`).
     #[inline]
     pub fn step(&mut self) {

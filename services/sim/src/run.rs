@@ -39,6 +39,9 @@ pub struct SimReport {
     pub step_deadline_misses: u64,
     /// Steps taken with no fresh command (realtime: the last command held).
     pub steps_without_new_command: u64,
+    /// Realtime: steps in which the command was older than `sim.stale_command_ms` and the sim
+    /// emulated the motor drivers holding it.
+    pub steps_motor_hold: u64,
     /// Non-finite torques replaced by zero (must be 0).
     pub nonfinite_torques: u64,
     /// Lockstep: total wall time spent waiting for the PD, s.
@@ -479,6 +482,9 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     let mut clock = Periodic::new(dt_ns, monotonic_ns() + dt_ns);
     let mut meter = LatencyMeter::new();
     let mut pd_epoch = 0u32;
+    let mut last_cmd: Option<MotorCommand> = None;
+    let mut last_cmd_ns = 0u64;
+    let stale_ns = (p.sim.stale_command_ms * 1e6) as u64;
     while t.r.steps < total {
         clock.wait();
         if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
@@ -497,10 +503,25 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
             tau[..k].copy_from_slice(&c.tau_nm[..k]);
             fresh = Some(c);
         }
-        core.apply_torques(&tau);
+        let now = monotonic_ns();
         match fresh {
-            Some(c) => meter.applied(&c, monotonic_ns()),
-            None => t.r.steps_without_new_command += 1,
+            Some(c) => {
+                last_cmd = Some(c);
+                last_cmd_ns = now;
+            }
+            None => {
+                t.r.steps_without_new_command += 1;
+                if let Some(c) = last_cmd.as_ref() {
+                    if now - last_cmd_ns > stale_ns {
+                        core.hold_command(c, &mut tau);
+                        t.r.steps_motor_hold += 1;
+                    }
+                }
+            }
+        }
+        core.apply_torques(&tau);
+        if let Some(c) = fresh {
+            meter.applied(&c, monotonic_ns());
         }
         let p0 = monotonic_ns();
         core.step();

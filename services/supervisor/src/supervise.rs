@@ -49,6 +49,10 @@ struct Slot {
     crashed_at_ns: Option<u64>,
     /// Executable override (`supervisor.binaries.<name>`).
     binary: Option<PathBuf>,
+    /// When this instance was started.
+    started_ns: u64,
+    /// Crashes in a row without 10 s of stable running between them (sets the restart backoff).
+    crash_streak: u32,
 }
 
 fn binary(bin_dir: &Path, service: &str) -> PathBuf {
@@ -179,6 +183,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             go_sent: false,
             crashed_at_ns: None,
             binary: p.supervisor.binaries.get(n.as_str()).cloned(),
+            started_ns: 0,
+            crash_streak: 0,
         })
         .collect();
     let mut next_epoch: BTreeMap<String, u32> = BTreeMap::new();
@@ -419,7 +425,18 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                         break;
                     }
                 } else {
-                    let backoff = (p.supervisor.restart_backoff_ms << s.restarts.min(10)).min(p.supervisor.restart_backoff_max_ms);
+                    // The first restart is immediate (a control process is down); a service that crashes
+                    // again within 10 s of its start backs off exponentially from restart_backoff_ms to
+                    // restart_backoff_max_ms.
+                    if monotonic_ns().saturating_sub(s.started_ns) > 10_000_000_000 {
+                        s.crash_streak = 0;
+                    }
+                    let backoff = if s.crash_streak == 0 {
+                        0
+                    } else {
+                        (p.supervisor.restart_backoff_ms << (s.crash_streak - 1).min(10)).min(p.supervisor.restart_backoff_max_ms)
+                    };
+                    s.crash_streak += 1;
                     log.info(&format!("{} exited ({}) at sim t = {sim_s:.2} s; restarting in {backoff} ms", s.name, s.state));
                     log.event(serde_json::json!({"event":"exited","service":s.name,"how":s.state,"sim_time_s":sim_s}));
                     s.state = "restarting";
@@ -673,6 +690,7 @@ fn spawn(spec: &RunSpec, s: &mut Slot, next_epoch: &mut BTreeMap<String, u32>, l
         }
     }
     let child = cmd.spawn().map_err(|e| anyhow::anyhow!("cannot start {}: {e}", bin.display()))?;
+    s.started_ns = monotonic_ns();
     s.pid = child.id();
     s.child = Some(child);
     s.ready = false;
