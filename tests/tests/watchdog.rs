@@ -13,8 +13,8 @@ fn tracker_kill_walks_the_pd_through_hold_damp_and_back() {
         .args(["stand-g1", "--realtime", "--duration", "10", "--record", mcap.to_str().unwrap()])
         .args(["--set", "pd.watchdog.hold_ms=50", "--set", "pd.watchdog.damp_ms=200"])
         // A first restart delay longer than damp_ms, so the PD goes through both stages before the
-        // restarted tracker takes over (a restart alone takes ~150 ms here).
-        .args(["--set", "supervisor.restart_backoff_ms=300"])
+        // restarted tracker takes over (an immediate restart takes ~120 ms here).
+        .args(["--set", "supervisor.first_restart_delay_ms=300"])
         .current_dir(root())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

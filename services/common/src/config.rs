@@ -343,7 +343,11 @@ pub struct SupervisorConfig {
     /// Restarts per service before it is given up.
     #[serde(default = "default_max_restarts")]
     pub max_restarts: u32,
-    /// First restart delay, ms (doubles per restart of the same service).
+    /// Delay before restarting a crashed service that had been running for more than 10 s, ms.
+    #[serde(default)]
+    pub first_restart_delay_ms: u64,
+    /// Restart delay of a service that crashes again within 10 s of its start, ms (doubles per crash
+    /// in a row, up to `restart_backoff_max_ms`).
     #[serde(default = "default_backoff")]
     pub restart_backoff_ms: u64,
     /// Largest restart delay, ms.
@@ -377,6 +381,7 @@ impl Default for SupervisorConfig {
             start_order: default_order(),
             ready_timeout_s: default_ready(),
             max_restarts: default_max_restarts(),
+            first_restart_delay_ms: 0,
             restart_backoff_ms: default_backoff(),
             restart_backoff_max_ms: default_backoff_max(),
             binaries: Default::default(),

@@ -432,7 +432,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                         s.crash_streak = 0;
                     }
                     let backoff = if s.crash_streak == 0 {
-                        0
+                        p.supervisor.first_restart_delay_ms
                     } else {
                         (p.supervisor.restart_backoff_ms << (s.crash_streak - 1).min(10)).min(p.supervisor.restart_backoff_max_ms)
                     };
