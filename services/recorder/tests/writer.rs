@@ -236,9 +236,13 @@ fn a_second_recorder_on_a_held_file_does_not_clobber_it() {
     b.file.finish().unwrap();
     assert_eq!(reader::info(&std::fs::read(&path).unwrap()).topics[topics::BASE_POSE].messages, 10);
     assert_eq!(reader::info(&std::fs::read(dir.join("rec.e2.mcap")).unwrap()).topics[topics::BASE_POSE].messages, 5);
-    // Once closed, the path is free again (a rerun overwrites it).
+    // A later instance (restart, swap) never reuses the first instance's path, even once it is free.
     let c = McapFile::create_unclobbered(&path, 3, &meta()).unwrap();
-    assert_eq!(c.path(), path);
+    assert_eq!(c.path(), dir.join("rec.e3.mcap"));
     drop(c);
+    // A new run (epoch 1) overwrites it.
+    let d = McapFile::create_unclobbered(&path, 1, &meta()).unwrap();
+    assert_eq!(d.path(), path);
+    drop(d);
     cleanup(&dir);
 }
