@@ -32,7 +32,7 @@ fn u(v: &Value, k: &str) -> u64 {
 }
 
 /// Builds the summary.
-pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>) -> anyhow::Result<Value> {
+pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> anyhow::Result<Value> {
     let p = &spec.pipeline;
     let sims = reports(&spec.run_dir, "sim");
     let sim = sims.last().map(|(_, v)| v.clone()).unwrap_or(Value::Null);
@@ -40,7 +40,11 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>) -> anyhow::Result
     let trackers = reports(&spec.run_dir, "tracker");
     let recorders = reports(&spec.run_dir, "recorder");
     // A restarted sim continues from its checkpoint: the run spans every sim instance.
-    let first = sims.iter().map(|(_, v)| u(v, "first_step_wall_ns")).filter(|&x| x > 0).min().unwrap_or(0);
+    let mut first = sims.iter().map(|(_, v)| u(v, "first_step_wall_ns")).filter(|&x| x > 0).min().unwrap_or(0);
+    if sims.first().map(|(e, _)| *e != 1).unwrap_or(false) && go_ns > 0 {
+        // The first sim instance was killed before it could report: the run started at GO.
+        first = go_ns;
+    }
     let last = sims.iter().map(|(_, v)| u(v, "last_step_wall_ns")).max().unwrap_or(0);
     let fell_any = sims.iter().any(|(_, v)| v.get("fell").and_then(Value::as_bool).unwrap_or(false));
     let fell_at = sims.iter().find_map(|(_, v)| v.get("fell_at_s").filter(|x| !x.is_null()).cloned()).unwrap_or(Value::Null);

@@ -233,6 +233,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     }
     log.info(&format!("all services ready after {:.3} s; GO", (monotonic_ns() - spec.t0_ns) as f64 * 1e-9));
     send_control(&mut control, control_kind::GO, u32::MAX, 0, [0.0; 4]);
+    let go_ns = monotonic_ns();
 
     // Watch until the sim has finished (or Ctrl-C).
     let mut last_stage = pd_stage::WAITING;
@@ -414,7 +415,10 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             }
             if swapping {
                 // The new instance of a swap died while warming: the swap keeps the old one.
-            } else if !s.exited_ok || s.name != "recorder" {
+            } else if s.exited_ok {
+                // A clean exit is the service's own choice (it saw the sim's END, or STOP): not a crash.
+                s.state = "exited";
+            } else {
                 if s.restarts >= p.supervisor.max_restarts {
                     let msg = format!("{} crashed {} times; giving up on it ({})", s.name, s.restarts + 1, s.state);
                     log.info(&msg);
@@ -484,7 +488,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let restarts: BTreeMap<String, u32> = slots.iter().map(|s| (s.name.clone(), s.restarts)).collect();
     log.event(serde_json::json!({"event":"end","interrupted":interrupted}));
     drop(log);
-    let mut summary = summary::build(spec, &restarts)?;
+    let mut summary = summary::build(spec, &restarts, go_ns)?;
     summary["swaps"] = serde_json::Value::Array(swaps_done);
     // From noticing a crash to the restarted instance reporting READY, per service.
     summary["restart_ms"] = serde_json::json!(restart_ms);
