@@ -103,3 +103,51 @@ pub mod signals {
         STOP.load(Ordering::Relaxed)
     }
 }
+
+/// The `main` of a service process: parent-death signal, signal handlers, arguments, `--check`,
+/// the run, namespace cleanup when this process is the last of the run, and the report
+/// (`<service>.<epoch>.json` in the run folder). Exit codes: 2 bad arguments, 1 error.
+pub fn service_main<R: serde::Serialize>(
+    service: &str,
+    check: impl FnOnce(&ServiceArgs) -> Result<String, String>,
+    run: impl FnOnce(&ServiceArgs) -> Result<R, String>,
+) {
+    die_with_parent();
+    signals::install();
+    let args = match ServiceArgs::from_env() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("rt-{service}: {e}");
+            std::process::exit(2);
+        }
+    };
+    if args.check {
+        match check(&args) {
+            Ok(msg) => {
+                if !msg.is_empty() {
+                    eprintln!("{msg}");
+                }
+                return;
+            }
+            Err(e) => {
+                eprintln!("rt-{service}: {e}");
+                std::process::exit(1);
+            }
+        }
+    }
+    let result = run(&args);
+    // The last process of a run to exit (e.g. after the supervisor was killed) removes what is
+    // left of the run's iceoryx2 namespace.
+    ipc::remove_namespace_if_unused(&args.run_id);
+    match result {
+        Ok(report) => {
+            if let Err(e) = report::write_report(&args.run_dir, service, args.epoch, &report) {
+                eprintln!("rt-{service}: cannot write report: {e}");
+            }
+        }
+        Err(e) => {
+            eprintln!("rt-{service}: error: {e}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -245,12 +245,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
             wb.snooze();
         }
         pd.compute(&s, sim_ns, &mut out);
-        stamp_targets(&mut out, &used);
-        out.header.sim_time_ns = sim_ns;
-        out.header.source_seq = s.header.seq;
-        out.header.source_wall_ns = s.header.wall_time_ns;
-        out.header.wall_time_ns = 0;
-        ports.cmd.send(&out)?;
+        send_command(ports, &mut out, &s, &used)?;
         if pd.stage() != last_stage || pd.ticks % p.pd.status_every as u64 == 0 {
             last_stage = pd.stage();
             publish_status(ports, pd, sim_ns, 0, sim_ns, filt.newest);
@@ -341,12 +336,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             // last command of the previous instance instead of a zero torque.
             continue;
         }
-        stamp_targets(&mut out, &used);
-        out.header.sim_time_ns = s.header.sim_time_ns;
-        out.header.source_seq = s.header.seq;
-        out.header.source_wall_ns = s.header.wall_time_ns;
-        out.header.wall_time_ns = 0;
-        ports.cmd.send(&out)?;
+        send_command(ports, &mut out, s, &used)?;
         if pd.stage() != last_stage || pd.ticks % p.pd.status_every as u64 == 0 {
             last_stage = pd.stage();
             publish_status(ports, pd, now, clock.misses, s.header.sim_time_ns, filt.newest);
@@ -383,6 +373,18 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         cpu_dma_latency_zero: dma_qos.is_some(),
         ..Default::default()
     })
+}
+
+/// Stamps a computed command with the state and targets it came from, and publishes it.
+#[inline]
+fn send_command(ports: &mut Ports, out: &mut MotorCommand, s: &RobotState, used: &shared_types::Header) -> anyhow::Result<()> {
+    stamp_targets(out, used);
+    out.header.sim_time_ns = s.header.sim_time_ns;
+    out.header.source_seq = s.header.seq;
+    out.header.source_wall_ns = s.header.wall_time_ns;
+    out.header.wall_time_ns = 0;
+    ports.cmd.send(out)?;
+    Ok(())
 }
 
 /// Which targets the command was computed from (for pipeline latency and swap accounting).

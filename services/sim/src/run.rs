@@ -325,6 +325,16 @@ fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut 
     Ok(signals::stop_requested())
 }
 
+/// One physics step; adds its wall time to `phys_ns` and returns the clock after it.
+#[inline]
+fn timed_step(core: &mut SimCore, phys_ns: &mut u64) -> u64 {
+    let p0 = monotonic_ns();
+    core.step();
+    let now = monotonic_ns();
+    *phys_ns += now - p0;
+    now
+}
+
 fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Result<SimReport> {
     let total = (p.duration_s / core.dt_s).round() as u64;
     let mut t = new_track(p, core);
@@ -417,10 +427,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
             }
             core.apply_torques(&tau);
         }
-        let p0 = monotonic_ns();
-        core.step();
-        let now = monotonic_ns();
-        phys_ns += now - p0;
+        let now = timed_step(core, &mut phys_ns);
         n += 1;
         t.after_step(core, now);
     }
@@ -523,10 +530,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
         if let Some(c) = fresh {
             meter.applied(&c, monotonic_ns());
         }
-        let p0 = monotonic_ns();
-        core.step();
-        let now = monotonic_ns();
-        phys_ns += now - p0;
+        let now = timed_step(core, &mut phys_ns);
         n += 1;
         t.after_step(core, now);
         let flags = flags_for(p, n, false) | std::mem::take(&mut reset_flag);
