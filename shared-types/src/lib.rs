@@ -293,7 +293,7 @@ payload!(MotionGoal, "MotionGoal");
 /// PD status, published a few times per second and at every stage change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("g1rt.PdStatus.v3")]
+#[type_name("g1rt.PdStatus.v4")]
 pub struct PdStatus {
     /// Header.
     pub header: Header,
@@ -315,6 +315,10 @@ pub struct PdStatus {
     pub window_max_target_gap_ns: u64,
     /// Sequence number of the last `MARK_WINDOW` seen (0: none).
     pub window_mark: u64,
+    /// Realtime: longest PD tick (wake-up → command published) since the last `MARK_WINDOW`, ns.
+    pub window_max_tick_ns: u64,
+    /// Realtime: latest wake-up after a tick's deadline since the last `MARK_WINDOW`, ns.
+    pub window_max_wake_late_ns: u64,
 }
 payload!(PdStatus, "PdStatus");
 

@@ -80,7 +80,6 @@ fn wait_restarted(bg: &Bg, service: &str, old_epoch: u64, t0: Instant) -> Durati
 }
 
 #[test]
-#[ignore = "not reliably met yet: on a clean clone one swap of five had a 73 ms target gap (limit 40) with a PD deadline miss; run with --ignored (issue 4 note)"]
 fn five_tracker_swaps_while_walking() {
     let bg = start_bg("swap", &["walk-g1", "--realtime", "--duration", "24"]);
     std::thread::sleep(Duration::from_secs(3));
@@ -103,6 +102,7 @@ fn five_tracker_swaps_while_walking() {
     let mut window_s = 0.0;
     let mut window_misses = 0.0;
     for w in swaps {
+        eprintln!("swap window: {w}");
         let gap = w["max_target_gap_ms"].as_f64().expect("gap measured");
         assert!(gap <= 40.0, "target gap {gap} ms during a swap: {w}");
         window_s += w["took_ms"].as_f64().unwrap() * 1e-3 + 1.0;
@@ -110,9 +110,11 @@ fn five_tracker_swaps_while_walking() {
     }
     let outside_rate = (total_misses - window_misses).max(0.0) / (run_s - window_s);
     eprintln!(
-        "swaps: gaps {:?} ms, took {:?} ms; misses in windows {window_misses} over {window_s:.1} s, outside {:.3}/s",
+        "swaps: gaps {:?} ms, took {:?} ms, PD longest tick {:?} µs, latest wake-up {:?} µs; misses in windows {window_misses} over {window_s:.1} s, outside {:.3}/s",
         swaps.iter().map(|w| w["max_target_gap_ms"].as_f64().unwrap()).collect::<Vec<_>>(),
         swaps.iter().map(|w| w["took_ms"].as_f64().unwrap()).collect::<Vec<_>>(),
+        swaps.iter().map(|w| w["pd_max_tick_us"].as_f64().unwrap()).collect::<Vec<_>>(),
+        swaps.iter().map(|w| w["pd_max_wake_late_us"].as_f64().unwrap()).collect::<Vec<_>>(),
         outside_rate
     );
     // No misses beyond the run's own rate (one of slack for a rate measured over a few seconds).

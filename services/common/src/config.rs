@@ -146,9 +146,13 @@ pub struct SimConfig {
     /// Pelvis below this height counts as a fall, m.
     #[serde(default = "default_fall_z")]
     pub fall_z_m: f64,
-    /// Realtime: run the physics thread SCHED_FIFO where permitted.
-    #[serde(default)]
+    /// Realtime: run the physics loop SCHED_FIFO where permitted (after loading, so a restarting
+    /// sim's start-up does not compete with the running processes at real-time priority).
+    #[serde(default = "yes")]
     pub sched_fifo: bool,
+    /// Realtime: SCHED_FIFO priority of the physics loop (below the PD's).
+    #[serde(default = "default_sim_prio")]
+    pub priority: i32,
     /// Realtime: once no fresh motor command came for this long (e.g. the PD crashed), the sim does
     /// what the G1's motor drivers do with the last LowCmd: τ = kp·(q* − q) + kd·(dq* − dq) on the
     /// current state with the last command's targets and gains, instead of a frozen torque. ms.
@@ -157,6 +161,14 @@ pub struct SimConfig {
     /// Realtime: pin to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+}
+
+fn default_sim_prio() -> i32 {
+    70
+}
+
+fn default_tracker_prio() -> i32 {
+    60
 }
 
 fn default_stale_cmd() -> f64 {
@@ -272,6 +284,14 @@ pub struct TrackerConfig {
     /// Realtime: pin to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+    /// Realtime: run the policy loop SCHED_FIFO where permitted. Set after the model is loaded and
+    /// warmed up, so a swapped-in instance loads at normal priority and the running one (already
+    /// real-time) keeps its 50 Hz while the new one starts.
+    #[serde(default = "yes")]
+    pub sched_fifo: bool,
+    /// Realtime: SCHED_FIFO priority of the policy loop (below the sim's and the PD's).
+    #[serde(default = "default_tracker_prio")]
+    pub priority: i32,
     /// Joints (robot names) whose targets come from an external motion goal instead of the policy
     /// (decoupled upper body).
     #[serde(default)]

@@ -105,10 +105,14 @@ pub struct Qos {
 }
 
 impl Qos {
-    /// Per-step streams (state, motor command): the recorder needs a deep buffer in lockstep.
-    pub const STREAM: Qos = Qos { max_buffer: 1024, history: 1, max_publishers: 4, max_subscribers: 8 };
-    /// Policy-rate streams.
-    pub const POLICY: Qos = Qos { max_buffer: 256, history: 1, max_publishers: 4, max_subscribers: 8 };
+    /// Per-step streams (state, motor command): the recorder's buffer (1.28 s at 200 Hz; lockstep
+    /// waits for the recorder at half of it). Each publisher's data segment holds
+    /// max_buffer × max_subscribers samples, and a process that connects to a new publisher (the PD
+    /// after a tracker swap) maps and — being mlocked — populates that whole segment inside its loop:
+    /// keep these no larger than needed (1024/256 made 17 MB / 4.3 MB segments).
+    pub const STREAM: Qos = Qos { max_buffer: 256, history: 1, max_publishers: 4, max_subscribers: 8 };
+    /// Policy-rate streams (≥ STREAM.max_buffer / 2 / the smallest tracker decimation).
+    pub const POLICY: Qos = Qos { max_buffer: 64, history: 1, max_publishers: 4, max_subscribers: 8 };
     /// Low-rate status and control.
     pub const STATUS: Qos = Qos { max_buffer: 64, history: 1, max_publishers: 16, max_subscribers: 8 };
     /// Latched description.

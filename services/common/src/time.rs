@@ -83,10 +83,17 @@ pub fn hold_cpu_dma_latency_zero() -> std::io::Result<std::fs::File> {
     Ok(f)
 }
 
-/// Locks current and future memory (no page faults on the real-time path), where permitted.
+/// Locks current memory (populated now: no page faults on the real-time path) and future memory
+/// on first touch, where permitted.
+///
+/// Future mappings are locked with `MCL_ONFAULT`, not populated eagerly: a peer that appears later
+/// (a swapped-in or restarted publisher) makes iceoryx2 map its multi-MB data segment inside this
+/// process's loop, and eager `MCL_FUTURE` would allocate and zero every page of it there. With
+/// `MCL_ONFAULT` only the few slots actually read are faulted in, then stay locked.
 pub fn lock_memory() -> bool {
-    // SAFETY: mlockall takes flags only.
-    unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0 }
+    // SAFETY: mlockall takes flags only. The second call leaves the current mappings locked (no
+    // MCL_CURRENT in its flags) and changes only how future mappings are locked.
+    unsafe { libc::mlockall(libc::MCL_CURRENT) == 0 && libc::mlockall(libc::MCL_FUTURE | libc::MCL_ONFAULT) == 0 }
 }
 
 /// Polling backoff for lockstep hand-offs on a machine with fewer cores than processes:
@@ -148,12 +155,14 @@ pub struct Periodic {
     pub misses: u64,
     /// Ticks so far.
     pub ticks: u64,
+    /// How late the last tick woke after its deadline, ns.
+    pub last_late_ns: u64,
 }
 
 impl Periodic {
     /// Starts a loop whose first tick is at `start_ns`.
     pub fn new(period_ns: u64, start_ns: u64) -> Self {
-        Self { period_ns, next_ns: start_ns, last_start_ns: 0, misses: 0, ticks: 0 }
+        Self { period_ns, next_ns: start_ns, last_start_ns: 0, misses: 0, ticks: 0, last_late_ns: 0 }
     }
 
     /// Sleeps until the next deadline and returns `(now_ns, period_error_ns)`: the |actual − nominal|
@@ -163,6 +172,7 @@ impl Periodic {
     pub fn wait(&mut self) -> (u64, Option<u64>) {
         sleep_until_ns(self.next_ns);
         let now = monotonic_ns();
+        self.last_late_ns = now.saturating_sub(self.next_ns);
         if now > self.next_ns + self.period_ns {
             self.misses += 1;
             let behind = (now - self.next_ns) / self.period_ns;

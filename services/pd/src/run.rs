@@ -61,6 +61,9 @@ struct Ports {
     pd_status: Pub<PdStatus>,
     status: Pub<ServiceStatus>,
     window_mark: u64,
+    /// Realtime: longest tick and latest wake-up since the window mark, ns.
+    win_tick_ns: u64,
+    win_late_ns: u64,
 }
 
 fn heartbeat(p: &mut Pub<ServiceStatus>, state: u32, ticks: u64) {
@@ -84,6 +87,8 @@ fn publish_status(ports: &mut Ports, pd: &PdController, now_ns: u64, misses: u64
     st.max_target_gap_ns = pd.max_gap_ns;
     st.window_max_target_gap_ns = pd.window_max_gap_ns;
     st.window_mark = ports.window_mark;
+    st.window_max_tick_ns = ports.win_tick_ns;
+    st.window_max_wake_late_ns = ports.win_late_ns;
     let _ = ports.pd_status.send(&st);
 }
 
@@ -120,6 +125,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
         status: Pub::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?,
         state: Sub::new(&node, &names::robot_state(run), Qos::STREAM, 64)?,
         window_mark: 0,
+        win_tick_ns: 0,
+        win_late_ns: 0,
     };
     let lim = Limits::from_info(&info);
     let tm = Timing::new(&p.pd.watchdog, p.pd.start_ramp_s);
@@ -302,11 +309,17 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             // SIGTERM (also sent by the kernel when the supervisor dies): damping, then exit.
             ended = true;
         }
+        let mark = ports.window_mark;
         while let Some(c) = ports.control.recv()? {
             if handle_control(&c, pd, &mut filt, now, &mut ports.window_mark) {
                 ended = true;
             }
         }
+        if ports.window_mark != mark {
+            ports.win_tick_ns = 0;
+            ports.win_late_ns = 0;
+        }
+        ports.win_late_ns = ports.win_late_ns.max(clock.last_late_ns);
         while let Some(s) = ports.state.recv()? {
             if s.flags & state_flags::END != 0 {
                 ended = true;
@@ -337,6 +350,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             continue;
         }
         send_command(ports, &mut out, s, &used)?;
+        ports.win_tick_ns = ports.win_tick_ns.max(monotonic_ns() - now);
         if pd.stage() != last_stage || pd.ticks % p.pd.status_every as u64 == 0 {
             last_stage = pd.stage();
             publish_status(ports, pd, now, clock.misses, s.header.sim_time_ns, filt.newest);

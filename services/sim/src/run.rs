@@ -37,6 +37,8 @@ pub struct SimReport {
     pub fell_at_s: Option<f64>,
     /// Realtime: physics steps that started more than one period late.
     pub step_deadline_misses: u64,
+    /// Realtime: scheduling of the physics loop ("fifo:70", or "other (why)").
+    pub sched: String,
     /// Steps taken with no fresh command (realtime: the last command held).
     pub steps_without_new_command: u64,
     /// Realtime: steps in which the command was older than `sim.stale_command_ms` and the sim
@@ -135,8 +137,14 @@ struct Ports {
     info: Pub<shared_types::RobotInfo>,
 }
 
-/// Recorder flow control: wait when more than this many states are unacknowledged.
-const RECORDER_MAX_LAG: u64 = Qos::STREAM.max_buffer as u64 / 2;
+/// Recorder flow control: wait when more than this many states are unacknowledged — half the
+/// recorder's per-step buffer, and few enough that the policy-rate streams (one message per
+/// `decimation` states) stay within half of theirs.
+fn recorder_max_lag(decimation: u32) -> u64 {
+    let per_step = Qos::STREAM.max_buffer as u64 / 2;
+    let policy = Qos::POLICY.max_buffer as u64 / 2 * decimation.max(1) as u64;
+    per_step.min(policy)
+}
 
 fn status(p: &mut Pub<ServiceStatus>, state: u32, counter: u64) {
     let mut s = ServiceStatus::zeroed();
@@ -342,6 +350,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     let mut n: u64 = 0;
     let mut seq: u64 = 0;
     let mut acked: Option<u64> = None;
+    let max_lag = recorder_max_lag(p.tracker.decimation);
     let mut meter = LatencyMeter::new();
     let mut pd_epoch = 0u32;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
@@ -378,7 +387,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
                     acked = Some(acked.map_or(a.taken_through_seq, |x: u64| x.max(a.taken_through_seq)));
                 }
                 let lag = state_seq + 1 - acked.map_or(0, |a| a + 1);
-                if lag <= RECORDER_MAX_LAG || ports.ack.publishers() == 0 {
+                if lag <= max_lag || ports.ack.publishers() == 0 {
                     break;
                 }
                 if signals::stop_requested() {
@@ -441,6 +450,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
     t.r.pipeline_latency = meter.report();
     t.r.wait_recorder_s = wait_rec_ns as f64 * 1e-9;
     t.r.physics_s = phys_ns as f64 * 1e-9;
+    rt_common::time::sched_other();
     t.r.stopped_early = stopped;
     status(&mut ports.status, service_state::STOPPING, t.r.steps);
     Ok(t.r)
@@ -462,9 +472,14 @@ fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool
 }
 
 fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u64), ckpt: Checkpointer) -> anyhow::Result<SimReport> {
-    if p.sim.sched_fifo {
-        let _ = rt_common::time::try_sched_fifo(70);
-    }
+    let sched = if p.sim.sched_fifo {
+        match rt_common::time::try_sched_fifo(p.sim.priority) {
+            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
+            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
+        }
+    } else {
+        "other".into()
+    };
     if let Some(cpu) = p.sim.cpu {
         rt_common::time::pin_to_cpu(cpu);
     }
@@ -476,6 +491,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     let mut n: u64 = start.0;
     let mut seq: u64 = 0;
     t.r.steps = start.1;
+    t.r.sched = sched;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
     let mut reset_flag = 0u32;
     let mut phys_ns = 0u64;

@@ -510,6 +510,8 @@ fn close_window(w: SwapWindow, pd: Option<&PdStatus>) -> serde_json::Value {
         Some(s) => {
             e["pd_deadline_misses"] = serde_json::json!(s.deadline_misses.saturating_sub(w.misses_at_start));
             e["max_target_gap_ms"] = serde_json::json!(s.window_max_target_gap_ns as f64 * 1e-6);
+            e["pd_max_tick_us"] = serde_json::json!(s.window_max_tick_ns as f64 * 1e-3);
+            e["pd_max_wake_late_us"] = serde_json::json!(s.window_max_wake_late_ns as f64 * 1e-3);
         }
         None => {
             e["pd_deadline_misses"] = serde_json::Value::Null;

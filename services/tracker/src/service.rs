@@ -42,6 +42,8 @@ pub struct RunStats {
     pub command_overrides: u64,
     /// Why the loop stopped.
     pub stop_reason: &'static str,
+    /// Scheduling of the policy loop ("fifo:60", "other", or "other (why)").
+    pub sched: String,
 }
 
 impl RunStats {
@@ -65,6 +67,7 @@ impl RunStats {
             "policy_joints": tracker.n_policy(),
             "command_overrides": self.command_overrides,
             "stop_reason": self.stop_reason,
+            "sched": self.sched,
         })
     }
 }
@@ -149,6 +152,16 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         }
     }
     rt_common::time::set_timer_slack_ns(1);
+    // Real-time priority only now, after loading and warm-up: a swapped-in or restarted instance
+    // loads at normal priority and cannot delay the running loops.
+    let sched = if pipeline.mode == Mode::Realtime && tc.sched_fifo {
+        match rt_common::time::try_sched_fifo(tc.priority) {
+            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
+            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
+        }
+    } else {
+        "other".into()
+    };
     status(&mut status_pub, service_state::READY, 0);
 
     let lockstep = pipeline.mode == Mode::Lockstep;
@@ -248,7 +261,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
             std::thread::sleep(REALTIME_POLL);
         }
     }
+    rt_common::time::sched_other();
     status(&mut status_pub, service_state::STOPPING, stats.ticks);
+    stats.sched = sched;
     let report = stats.report(&tracker, pipeline.mode);
     rt_common::report::write_report(&args.run_dir, "tracker", args.epoch, &report)
         .with_context(|| format!("writing the report into {}", args.run_dir.display()))?;
