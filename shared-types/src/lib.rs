@@ -450,6 +450,9 @@ pub mod control_kind {
     pub const FOLLOW_EPOCH: u32 = 7;
     /// PD: start a new measurement window (windowed max target gap); `args[0]` = mark id.
     pub const MARK_WINDOW: u32 = 8;
+    /// HIT: make skill `args[0]` (index in the pipeline's `[hit] skills` list) the active one,
+    /// blending from the current q_ref; `args[1]` = 1 to hold (no skill: q_ref stays where it is).
+    pub const SET_SKILL: u32 = 9;
 }
 
 /// `scripts/ctl` requests.

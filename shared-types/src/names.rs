@@ -53,3 +53,12 @@ pub fn ctl_request(run: &str) -> String {
 pub fn ctl_response(run: &str) -> String {
     format!("{run}/supervisor/ctl_response")
 }
+/// Camera frames of camera `camera_id` (0 = left, 1 = right): `[u8]` payload with a
+/// [`crate::frame::FrameHeader`] user header (sim → hit, recorder).
+pub fn camera(run: &str, camera_id: u32) -> String {
+    format!("{run}/camera/{camera_id}")
+}
+/// The skill layer's q_ref at 25 Hz as a [`crate::MotionGoal`] (hit → tracker, recorder).
+pub fn hit_q_ref(run: &str) -> String {
+    format!("{run}/hit/q_ref")
+}

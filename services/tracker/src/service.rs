@@ -22,7 +22,7 @@ pub const REALTIME_POLL: Duration = Duration::from_micros(150);
 
 /// Service name of the external motion-goal input (decoupled upper body).
 pub fn goal_input(run: &str) -> String {
-    format!("{run}/goal/motion")
+    shared_types::names::hit_q_ref(run)
 }
 
 /// Counters for the report.
