@@ -116,6 +116,167 @@ pub struct Pipeline {
     /// Process management.
     #[serde(default)]
     pub supervisor: SupervisorConfig,
+    /// Head cameras rendered by the sim (none when absent).
+    #[serde(default)]
+    pub cameras: Option<CamerasConfig>,
+    /// Skill layer (no `hit` process when absent).
+    #[serde(default)]
+    pub hit: Option<HitConfig>,
+}
+
+/// `[cameras]`: a binocular head camera pair rendered offscreen by the sim.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CamerasConfig {
+    /// Render at all (false: the section is kept but no frames are published).
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Camera names in camera-id order (id 0 = left, 1 = right); the HIT contract's camera names.
+    #[serde(default = "default_camera_names")]
+    pub names: Vec<String>,
+    /// Body the pair is mounted on (MJCF body name).
+    #[serde(default = "default_mount_body")]
+    pub mount_body: String,
+    /// Midpoint of the pair in the mount body's frame, m.
+    #[serde(default = "default_mount_pos")]
+    pub pos_in_body_m: [f64; 3],
+    /// Downward pitch of both optical axes, deg (0 = looking along the body's +x).
+    #[serde(default = "default_pitch")]
+    pub pitch_down_deg: f64,
+    /// Distance between the two cameras along the body's y axis, m.
+    #[serde(default = "default_baseline")]
+    pub baseline_m: f64,
+    /// Vertical field of view, deg.
+    #[serde(default = "default_fovy")]
+    pub fovy_deg: f64,
+    /// Image width, px.
+    #[serde(default = "default_width")]
+    pub width_px: u32,
+    /// Image height, px.
+    #[serde(default = "default_height")]
+    pub height_px: u32,
+    /// Frames per second per camera (sim time).
+    #[serde(default = "default_cam_rate")]
+    pub rate_hz: f64,
+    /// Render the decimated meshes `scripts/setup` made (physics always uses the originals).
+    #[serde(default = "yes")]
+    pub decimated_meshes: bool,
+    /// Scene flags (all off by default: each costs tens of ms per frame on a CPU).
+    #[serde(default)]
+    pub shadows: bool,
+    /// Floor reflections.
+    #[serde(default)]
+    pub reflection: bool,
+    /// Skybox.
+    #[serde(default)]
+    pub skybox: bool,
+    /// Recorder: frames per second per camera written to the MCAP (0 = every frame, for datasets).
+    #[serde(default = "default_cam_record_rate")]
+    pub record_rate_hz: f64,
+}
+
+fn default_camera_names() -> Vec<String> {
+    vec!["cam_left".into(), "cam_right".into()]
+}
+fn default_mount_body() -> String {
+    "torso_link".into()
+}
+fn default_mount_pos() -> [f64; 3] {
+    [0.08, 0.0, 0.45]
+}
+fn default_pitch() -> f64 {
+    40.0
+}
+fn default_baseline() -> f64 {
+    0.06
+}
+fn default_fovy() -> f64 {
+    70.0
+}
+fn default_width() -> u32 {
+    320
+}
+fn default_height() -> u32 {
+    240
+}
+fn default_cam_rate() -> f64 {
+    25.0
+}
+fn default_cam_record_rate() -> f64 {
+    5.0
+}
+
+/// How consecutive action chunks are executed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChunkMode {
+    /// Play each chunk to its end, then the next (the seed paper).
+    OpenLoop,
+    /// ACT temporal ensemble: per output step, the weighted mean of every prediction made for it.
+    TemporalEnsemble,
+    /// Crossfade from the old chunk to a new one over `blend_steps`.
+    Blend,
+}
+
+/// One skill: a name and an ONNX model whose metadata carries its contract.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkillConfig {
+    /// Skill name (the planner's `skill_name`).
+    pub name: String,
+    /// ONNX model (contract in its metadata; see services/hit/README.md).
+    pub model: PathBuf,
+}
+
+/// `[hit]`: the skill layer.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HitConfig {
+    /// Skills loaded at start.
+    pub skills: Vec<SkillConfig>,
+    /// Skill active at start (none: q_ref holds the start pose until the supervisor picks one).
+    #[serde(default)]
+    pub active: Option<String>,
+    /// Chunk execution.
+    #[serde(default = "default_chunk_mode")]
+    pub mode: ChunkMode,
+    /// `temporal_ensemble`: weights exp(−k·i), i = 0 the oldest prediction.
+    #[serde(default = "default_ensemble_k")]
+    pub ensemble_k: f64,
+    /// `blend`: output steps over which a new chunk fades in.
+    #[serde(default = "default_blend_steps")]
+    pub blend_steps: u32,
+    /// Skill switch: output steps over which q_ref moves from where it is to the new skill's.
+    #[serde(default = "default_switch_steps")]
+    pub switch_blend_steps: u32,
+    /// ONNX Runtime intra-op threads of the inference thread.
+    #[serde(default = "one")]
+    pub intra_threads: u32,
+    /// Realtime: pin the 25 Hz output loop to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Realtime: SCHED_FIFO for the 25 Hz output loop (the inference thread stays normal priority).
+    #[serde(default = "yes")]
+    pub sched_fifo: bool,
+    /// Realtime: its priority.
+    #[serde(default = "default_hit_prio")]
+    pub priority: i32,
+}
+
+fn default_chunk_mode() -> ChunkMode {
+    ChunkMode::OpenLoop
+}
+fn default_ensemble_k() -> f64 {
+    0.01
+}
+fn default_blend_steps() -> u32 {
+    10
+}
+fn default_switch_steps() -> u32 {
+    10
+}
+fn default_hit_prio() -> i32 {
+    55
 }
 
 fn default_mode() -> Mode {
