@@ -17,6 +17,10 @@ use std::time::Duration;
 pub const ROBOT_INFO_WAIT: Duration = Duration::from_secs(20);
 /// Heartbeat period.
 pub const HEARTBEAT_NS: u64 = 500_000_000;
+/// The skill layer's output step (25 Hz), ns.
+pub const HIT_STEP_NS: u64 = 40_000_000;
+/// Lockstep: longest wait for the skill layer's q_ref.
+pub const GOAL_WAIT: Duration = Duration::from_secs(20);
 /// Realtime polling sleep.
 pub const REALTIME_POLL: Duration = Duration::from_micros(150);
 
@@ -171,6 +175,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     };
     let mut backoff = Backoff::new();
     let mut override_cmd: Option<[f64; 3]> = None;
+    let mut last_goal: Option<MotionGoal> = None;
+    let wait_goal = lockstep && pipeline.hit.is_some() && !tc.external_joints.is_empty();
     let mut next_beat = monotonic_ns() + HEARTBEAT_NS;
     let mut running = false;
     'outer: loop {
@@ -195,7 +201,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
             }
         }
         if let Some(g) = goal_sub.latest()? {
-            tracker.set_external_goal(&g);
+            last_goal = Some(g);
         }
         let mut got = false;
         while let Some(s) = state_sub.recv()? {
@@ -205,6 +211,28 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
             }
             if s.flags & state_flags::POLICY_TICK != 0 {
                 let t_s = s.header.sim_time_ns as f64 * 1e-9;
+                if wait_goal {
+                    // Lockstep with a skill layer: the q_ref for this tick's 25 Hz step first
+                    // (deterministic runs); the skill layer publishes it on the same state.
+                    let step_ns = s.header.sim_time_ns / HIT_STEP_NS * HIT_STEP_NS;
+                    let t0 = std::time::Instant::now();
+                    while last_goal.map_or(true, |g| g.header.sim_time_ns < step_ns) {
+                        if let Some(g) = goal_sub.latest()? {
+                            last_goal = Some(g);
+                            continue;
+                        }
+                        if rt_common::signals::stop_requested() {
+                            break 'outer;
+                        }
+                        if t0.elapsed() > GOAL_WAIT {
+                            bail!("lockstep: no q_ref from the skill layer (hit) for sim time {:.3} s after {} s: is the hit service running?", step_ns as f64 * 1e-9, GOAL_WAIT.as_secs());
+                        }
+                        backoff.snooze();
+                    }
+                }
+                if let Some(g) = last_goal.as_ref() {
+                    tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);
+                }
                 let cmd = override_cmd.unwrap_or_else(|| pipeline.command.at(t_s));
                 let run_policy = tc.run_at_start || s.header.seq != 0;
                 let info = tracker.tick(&s, cmd, run_policy)?;

@@ -538,6 +538,21 @@ impl Tracker {
         self.q_ref_valid.then(|| &self.motion_cmd[..self.n])
     }
 
+    /// Sets the external motion goal (robot order) for `external_joints`, evaluated at sim time
+    /// `t_s`: q_ref + dq_ref·(t − t_goal), with t − t_goal clamped to [0, `max_ahead_s`] — the
+    /// skill layer's 25 Hz q_ref interpolated to the policy rate (its dq_ref is the slope to its next step).
+    pub fn set_external_goal_at(&mut self, g: &MotionGoal, t_s: f64, max_ahead_s: f64) {
+        let ahead = (t_s - g.header.sim_time_ns as f64 * 1e-9).clamp(0.0, max_ahead_s.max(0.0));
+        self.set_external_goal(g);
+        if ahead > 0.0 {
+            for i in 0..MAX_JOINTS {
+                if self.goal_mask[i] != 0 && g.dq_ref_rad_s[i].is_finite() {
+                    self.goal_q[i] += g.dq_ref_rad_s[i] * ahead;
+                }
+            }
+        }
+    }
+
     /// Sets the external motion goal (robot order) for `external_joints`.
     pub fn set_external_goal(&mut self, g: &MotionGoal) {
         self.goal_q = g.q_ref_rad;
