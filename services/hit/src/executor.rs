@@ -349,6 +349,86 @@ impl Executor {
     }
 }
 
+/// A test skill whose consecutive chunks disagree by construction, and the boundary-jump figure
+/// measured with it (used by the tests and by `scripts/bench --only hit`).
+pub mod testing {
+    use super::*;
+
+    /// Output step, s.
+    pub const DT_S: f64 = 0.04;
+
+    fn splitmix(mut x: u64) -> u64 {
+        x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^ (x >> 31)
+    }
+
+    /// The smooth part: joint j follows 0.3·sin(2π·0.1·t + j), rad.
+    pub fn smooth(t_s: f64, j: usize) -> f64 {
+        0.3 * (2.0 * std::f64::consts::PI * 0.1 * t_s + j as f64).sin()
+    }
+
+    /// Chunk queried at step `q`: the smooth trajectory plus one seeded random offset per query and
+    /// joint, uniform in ±`offset_rad`.
+    pub fn synthetic_chunk(seed: u64, q: u64, chunk_len: usize, dim: usize, offset_rad: f64, out: &mut [f64]) {
+        for j in 0..dim {
+            let r = splitmix(seed ^ splitmix(q.wrapping_mul(1000) + j as u64));
+            let off = offset_rad * (2.0 * (r >> 11) as f64 / (1u64 << 53) as f64 - 1.0);
+            for i in 0..chunk_len {
+                out[i * dim + j] = smooth((q + i as u64) as f64 * DT_S, j) + off;
+            }
+        }
+    }
+
+    /// Figures of one simulated run.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct JumpFigures {
+        /// Largest |Δq_ref| between consecutive output steps over all joints, rad.
+        pub max_step_jump_rad: f64,
+        /// The same for the smooth trajectory alone (the floor any mode has), rad.
+        pub smooth_step_rad: f64,
+        /// Chunks taken.
+        pub chunks: u64,
+    }
+
+    /// Plays `steps` output steps with inference taking `latency_steps` steps (slower than one tick
+    /// when > 1), the same seeded chunks for every mode.
+    pub fn boundary_jump(mode: ChunkMode, latency_steps: u64, steps: u64, seed: u64) -> JumpFigures {
+        let (l, d) = (50usize, 7usize);
+        let cfg = ExecConfig { mode, chunk_len: l, dim: d, ensemble_k: 0.01, blend_steps: 10, switch_blend_steps: 10 };
+        let hold: Vec<f64> = (0..d).map(|j| smooth(0.0, j)).collect();
+        let mut e = Executor::new(cfg, &hold);
+        let mut buf = vec![0.0; l * d];
+        let (mut out, mut prev) = (vec![0.0; d], vec![0.0; d]);
+        let mut pending: Option<(u64, u64)> = None;
+        let (mut max_jump, mut max_smooth, mut chunks) = (0.0f64, 0.0f64, 0u64);
+        for k in 0..steps {
+            if let Some((q, done)) = pending {
+                if k >= done {
+                    synthetic_chunk(seed, q, l, d, 0.1, &mut buf);
+                    e.push(q, &buf, k);
+                    chunks += 1;
+                    pending = None;
+                }
+            }
+            if pending.is_none() && e.wants_query(k, latency_steps) {
+                pending = Some((k, k + latency_steps.max(1)));
+            }
+            e.output(k, &mut out);
+            // Skip the start (hold → first chunk) and measure in steady state.
+            if k > 2 * l as u64 {
+                for j in 0..d {
+                    max_jump = max_jump.max((out[j] - prev[j]).abs());
+                    max_smooth = max_smooth.max((smooth(k as f64 * DT_S, j) - smooth((k - 1) as f64 * DT_S, j)).abs());
+                }
+            }
+            prev.copy_from_slice(&out);
+        }
+        JumpFigures { max_step_jump_rad: max_jump, smooth_step_rad: max_smooth, chunks }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -363,6 +443,18 @@ mod tests {
             let t = (q + i) as f64 * 0.04;
             [t.sin() + offset, 0.5 * t + offset]
         }).collect()
+    }
+
+    #[test]
+    fn ensemble_and_blend_cut_the_boundary_jump_to_a_fifth_of_open_loop() {
+        // Inference 3 steps (120 ms, slower than one 40 ms tick); same seeded chunks for each mode.
+        let ol = testing::boundary_jump(ChunkMode::OpenLoop, 3, 3000, 7);
+        let te = testing::boundary_jump(ChunkMode::TemporalEnsemble, 3, 3000, 7);
+        let bl = testing::boundary_jump(ChunkMode::Blend, 3, 3000, 7);
+        eprintln!("boundary jump: open_loop {:.4} rad, temporal_ensemble {:.4}, blend {:.4} (smooth floor {:.4}; chunks {} / {} / {})", ol.max_step_jump_rad, te.max_step_jump_rad, bl.max_step_jump_rad, ol.smooth_step_rad, ol.chunks, te.chunks, bl.chunks);
+        assert!(ol.max_step_jump_rad > 5.0 * ol.smooth_step_rad, "the test skill's chunks must disagree: {ol:?}");
+        assert!(te.max_step_jump_rad <= ol.max_step_jump_rad / 5.0, "{te:?} vs {ol:?}");
+        assert!(bl.max_step_jump_rad <= ol.max_step_jump_rad / 5.0, "{bl:?} vs {ol:?}");
     }
 
     #[test]
