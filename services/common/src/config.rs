@@ -173,6 +173,17 @@ pub struct CamerasConfig {
     /// Recorder: frames per second per camera written to the MCAP (0 = every frame, for datasets).
     #[serde(default = "default_cam_record_rate")]
     pub record_rate_hz: f64,
+    /// Where `scripts/setup` wrote the decimated render meshes (same file names as the originals).
+    #[serde(default = "default_render_meshes_dir")]
+    pub render_meshes_dir: PathBuf,
+    /// Multisample anti-aliasing samples of the offscreen buffer (0 = off; each doubles the
+    /// per-pixel cost on a CPU rasteriser).
+    #[serde(default)]
+    pub msaa_samples: u32,
+}
+
+fn default_render_meshes_dir() -> PathBuf {
+    "build/render-meshes/holosoma_g1".into()
 }
 
 fn default_camera_names() -> Vec<String> {
@@ -641,6 +652,23 @@ impl Pipeline {
                 return Err(bad("command.schedule", format!("row {i} must be finite [t_s, vx, vy, yaw_rate] with t_s non-decreasing")));
             }
             last = row[0];
+        }
+        if let Some(c) = &self.cameras {
+            if c.names.len() != 2 {
+                return Err(bad("cameras.names", format!("must name exactly 2 cameras (left, right), found {}", c.names.len())));
+            }
+            if c.width_px == 0 || c.height_px == 0 || c.width_px > 4096 || c.height_px > 4096 {
+                return Err(bad("cameras.width_px", format!("frame size must be 1..=4096 px per side, found {}×{}", c.width_px, c.height_px)));
+            }
+            if !(c.rate_hz > 0.0 && c.rate_hz <= 1.0 / self.sim.timestep_s + 1e-9) {
+                return Err(bad("cameras.rate_hz", format!("must be in (0, physics rate {} Hz], found {}", 1.0 / self.sim.timestep_s, c.rate_hz)));
+            }
+            if !(c.record_rate_hz >= 0.0 && c.record_rate_hz.is_finite()) {
+                return Err(bad("cameras.record_rate_hz", format!("must be ≥ 0 (0 = every frame), found {}", c.record_rate_hz)));
+            }
+            if !(c.fovy_deg > 1.0 && c.fovy_deg < 179.0) {
+                return Err(bad("cameras.fovy_deg", format!("must be in (1, 179) deg, found {}", c.fovy_deg)));
+            }
         }
         for s in &self.supervisor.start_order {
             if !["sim", "pd", "tracker", "recorder", "hit"].contains(&s.as_str()) {

@@ -117,6 +117,11 @@ impl Qos {
     pub const STATUS: Qos = Qos { max_buffer: 64, history: 1, max_publishers: 16, max_subscribers: 8 };
     /// Latched description.
     pub const LATCHED: Qos = Qos { max_buffer: 2, history: 1, max_publishers: 2, max_subscribers: 16 };
+    /// Camera frames (`[u8]` + `FrameHeader`, see `crate::frames`). Each publisher's segment holds
+    /// about max_subscribers × (max_buffer + 2) frames (4 × 18 × 230 KB = 17 MB at 320×240, 69 MB at
+    /// 640×480); lockstep keeps the recorder's frame backlog under max_buffer − 3 (the sim's
+    /// recorder wait shrinks to that many frame periods).
+    pub const FRAMES: Qos = Qos { max_buffer: 16, history: 1, max_publishers: 3, max_subscribers: 4 };
 }
 
 /// An opened pub-sub service.

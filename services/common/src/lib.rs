@@ -3,6 +3,7 @@
 //! JSON reports each service leaves in the run folder for the supervisor's summary.
 
 pub mod config;
+pub mod frames;
 pub mod ipc;
 pub mod report;
 pub mod time;

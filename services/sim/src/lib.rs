@@ -7,6 +7,8 @@
 //! before it, and the published state's sensors and body poses are those of the state itself,
 //! not of the step before.
 
+pub mod camera;
+pub mod meshes;
 pub mod run;
 
 use mujoco_rs::prelude::*;

@@ -1,5 +1,6 @@
 //! The sim process: lockstep and realtime loops over iceoryx2.
 
+use crate::camera::{CameraReport, Cameras};
 use crate::SimCore;
 use rt_common::config::{Mode, Pipeline};
 use rt_common::ipc::{self, Pub, Qos, Sub};
@@ -59,6 +60,8 @@ pub struct SimReport {
     /// Pipeline latency: from the stamp of the state a tracker output was computed from to this
     /// process applying the first torque computed from that output.
     pub pipeline_latency: LatencyReport,
+    /// Head cameras (absent without `[cameras]`).
+    pub cameras: Option<CameraReport>,
 }
 
 /// Pipeline latency figures, with the mean of each hop.
@@ -214,6 +217,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
             None => eprintln!("sim: restarted (epoch {}) without a usable checkpoint: starting from the initial state", args.epoch),
         }
     }
+    // Cameras first: the render thread is spawned before this thread turns SCHED_FIFO (realtime),
+    // and a missing EGL or mesh folder fails the start with its reason.
+    let mut cams = Cameras::start(&p, &core, &args.run_id, args.epoch)?;
     let node = ipc::node(&args.run_id, "sim")?;
     let run = &args.run_id;
     let mut ports = Ports {
@@ -255,10 +261,12 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         std::thread::sleep(std::time::Duration::from_micros(200));
     }
     status(&mut ports.status, service_state::RUNNING, 0);
-    match p.mode {
-        Mode::Lockstep => lockstep(&p, &mut core, &mut ports),
-        Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path)),
-    }
+    let mut r = match p.mode {
+        Mode::Lockstep => lockstep(&p, &mut core, &mut ports, cams.as_mut()),
+        Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path), cams.as_ref()),
+    }?;
+    r.cameras = cams.map(Cameras::finish);
+    Ok(r)
 }
 
 fn flags_for(p: &Pipeline, n: u64, lockstep: bool) -> u32 {
@@ -343,14 +351,15 @@ fn timed_step(core: &mut SimCore, phys_ns: &mut u64) -> u64 {
     now
 }
 
-fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Result<SimReport> {
+fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Cameras>) -> anyhow::Result<SimReport> {
     let total = (p.duration_s / core.dt_s).round() as u64;
     let mut t = new_track(p, core);
     let mut st = RobotState::zeroed();
     let mut n: u64 = 0;
     let mut seq: u64 = 0;
     let mut acked: Option<u64> = None;
-    let max_lag = recorder_max_lag(p.tracker.decimation);
+    // With cameras, the recorder's frame backlog must also stay within the frame buffer.
+    let max_lag = recorder_max_lag(p.tracker.decimation).min(cams.as_ref().map_or(u64::MAX, |c| c.max_recorder_lag_states));
     let mut meter = LatencyMeter::new();
     let mut pd_epoch = 0u32;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
@@ -376,6 +385,10 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
         ports.state.send(&st)?;
         let state_seq = seq;
         seq += 1;
+        if let Some(c) = cams.as_deref_mut() {
+            // Frames at k / rate_hz of sim time, of exactly this state.
+            c.lockstep_state(core, state_seq);
+        }
 
         // Lossless recording: keep the recorder's backlog under half its buffer.
         let recorder_alive = ports.ack.publishers() > 0;
@@ -440,6 +453,10 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports) -> anyhow::Resu
         n += 1;
         t.after_step(core, now);
     }
+    if let Some(c) = cams.as_deref_mut() {
+        // Every requested frame is published before END (the recorder drains them).
+        c.drain();
+    }
     // Final state, flagged END: everybody drains and stops.
     core.fill_state(&mut st, seq, flags_for(p, n, true) | state_flags::END);
     st.header.wall_time_ns = monotonic_ns();
@@ -471,7 +488,7 @@ fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool
     Ok(false)
 }
 
-fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u64), ckpt: Checkpointer) -> anyhow::Result<SimReport> {
+fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u64), ckpt: Checkpointer, cams: Option<&Cameras>) -> anyhow::Result<SimReport> {
     let sched = if p.sim.sched_fifo {
         match rt_common::time::try_sched_fifo(p.sim.priority) {
             rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
@@ -501,6 +518,9 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     core.fill_state(&mut st, seq, flags_for(p, n, false));
     st.header.wall_time_ns = monotonic_ns();
     ports.state.send(&st)?;
+    if let Some(c) = cams {
+        c.offer(core, seq);
+    }
     seq += 1;
     let mut clock = Periodic::new(dt_ns, monotonic_ns() + dt_ns);
     let mut meter = LatencyMeter::new();
@@ -553,6 +573,10 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
         core.fill_state(&mut st, seq, flags);
         st.header.wall_time_ns = monotonic_ns();
         ports.state.send(&st)?;
+        if let Some(c) = cams {
+            // Wait-free hand-over to the render thread (a seqlock write of qpos).
+            c.offer(core, seq);
+        }
         seq += 1;
         if n % 20 == 0 {
             ckpt.offer(core, n, t.r.steps);
