@@ -469,6 +469,8 @@ pub mod ctl_kind {
     pub const RESUME: u32 = 5;
     /// `reset`.
     pub const RESET: u32 = 6;
+    /// `skill NAME|none` (`service` = the skill name): the skill layer's active skill.
+    pub const SKILL: u32 = 7;
 }
 
 /// Bytes of text in a [`CtlRequest`].

@@ -223,21 +223,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let state_sub = Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, 64)?;
     let lockstep = pipeline.mode == Mode::Lockstep;
 
-    // The hold pose: the measured joint positions at the start (action order).
-    let t_wait = std::time::Instant::now();
-    let first_state = loop {
-        if let Some(s) = state_sub.latest()? {
-            break s;
-        }
-        if rt_common::signals::stop_requested() {
-            bail!("stopped while waiting for the robot state");
-        }
-        if t_wait.elapsed() > INPUT_WAIT {
-            bail!("no robot state on '{}' after {} s: is the sim running?", names::robot_state(run), INPUT_WAIT.as_secs());
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    let hold: Vec<f64> = action_index.iter().map(|&r| first_state.q_rad[r]).collect();
+    // The hold pose: the sim's initial joint positions (action order) — no state flows before GO.
+    let hold: Vec<f64> = action_index.iter().map(|&r| info.q_init_rad[r]).collect();
     let mut exec = Executor::new(
         ExecConfig { mode: hc.mode, chunk_len, dim, ensemble_k: hc.ensemble_k, blend_steps: hc.blend_steps, switch_blend_steps: hc.switch_blend_steps },
         &hold,
@@ -375,21 +362,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                 .spawn(move || inference_thread(run, skills, slot_camera, frame_limit, q_rx, d_tx, pool_rx, stop, ready))
                 .context("spawning the inference thread")?
         };
-        // Warm = models loaded and run once, frames and state received.
-        let t0 = std::time::Instant::now();
-        while !inputs_ready.load(Ordering::Acquire) {
-            if th.is_finished() {
-                break;
-            }
-            if rt_common::signals::stop_requested() {
-                break;
-            }
-            if t0.elapsed() > INPUT_WAIT {
-                stop.store(true, Ordering::Release);
-                bail!("no frames from cameras {:?} ({}) after {} s: is [cameras] enabled and the sim rendering?", slot_camera, cams.names.join(", "), INPUT_WAIT.as_secs());
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        // Warm = models loaded and run once (above). Frames and state only flow after GO: until
+        // the inference thread has both, no query is made and q_ref holds the start pose.
         let sched = if hc.sched_fifo {
             match rt_common::time::try_sched_fifo(hc.priority) {
                 rt_common::time::SchedOutcome::Fifo(p) => format!("fifo:{p}"),
@@ -456,7 +430,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             let Some(sim_ns) = sim_ns.or(last_step.map(|k| (k + 1) * STEP_NS)) else { continue };
             let k = (sim_ns / STEP_NS).max(last_step.map_or(0, |l| l + 1));
             if let Some(a) = active {
-                if !busy && exec.wants_query(k, latency_steps) && q_tx.try_send(Query { skill: a }).is_ok() {
+                if !busy && inputs_ready.load(Ordering::Acquire) && exec.wants_query(k, latency_steps) && q_tx.try_send(Query { skill: a }).is_ok() {
                     busy = true;
                 }
             }

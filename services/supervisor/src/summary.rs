@@ -39,6 +39,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
     let pds = reports(&spec.run_dir, "pd");
     let trackers = reports(&spec.run_dir, "tracker");
     let recorders = reports(&spec.run_dir, "recorder");
+    let hits = reports(&spec.run_dir, "hit");
     // A restarted sim continues from its checkpoint: the run spans every sim instance.
     let mut first = sims.iter().map(|(_, v)| u(v, "first_step_wall_ns")).filter(|&x| x > 0).min().unwrap_or(0);
     if sims.first().map(|(e, _)| *e != 1).unwrap_or(false) && go_ns > 0 {
@@ -104,5 +105,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "pd_instances": pds.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.remove("period_err_hist_b64"); o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
         "tracker_instances": trackers.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
         "recorder_instances": recorders.iter().map(|(_, v)| v.clone()).collect::<Vec<_>>(),
+        "hit": hits.last().map(|(_, v)| v.clone()).unwrap_or(Value::Null),
+        "hit_instances": hits.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
     }))
 }

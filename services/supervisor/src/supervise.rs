@@ -164,6 +164,12 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let p = &spec.pipeline;
     let mut order: Vec<String> = p.supervisor.start_order.clone();
     order.retain(|s| s != "recorder");
+    if p.hit.is_some() && !order.iter().any(|s| s == "hit") {
+        // The skill layer starts after the sim (it needs the robot description and the frames)
+        // and before the tracker (which takes its q_ref).
+        let at = order.iter().position(|s| s == "tracker").unwrap_or(order.len());
+        order.insert(at, "hit".into());
+    }
     if spec.record.is_some() {
         order.insert(0, "recorder".into());
     }
@@ -586,6 +592,23 @@ fn handle_ctl(
             log.event(serde_json::json!({"event": what, "sim_time_s": sim_s}));
             Some((true, serde_json::json!({"ok": true, "sent": what, "at_s": sim_s})))
         }
+        ctl_kind::SKILL => {
+            let name = shared_types::name_from_bytes(&req.service).to_string();
+            let Some(hc) = spec.pipeline.hit.as_ref() else {
+                return err("this pipeline has no skill layer ([hit])".into());
+            };
+            let (idx, none) = if name == "none" {
+                (0.0, 1.0)
+            } else {
+                match hc.skills.iter().position(|s| s.name == name) {
+                    Some(i) => (i as f64, 0.0),
+                    None => return err(format!("no skill '{name}' (skills: {})", hc.skills.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "))),
+                }
+            };
+            send_control(control, control_kind::SET_SKILL, service_kind::HIT, 0, [idx, none, 0.0, 0.0]);
+            log.event(serde_json::json!({"event":"skill","skill":name,"sim_time_s":sim_s}));
+            Some((true, serde_json::json!({"ok": true, "skill": name, "at_s": sim_s})))
+        }
         ctl_kind::RESET => {
             send_control(control, control_kind::RESET, service_kind::SIM, 0, [0.0; 4]);
             log.event(serde_json::json!({"event":"reset","sim_time_s":sim_s}));
@@ -810,7 +833,11 @@ pub fn check(r: &crate::resolve::Resolved, bin_dir: &Path) -> anyhow::Result<ser
     std::fs::write(&file, &r.text)?;
     let mut results = serde_json::Map::new();
     let mut ok = true;
-    for s in ["sim", "pd", "tracker"] {
+    let mut checked = vec!["sim", "pd", "tracker"];
+    if r.pipeline.hit.is_some() {
+        checked.push("hit");
+    }
+    for s in checked {
         let bin = binary(bin_dir, s);
         let mut cmd = Command::new(&bin);
         if s == "tracker" {

@@ -64,7 +64,7 @@ fn main() {
         run = Some(args.remove(1));
         args.remove(0);
     }
-    let usage = "usage: scripts/ctl [--run ID] status | swap SERVICE [--set K=V]... | cmd VX VY YAW_RATE | damp | resume | reset";
+    let usage = "usage: scripts/ctl [--run ID] status | swap SERVICE [--set K=V]... | cmd VX VY YAW_RATE | damp | resume | reset | skill NAME|none";
     let Some(verb) = args.first().cloned() else { fail(usage) };
     let mut req = CtlRequest::zeroed();
     req.request_id = (monotonic_ns() ^ ((std::process::id() as u64) << 40)) | 1;
@@ -82,6 +82,11 @@ fn main() {
             for i in 0..3 {
                 req.args[i] = args[i + 1].parse().unwrap_or_else(|_| fail(&format!("cmd: '{}' is not a number", args[i + 1])));
             }
+        }
+        "skill" => {
+            req.kind = ctl_kind::SKILL;
+            let Some(name) = args.get(1) else { fail("usage: scripts/ctl skill NAME|none (a skill of the pipeline's [hit] skills)") };
+            req.service = shared_types::name_to_bytes(name).unwrap_or_else(|e| fail(&e));
         }
         "swap" => {
             req.kind = ctl_kind::SWAP;
