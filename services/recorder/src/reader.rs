@@ -3,7 +3,7 @@
 //! a torn record at the end) still yields every message before the cut; the cut is reported, not
 //! an error.
 
-use foxglove::messages::{JointStates, Log, PoseInFrame, Timestamp};
+use foxglove::messages::{JointStates, Log, PoseInFrame, RawImage, Timestamp};
 use foxglove::Decode;
 use mcap::read::{LinearReader, MessageStream, Options};
 use mcap::records::Record;
@@ -189,6 +189,23 @@ pub fn decode_json(schema: &str, data: &[u8]) -> anyhow::Result<Value> {
             let m = PoseInFrame::decode(data)?;
             let p = decode_pose(data)?;
             json!({"timestamp_ns": p.sim_ns, "frame_id": m.frame_id, "position": p.pos, "orientation_xyzw": p.quat_xyzw})
+        }
+        "foxglove.RawImage" => {
+            // The pixels as a checksum (FNV-1a 64) and their spread, not the bytes themselves.
+            let m = RawImage::decode(data)?;
+            let mut h = 0xcbf29ce484222325u64;
+            let (mut sum, mut sum2) = (0f64, 0f64);
+            for &b in m.data.iter() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x100000001b3);
+                sum += b as f64;
+                sum2 += (b as f64) * (b as f64);
+            }
+            let n = m.data.len().max(1) as f64;
+            let mean = sum / n;
+            json!({"timestamp_ns": ts_ns(&m.timestamp), "frame_id": m.frame_id, "width": m.width, "height": m.height,
+                   "encoding": m.encoding, "step": m.step, "data_bytes": m.data.len(), "fnv1a64": format!("{h:016x}"),
+                   "pixel_mean": mean, "pixel_std": (sum2 / n - mean * mean).max(0.0).sqrt()})
         }
         other => anyhow::bail!("no JSON decoder for schema '{other}'"),
     })

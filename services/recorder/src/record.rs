@@ -30,6 +30,14 @@ pub struct Counts {
     pub command_gaps: u64,
     /// Watchdog stage changes written as events.
     pub stage_events: u64,
+    /// Camera frames taken (both cameras).
+    pub frames: u64,
+    /// Camera frames written (`cameras.record_rate_hz`).
+    pub frames_recorded: u64,
+    /// Holes in a camera's frame sequence (frames lost; must stay 0 in lockstep).
+    pub frame_gaps: u64,
+    /// Frames refused by header validation (malformed or oversized).
+    pub frames_rejected: u64,
 }
 
 /// The recorder's state around one open file.
@@ -50,6 +58,9 @@ pub struct Recorder {
     pub end_seen: bool,
     /// Sim time of the newest state, ns.
     pub sim_ns: u64,
+    last_frame: [Option<(u32, u64)>; 2],
+    next_frame_ns: [u64; 2],
+    frame_period_ns: u64,
 }
 
 impl Recorder {
@@ -71,6 +82,9 @@ impl Recorder {
             have_names: false,
             end_seen: false,
             sim_ns: 0,
+            last_frame: [None; 2],
+            next_frame_ns: [0; 2],
+            frame_period_ns: 0,
         };
         let js = if r.cfg.joint_states_every == 0 { "at every policy tick".to_string() } else { format!("every {} states", r.cfg.joint_states_every) };
         let line = format!(
@@ -218,6 +232,44 @@ impl Recorder {
         let lvl = if p.stage == pd_stage::DAMP || p.stage == pd_stage::HOLD { level::WARNING } else { level::INFO };
         self.file.log_line(true, p.header.sim_time_ns, log_ns, lvl, "pd", &ev.to_string());
         self.counts.stage_events += 1;
+    }
+
+    /// Records camera frames at `record_rate_hz` of sim time (0 = every frame) on `/camera/left`
+    /// and `/camera/right`.
+    pub fn enable_cameras(&mut self, record_rate_hz: f64) {
+        self.file.enable_cameras();
+        self.frame_period_ns = if record_rate_hz > 0.0 { (1e9 / record_rate_hz).round() as u64 } else { 0 };
+        let every = if record_rate_hz > 0.0 { format!("{record_rate_hz} Hz of sim time") } else { "every frame".into() };
+        self.own_log(level::INFO, &format!("recorder: /camera/left, /camera/right as foxglove.RawImage at {every}"));
+    }
+
+    /// A validated camera frame (bytes borrowed from shared memory). Which frames are written
+    /// depends on sim time only, so two lockstep runs record the same frames.
+    pub fn on_frame(&mut self, h: &shared_types::frame::FrameHeader, data: &[u8]) {
+        let cam = h.camera_id as usize;
+        if cam >= 2 {
+            return;
+        }
+        self.counts.frames += 1;
+        if Self::gap(&mut self.last_frame[cam], h.header.epoch, h.header.seq) {
+            self.counts.frame_gaps += 1;
+        }
+        let t = h.header.sim_time_ns;
+        let p = self.frame_period_ns;
+        if p > 0 {
+            if t + p <= self.next_frame_ns[cam] {
+                // The sim was reset (time went back).
+                self.next_frame_ns[cam] = 0;
+            }
+            if t + 500 < self.next_frame_ns[cam] {
+                return;
+            }
+            self.next_frame_ns[cam] = ((t + 500) / p + 1) * p;
+        }
+        let enc = shared_types::frame::encoding::name(h.encoding).unwrap_or("unknown");
+        let log_ns = self.clock.to_realtime(h.header.wall_time_ns);
+        self.file.camera_frame(h.camera_id, t, log_ns, h.width_px, h.height_px, enc, h.stride_bytes, data);
+        self.counts.frames_recorded += 1;
     }
 
     /// A supervisor log line or event.

@@ -132,6 +132,15 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let logs = Sub::<LogLine>::new(&node, &names::supervisor_log(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
     let info = Sub::<RobotInfo>::new(&node, &names::robot_info(run), Qos::LATCHED, Qos::LATCHED.max_buffer).map_err(io_err)?;
     let control = Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
+    // Camera frames (pipelines with [cameras]): validated, read straight from shared memory.
+    let cams = pipeline.cameras.clone().filter(|c| c.enabled);
+    let mut frame_subs = Vec::new();
+    if let Some(c) = &cams {
+        let limit = (c.width_px * c.height_px * 3) as usize;
+        for id in 0..2u32 {
+            frame_subs.push(rt_common::frames::FrameSub::new(&node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
+        }
+    }
     let mut ack_pub = Pub::<RecorderAck>::new(&node, &names::recorder_ack(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
     let mut status_pub = Pub::<ServiceStatus>::new(&node, &names::service_status(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
 
@@ -145,6 +154,9 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let file = McapFile::create_unclobbered(&args.out, sa.epoch, &meta)?;
     let out = file.path().to_path_buf();
     let mut rec = Recorder::new(file, pipeline.recorder.clone());
+    if let Some(c) = &cams {
+        rec.enable_cameras(c.record_rate_hz);
+    }
     rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", out.display(), meta.git_commit));
     if out != args.out {
         rec.own_log(level::WARNING, &format!("recorder: {} is held by another live recorder; writing {} instead", args.out.display(), out.display()));
@@ -239,6 +251,20 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
                 Err(e) => note_err(&mut rec, e),
             }
         }
+        // Frames drained in every pass: in lockstep the sim keeps the unacked states below what
+        // the frame buffer holds, so no frame is ever overwritten before it is taken.
+        for fs in frame_subs.iter_mut() {
+            loop {
+                match fs.recv_with(|h, d| rec.on_frame(h, d)) {
+                    Ok(Some(())) => got += 1,
+                    Ok(None) => break,
+                    Err(e) => {
+                        note_err(&mut rec, e);
+                        break;
+                    }
+                }
+            }
+        }
         rec.flow.commands_drained();
         macro_rules! drain {
             ($sub:expr, $f:ident) => {
@@ -312,6 +338,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         }
     };
 
+    rec.counts.frames_rejected = frame_subs.iter().map(|f| f.stats().rejected_total()).sum();
     send_status(service_state::STOPPING, rec.sim_ns, rec.file.messages());
     let recording_s = match (first_state, last_state) {
         (Some(a), Some(b)) => b.duration_since(a).as_secs_f64(),

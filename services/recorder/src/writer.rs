@@ -5,7 +5,7 @@
 //! time. Joint messages reuse one prebuilt [`JointStates`] per topic (names filled once), so the hot
 //! path only overwrites numbers and encodes.
 
-use foxglove::messages::{JointState, JointStates, Log, Pose, PoseInFrame, Quaternion, Timestamp, Vector3};
+use foxglove::messages::{JointState, JointStates, Log, Pose, PoseInFrame, Quaternion, RawImage, Timestamp, Vector3};
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -30,7 +30,9 @@ pub mod topics {
     pub const LOG: &str = "/supervisor/log";
     /// Event JSON lines.
     pub const EVENTS: &str = "/supervisor/events";
-    /// Every topic the recorder writes, in a fixed order.
+    /// Camera frames by camera id (0 = left, 1 = right), foxglove.RawImage.
+    pub const CAMERAS: [&str; 2] = ["/camera/left", "/camera/right"];
+    /// Every topic the recorder writes, in a fixed order (plus [`CAMERAS`] when the pipeline has cameras).
     pub const ALL: [&str; 7] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS];
 }
 
@@ -245,6 +247,8 @@ pub struct McapFile {
     templates: [JointTemplate; 4],
     log: Channel<Log>,
     events: Channel<Log>,
+    cameras: Option<[Channel<RawImage>; 2]>,
+    camera_counts: [u64; 2],
     counts: [u64; 7],
     names: Vec<String>,
     flushes: u64,
@@ -303,6 +307,8 @@ impl McapFile {
             templates: [JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new()],
             log: ctx.channel_builder(topics::LOG).build::<Log>(),
             events: ctx.channel_builder(topics::EVENTS).build::<Log>(),
+            cameras: None,
+            camera_counts: [0; 2],
             _ctx: ctx,
             handle: Some(handle),
             counts: [0; 7],
@@ -375,9 +381,35 @@ impl McapFile {
         }
     }
 
+    /// Adds the `/camera/left` and `/camera/right` channels (pipelines with cameras).
+    pub fn enable_cameras(&mut self) {
+        if self.cameras.is_none() {
+            let b = |t: &str| self._ctx.channel_builder(t).build::<RawImage>();
+            self.cameras = Some([b(topics::CAMERAS[0]), b(topics::CAMERAS[1])]);
+        }
+    }
+
+    /// A camera frame as foxglove.RawImage (`timestamp` = sim time, `step` = stride). Copies the
+    /// pixels once, into the message being encoded.
+    #[allow(clippy::too_many_arguments)]
+    pub fn camera_frame(&mut self, camera_id: u32, sim_ns: u64, log_ns: u64, width: u32, height: u32, encoding: &str, step: u32, data: &[u8]) {
+        let Some(ch) = self.cameras.as_ref().and_then(|c| c.get(camera_id as usize)) else { return };
+        let msg = RawImage {
+            timestamp: Some(ts(sim_ns)),
+            frame_id: topics::CAMERAS[camera_id as usize].trim_start_matches('/').replace('/', "_"),
+            width,
+            height,
+            encoding: encoding.to_string(),
+            step,
+            data: foxglove::bytes::Bytes::copy_from_slice(data),
+        };
+        ch.log_with_time(&msg, log_ns);
+        self.camera_counts[camera_id as usize] += 1;
+    }
+
     /// Messages written so far.
     pub fn messages(&self) -> u64 {
-        self.counts.iter().sum()
+        self.counts.iter().sum::<u64>() + self.camera_counts.iter().sum::<u64>()
     }
 
     /// Closes the current chunk and writes it out (a reader of the file then sees everything so far).
@@ -409,7 +441,12 @@ impl McapFile {
     pub fn stats(&self) -> WriterStats {
         WriterStats {
             path: self.path.clone(),
-            topics: topics::ALL.iter().zip(self.counts).map(|(t, c)| (t.to_string(), c)).collect(),
+            topics: topics::ALL
+                .iter()
+                .zip(self.counts)
+                .chain(if self.cameras.is_some() { topics::CAMERAS.iter().zip(self.camera_counts).collect::<Vec<_>>() } else { vec![] })
+                .map(|(t, c)| (t.to_string(), c))
+                .collect(),
             messages: self.messages(),
             flushes: self.flushes,
             flush_ms_max: self.flush_ns_max as f64 / 1e6,
