@@ -99,6 +99,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "q_ref_err_mean_rad": q_ref_err,
         "swaps": [],
         "pipeline_latency": sim.get("pipeline_latency").cloned().unwrap_or(Value::Null),
+        "cameras": cameras_summary(&sim, &recorders),
         "run_id": spec.run_id,
         "run_dir": spec.run_dir.display().to_string(),
         "sim": sim,
@@ -108,4 +109,27 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "hit": hits.last().map(|(_, v)| v.clone()).unwrap_or(Value::Null),
         "hit_instances": hits.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
     }))
+}
+
+/// The head cameras' figures (null without cameras): frames per camera, achieved rate per camera,
+/// render time per camera frame, dropped/late slots (realtime), and what the recorder kept.
+fn cameras_summary(sim: &Value, recorders: &[(u32, Value)]) -> Value {
+    let Some(c) = sim.get("cameras").filter(|c| c.is_object()) else { return Value::Null };
+    let rec = |k: &str| -> Value {
+        if recorders.is_empty() {
+            Value::Null
+        } else {
+            json!(recorders.iter().map(|(_, v)| v.get("taken").and_then(|t| t.get(k)).and_then(Value::as_u64).unwrap_or(0)).sum::<u64>())
+        }
+    };
+    let g = |k: &str| c.get(k).cloned().unwrap_or(Value::Null);
+    json!({
+        "width_px": g("width_px"), "height_px": g("height_px"), "cameras": c.get("frames").and_then(Value::as_array).map_or(0, |a| a.len()),
+        "rate_hz_target": g("rate_hz_target"), "rate_hz": g("rate_hz"), "frames": g("frames"),
+        "render_ms_p50": g("render_ms_p50"), "render_ms_p99": g("render_ms_p99"), "render_ms_max": g("render_ms_max"),
+        "pair_ms_p50": g("pair_ms_p50"), "pair_ms_p99": g("pair_ms_p99"),
+        "frames_dropped": g("frames_dropped"), "frames_late": g("frames_late"), "state_age_ms_mean": g("state_age_ms_mean"),
+        "render_triangles": g("render_triangles"), "error": g("error"),
+        "recorded": rec("frames_recorded"), "recorder_frame_gaps": rec("frame_gaps"), "recorder_frames_rejected": rec("frames_rejected"),
+    })
 }
