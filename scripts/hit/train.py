@@ -1,0 +1,213 @@
+#!/usr/bin/env python3
+"""Train HIT on this project's MCAP recordings (one file per episode); checkpoints; optional ONNX export.
+
+  .venv-hit/bin/python scripts/hit/train.py --data runs/pick/*.mcap --skill pick --steps 100000 --out runs/hit/pick
+  .venv-hit/bin/python scripts/hit/train.py --tiny --synthetic 2 --steps 200 --out build/hit/tiny \\
+      --export config/skills/hit_tiny.onnx
+
+Defaults are the seed paper's (chunk 50, hidden 512, feed-forward 512, 6 layers, 8 heads, ResNet-18, batch 34,
+AdamW lr 1e-5, feature loss weight 0.005, seed 0; 100k steps in the paper, --steps here). --tiny: hidden 64,
+feed-forward 64, 2 layers, 4 heads, a 3-block ResNet with 16–64 channels, image 240×320, lr 1e-4.
+
+Loss = L1 on the normalised actions (steps past an episode's end or without a position are left out)
++ 0.005 · L2 between predicted and actual projected image features `--future-steps` action steps ahead
+(default: one chunk). Dataset statistics (qpos mean/std with std ≥ 1e-2, action mean/std) are computed
+over the training data and stored in each checkpoint and in the exported contract.
+
+--synthetic N: writes N synthetic recordings (scripts/hit/synthetic.py, same topics and schemas as the
+recorder) under --out and trains on them: for the tiny test model and for trying the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import contract as C  # noqa: E402
+import dataset as D  # noqa: E402
+from hit import HIT, HITConfig, count_params  # noqa: E402
+
+
+class Batcher:
+    """Random batches over every sample of every episode (seeded), normalised with the statistics."""
+
+    def __init__(self, episodes: list[D.Episode], stats: dict, seed: int):
+        self.eps = episodes
+        self.index = [(e, i) for e, ep in enumerate(episodes) for i in range(len(ep))]
+        self.rng = np.random.default_rng(seed)
+        self.qm, self.qs = (np.asarray(stats[k], np.float32) for k in ("qpos_mean", "qpos_std"))
+        self.am, self.as_ = (np.asarray(stats[k], np.float32) for k in ("action_mean", "action_std"))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def batch(self, n: int) -> dict[str, torch.Tensor]:
+        picks = self.rng.integers(0, len(self.index), size=n)
+        q, img, fut, act = [], [], [], []
+        for p in picks:
+            e, i = self.index[p]
+            ep = self.eps[e]
+            q.append(ep.qpos[i])
+            img.append(ep.images[i])
+            fut.append(ep.images[ep.future[i]])
+            act.append(ep.actions[i])
+        act = np.stack(act)
+        valid = np.isfinite(act)
+        to_img = lambda x: torch.from_numpy(np.stack(x)).permute(0, 1, 4, 2, 3).float().div_(255.0)  # noqa: E731
+        return {
+            "qpos": torch.from_numpy((np.stack(q) - self.qm) / self.qs),
+            "image": to_img(img),
+            "future_image": to_img(fut),
+            "actions": torch.from_numpy(np.where(valid, (act - self.am) / self.as_, 0.0).astype(np.float32)),
+            "valid": torch.from_numpy(valid),
+        }
+
+
+def parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", nargs="*", default=[], help="MCAP recordings, one episode each")
+    p.add_argument("--synthetic", type=int, default=0, metavar="N", help="train on N synthetic recordings")
+    p.add_argument("--synthetic-seconds", type=float, default=8.0)
+    p.add_argument("--tiny", action="store_true")
+    p.add_argument("--out", required=True, help="folder for checkpoints (last.pt, step_*.pt) and train_log.jsonl")
+    p.add_argument("--steps", type=int, default=None, help="default 100000 (paper), 200 with --tiny")
+    p.add_argument("--batch", type=int, default=34)
+    p.add_argument("--lr", type=float, default=None, help="default 1e-5 (paper), 1e-4 with --tiny")
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--save-every", type=int, default=5000)
+    p.add_argument("--log-every", type=int, default=20)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--image-hw", type=int, nargs=2, metavar=("H", "W"), default=None,
+                   help="model input size; recordings are resized to it (default: the frames' size; 240 320 with --tiny)")
+    p.add_argument("--chunk", type=int, default=50)
+    p.add_argument("--rate-hz", type=float, default=25.0)
+    p.add_argument("--hidden", type=int, default=None)
+    p.add_argument("--ff", type=int, default=None)
+    p.add_argument("--layers", type=int, default=None)
+    p.add_argument("--heads", type=int, default=None)
+    p.add_argument("--backbone", choices=["resnet18", "tiny"], default=None)
+    p.add_argument("--backbone-weights", default=None, help="ResNet-18 ImageNet state dict (torchvision layout)")
+    p.add_argument("--feature-loss-weight", type=float, default=0.005)
+    p.add_argument("--future-steps", type=int, default=None, help="feature-loss target frame, action steps ahead (default chunk)")
+    p.add_argument("--action-topic", default=None, help="default: /hit/q_ref, else /tracker/motion_goal, else /tracker/targets")
+    p.add_argument("--frame-stride", type=int, default=1, help="use every Nth frame pair")
+    p.add_argument("--allow-missing-cameras", action="store_true", help="black frames for recordings without cameras")
+    p.add_argument("--export", default=None, help="export the final model to this ONNX file")
+    p.add_argument("--resume", default=None, help="checkpoint to continue from")
+    from export import add_contract_args
+
+    add_contract_args(p)
+    a = p.parse_args(argv)
+    if not a.data and not a.synthetic:
+        p.error("give --data FILES or --synthetic N")
+    return a
+
+
+def main(argv=None) -> dict:
+    a = parse(argv)
+    made_by = C.command_line()
+    torch.manual_seed(a.seed)
+    np.random.seed(a.seed)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = a.steps if a.steps is not None else (200 if a.tiny else 100_000)
+    lr = a.lr if a.lr is not None else (1e-4 if a.tiny else 1e-5)
+    state = C.parse_joint_list(a.state_joints, C.default_state_joints())
+    act = C.parse_joint_list(a.action_joints, C.default_action_joints())
+    mask = C.parse_mask(a.mask, act)
+    cams = a.cameras.split(",") if a.cameras else list(C.DEFAULT_CAMERAS)
+    image_hw = tuple(a.image_hw) if a.image_hw else ((240, 320) if a.tiny else None)
+
+    files = list(a.data)
+    if a.synthetic:
+        import synthetic
+
+        hw = image_hw or (240, 320)
+        for k in range(a.synthetic):
+            f = out / f"synthetic_{k}.mcap"
+            synthetic.write(f, duration_s=a.synthetic_seconds, image_hw=hw, cameras=tuple(cams), seed=a.seed + k,
+                            period_s=3.0 + k)
+            files.append(str(f))
+    t0 = time.time()
+    episodes = [D.read_episode(f, state, act, cams, image_hw=image_hw, chunk=a.chunk, rate_hz=a.rate_hz,
+                               action_topic=a.action_topic, future_steps=a.future_steps, frame_stride=a.frame_stride,
+                               allow_missing_cameras=a.allow_missing_cameras) for f in files]
+    image_hw = tuple(episodes[0].images.shape[2:4])
+    n = sum(len(e) for e in episodes)
+    print(f"train: {len(episodes)} episode(s), {n} samples, image {image_hw[0]}×{image_hw[1]}, "
+          f"action topic {episodes[0].action_topic}, read in {time.time() - t0:.1f} s")
+
+    kw = dict(state_dim=len(state), action_dim=len(act), n_cam=len(cams), image_hw=image_hw, chunk=a.chunk,
+              feature_loss_weight=a.feature_loss_weight, backbone_weights=a.backbone_weights)
+    for k in ("hidden", "ff", "layers", "heads", "backbone"):
+        if getattr(a, k) is not None:
+            kw[k] = getattr(a, k)
+    cfg = HITConfig.tiny(**kw) if a.tiny else HITConfig.paper(**kw)
+    model = HIT(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=a.weight_decay)
+    step0 = 0
+    if a.resume:
+        ck = torch.load(a.resume, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["state_dict"])
+        opt.load_state_dict(ck["optimizer"])
+        step0 = ck["step"]
+        stats = {k: np.asarray(v) for k, v in ck["stats"].items()}
+    else:
+        stats = D.statistics(episodes, C.STD_MIN)
+    print(f"train: {count_params(model):,} parameters, {steps} steps, batch {a.batch}, AdamW lr {lr:g}, seed {a.seed}")
+    batcher = Batcher(episodes, stats, a.seed)
+    contract = dict(skill=a.skill or "pick", cameras=cams, image_hw=list(image_hw), state_joints=state,
+                    action_joints=act, joint_mask=mask, chunk=a.chunk, rate_hz=a.rate_hz,
+                    **{k: [float(x) for x in v] for k, v in stats.items()})
+
+    def save(path: Path, step: int):
+        cfg_d = cfg.to_dict()
+        torch.save({"config": cfg_d, "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
+                    "stats": {k: [float(x) for x in v] for k, v in stats.items()}, "contract": contract,
+                    "made_by": made_by, "data": files}, path)
+
+    log = open(out / "train_log.jsonl", "a")
+    model.train()
+    t0 = time.time()
+    first = last = None
+    for step in range(step0 + 1, step0 + steps + 1):
+        b = batcher.batch(a.batch)
+        losses = model.losses(b["qpos"], b["image"], b["actions"], b["valid"], b["future_image"])
+        opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        opt.step()
+        rec = {"step": step, **{k: float(v.detach()) for k, v in losses.items()}, "wall_s": round(time.time() - t0, 3)}
+        first = first or rec
+        last = rec
+        if step % a.log_every == 0 or step == step0 + 1 or step == step0 + steps:
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            print(f"train: step {step} loss {rec['loss']:.4f} l1 {rec['l1']:.4f} feature {rec.get('feature', 0):.4f} "
+                  f"({rec['wall_s'] / (step - step0):.2f} s/step)")
+        if a.save_every and step % a.save_every == 0:
+            save(out / f"step_{step}.pt", step)
+    save(out / "last.pt", step0 + steps)
+    print(f"train: wrote {out / 'last.pt'}")
+    res = {"first": first, "last": last, "checkpoint": str(out / "last.pt")}
+    if a.export:
+        from export import export_onnx
+
+        ctr = C.Contract(**contract, made_by=made_by)
+        res["export"] = export_onnx(model.eval(), ctr, a.export)
+    return res
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONHASHSEED", "0")
+    main()
