@@ -46,6 +46,8 @@ pub struct RunStats {
     pub command_overrides: u64,
     /// Why the loop stopped.
     pub stop_reason: &'static str,
+    /// Policy ticks that applied an external motion goal (the skill layer's q_ref).
+    pub goal_ticks: u64,
     /// Scheduling of the policy loop ("fifo:60", "other", or "other (why)").
     pub sched: String,
 }
@@ -72,6 +74,7 @@ impl RunStats {
             "command_overrides": self.command_overrides,
             "stop_reason": self.stop_reason,
             "sched": self.sched,
+            "goal_ticks": self.goal_ticks,
         })
     }
 }
@@ -232,6 +235,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
                 }
                 if let Some(g) = last_goal.as_ref() {
                     tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);
+                    stats.goal_ticks += 1;
                 }
                 let cmd = override_cmd.unwrap_or_else(|| pipeline.command.at(t_s));
                 let run_policy = tc.run_at_start || s.header.seq != 0;
