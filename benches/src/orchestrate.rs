@@ -282,6 +282,55 @@ pub fn pipeline_from_summary(summary: &Value, ok: bool) -> Value {
     }
 }
 
+/// The `camera` section: `scripts/start walk-g1-cameras --realtime` (walk-g1 plus 2 head cameras)
+/// at each size, rows from the summary's `cameras` (rate per camera, render ms per camera frame).
+/// Returns the rows and per-size details (dropped frames, PD deadline misses, the command).
+pub fn camera_section(root: &Path, duration_s: u32, log_dir: &Path) -> (Vec<Value>, Value) {
+    let mut rows = Vec::new();
+    let mut det = Vec::new();
+    for (w, h) in [(320u32, 240u32), (640, 480)] {
+        let args = vec![
+            "walk-g1-cameras".to_string(),
+            "--realtime".into(),
+            "--duration".into(),
+            duration_s.to_string(),
+            "--set".into(),
+            format!("cameras.width_px={w}"),
+            "--set".into(),
+            format!("cameras.height_px={h}"),
+        ];
+        let command = format!("scripts/start {}", args.join(" "));
+        let log = log_dir.join(format!("camera_{w}x{h}.log"));
+        eprintln!("rt-bench: camera: {command} (log: {})…", log.display());
+        let err = std::fs::File::create(&log).map(Stdio::from).unwrap_or_else(|_| Stdio::null());
+        let out = Command::new(root.join("scripts/start")).args(&args).current_dir(root).stdin(Stdio::null()).stderr(err).output();
+        let summary: Option<Value> = out
+            .as_ref()
+            .ok()
+            .and_then(|o| String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| !l.trim().is_empty()).and_then(|l| serde_json::from_str(l).ok()));
+        let (row, d) = camera_row(w, h, summary.as_ref(), &command);
+        rows.push(row);
+        det.push(d);
+    }
+    (rows, Value::Array(det))
+}
+
+/// One `camera` row from a summary (zeros and a note when the run gave no camera figures).
+pub fn camera_row(w: u32, h: u32, summary: Option<&Value>, command: &str) -> (Value, Value) {
+    let c = summary.and_then(|s| s.get("cameras")).filter(|c| c.is_object());
+    let f = |k: &str| c.and_then(|c| c.get(k)).and_then(Value::as_f64).unwrap_or(0.0);
+    let mut row = json!({"width": w, "height": h, "cameras": 2, "rate_hz": f("rate_hz"), "render_ms_p50": f("render_ms_p50"), "render_ms_p99": f("render_ms_p99")});
+    if c.is_none() {
+        row["note"] = json!(format!("not available: no camera figures in the summary (see the log of `{command}`)"));
+    }
+    let s = summary.cloned().unwrap_or(Value::Null);
+    let d = json!({"width": w, "height": h, "command": command, "rate_hz_target": f("rate_hz_target"), "frames": c.and_then(|c| c.get("frames")).cloned(),
+        "frames_dropped": f("frames_dropped"), "frames_late": f("frames_late"), "render_ms_max": f("render_ms_max"), "pair_ms_p50": f("pair_ms_p50"),
+        "pair_ms_p99": f("pair_ms_p99"), "render_triangles": f("render_triangles"), "pd_deadline_misses": s.get("pd_deadline_misses").cloned(),
+        "sim_step_deadline_misses": s.get("sim").and_then(|x| x.get("step_deadline_misses")).cloned(), "fell": s.get("fell").cloned()});
+    (row, d)
+}
+
 /// This binary's path.
 pub fn self_exe() -> PathBuf {
     std::env::current_exe().expect("current exe")
@@ -290,6 +339,21 @@ pub fn self_exe() -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn camera_row_from_summary_or_noted() {
+        let s = json!({"cameras": {"rate_hz": 24.9, "render_ms_p50": 8.5, "render_ms_p99": 17.0, "frames": [250, 250]}, "pd_deadline_misses": 0});
+        let (r, d) = camera_row(320, 240, Some(&s), "x");
+        assert_eq!(r["width"], 320);
+        assert_eq!(r["cameras"], 2);
+        assert_eq!(r["rate_hz"], 24.9);
+        assert_eq!(r["render_ms_p99"], 17.0);
+        assert!(r.get("note").is_none());
+        assert_eq!(d["pd_deadline_misses"], 0);
+        let (r, _) = camera_row(640, 480, None, "x");
+        assert_eq!(r["rate_hz"], 0.0);
+        assert!(r["note"].as_str().unwrap().contains("not available"));
+    }
 
     #[test]
     fn pipeline_key_read_or_noted() {

@@ -14,7 +14,7 @@ use crate::plot;
 /// Every section of `latest.json`, in order.
 pub const SECTIONS: [&str; 6] = ["ipc", "pd_loop", "pipeline", "camera", "hit", "monitor"];
 /// Sections that later issues implement.
-pub const NOT_YET: [&str; 3] = ["camera", "hit", "monitor"];
+pub const NOT_YET: [&str; 2] = ["hit", "monitor"];
 const NOT_YET_NOTE: &str = "not implemented yet (a later issue)";
 
 /// What `run` does.
@@ -46,7 +46,7 @@ pub fn skeleton() -> Value {
         "camera": [],
         "hit": null,
         "monitor": [],
-        "notes": {"camera": NOT_YET_NOTE, "hit": NOT_YET_NOTE, "monitor": NOT_YET_NOTE}
+        "notes": {"hit": NOT_YET_NOTE, "monitor": NOT_YET_NOTE}
     })
 }
 
@@ -147,12 +147,23 @@ pub fn run(a: &RunArgs) -> Result<()> {
                 new.insert("pipeline".into(), v);
                 details["pipeline"] = json!({"mode": mode, "duration_s": d, "command": format!("scripts/start walk-g1 --realtime --duration {d}")});
             }
+            "camera" => {
+                let d = if a.quick { 10 } else { 15 };
+                let (rows, q) = orchestrate::camera_section(&a.root, d, &a.out);
+                new.insert("camera".into(), Value::Array(rows));
+                details["camera"] = json!({"mode": mode, "duration_s": d, "runs": q});
+            }
             _ => unreachable!(),
         }
         timings.insert(s.to_string(), json!((ts.elapsed().as_secs_f64() * 10.0).round() / 10.0));
     }
     let old = read_json(&json_path).unwrap_or_else(skeleton);
-    let doc = merge(old, &new);
+    let mut doc = merge(old, &new);
+    if new.contains_key("camera") {
+        if let Some(n) = doc.get_mut("notes").and_then(Value::as_object_mut) {
+            n.remove("camera");
+        }
+    }
     details["cpu_model"] = json!(cpu_model());
     for (k, v) in timings {
         details["wall_s"][k] = v;
@@ -343,7 +354,20 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
         s.push_str(&format!("Note: {n}.\n\n"));
     }
 
-    s.push_str("## camera, hit, monitor\n\nNot implemented yet: they belong to later issues (`latest.json` holds `camera: []`, `hit: null`, `monitor: []` with a note in `notes`).\n\n");
+    s.push_str("## Cameras\n\n`scripts/start walk-g1-cameras --realtime --duration D --set cameras.width_px=W --set cameras.height_px=H`: walk-g1 in realtime plus two head cameras rendered offscreen (EGL; Mesa llvmpipe on this CPU) by the sim's render thread. rate_hz is per camera (both rendering); render ms is one camera frame (scene update, draw, read-back into the shared-memory loan, send).\n\n");
+    s.push_str("| size | cameras | rate Hz (per camera) | target Hz | render p50 ms | render p99 ms | dropped slots | PD deadline misses |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    let runs = details["camera"]["runs"].as_array().cloned().unwrap_or_default();
+    for r in doc["camera"].as_array().cloned().unwrap_or_default() {
+        let d = runs.iter().find(|d| d["width"] == r["width"] && d["height"] == r["height"]).cloned().unwrap_or(Value::Null);
+        let f1 = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "–".into());
+        s.push_str(&format!(
+            "| {}×{} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r["width"], r["height"], r["cameras"], f1(&r["rate_hz"]), f1(&d["rate_hz_target"]), f1(&r["render_ms_p50"]), f1(&r["render_ms_p99"]),
+            d["frames_dropped"].as_f64().map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into()), d["pd_deadline_misses"]
+        ));
+    }
+    s.push('\n');
+    s.push_str("## hit, monitor\n\nNot implemented yet: they belong to later issues (`latest.json` holds `hit: null`, `monitor: []` with a note in `notes`).\n\n");
     if !plots.is_empty() {
         s.push_str("## Plots\n\n");
         for p in plots {

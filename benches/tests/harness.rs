@@ -84,9 +84,9 @@ fn ipc_and_pd_loop_json_is_complete_and_sane() {
     let md = std::fs::read_to_string(out.join("latest.md")).unwrap();
     assert!(md.contains("## IPC one-way latency") && md.contains("## PD loop") && md.contains("## Acceptance"));
 
-    // --only camera: not implemented yet, exits 0 and leaves the JSON as it is
+    // --only monitor: not implemented yet, exits 0 and leaves the JSON as it is
     let before = std::fs::read(out.join("latest.json")).unwrap();
-    let o = bench(&["--only", "camera"], &out);
+    let o = bench(&["--only", "monitor"], &out);
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("not implemented yet"));
     assert_eq!(std::fs::read(out.join("latest.json")).unwrap(), before);
