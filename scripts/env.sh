@@ -7,3 +7,7 @@ export MUJOCO_DYNAMIC_LINK_DIR="$G1RT_LIB_DIR"
 export ORT_DYLIB_PATH="$G1RT_LIB_DIR/libonnxruntime.so.1.31.1"
 export LD_LIBRARY_PATH="$G1RT_LIB_DIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 export G1RT_BIN_DIR="$ROOT/target/release"
+# Head cameras render offscreen through EGL (Mesa's llvmpipe on a machine without a GPU): the sim opens
+# an EGL device itself; these make anything else that picks a GL platform (MuJoCo's Python tools) agree.
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+export EGL_PLATFORM="${EGL_PLATFORM:-surfaceless}"
