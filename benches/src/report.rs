@@ -14,7 +14,7 @@ use crate::plot;
 /// Every section of `latest.json`, in order.
 pub const SECTIONS: [&str; 6] = ["ipc", "pd_loop", "pipeline", "camera", "hit", "monitor"];
 /// Sections that later issues implement.
-pub const NOT_YET: [&str; 2] = ["hit", "monitor"];
+pub const NOT_YET: [&str; 1] = ["monitor"];
 const NOT_YET_NOTE: &str = "not implemented yet (a later issue)";
 
 /// What `run` does.
@@ -46,7 +46,7 @@ pub fn skeleton() -> Value {
         "camera": [],
         "hit": null,
         "monitor": [],
-        "notes": {"hit": NOT_YET_NOTE, "monitor": NOT_YET_NOTE}
+        "notes": {"monitor": NOT_YET_NOTE}
     })
 }
 
@@ -153,15 +153,22 @@ pub fn run(a: &RunArgs) -> Result<()> {
                 new.insert("camera".into(), Value::Array(rows));
                 details["camera"] = json!({"mode": mode, "duration_s": d, "runs": q});
             }
+            "hit" => {
+                let v = crate::hit::hit_section(&a.root, a.quick, &a.out);
+                details["hit"] = json!({"mode": mode, "q_ref_gap": v["q_ref_gap_ms"].clone(), "inference": v["inference"].clone(), "boundary_jump": v["boundary_jump_rad"].clone()});
+                new.insert("hit".into(), v);
+            }
             _ => unreachable!(),
         }
         timings.insert(s.to_string(), json!((ts.elapsed().as_secs_f64() * 10.0).round() / 10.0));
     }
     let old = read_json(&json_path).unwrap_or_else(skeleton);
     let mut doc = merge(old, &new);
-    if new.contains_key("camera") {
-        if let Some(n) = doc.get_mut("notes").and_then(Value::as_object_mut) {
-            n.remove("camera");
+    for k in ["camera", "hit"] {
+        if new.contains_key(k) {
+            if let Some(n) = doc.get_mut("notes").and_then(Value::as_object_mut) {
+                n.remove(k);
+            }
         }
     }
     details["cpu_model"] = json!(cpu_model());
@@ -367,7 +374,19 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
         ));
     }
     s.push('\n');
-    s.push_str("## hit, monitor\n\nNot implemented yet: they belong to later issues (`latest.json` holds `hit: null`, `monitor: []` with a note in `notes`).\n\n");
+    let h = &doc["hit"];
+    if h.is_object() {
+        let f2 = |v: &Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into());
+        s.push_str("## HIT skill layer\n\nInference: paper-size HIT (ResNet-18, hidden 512, 6 decoder layers, chunk 50; random init), ONNX Runtime, 1 intra-op thread, 2 cameras.\n\n| input | p50 ms | p99 ms | note |\n|---|---:|---:|---|\n");
+        for r in h["inference"].as_array().cloned().unwrap_or_default() {
+            s.push_str(&format!("| 2 × {}×{} | {} | {} | {} |\n", r["width"], r["height"], f2(&r["p50_ms"]), f2(&r["p99_ms"]), r["note"].as_str().unwrap_or("")));
+        }
+        let g = &h["q_ref_gap_ms"];
+        s.push_str(&format!("\nq_ref gap in realtime hit-g1 with inference p50 {} ms (`{}`): p50 {} ms, p99 {} ms, max {} ms.\n\n", f2(&g["inference_ms_p50"]), g["command"].as_str().unwrap_or(""), f2(&g["p50"]), f2(&g["p99"]), f2(&g["max"])));
+        let b = &h["boundary_jump_rad"];
+        s.push_str(&format!("Chunk-boundary jump (largest |Δq_ref| between consecutive steps; seeded disagreeing chunks, inference 3 steps): open_loop {}, temporal_ensemble {}, blend {} rad (smooth trajectory alone {}).\n\n", f2(&b["open_loop"]), f2(&b["temporal_ensemble"]), f2(&b["blend"]), f2(&b["smooth_floor_rad"])));
+    }
+    s.push_str("## monitor\n\nNot implemented yet: a later issue (`latest.json` holds `monitor: []` with a note in `notes`).\n\n");
     if !plots.is_empty() {
         s.push_str("## Plots\n\n");
         for p in plots {
