@@ -5,7 +5,17 @@ fn main() {
         |a| {
             let p = rt_common::config::Pipeline::load(&a.pipeline).map_err(|e| e.to_string())?;
             let core = rt_sim::SimCore::from_pipeline(&p).map_err(|e| e.to_string())?;
-            Ok(format!("sim: {} joints, torque limits {:?}", core.n_joints(), core.joints.tau_max_nm))
+            let mut msg = format!("sim: {} joints, torque limits {:?}", core.n_joints(), core.joints.tau_max_nm);
+            if let Some(c) = p.cameras.as_ref().filter(|c| c.enabled) {
+                // The render model: decimated meshes present, mount body found (EGL is only opened at run time).
+                let robot = p.robot().map_err(|e| e.to_string())?;
+                let (m, info) = rt_sim::camera::render_model(&p.mjcf(&robot), c).map_err(|e| format!("{e:#}"))?;
+                msg += &format!(
+                    "; cameras {}×{} px at {} Hz on '{}': {} meshes decimated, {} triangles drawn",
+                    c.width_px, c.height_px, c.rate_hz, c.mount_body, info.decimated, rt_sim::camera::drawn_triangles(&m)
+                );
+            }
+            Ok(msg)
         },
         |a| rt_sim::run::run(a).map_err(|e| format!("{e:#}")),
     );
