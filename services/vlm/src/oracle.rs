@@ -1,0 +1,122 @@
+//! The offline `oracle` backend. Planner side: solves the task from the library and the scene facts
+//! (breadth-first search over grounded skills). Monitor side: answers the question from simulator
+//! predicates (privileged state; every reply says so). The images are not looked at.
+
+use crate::backend::{Purpose, VlmBackend, VlmError, VlmReply, VlmRequest};
+use crate::plan::{match_question, solve, step_for, Facts, State};
+use crate::skills::{Library, Literal};
+use serde::Deserialize;
+use serde_json::json;
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// What the monitor side knows: the simulator's predicates now and, optionally, what the current
+/// step must achieve (otherwise recovered from the question the oracle planner wrote).
+#[derive(Debug, Clone, Default)]
+pub struct OracleWorld {
+    pub state: State,
+    pub expect: Option<Vec<Literal>>,
+    pub failure: Option<Vec<Literal>>,
+}
+
+/// The verdict CLI's predicates file (`--facts FILE`, or `predicates.toml` / `predicates.json` in the
+/// frames folder).
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct PredicatesFile {
+    /// Atoms true now (from the simulator).
+    pub state: Vec<String>,
+    #[serde(default)]
+    pub expect: Option<Vec<String>>,
+    #[serde(default)]
+    pub failure: Option<Vec<String>>,
+}
+
+impl PredicatesFile {
+    pub fn load(path: &std::path::Path) -> Result<PredicatesFile, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("predicates {}: cannot read: {e}", path.display()))?;
+        if path.extension().is_some_and(|e| e == "json") {
+            serde_json::from_str(&text).map_err(|e| format!("predicates {}: {e}", path.display()))
+        } else {
+            toml::from_str(&text).map_err(|e| format!("predicates {}: {e}", path.display()))
+        }
+    }
+    pub fn world(&self) -> Result<OracleWorld, String> {
+        let parse = |v: &Vec<String>| v.iter().map(|s| Literal::parse(s)).collect::<Result<Vec<_>, _>>();
+        Ok(OracleWorld {
+            state: State::from_literals(&parse(&self.state)?),
+            expect: self.expect.as_ref().map(parse).transpose()?,
+            failure: self.failure.as_ref().map(parse).transpose()?,
+        })
+    }
+}
+
+pub struct OracleBackend {
+    library: Library,
+    facts: Option<Facts>,
+    max_steps: usize,
+    world: Mutex<OracleWorld>,
+}
+
+impl OracleBackend {
+    pub fn new(library: Library, facts: Option<Facts>, max_steps: usize) -> Self {
+        OracleBackend { library, facts, max_steps, world: Mutex::new(OracleWorld::default()) }
+    }
+    /// The simulator's predicates now (the supervisor calls this before each check).
+    pub fn set_world(&self, world: OracleWorld) {
+        *self.world.lock().unwrap_or_else(|p| p.into_inner()) = world;
+    }
+
+    fn plan_text(&self) -> Result<String, VlmError> {
+        let facts = self.facts.as_ref().ok_or_else(|| VlmError::Oracle("the oracle planner needs scene facts (--facts FILE)".into()))?;
+        let plan = solve(&self.library, facts, self.max_steps).map_err(VlmError::Oracle)?;
+        let steps: Vec<_> = plan.iter().map(|g| step_for(&self.library, g)).collect();
+        Ok(json!({"plan": steps}).to_string())
+    }
+
+    fn verdict_text(&self, question: &str) -> Result<String, VlmError> {
+        let world = self.world.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let (expect, failure) = match (&world.expect, match_question(&self.library, question)) {
+            (Some(e), _) => (e.clone(), world.failure.clone().unwrap_or_default()),
+            (None, Some(g)) => {
+                let s = self.library.get(&g.skill).expect("matched from the library");
+                let ground = |cs: &[crate::skills::Condition]| {
+                    cs.iter().filter_map(|c| c.pred.as_ref()).map(|l| l.ground(&s.parameters, &g.values)).collect::<Vec<_>>()
+                };
+                (ground(&s.effects), world.failure.clone().unwrap_or_else(|| ground(&s.failure)))
+            }
+            (None, None) => {
+                return Err(VlmError::Oracle(format!(
+                    "question `{question}` matches no skill's question_template and no expected predicates were given"
+                )))
+            }
+        };
+        let failed: Vec<String> = failure.iter().filter(|l| world.state.holds(l)).map(|l| l.to_string()).collect();
+        let missing: Vec<String> = expect.iter().filter(|l| !world.state.holds(l)).map(|l| l.to_string()).collect();
+        let (verdict, reason) = if !failed.is_empty() {
+            ("failed", format!("privileged simulator state: failure predicates hold: {}", failed.join(", ")))
+        } else if missing.is_empty() {
+            ("completed", format!("privileged simulator state: all expected predicates hold: {}", expect.iter().map(|l| l.to_string()).collect::<Vec<_>>().join(", ")))
+        } else {
+            ("in_progress", format!("privileged simulator state: not yet: {}", missing.join(", ")))
+        };
+        Ok(json!({"verdict": verdict, "reason": reason}).to_string())
+    }
+}
+
+impl VlmBackend for OracleBackend {
+    fn name(&self) -> &'static str {
+        "oracle"
+    }
+    fn model(&self) -> String {
+        "oracle".into()
+    }
+    fn complete(&self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
+        let t0 = Instant::now();
+        let text = match &req.purpose {
+            Purpose::Plan { .. } => self.plan_text()?,
+            Purpose::Verdict { question } => self.verdict_text(question)?,
+        };
+        Ok(VlmReply { text, latency_ms: t0.elapsed().as_secs_f64() * 1e3, http_tries: 0, privileged_state: true })
+    }
+}
