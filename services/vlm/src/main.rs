@@ -72,9 +72,9 @@ enum Cmd {
     FixtureServer {
         #[arg(long, default_value_t = 0)]
         port: u16,
-        /// Folder of fixture files (*.json, name order).
-        #[arg(long)]
-        replies: PathBuf,
+        /// A fixture file, or a folder of them (*.json, name order); repeat to append, in order.
+        #[arg(long, required = true)]
+        replies: Vec<PathBuf>,
         /// After the last fixture: exhausted (HTTP 500) | last | cycle.
         #[arg(long, default_value = "exhausted")]
         replay: String,
@@ -211,10 +211,17 @@ fn run(cli: Cli) -> Result<()> {
                 "cycle" => Replay::Cycle,
                 other => bail!("--replay `{other}`: expected exhausted | last | cycle"),
             };
-            let fixtures = FixtureReply::load_dir(&replies).map_err(anyhow::Error::msg)?;
+            let mut fixtures = Vec::new();
+            for r in &replies {
+                if r.is_dir() {
+                    fixtures.extend(FixtureReply::load_dir(r).map_err(anyhow::Error::msg)?);
+                } else {
+                    fixtures.push(FixtureReply::load(r).map_err(anyhow::Error::msg)?);
+                }
+            }
             let n = fixtures.len();
             let server = FixtureServer::start(port, fixtures, replay)?;
-            eprintln!("fixture-server: {n} replies from {} on 127.0.0.1:{}", replies.display(), server.port);
+            eprintln!("fixture-server: {n} replies on 127.0.0.1:{}", server.port);
             println!(
                 "{}",
                 json!({"port": server.port, "openai_base_url": server.openai_base_url(), "gemini_base_url": server.gemini_base_url()})
