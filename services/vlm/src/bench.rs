@@ -51,9 +51,21 @@ fn frames_rgb(seed: usize) -> Vec<Vec<u8>> {
 /// the oracle reads no frames, so no encoding) and for the local fixture server in the `openai` and
 /// `gemini` wire formats over loopback (each sample: JPEG-encode 12 frames of 320×240 at quality 80,
 /// build the request with data-URL / inline_data images, POST, parse the verdict).
-/// Returns `[{"backend","p50_ms","p95_ms","samples","detail"}, …]`; a backend that failed has
-/// `samples` 0 and `detail.error`.
+/// Returns exactly the interfaces.md rows `[{"backend","p50_ms","p95_ms","samples"}, …]` (oracle, openai,
+/// gemini); a backend that failed has `samples` 0 (its error on stderr). `monitor_rows_detailed` adds a
+/// `detail` object per row (JPEG encode p50, request bytes, errors).
 pub fn monitor_rows(samples: usize) -> Value {
+    let mut v = monitor_rows_detailed(samples);
+    for r in v.as_array_mut().expect("array") {
+        if let Some(e) = r["detail"]["error"].as_str() {
+            eprintln!("bench monitor {}: {e}", r["backend"]);
+        }
+        r.as_object_mut().expect("object").remove("detail");
+    }
+    v
+}
+
+pub fn monitor_rows_detailed(samples: usize) -> Value {
     let samples = samples.max(1);
     let lib = Library::builtin();
     let q = step_for(&lib, &Grounded { skill: "pick".into(), values: vec!["bag".into(), "box".into()] }).question;
@@ -139,6 +151,12 @@ mod tests {
     #[test]
     fn rows_for_three_backends() {
         let v = super::monitor_rows(3);
+        for r in v.as_array().unwrap() {
+            let mut keys: Vec<&String> = r.as_object().unwrap().keys().collect();
+            keys.sort();
+            assert_eq!(keys, vec!["backend", "p50_ms", "p95_ms", "samples"]);
+        }
+        let v = super::monitor_rows_detailed(3);
         let rows = v.as_array().unwrap();
         assert_eq!(rows.iter().map(|r| r["backend"].as_str().unwrap()).collect::<Vec<_>>(), vec!["oracle", "openai", "gemini"]);
         for r in rows {

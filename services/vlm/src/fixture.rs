@@ -108,6 +108,11 @@ pub struct FixtureServer {
 impl FixtureServer {
     /// Listen on 127.0.0.1:`port` (0 = any free port) and serve `replies` in order.
     pub fn start(port: u16, replies: Vec<FixtureReply>, replay: Replay) -> std::io::Result<FixtureServer> {
+        Self::start_with_hook(port, replies, replay, Arc::new(|_: &RecordedRequest| {}))
+    }
+
+    /// As `start`, calling `hook` with each request before its reply goes out (logging).
+    pub fn start_with_hook(port: u16, replies: Vec<FixtureReply>, replay: Replay, hook: Hook) -> std::io::Result<FixtureServer> {
         let listener = TcpListener::bind(("127.0.0.1", port))?;
         let port = listener.local_addr()?.port();
         let requests: Arc<Mutex<Vec<RecordedRequest>>> = Arc::default();
@@ -121,9 +126,9 @@ impl FixtureServer {
                     break;
                 }
                 let Ok(stream) = conn else { continue };
-                let (rq, next, replies) = (rq.clone(), next.clone(), replies.clone());
+                let (rq, next, replies, hook) = (rq.clone(), next.clone(), replies.clone(), hook.clone());
                 std::thread::spawn(move || {
-                    let _ = serve(stream, &rq, &next, &replies, replay);
+                    let _ = serve(stream, &rq, &next, &replies, replay, &*hook);
                 });
             }
         });
@@ -153,7 +158,16 @@ impl Drop for FixtureServer {
     }
 }
 
-fn serve(stream: TcpStream, rq: &Mutex<Vec<RecordedRequest>>, next: &AtomicUsize, replies: &[FixtureReply], replay: Replay) -> std::io::Result<()> {
+pub type Hook = Arc<dyn Fn(&RecordedRequest) + Send + Sync>;
+
+fn serve(
+    stream: TcpStream,
+    rq: &Mutex<Vec<RecordedRequest>>,
+    next: &AtomicUsize,
+    replies: &[FixtureReply],
+    replay: Replay,
+    hook: &(dyn Fn(&RecordedRequest) + Send + Sync),
+) -> std::io::Result<()> {
     stream.set_read_timeout(Some(Duration::from_secs(10)))?;
     let mut reader = BufReader::new(stream.try_clone()?);
     let mut line = String::new();
@@ -180,7 +194,9 @@ fn serve(stream: TcpStream, rq: &Mutex<Vec<RecordedRequest>>, next: &AtomicUsize
     let len: usize = headers.iter().find(|(k, _)| k == "content-length").and_then(|(_, v)| v.parse().ok()).unwrap_or(0);
     let mut body = vec![0u8; len];
     reader.read_exact(&mut body)?;
-    rq.lock().unwrap_or_else(|p| p.into_inner()).push(RecordedRequest { method, path, headers, body });
+    let req = RecordedRequest { method, path, headers, body };
+    hook(&req);
+    rq.lock().unwrap_or_else(|p| p.into_inner()).push(req);
     let i = next.fetch_add(1, Ordering::SeqCst);
     let exhausted;
     let reply = match replay {

@@ -41,6 +41,20 @@ impl Jpeg {
         Ok(Jpeg { bytes, width_px, height_px })
     }
 
+    /// As `from_rgb8`, first scaling the frame down to at most `max_width_px` wide (aspect kept;
+    /// 0 = no scaling) — `monitor.max_width_px`.
+    pub fn from_rgb8_scaled(rgb: &[u8], width_px: u32, height_px: u32, max_width_px: u32, quality: u8) -> Result<Jpeg, FrameError> {
+        if max_width_px == 0 || width_px <= max_width_px {
+            return Jpeg::from_rgb8(rgb, width_px, height_px, quality);
+        }
+        let expected = width_px as usize * height_px as usize * 3;
+        let img = image::RgbImage::from_raw(width_px, height_px, rgb.to_vec())
+            .ok_or(FrameError::Size { width_px, height_px, got: rgb.len(), expected })?;
+        let h = ((height_px as u64 * max_width_px as u64) / width_px as u64).max(1) as u32;
+        let small = image::imageops::resize(&img, max_width_px, h, image::imageops::FilterType::Triangle);
+        Jpeg::from_rgb8(small.as_raw(), max_width_px, h, quality)
+    }
+
     /// Load a PNG or JPEG file. JPEG bytes are passed through; anything else is decoded and re-encoded.
     pub fn from_file(path: &Path, quality: u8) -> Result<Jpeg, FrameError> {
         let ferr = |message: String| FrameError::File { path: path.to_path_buf(), message };
@@ -246,5 +260,9 @@ mod tests {
         assert!(j.bytes.starts_with(&[0xFF, 0xD8]));
         assert!(j.data_url().starts_with("data:image/jpeg;base64,/9j/"));
         assert!(matches!(Jpeg::from_rgb8(&rgb[1..], 320, 240, 80), Err(FrameError::Size { .. })));
+        let s = Jpeg::from_rgb8_scaled(&rgb, 320, 240, 160, 80).unwrap();
+        assert_eq!((s.width_px, s.height_px), (160, 120));
+        let d = image::load_from_memory(&s.bytes).unwrap();
+        assert_eq!((d.width(), d.height()), (160, 120));
     }
 }

@@ -68,6 +68,11 @@ enum Cmd {
         #[arg(long)]
         facts: Option<PathBuf>,
     },
+    /// Print the bench's `monitor` rows (rt_vlm::bench::monitor_rows) as one JSON line.
+    BenchMonitor {
+        #[arg(long, default_value_t = 50)]
+        samples: usize,
+    },
     /// Serve reply fixtures in order on 127.0.0.1 (manual acceptance checks); prints {"port":P,…}.
     FixtureServer {
         #[arg(long, default_value_t = 0)]
@@ -204,6 +209,9 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("monitor: {} — {}", v.verdict.as_str(), v.reason);
             println!("{}", json!({"verdict": v.verdict, "reason": v.reason, "latency_ms": (v.latency_ms * 1000.0).round() / 1000.0}));
         }
+        Cmd::BenchMonitor { samples } => {
+            println!("{}", rt_vlm::bench::monitor_rows_detailed(samples));
+        }
         Cmd::FixtureServer { port, replies, replay, log, max_requests } => {
             let replay = match replay.as_str() {
                 "exhausted" => Replay::Exhausted,
@@ -220,35 +228,39 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
             let n = fixtures.len();
-            let server = FixtureServer::start(port, fixtures, replay)?;
+            let log_file = match &log {
+                Some(p) => Some(std::sync::Mutex::new(
+                    std::fs::OpenOptions::new().create(true).append(true).open(p).with_context(|| format!("--log {}", p.display()))?,
+                )),
+                None => None,
+            };
+            let hook: rt_vlm::fixture::Hook = Arc::new(move |r: &rt_vlm::fixture::RecordedRequest| {
+                let headers: serde_json::Map<String, serde_json::Value> = r
+                    .headers
+                    .iter()
+                    .map(|(k, v)| {
+                        let v = if k == "authorization" || k == "x-goog-api-key" { format!("[redacted, {} chars]", v.len()) } else { v.clone() };
+                        (k.clone(), json!(v))
+                    })
+                    .collect();
+                eprintln!("fixture-server: {} {} ({} bytes)", r.method, r.path, r.body.len());
+                if let Some(f) = &log_file {
+                    let mut f = f.lock().unwrap_or_else(|p| p.into_inner());
+                    let _ = writeln!(f, "{}", json!({"method": r.method, "path": r.path, "headers": headers, "body": r.json()}));
+                    let _ = f.flush();
+                }
+            });
+            let server = FixtureServer::start_with_hook(port, fixtures, replay, hook)?;
             eprintln!("fixture-server: {n} replies on 127.0.0.1:{}", server.port);
             println!(
                 "{}",
                 json!({"port": server.port, "openai_base_url": server.openai_base_url(), "gemini_base_url": server.gemini_base_url()})
             );
             std::io::stdout().flush()?;
-            let mut logged = 0usize;
             loop {
                 std::thread::sleep(std::time::Duration::from_millis(20));
-                let reqs = server.recorded();
-                for r in &reqs[logged..] {
-                    let headers: serde_json::Map<String, serde_json::Value> = r
-                        .headers
-                        .iter()
-                        .map(|(k, v)| {
-                            let v = if k == "authorization" || k == "x-goog-api-key" { format!("[redacted, {} chars]", v.len()) } else { v.clone() };
-                            (k.clone(), json!(v))
-                        })
-                        .collect();
-                    eprintln!("fixture-server: {} {} ({} bytes)", r.method, r.path, r.body.len());
-                    if let Some(p) = &log {
-                        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p)?;
-                        writeln!(f, "{}", json!({"method": r.method, "path": r.path, "headers": headers, "body": r.json()}))?;
-                    }
-                }
-                logged = reqs.len();
-                if max_requests.is_some_and(|m| logged >= m) {
-                    std::thread::sleep(std::time::Duration::from_millis(100)); // let the last reply go out
+                if max_requests.is_some_and(|m| server.recorded().len() >= m) {
+                    std::thread::sleep(std::time::Duration::from_millis(200)); // let the last reply go out
                     break;
                 }
             }

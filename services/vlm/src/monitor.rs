@@ -96,9 +96,6 @@ pub fn ask_verdict(backend: &dyn VlmBackend, question: &str, frames: &[Jpeg]) ->
     let (verdict, reason) =
         parse_verdict_reply(&reply.text).map_err(|message| VlmError::BadContent { backend: backend.name(), message })?;
     let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
-    if reply.privileged_state {
-        eprintln!("monitor: oracle verdict from privileged simulator state");
-    }
     let event = json!({
         "event": "verdict", "question": question, "verdict": verdict.as_str(), "reason": reason,
         "latency_ms": latency_ms, "backend": backend.name(), "model": backend.model(),

@@ -183,9 +183,9 @@ pub fn validate_plan(plan: &[PlanStep], lib: &Library) -> Result<(), String> {
                 };
                 let providers = lib.providers(&l.name, l.positive);
                 let hint = if providers.is_empty() {
-                    String::new()
+                    "; no skill makes it true".to_string()
                 } else {
-                    format!("; only {} make it true", providers.iter().map(|p| format!("`{p}`")).collect::<Vec<_>>().join(", "))
+                    format!("; it is made true only by {}", providers.iter().map(|p| format!("`{p}`")).collect::<Vec<_>>().join(" or "))
                 };
                 return Err(format!(
                     "step {} (`{}`) needs `{}` (\"{}\"), which cannot hold {}{}",
@@ -350,16 +350,22 @@ pub fn solve(lib: &Library, facts: &Facts, max_steps: usize) -> Result<Vec<Groun
 /// The plan step the oracle writes for a grounded skill (texts from the library, parameters filled in).
 pub fn step_for(lib: &Library, g: &Grounded) -> PlanStep {
     let s = lib.get(&g.skill).expect("grounded from the library");
-    let join = |cs: &[crate::skills::Condition]| {
-        cs.iter().map(|c| s.render(&c.text, Some(&g.values))).collect::<Vec<_>>().join("; ")
+    let sentence = |t: String| {
+        let mut c = t.chars();
+        match c.next() {
+            Some(f) => f.to_uppercase().collect::<String>() + c.as_str(),
+            None => t,
+        }
     };
-    let args = g.values.iter().map(|v| format!("the {v}")).collect::<Vec<_>>().join(", ");
+    let join = |cs: &[crate::skills::Condition]| {
+        sentence(cs.iter().map(|c| s.render(&c.text, Some(&g.values))).collect::<Vec<_>>().join(", ") + ".")
+    };
     PlanStep {
         skill_name: s.name.clone(),
-        description: format!("{} ({}: {args})", s.description, s.name),
+        description: sentence(s.render(&s.step_template, Some(&g.values))),
         preconditions: join(&s.preconditions),
         effects: join(&s.effects),
-        question: s.render(&s.question_template, Some(&g.values)),
+        question: sentence(s.render(&s.question_template, Some(&g.values))),
     }
 }
 
@@ -446,7 +452,7 @@ mod tests {
         let lib = Library::builtin();
         let e = validate_plan(&[step("place"), step("pick")], &lib).unwrap_err();
         assert!(e.starts_with("step 1 (`place`) needs `holding(obj)`"), "{e}");
-        assert!(e.contains("initial state") && e.contains("only `pick` make it true"), "{e}");
+        assert!(e.contains("initial state") && e.contains("made true only by `pick`"), "{e}");
     }
 
     #[test]

@@ -103,6 +103,7 @@ struct RawSkill {
     preconditions: Vec<RawCondition>,
     effects: Vec<RawCondition>,
     example_questions: Vec<String>,
+    step_template: String,
     question_template: String,
     #[serde(default)]
     failure: Vec<RawCondition>,
@@ -138,6 +139,7 @@ pub struct Skill {
     pub preconditions: Vec<Condition>,
     pub effects: Vec<Condition>,
     pub example_questions: Vec<String>,
+    pub step_template: String,
     pub question_template: String,
     pub failure: Vec<Condition>,
 }
@@ -237,6 +239,7 @@ impl Library {
                 description: rs.description.clone(),
                 parameters: rs.parameters.clone(),
                 example_questions: rs.example_questions.clone(),
+                step_template: rs.step_template.clone(),
                 question_template: rs.question_template.clone(),
             };
             // Every `<param>` in a text must be a declared parameter.
@@ -246,7 +249,7 @@ impl Library {
                 .chain(&skill.effects)
                 .chain(&skill.failure)
                 .map(|c| c.text.as_str())
-                .chain(std::iter::once(skill.question_template.as_str()));
+                .chain([skill.question_template.as_str(), skill.step_template.as_str()]);
             for t in texts {
                 for piece in t.split('<').skip(1) {
                     let name = piece.split('>').next().unwrap_or("");
@@ -307,20 +310,20 @@ mod tests {
 
     #[test]
     fn unknown_field_names_file() {
-        let t = "[[skill]]\nname='pick'\ndescription='d'\npreconditions=[]\neffects=[{text='x'}]\nexample_questions=['q?']\nquestion_template='q'\ncolour='red'\n";
+        let t = "[[skill]]\nname='pick'\ndescription='d'\npreconditions=[]\neffects=[{text='x'}]\nexample_questions=['q?']\nstep_template='s'\nquestion_template='q'\ncolour='red'\n";
         let e = Library::parse(t, Path::new("lib.toml")).unwrap_err().to_string();
         assert!(e.contains("lib.toml") && e.contains("colour"), "{e}");
     }
 
     #[test]
     fn errors_name_the_skill() {
-        let t = "[[skill]]\nname='pick'\ndescription='d'\npreconditions=[]\neffects=[{text='x', pred='on(a'}]\nexample_questions=['q?']\nquestion_template='q'\n";
+        let t = "[[skill]]\nname='pick'\ndescription='d'\npreconditions=[]\neffects=[{text='x', pred='on(a'}]\nexample_questions=['q?']\nstep_template='s'\nquestion_template='q'\n";
         let e = Library::parse(t, Path::new("lib.toml")).unwrap_err().to_string();
         assert!(e.contains("lib.toml") && e.contains("skill `pick`") && e.contains("effects[0]"), "{e}");
-        let t = "[[skill]]\nname='pick'\ndescription='d'\nparameters=['obj']\npreconditions=[{text='<thing> is here'}]\neffects=[{text='x'}]\nexample_questions=['q?']\nquestion_template='q'\n";
+        let t = "[[skill]]\nname='pick'\ndescription='d'\nparameters=['obj']\npreconditions=[{text='<thing> is here'}]\neffects=[{text='x'}]\nexample_questions=['q?']\nstep_template='s'\nquestion_template='q'\n";
         let e = Library::parse(t, Path::new("lib.toml")).unwrap_err().to_string();
         assert!(e.contains("`<thing>`"), "{e}");
-        let t = "[[skill]]\nname='pick'\ndescription='d'\npreconditions=[]\neffects=[{text='x'}]\nexample_questions=[]\nquestion_template='q'\n";
+        let t = "[[skill]]\nname='pick'\ndescription='d'\npreconditions=[]\neffects=[{text='x'}]\nexample_questions=[]\nstep_template='s'\nquestion_template='q'\n";
         let e = Library::parse(t, Path::new("lib.toml")).unwrap_err().to_string();
         assert!(e.contains("example question"), "{e}");
     }

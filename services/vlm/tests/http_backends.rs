@@ -122,7 +122,7 @@ fn place_before_pick_is_rejected_and_reprompted_with_the_reason() {
     let reqs = s.recorded();
     let (t, urls) = openai_user(&reqs[1]);
     assert!(t.contains("rejected: step 1 (`place`) needs `holding(obj)`"), "{t}");
-    assert!(t.contains("only `pick` make it true"), "{t}");
+    assert!(t.contains("it is made true only by `pick`"), "{t}");
     assert_eq!(urls.len(), 1, "the retry re-sends the image");
     assert_eq!(o.transcript[1]["reason"].as_str().unwrap().split(" (").next().unwrap(), "step 1");
 }
