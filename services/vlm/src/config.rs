@@ -12,7 +12,7 @@ pub enum ConfigError {
     Parse { path: PathBuf, message: String },
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct VlmConfig {
     pub planner: PlannerConfig,
@@ -89,17 +89,6 @@ pub struct GeminiConfig {
     pub temperature: Option<f64>,
 }
 
-impl Default for VlmConfig {
-    fn default() -> Self {
-        VlmConfig {
-            planner: PlannerConfig::default(),
-            monitor: MonitorConfig::default(),
-            http: HttpConfig::default(),
-            openai: OpenAiConfig::default(),
-            gemini: GeminiConfig::default(),
-        }
-    }
-}
 impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig { backend: "openai".into(), max_attempts: 3, library: "config/skills/library.toml".into(), oracle_max_steps: 8 }
