@@ -43,3 +43,57 @@ fn slow_inference_never_starves_the_tracker_in_realtime() {
     assert!(gap_p99 <= 45.0 && gap_max <= 80.0, "q_ref gaps: {h}");
     assert!(h["chunks"].as_u64().unwrap() >= 3, "{h}");
 }
+
+/// Realtime hit-g1 with two skills; switches from the first to the second at ~3 s through
+/// `scripts/ctl skill`; returns the summary.
+fn switch_run(tag: &str, extra: &[&str]) -> Value {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let run_id = format!("e2e-{}-{tag}", std::process::id());
+    let mut args: Vec<&str> = vec![
+        "hit-g1", "--realtime", "--duration", "7", "--run-id", &run_id,
+        "--set", r#"hit.skills=[{name="tiny",model="config/skills/hit_tiny.onnx"},{name="slow",model="config/skills/test/slow.onnx"}]"#,
+        "--set", "hit.active=tiny",
+    ];
+    args.extend_from_slice(extra);
+    let mut child = Command::new(root().join("scripts/start")).args(&args).current_dir(root()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    let log = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in stderr.lines().map_while(Result::ok) {
+            if line.contains("; GO") {
+                let _ = tx.send(());
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    rx.recv_timeout(std::time::Duration::from_secs(60)).expect("pipeline did not start");
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let out = Command::new(root().join("scripts/ctl")).args(["--run", &run_id, "skill", "slow"]).current_dir(root()).output().unwrap();
+    let reply = summary_of(&out.stdout).unwrap_or(Value::Null);
+    assert!(out.status.success() && reply["ok"] == true, "ctl skill: {reply}");
+    let o = child.wait_with_output().unwrap();
+    let log = log.join().unwrap();
+    assert!(o.status.success(), "run failed:\n{log}");
+    summary_of(&o.stdout).expect("summary")
+}
+
+#[test]
+fn a_skill_switch_takes_effect_within_a_tick_and_fades_in() {
+    let s = switch_run("switch", &[]);
+    assert_eq!(s["fell"], false, "{s}");
+    let h = &s["hit"];
+    let to_out = h["switch_to_output_ms"][0].as_f64().expect("switch measured");
+    let jump = f(h, "switch_max_step_jump_rad");
+    // The same switch with no fade (1 step) for comparison.
+    let hard = switch_run("switch-hard", &["--set", "hit.switch_blend_steps=1"]);
+    let jump_hard = f(&hard["hit"], "switch_max_step_jump_rad");
+    eprintln!("switch: ctl → first q_ref with the switch applied {to_out:.1} ms; → first chunk of the new skill {} ms; largest step |Δq_ref| in the switch window {jump:.4} rad (fade 10 steps) vs {jump_hard:.4} rad (1 step)", h["switch_to_first_chunk_ms"]);
+    assert_eq!(h["active"], "slow", "{h}");
+    assert!(to_out <= 45.0, "switch took {to_out} ms: {h}");
+    assert!(jump_hard > 0.02, "the two skills must disagree for the test to mean anything: {jump_hard}");
+    assert!(jump <= jump_hard / 4.0, "fade {jump} vs hard {jump_hard}");
+}

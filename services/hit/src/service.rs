@@ -152,6 +152,16 @@ struct Stats {
     switches: u64,
     switch_to_first_chunk_ms: Vec<f64>,
     max_step_jump_rad: f64,
+    /// Supervisor's SET_SKILL stamp → first q_ref published with the switch applied, ms.
+    switch_to_output_ms: Vec<f64>,
+    /// Largest |Δq_ref| from a switch until the new skill has faded in, rad.
+    switch_max_step_jump_rad: f64,
+    /// Pending: stamp of the SET_SKILL not yet reflected in an output.
+    switch_sent_ns: Option<u64>,
+    /// Steps of the switch window left after the first new chunk (None: not in a window;
+    /// Some(u64::MAX): waiting for the first chunk).
+    switch_window_left: Option<u64>,
+    switch_blend_steps: u64,
     inference_errors: u64,
     last_error: Option<String>,
 }
@@ -168,6 +178,11 @@ impl Stats {
             switches: 0,
             switch_to_first_chunk_ms: Vec::new(),
             max_step_jump_rad: 0.0,
+            switch_to_output_ms: Vec::new(),
+            switch_max_step_jump_rad: 0.0,
+            switch_sent_ns: None,
+            switch_window_left: None,
+            switch_blend_steps: 0,
             inference_errors: 0,
             last_error: None,
         }
@@ -318,12 +333,16 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                         stats.chunks += 1;
                         if let Some(t) = switch_at_ns.take() {
                             stats.switch_to_first_chunk_ms.push((monotonic_ns() - t) as f64 * 1e-6);
+                            stats.switch_window_left = Some(stats.switch_blend_steps + 1);
                         }
                     }
                 }
                 step_out(&mut exec, k, &mut out, &mut next, &mut prev_out, &mut stats);
                 publish(&mut qref_pub, k, &out, &next)?;
                 let now = monotonic_ns();
+                if let Some(t) = stats.switch_sent_ns.take() {
+                    stats.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
+                }
                 if last_pub_ns > 0 {
                     let _ = stats.gap_hist.record((now - last_pub_ns).max(1));
                 }
@@ -423,6 +442,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                     latency_steps = d.inference_ns.div_ceil(STEP_NS);
                     if let Some(t) = switch_at_ns.take() {
                         stats.switch_to_first_chunk_ms.push((monotonic_ns() - t) as f64 * 1e-6);
+                        stats.switch_window_left = Some(stats.switch_blend_steps + 1);
                     }
                 }
                 let _ = pool_tx.try_send(d.buf);
@@ -437,6 +457,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             step_out(&mut exec, k, &mut out, &mut next, &mut prev_out, &mut stats);
             publish(&mut qref_pub, k, &out, &next)?;
             let now = monotonic_ns();
+            if let Some(t) = stats.switch_sent_ns.take() {
+                stats.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
+            }
             if last_pub_ns > 0 {
                 let _ = stats.gap_hist.record((now - last_pub_ns).max(1));
             }
@@ -472,6 +495,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
         "starved_steps": stats.starved_steps,
         "switches": stats.switches,
         "switch_to_first_chunk_ms": stats.switch_to_first_chunk_ms,
+        "switch_to_output_ms": stats.switch_to_output_ms,
+        "switch_max_step_jump_rad": stats.switch_max_step_jump_rad,
         "inference_ms_p50": q_ms(&stats.infer_hist, 0.5),
         "inference_ms_p99": q_ms(&stats.infer_hist, 0.99),
         "inference_ms_max": if stats.infer_hist.is_empty() { None } else { Some(stats.infer_hist.max() as f64 * 1e-6) },
@@ -494,6 +519,9 @@ pub fn cams_due_ns(sim_ns: u64, rate_hz: f64) -> u64 {
 
 fn apply_switch(c: &Control, names: &[String], exec: &mut Executor, step: u64, stats: &mut Stats) -> Option<usize> {
     stats.switches += 1;
+    stats.switch_sent_ns = Some(if c.header.wall_time_ns > 0 { c.header.wall_time_ns } else { monotonic_ns() });
+    stats.switch_window_left = Some(u64::MAX);
+    stats.switch_blend_steps = exec.config().switch_blend_steps as u64;
     exec.switch_skill(step);
     if c.args[1] != 0.0 {
         return None;
@@ -516,6 +544,14 @@ fn step_out(exec: &mut Executor, k: u64, out: &mut [f64], next: &mut [f64], prev
     if let Some(p) = prev.as_mut() {
         let j = p.iter().zip(out.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         stats.max_step_jump_rad = stats.max_step_jump_rad.max(j);
+        if let Some(left) = stats.switch_window_left {
+            stats.switch_max_step_jump_rad = stats.switch_max_step_jump_rad.max(j);
+            stats.switch_window_left = match left {
+                u64::MAX => Some(u64::MAX),
+                0 | 1 => None,
+                n => Some(n - 1),
+            };
+        }
         p.copy_from_slice(out);
     } else {
         *prev = Some(out.to_vec());
