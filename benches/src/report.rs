@@ -14,8 +14,7 @@ use crate::plot;
 /// Every section of `latest.json`, in order.
 pub const SECTIONS: [&str; 6] = ["ipc", "pd_loop", "pipeline", "camera", "hit", "monitor"];
 /// Sections that later issues implement.
-pub const NOT_YET: [&str; 1] = ["monitor"];
-const NOT_YET_NOTE: &str = "not implemented yet (a later issue)";
+pub const NOT_YET: [&str; 0] = [];
 
 /// What `run` does.
 #[derive(Debug, Clone)]
@@ -46,7 +45,7 @@ pub fn skeleton() -> Value {
         "camera": [],
         "hit": null,
         "monitor": [],
-        "notes": {"monitor": NOT_YET_NOTE}
+        "notes": {}
     })
 }
 
@@ -153,6 +152,12 @@ pub fn run(a: &RunArgs) -> Result<()> {
                 new.insert("camera".into(), Value::Array(rows));
                 details["camera"] = json!({"mode": mode, "duration_s": d, "runs": q});
             }
+            "monitor" => {
+                let n = if a.quick { 20 } else { 100 };
+                let rows = rt_vlm::bench::monitor_rows(n);
+                details["monitor"] = json!({"mode": mode, "samples_per_backend": n, "what": "verdict decision latency: oracle in-process (no frames); openai/gemini = JPEG-encoding 12 frames of 320×240 + the request to a local fixture server over loopback (rt-vlm fixture-server replies)"});
+                new.insert("monitor".into(), rows);
+            }
             "hit" => {
                 let v = crate::hit::hit_section(&a.root, a.quick, &a.out);
                 details["hit"] = json!({"mode": mode, "q_ref_gap": v["q_ref_gap_ms"].clone(), "inference": v["inference"].clone(), "boundary_jump": v["boundary_jump_rad"].clone()});
@@ -164,7 +169,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     }
     let old = read_json(&json_path).unwrap_or_else(skeleton);
     let mut doc = merge(old, &new);
-    for k in ["camera", "hit"] {
+    for k in ["camera", "hit", "monitor"] {
         if new.contains_key(k) {
             if let Some(n) = doc.get_mut("notes").and_then(Value::as_object_mut) {
                 n.remove(k);
@@ -386,7 +391,12 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
         let b = &h["boundary_jump_rad"];
         s.push_str(&format!("Chunk-boundary jump (largest |Δq_ref| between consecutive steps; seeded disagreeing chunks, inference 3 steps): open_loop {}, temporal_ensemble {}, blend {} rad (smooth trajectory alone {}).\n\n", f2(&b["open_loop"]), f2(&b["temporal_ensemble"]), f2(&b["blend"]), f2(&b["smooth_floor_rad"])));
     }
-    s.push_str("## monitor\n\nNot implemented yet: a later issue (`latest.json` holds `monitor: []` with a note in `notes`).\n\n");
+    s.push_str("## Monitor decision latency\n\nVerdict latency (`rt_vlm::bench::monitor_rows`): `oracle` in-process from simulator predicates; `openai`/`gemini` = JPEG-encoding 12 frames of 320×240 plus one request to a local server replaying the real wire formats over loopback (no model behind it: this is the runtime's own cost, not a VLM's).\n\n| backend | p50 ms | p95 ms | samples |\n|---|---:|---:|---:|\n");
+    for r in doc["monitor"].as_array().cloned().unwrap_or_default() {
+        let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
+        s.push_str(&format!("| {} | {} | {} | {} |\n", r["backend"].as_str().unwrap_or(""), f3(&r["p50_ms"]), f3(&r["p95_ms"]), r["samples"]));
+    }
+    s.push('\n');
     if !plots.is_empty() {
         s.push_str("## Plots\n\n");
         for p in plots {

@@ -84,12 +84,16 @@ fn ipc_and_pd_loop_json_is_complete_and_sane() {
     let md = std::fs::read_to_string(out.join("latest.md")).unwrap();
     assert!(md.contains("## IPC one-way latency") && md.contains("## PD loop") && md.contains("## Acceptance"));
 
-    // --only monitor: not implemented yet, exits 0 and leaves the JSON as it is
-    let before = std::fs::read(out.join("latest.json")).unwrap();
-    let o = bench(&["--only", "monitor"], &out);
-    assert!(o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("not implemented yet"));
-    assert_eq!(std::fs::read(out.join("latest.json")).unwrap(), before);
+    // --only monitor replaces just that section: oracle, openai, gemini rows with samples
+    let o = bench(&["--only", "monitor", "--quick"], &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let docm: Value = serde_json::from_str(&std::fs::read_to_string(out.join("latest.json")).unwrap()).unwrap();
+    assert_eq!(docm["ipc"], doc["ipc"]);
+    let rows = docm["monitor"].as_array().unwrap();
+    for b in ["oracle", "openai", "gemini"] {
+        let r = rows.iter().find(|r| r["backend"] == b).unwrap_or_else(|| panic!("{b} row missing: {rows:?}"));
+        assert!(u(r, "samples") > 0 && r["p50_ms"].as_f64().unwrap() <= r["p95_ms"].as_f64().unwrap(), "{r}");
+    }
 
     // --only pd_loop replaces just that section and keeps ipc
     let o = bench(&["--only", "pd_loop", "--pd-seconds", "0.2"], &out);
