@@ -279,16 +279,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             if rt_common::signals::stop_requested() {
                 break;
             }
-            while let Some(c) = control_sub.recv()? {
-                if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
-                    stop_reason = "control_stop";
-                    break 'ls;
-                }
-                if c.kind == control_kind::SET_SKILL && c.target_kind == service_kind::HIT {
-                    let k = last_step.map_or(0, |k| k + 1);
-                    active = apply_switch(&c, &skill_names, &mut exec, k, &mut stats);
-                    switch_at_ns = Some(monotonic_ns());
-                }
+            if drain_control(&control_sub, &skill_names, &mut exec, last_step, &mut stats, &mut active, &mut switch_at_ns)? {
+                stop_reason = "control_stop";
+                break 'ls;
             }
             let mut progressed = false;
             while let Some(s) = state_sub.recv()? {
@@ -405,16 +398,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             if rt_common::signals::stop_requested() || th.is_finished() {
                 break;
             }
-            while let Some(c) = control_sub.recv()? {
-                if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
-                    stop_reason = "control_stop";
-                    break 'rt;
-                }
-                if c.kind == control_kind::SET_SKILL && c.target_kind == service_kind::HIT {
-                    let k = last_step.map_or(0, |k| k + 1);
-                    active = apply_switch(&c, &skill_names, &mut exec, k, &mut stats);
-                    switch_at_ns = Some(monotonic_ns());
-                }
+            if drain_control(&control_sub, &skill_names, &mut exec, last_step, &mut stats, &mut active, &mut switch_at_ns)? {
+                stop_reason = "control_stop";
+                break 'rt;
             }
             let mut sim_ns = None;
             let mut ended = false;
@@ -515,6 +501,29 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
 pub fn cams_due_ns(sim_ns: u64, rate_hz: f64) -> u64 {
     let period = (1e9 / rate_hz).round() as u64;
     sim_ns / period * period
+}
+
+/// Handles waiting control messages: STOP (returns true) and SET_SKILL (at the next output step).
+fn drain_control(
+    control_sub: &Sub<Control>,
+    skill_names: &[String],
+    exec: &mut Executor,
+    last_step: Option<u64>,
+    stats: &mut Stats,
+    active: &mut Option<usize>,
+    switch_at_ns: &mut Option<u64>,
+) -> anyhow::Result<bool> {
+    while let Some(c) = control_sub.recv()? {
+        if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
+            return Ok(true);
+        }
+        if c.kind == control_kind::SET_SKILL && c.target_kind == service_kind::HIT {
+            let k = last_step.map_or(0, |k| k + 1);
+            *active = apply_switch(&c, skill_names, exec, k, stats);
+            *switch_at_ns = Some(monotonic_ns());
+        }
+    }
+    Ok(false)
 }
 
 fn apply_switch(c: &Control, names: &[String], exec: &mut Executor, step: u64, stats: &mut Stats) -> Option<usize> {
