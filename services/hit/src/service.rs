@@ -189,6 +189,28 @@ impl Stats {
     }
 }
 
+impl Stats {
+    /// Bookkeeping after a q_ref publication at `now`: gap since the last one, switch latency.
+    fn published(&mut self, now: u64, last_pub_ns: &mut u64) {
+        if let Some(t) = self.switch_sent_ns.take() {
+            self.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
+        }
+        if *last_pub_ns > 0 {
+            let _ = self.gap_hist.record((now - *last_pub_ns).max(1));
+        }
+        *last_pub_ns = now;
+    }
+
+    /// A chunk of the active skill was taken: the first after a switch starts the fade window.
+    fn chunk_taken(&mut self, switch_at_ns: &mut Option<u64>) {
+        self.chunks += 1;
+        if let Some(t) = switch_at_ns.take() {
+            self.switch_to_first_chunk_ms.push((monotonic_ns() - t) as f64 * 1e-6);
+            self.switch_window_left = Some(self.switch_blend_steps + 1);
+        }
+    }
+}
+
 fn q_ms(h: &Histogram<u64>, q: f64) -> Option<f64> {
     if h.is_empty() {
         None
@@ -323,23 +345,13 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                         skill.run(&mut buf)?;
                         let _ = stats.infer_hist.record((monotonic_ns() - t1).max(1));
                         exec.push(k, &buf, k);
-                        stats.chunks += 1;
-                        if let Some(t) = switch_at_ns.take() {
-                            stats.switch_to_first_chunk_ms.push((monotonic_ns() - t) as f64 * 1e-6);
-                            stats.switch_window_left = Some(stats.switch_blend_steps + 1);
-                        }
+                        stats.chunk_taken(&mut switch_at_ns);
                     }
                 }
                 step_out(&mut exec, k, &mut out, &mut next, &mut prev_out, &mut stats);
                 publish(&mut qref_pub, k, &out, &next)?;
                 let now = monotonic_ns();
-                if let Some(t) = stats.switch_sent_ns.take() {
-                    stats.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
-                }
-                if last_pub_ns > 0 {
-                    let _ = stats.gap_hist.record((now - last_pub_ns).max(1));
-                }
-                last_pub_ns = now;
+                stats.published(now, &mut last_pub_ns);
                 last_step = Some(k);
                 if s.flags & state_flags::END != 0 {
                     stop_reason = "end_of_run";
@@ -423,13 +435,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                 } else if Some(d.skill) == active {
                     let now_step = last_step.map_or(d.query_step, |k| k + 1).max(d.query_step);
                     exec.push(d.query_step, &d.buf, now_step);
-                    stats.chunks += 1;
                     let _ = stats.infer_hist.record(d.inference_ns.max(1));
                     latency_steps = d.inference_ns.div_ceil(STEP_NS);
-                    if let Some(t) = switch_at_ns.take() {
-                        stats.switch_to_first_chunk_ms.push((monotonic_ns() - t) as f64 * 1e-6);
-                        stats.switch_window_left = Some(stats.switch_blend_steps + 1);
-                    }
+                    stats.chunk_taken(&mut switch_at_ns);
                 }
                 let _ = pool_tx.try_send(d.buf);
             }
@@ -443,13 +451,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             step_out(&mut exec, k, &mut out, &mut next, &mut prev_out, &mut stats);
             publish(&mut qref_pub, k, &out, &next)?;
             let now = monotonic_ns();
-            if let Some(t) = stats.switch_sent_ns.take() {
-                stats.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
-            }
-            if last_pub_ns > 0 {
-                let _ = stats.gap_hist.record((now - last_pub_ns).max(1));
-            }
-            last_pub_ns = now;
+            stats.published(now, &mut last_pub_ns);
             last_step = Some(k);
             if !running {
                 running = true;
