@@ -132,6 +132,9 @@ pub mod state_flags {
     pub const LOCKSTEP: u32 = 1 << 4;
     /// The sim was reset to its initial state at this sample.
     pub const RESET: u32 = 1 << 5;
+    /// A task-layer check falls on this state (pipelines with `[task]`): in lockstep the sim waits for
+    /// the supervisor's task ack for it before stepping on (planner and monitor decide on exactly it).
+    pub const TASK_TICK: u32 = 1 << 6;
 }
 
 /// Measured robot state, published by the sim (or robot bridge) at every physics step.
@@ -566,13 +569,13 @@ pub struct RecorderAck {
 payload!(RecorderAck, "RecorderAck");
 
 /// Bytes of text in a [`LogLine`].
-pub const LOG_TEXT_BYTES: usize = 1024;
+pub const LOG_TEXT_BYTES: usize = 16 * 1024;
 
 /// A human log line or a machine event (one JSON object with an `"event"` field), published by the
 /// supervisor; the recorder writes them to `/supervisor/log` and `/supervisor/events`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("g1rt.LogLine.v1")]
+#[type_name("g1rt.LogLine.v2")]
 pub struct LogLine {
     /// Header.
     pub header: Header,
@@ -607,6 +610,89 @@ impl LogLine {
     /// The text.
     pub fn text(&self) -> &str {
         core::str::from_utf8(&self.text[..(self.len as usize).min(LOG_TEXT_BYTES)]).unwrap_or("<invalid utf-8>")
+    }
+}
+
+/// Body capacity of [`ObjectStates`].
+pub const MAX_OBJECTS: usize = 16;
+/// Contact-pair capacity of [`ObjectStates`].
+pub const MAX_CONTACT_PAIRS: usize = 16;
+/// Bytes per body name in [`ObjectStates`].
+pub const OBJECT_NAME_BYTES: usize = 32;
+
+/// Poses of the scene's tracked bodies and the normal force of its contact pairs, published by the
+/// sim at every policy tick of a pipeline with a `[scene]` (`<run>/sim/objects`). Bodies are those
+/// of `scene.tracked_bodies`, pairs those of `scene.contact_pairs`, in config order. A new payload
+/// with its own type name: the layout version of the others is unchanged.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.ObjectStates.v1")]
+pub struct ObjectStates {
+    /// Header (`source_seq` = the state this was taken at; `seq` counts publications).
+    pub header: Header,
+    /// Bodies used.
+    pub n_objects: u32,
+    /// Contact pairs used.
+    pub n_pairs: u32,
+    /// MJCF body names, NUL-padded UTF-8.
+    pub names: [[u8; OBJECT_NAME_BYTES]; MAX_OBJECTS],
+    /// Body frame origin in the world, m.
+    pub pos_in_world_m: [[f64; 3]; MAX_OBJECTS],
+    /// Body frame orientation in the world (w, x, y, z).
+    pub quat_wxyz: [[f64; 4]; MAX_OBJECTS],
+    /// Linear velocity of the body frame origin in the world frame, m/s.
+    pub lin_vel_in_world_m_s: [[f64; 3]; MAX_OBJECTS],
+    /// Half sizes of the body's first box geom in that geom's frame, m (0 when the body has none).
+    /// The task scene's bodies have it at the body origin, axes aligned (see `geom_offset_m`).
+    pub half_extents_m: [[f64; 3]; MAX_OBJECTS],
+    /// Body names of each contact pair (a side may also name a geom of the world body, e.g. `floor`).
+    pub pair_names: [[[u8; OBJECT_NAME_BYTES]; 2]; MAX_CONTACT_PAIRS],
+    /// Summed normal force of every contact between the two sides' geoms, N (of the last physics
+    /// step's constraint solve, i.e. the step that produced this state).
+    pub contact_force_n: [f64; MAX_CONTACT_PAIRS],
+    /// Position of that box geom's centre in the body frame, m (0 for the task scene's bodies: the
+    /// box's world centre is `pos_in_world_m + R(quat_wxyz) · geom_offset_m`).
+    pub geom_offset_m: [[f64; 3]; MAX_OBJECTS],
+    /// Contacts counted into each pair's force.
+    pub contact_count: [u32; MAX_CONTACT_PAIRS],
+}
+payload!(ObjectStates, "ObjectStates");
+
+/// Writes a body name into an [`ObjectStates`] name buffer; errors when it does not fit.
+pub fn object_name_to_bytes(name: &str) -> Result<[u8; OBJECT_NAME_BYTES], String> {
+    let b = name.as_bytes();
+    if b.len() >= OBJECT_NAME_BYTES {
+        return Err(format!("body name '{name}' is longer than {} bytes", OBJECT_NAME_BYTES - 1));
+    }
+    let mut out = [0u8; OBJECT_NAME_BYTES];
+    out[..b.len()].copy_from_slice(b);
+    Ok(out)
+}
+
+fn object_name_str(b: &[u8; OBJECT_NAME_BYTES]) -> &str {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(OBJECT_NAME_BYTES);
+    core::str::from_utf8(&b[..end]).unwrap_or("<invalid utf-8>")
+}
+
+impl ObjectStates {
+    /// Name of body `i`.
+    pub fn object_name(&self, i: usize) -> &str {
+        object_name_str(&self.names[i])
+    }
+    /// Index of a body by name.
+    pub fn find(&self, name: &str) -> Option<usize> {
+        (0..(self.n_objects as usize).min(MAX_OBJECTS)).find(|&i| self.object_name(i) == name)
+    }
+    /// The two names of contact pair `k`.
+    pub fn pair_name(&self, k: usize) -> (&str, &str) {
+        (object_name_str(&self.pair_names[k][0]), object_name_str(&self.pair_names[k][1]))
+    }
+    /// Normal force of the pair (a, b) in either order, N; None when it is not a configured pair.
+    pub fn pair_force(&self, a: &str, b: &str) -> Option<f64> {
+        (0..(self.n_pairs as usize).min(MAX_CONTACT_PAIRS)).find_map(|k| {
+            let (x, y) = self.pair_name(k);
+            ((x == a && y == b) || (x == b && y == a)).then_some(self.contact_force_n[k])
+        })
     }
 }
 
@@ -650,5 +736,31 @@ mod tests {
         // The header is at offset 0 of every payload.
         let s = RobotState::zeroed();
         assert_eq!(core::ptr::addr_of!(s.header) as usize, core::ptr::addr_of!(s) as usize);
+    }
+
+    #[test]
+    fn object_states_names_find_and_pair_force() {
+        let mut o = ObjectStates::zeroed();
+        assert!(o.check().is_ok());
+        for (i, n) in ["bag", "table_a", "left_wrist_yaw_link"].iter().enumerate() {
+            o.names[i] = object_name_to_bytes(n).unwrap();
+        }
+        o.n_objects = 3;
+        o.pair_names[0] = [object_name_to_bytes("bag").unwrap(), object_name_to_bytes("table_a").unwrap()];
+        o.contact_force_n[0] = 9.81;
+        o.pair_names[1] = [object_name_to_bytes("left_wrist_yaw_link").unwrap(), object_name_to_bytes("bag").unwrap()];
+        o.contact_force_n[1] = 2.5;
+        o.n_pairs = 2;
+        assert_eq!(o.object_name(2), "left_wrist_yaw_link");
+        assert_eq!(o.find("table_a"), Some(1));
+        assert_eq!(o.find("table_b"), None);
+        assert_eq!(o.pair_force("bag", "table_a"), Some(9.81));
+        assert_eq!(o.pair_force("table_a", "bag"), Some(9.81));
+        assert_eq!(o.pair_force("bag", "left_wrist_yaw_link"), Some(2.5));
+        assert_eq!(o.pair_force("bag", "floor"), None);
+        assert!(object_name_to_bytes(&"x".repeat(OBJECT_NAME_BYTES)).is_err());
+        // SAFETY: type_name only reads a static string.
+        unsafe { assert_eq!(<ObjectStates as ZeroCopySend>::type_name(), "g1rt.ObjectStates.v1") };
+        assert_eq!(core::mem::offset_of!(ObjectStates, header), 0);
     }
 }

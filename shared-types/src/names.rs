@@ -5,6 +5,11 @@
 pub fn robot_state(run: &str) -> String {
     format!("{run}/sim/state")
 }
+/// Poses of the scene's tracked bodies and contact-pair forces, policy rate (sim → recorder,
+/// supervisor; pipelines with `[scene]`).
+pub fn sim_objects(run: &str) -> String {
+    format!("{run}/sim/objects")
+}
 /// Robot description, once with history 1 (sim → everyone).
 pub fn robot_info(run: &str) -> String {
     format!("{run}/sim/robot_info")
@@ -36,6 +41,10 @@ pub fn control(run: &str) -> String {
 /// Recorder flow control (recorder → sim, lockstep).
 pub fn recorder_ack(run: &str) -> String {
     format!("{run}/recorder/ack")
+}
+/// Task-layer flow control (supervisor → sim, lockstep): decisions taken through this state seq.
+pub fn task_ack(run: &str) -> String {
+    format!("{run}/supervisor/task_ack")
 }
 /// The run's lock: a second supervisor in the same namespace fails to create it.
 pub fn run_lock(run: &str) -> String {
