@@ -119,6 +119,10 @@ pub struct Pipeline {
     /// Head cameras rendered by the sim (none when absent).
     #[serde(default)]
     pub cameras: Option<CamerasConfig>,
+    /// Task scene composed with the robot by the sim: objects, seeded randomization, published
+    /// object states (none when absent).
+    #[serde(default)]
+    pub scene: Option<SceneConfig>,
     /// Skill layer (no `hit` process when absent).
     #[serde(default)]
     pub hit: Option<HitConfig>,
@@ -215,6 +219,79 @@ fn default_cam_rate() -> f64 {
 }
 fn default_cam_record_rate() -> f64 {
     5.0
+}
+
+/// `[scene]`: an environment MJCF (tables, objects) the sim composes with the robot's MJCF, the
+/// seeded randomization of its initial poses, and which bodies and contact pairs the sim publishes on
+/// `<run>/sim/objects`. Body names are checked against the composed model by the sim.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneConfig {
+    /// The scene MJCF (environment only: `config/scenes/NAME/scene.xml`).
+    pub file: PathBuf,
+    /// Seed of the initial-pose randomization (`--set scene.seed=N`): same seed, same poses.
+    #[serde(default)]
+    pub seed: u64,
+    /// Per body: uniform offsets added to the MJCF pose at start and at every reset. Free bodies
+    /// move through their free joint, static bodies (children of the world without joints) through
+    /// the model's body pose.
+    #[serde(default)]
+    pub randomize: std::collections::BTreeMap<String, PoseRange>,
+    /// Bodies whose poses are published (at most `shared_types::MAX_OBJECTS`).
+    #[serde(default)]
+    pub tracked_bodies: Vec<String>,
+    /// Pairs whose summed contact normal force is published (at most
+    /// `shared_types::MAX_CONTACT_PAIRS`). Each side is a body name, or the name of a geom of the
+    /// world body (e.g. the robot scene's `floor` plane).
+    #[serde(default)]
+    pub contact_pairs: Vec<[String; 2]>,
+}
+
+/// Uniform ranges `[lo, hi]` of a body's pose offsets (world frame).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseRange {
+    /// Offset along world x, m.
+    #[serde(default)]
+    pub x_m: [f64; 2],
+    /// Offset along world y, m.
+    #[serde(default)]
+    pub y_m: [f64; 2],
+    /// Rotation about the world z axis through the body origin, deg.
+    #[serde(default)]
+    pub yaw_deg: [f64; 2],
+}
+
+impl SceneConfig {
+    /// Value checks that need no model (names are checked by the sim against the model).
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |key: String, message: String| ConfigError::Invalid { path: path.into(), key, message };
+        if self.tracked_bodies.len() > shared_types::MAX_OBJECTS {
+            return Err(bad("scene.tracked_bodies".into(), format!("at most {} bodies, found {}", shared_types::MAX_OBJECTS, self.tracked_bodies.len())));
+        }
+        if self.contact_pairs.len() > shared_types::MAX_CONTACT_PAIRS {
+            return Err(bad("scene.contact_pairs".into(), format!("at most {} pairs, found {}", shared_types::MAX_CONTACT_PAIRS, self.contact_pairs.len())));
+        }
+        let names = self.tracked_bodies.iter().map(|n| ("scene.tracked_bodies", n)).chain(self.contact_pairs.iter().flatten().map(|n| ("scene.contact_pairs", n)));
+        for (key, n) in names {
+            if n.is_empty() || n.len() >= shared_types::OBJECT_NAME_BYTES {
+                return Err(bad(key.into(), format!("body name '{n}' must have 1..{} bytes", shared_types::OBJECT_NAME_BYTES - 1)));
+            }
+        }
+        for (i, b) in self.tracked_bodies.iter().enumerate() {
+            if self.tracked_bodies[..i].contains(b) {
+                return Err(bad("scene.tracked_bodies".into(), format!("'{b}' is listed twice")));
+            }
+        }
+        for (body, r) in &self.randomize {
+            for (k, v) in [("x_m", r.x_m), ("y_m", r.y_m), ("yaw_deg", r.yaw_deg)] {
+                if !(v[0].is_finite() && v[1].is_finite() && v[0] <= v[1]) {
+                    return Err(bad(format!("scene.randomize.{body}.{k}"), format!("must be a finite range [lo, hi] with lo ≤ hi, found {v:?}")));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// How consecutive action chunks are executed.
@@ -645,6 +722,9 @@ impl Pipeline {
         let w = &self.pd.watchdog;
         if !(w.hold_ms > 0.0 && w.damp_ms > w.hold_ms) {
             return Err(bad("pd.watchdog.damp_ms", format!("must exceed pd.watchdog.hold_ms ({} ms), found {} ms", w.hold_ms, w.damp_ms)));
+        }
+        if let Some(sc) = &self.scene {
+            sc.validate(path)?;
         }
         let mut last = f64::NEG_INFINITY;
         for (i, row) in self.command.schedule.iter().enumerate() {

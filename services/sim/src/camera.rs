@@ -359,8 +359,10 @@ struct Renderer {
 }
 
 impl Renderer {
-    fn new(mjcf: &Path, c: &CamerasConfig, run_id: &str, epoch: u32, node: Option<&rt_common::ipc::RtNode>) -> anyhow::Result<(Self, RenderModelInfo, u64)> {
-        let (model, info) = render_model(mjcf, c)?;
+    fn new(mjcf: &Path, statics: &[crate::scene::StaticPose], c: &CamerasConfig, run_id: &str, epoch: u32, node: Option<&rt_common::ipc::RtNode>) -> anyhow::Result<(Self, RenderModelInfo, u64)> {
+        let (mut model, info) = render_model(mjcf, c)?;
+        // A scene's static bodies where the seeded randomization put them in the physics model.
+        crate::scene::apply_static(&mut model, statics);
         let tris = drawn_triangles(&model);
         let gl = egl_context()?;
         let data = MjData::new(Box::new(model));
@@ -456,7 +458,8 @@ pub fn snapshot(p: &Pipeline, qpos: Option<&[f64]>, repeats: u32) -> anyhow::Res
     let c = p.cameras.clone().ok_or_else(|| anyhow::anyhow!("pipeline '{}' has no [cameras] section", p.name))?;
     let core = SimCore::from_pipeline(p)?;
     let robot = p.robot()?;
-    let (mut r, info, tris) = Renderer::new(&p.mjcf(&robot), &c, "snapshot", 1, None)?;
+    let statics = core.scene.as_ref().map(|s| s.statics.clone()).unwrap_or_default();
+    let (mut r, info, tris) = Renderer::new(&SimCore::model_mjcf(p, &robot)?, &statics, &c, "snapshot", 1, None)?;
     match qpos {
         Some(q) => r.qpos.copy_from_slice(q),
         None => r.qpos.copy_from_slice(core.data.qpos()),
@@ -505,7 +508,8 @@ impl Cameras {
     pub fn start(p: &Pipeline, core: &SimCore, run_id: &str, epoch: u32) -> anyhow::Result<Option<Self>> {
         let Some(c) = p.cameras.clone().filter(|c| c.enabled) else { return Ok(None) };
         let robot = p.robot()?;
-        let mjcf: PathBuf = p.mjcf(&robot);
+        let mjcf: PathBuf = SimCore::model_mjcf(p, &robot)?;
+        let statics = core.scene.as_ref().map(|s| s.statics.clone()).unwrap_or_default();
         let lockstep = p.mode == rt_common::config::Mode::Lockstep;
         let nq = core.data.qpos().len();
         let shared = Arc::new(Shared {
@@ -522,7 +526,7 @@ impl Cameras {
         let cc = c.clone();
         let thread = std::thread::Builder::new()
             .name("sim-cameras".into())
-            .spawn(move || render_thread(sh, cc, mjcf, run, epoch, lockstep, nq, ready_tx))
+            .spawn(move || render_thread(sh, cc, mjcf, statics, run, epoch, lockstep, nq, ready_tx))
             .map_err(|e| anyhow::anyhow!("cameras: cannot spawn the render thread: {e}"))?;
         match ready_rx.recv() {
             Ok(Ok(())) => {}
@@ -610,6 +614,7 @@ fn render_thread(
     sh: Arc<Shared>,
     c: CamerasConfig,
     mjcf: PathBuf,
+    statics: Vec<crate::scene::StaticPose>,
     run_id: String,
     epoch: u32,
     lockstep: bool,
@@ -635,7 +640,7 @@ fn render_thread(
             return rep;
         }
     };
-    let (mut r, info, tris) = match Renderer::new(&mjcf, &c, &run_id, epoch, Some(&node)) {
+    let (mut r, info, tris) = match Renderer::new(&mjcf, &statics, &c, &run_id, epoch, Some(&node)) {
         Ok(x) => x,
         Err(e) => {
             let _ = ready.send(Err(format!("{e:#}")));

@@ -10,6 +10,7 @@
 pub mod camera;
 pub mod meshes;
 pub mod run;
+pub mod scene;
 
 use mujoco_rs::prelude::*;
 use rt_common::config::{ConfigError, Pipeline, RobotConfig};
@@ -74,6 +75,8 @@ pub struct SimCore {
     pub dt_s: f64,
     /// Non-finite torques replaced by zero (should stay 0: the PD never sends them).
     pub nonfinite_torques: u64,
+    /// The task scene (pipelines with `[scene]`).
+    pub scene: Option<scene::Scene>,
 }
 
 fn mismatch(mjcf: &Path, robot: &Path, detail: String) -> SimError {
@@ -84,8 +87,18 @@ impl SimCore {
     /// Loads the pipeline's scene and checks it against its robot file.
     pub fn from_pipeline(p: &Pipeline) -> Result<Self, SimError> {
         let robot = p.robot()?;
-        let mjcf = p.mjcf(&robot);
+        let mjcf = Self::model_mjcf(p, &robot)?;
         Self::load(&mjcf, &p.sim.robot, &robot, p)
+    }
+
+    /// The MJCF the pipeline's model is loaded from: the robot's, or with a `[scene]` the wrapper
+    /// that composes it with the scene ([`scene::compose`]).
+    pub fn model_mjcf(p: &Pipeline, robot: &RobotConfig) -> Result<PathBuf, SimError> {
+        let mjcf = p.mjcf(robot);
+        match &p.scene {
+            Some(sc) => scene::compose(&mjcf, &sc.file),
+            None => Ok(mjcf),
+        }
     }
 
     /// Loads `mjcf`, checks actuators against `robot.joints`, sets the timestep and the initial state.
@@ -211,6 +224,11 @@ impl SimCore {
         if let Some(z) = p.sim.init_base_z_m {
             init_qpos[base_qpos_adr + 2] = z;
         }
+        // The scene's seeded initial poses: free bodies into init_qpos, static bodies into the model.
+        let scene = match &p.scene {
+            Some(sc) => Some(scene::Scene::prepare(&mut model, &mut init_qpos, sc, mjcf)?),
+            None => None,
+        };
         let dt_s = p.sim.timestep_s;
         let data = MjData::new(Box::new(model));
         let mut core = Self {
@@ -225,8 +243,12 @@ impl SimCore {
             init_qpos,
             dt_s,
             nonfinite_torques: 0,
+            scene,
         };
         core.reset();
+        if let Some(s) = core.scene.as_mut() {
+            s.initial = s.poses(&core.data);
+        }
         Ok(core)
     }
 
@@ -234,7 +256,30 @@ impl SimCore {
     pub fn reset(&mut self) {
         self.data.reset();
         self.data.qpos_mut().copy_from_slice(&self.init_qpos);
+        self.scene_contacts();
         self.data.step1();
+    }
+
+    /// With a scene: the contact forces of the current state (a full `mj_forward`; the state is not
+    /// advanced), so the first published object states carry them too.
+    fn scene_contacts(&mut self) {
+        if let Some(s) = self.scene.as_mut() {
+            self.data.forward();
+            s.capture(&self.data);
+        }
+    }
+
+    /// Scene pipelines: publishes the object states on policy and task ticks (call after sending
+    /// the state `st` that `fill_state` wrote). Does not allocate.
+    #[inline]
+    pub fn publish_objects(&mut self, st: &RobotState) -> Result<(), rt_common::ipc::IpcError> {
+        if st.flags & (state_flags::POLICY_TICK | state_flags::TASK_TICK) == 0 {
+            return Ok(());
+        }
+        match self.scene.as_mut() {
+            Some(s) => s.publish(&self.data, st.header.seq, st.header.sim_time_ns, st.header.wall_time_ns),
+            None => Ok(()),
+        }
     }
 
     /// Number of actuated joints.
@@ -354,6 +399,10 @@ impl SimCore {
     #[inline]
     pub fn step(&mut self) {
         self.data.step2();
+        if let Some(s) = self.scene.as_mut() {
+            // efc_force belongs to the contacts in mjData only between mj_step2 and the next mj_step1.
+            s.capture(&self.data);
+        }
         self.data.step1();
     }
 
@@ -384,6 +433,7 @@ impl SimCore {
         self.data.qvel_mut().copy_from_slice(&c[4 + nq..4 + nq + nv]);
         // SAFETY: time is a plain f64 field of mjData.
         unsafe { self.data.ffi_mut().time = c[1] };
+        self.scene_contacts();
         self.data.step1();
         Some((c[0] as u64, c[4 + nq + nv] as u64))
     }

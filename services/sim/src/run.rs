@@ -62,6 +62,8 @@ pub struct SimReport {
     pub pipeline_latency: LatencyReport,
     /// Head cameras (absent without `[cameras]`).
     pub cameras: Option<CameraReport>,
+    /// Task scene: seed, initial and final poses of the tracked bodies (absent without `[scene]`).
+    pub scene: Option<crate::scene::SceneReport>,
 }
 
 /// Pipeline latency figures, with the mean of each hop.
@@ -232,6 +234,10 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     };
     let info = core.robot_info();
     ports.info.send(&info)?;
+    if let Some(s) = core.scene.as_mut() {
+        // Object states on <run>/sim/objects at policy (and task) ticks.
+        s.open_publisher(&node, run, args.epoch)?;
+    }
     status(&mut ports.status, service_state::READY, 0);
     eprintln!(
         "sim: {} joints, dt {} s, mode {}; waiting for GO",
@@ -266,6 +272,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path), cams.as_ref()),
     }?;
     r.cameras = cams.map(Cameras::finish);
+    r.scene = core.scene.as_ref().map(|s| s.report(&core.data));
     Ok(r)
 }
 
@@ -383,6 +390,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
         core.fill_state(&mut st, seq, flags);
         st.header.wall_time_ns = monotonic_ns();
         ports.state.send(&st)?;
+        core.publish_objects(&st)?;
         let state_seq = seq;
         seq += 1;
         if let Some(c) = cams.as_deref_mut() {
@@ -518,6 +526,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     core.fill_state(&mut st, seq, flags_for(p, n, false));
     st.header.wall_time_ns = monotonic_ns();
     ports.state.send(&st)?;
+    core.publish_objects(&st)?;
     if let Some(c) = cams {
         c.offer(core, seq);
     }
@@ -573,6 +582,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
         core.fill_state(&mut st, seq, flags);
         st.header.wall_time_ns = monotonic_ns();
         ports.state.send(&st)?;
+        core.publish_objects(&st)?;
         if let Some(c) = cams {
             // Wait-free hand-over to the render thread (a seqlock write of qpos).
             c.offer(core, seq);
