@@ -268,10 +268,21 @@ impl Scene {
     pub fn prepare(m: &mut MjModel, init_qpos: &mut [f64], sc: &SceneConfig, composed: &Path) -> Result<Self, SimError> {
         let cfg_path = sc.file.clone();
         let body_id = |m: &MjModel, n: &str| m.name_to_id(MjtObjBase::mjOBJ_BODY, n);
-        let mut unknown: Vec<String> = Vec::new();
-        for n in sc.tracked_bodies.iter().chain(sc.randomize.keys()) {
-            if body_id(m, n).is_none() && !unknown.contains(n) {
-                unknown.push(n.clone());
+        // Every unknown name, with the key it is under.
+        let mut unknown: Vec<(&str, String)> = Vec::new();
+        let mut note = |key: &'static str, n: &String| {
+            if !unknown.iter().any(|(k, u)| *k == key && u == n) {
+                unknown.push((key, n.clone()));
+            }
+        };
+        for n in &sc.tracked_bodies {
+            if body_id(m, n).is_none() {
+                note("scene.tracked_bodies", n);
+            }
+        }
+        for n in sc.randomize.keys() {
+            if body_id(m, n).is_none() {
+                note("scene.randomize", n);
             }
         }
         let side = |m: &MjModel, n: &str| -> Option<Side> {
@@ -282,18 +293,18 @@ impl Scene {
             (m.geom_bodyid()[g] == 0).then_some(Side::Geom(g))
         };
         for n in sc.contact_pairs.iter().flatten() {
-            if side(m, n).is_none() && !unknown.contains(n) {
-                unknown.push(n.clone());
+            if side(m, n).is_none() {
+                note("scene.contact_pairs", n);
             }
         }
         if !unknown.is_empty() {
             return Err(scene_err(
                 &cfg_path,
-                "scene.tracked_bodies / scene.contact_pairs / scene.randomize",
+                unknown[0].0,
                 format!(
-                    "no body named {} in the composed model {} (contact pairs may also name a geom of the world body, e.g. 'floor')",
-                    unknown.iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", "),
-                    composed.display()
+                    "no such body in the composed model {}: {} (a contact pair may also name a geom of the world body, e.g. 'floor')",
+                    composed.display(),
+                    unknown.iter().map(|(k, n)| format!("{k}: '{n}'")).collect::<Vec<_>>().join(", "),
                 ),
             ));
         }
