@@ -126,6 +126,9 @@ pub struct Pipeline {
     /// Skill layer (no `hit` process when absent).
     #[serde(default)]
     pub hit: Option<HitConfig>,
+    /// The top layer: planner, monitor and skill selector hosted by the supervisor (none when absent).
+    #[serde(default)]
+    pub task: Option<TaskConfig>,
 }
 
 /// `[cameras]`: a binocular head camera pair rendered offscreen by the sim.
@@ -693,6 +696,103 @@ fn default_base() -> String {
     "pelvis".into()
 }
 
+/// `[task]`: the top layer (services/vlm, hosted by the supervisor). The VLM backends' settings come from
+/// `vlm_config`; the keys here override the few a pipeline or `--set` changes per run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// The task sentence (`scripts/start … --task TEXT` sets it).
+    #[serde(default)]
+    pub sentence: String,
+    /// VLM settings file (backends, HTTP, monitor sampling).
+    #[serde(default = "default_vlm_config")]
+    pub vlm_config: PathBuf,
+    /// Skill library; none: the one `vlm_config` names.
+    #[serde(default)]
+    pub library: Option<PathBuf>,
+    /// Scene facts for the oracle planner (TOML: types, init, goal).
+    #[serde(default)]
+    pub facts: Option<PathBuf>,
+    /// `openai` | `gemini` | `oracle`; none: `vlm_config`'s.
+    #[serde(default)]
+    pub planner_backend: Option<String>,
+    /// `openai` | `gemini` | `oracle`; none: `vlm_config`'s.
+    #[serde(default)]
+    pub monitor_backend: Option<String>,
+    /// Overrides of `vlm_config`'s `[openai] base_url` / `[gemini] base_url` / models.
+    #[serde(default)]
+    pub openai_base_url: Option<String>,
+    #[serde(default)]
+    pub gemini_base_url: Option<String>,
+    #[serde(default)]
+    pub openai_model: Option<String>,
+    #[serde(default)]
+    pub gemini_model: Option<String>,
+    /// Monitor checks per second of sim time (lockstep) or wall time (realtime); none: `vlm_config`'s.
+    #[serde(default)]
+    pub monitor_rate_hz: Option<f64>,
+    /// Consecutive `completed` verdicts a step needs; none: `vlm_config`'s.
+    #[serde(default)]
+    pub confirmations: Option<u32>,
+    /// A step without a confirmed `completed` within this time has failed; none: `vlm_config`'s.
+    #[serde(default)]
+    pub step_timeout_s: Option<f64>,
+    /// New plans after a failed step or a timeout (the first plan not counted).
+    #[serde(default = "default_max_replans")]
+    pub max_replans: u32,
+    /// Act on the monitor's `failed` verdict and on timeouts by replanning (false: the paper's
+    /// completed / in_progress monitor, a timeout ends the task).
+    #[serde(default = "yes")]
+    pub use_failed_verdict: bool,
+    /// Camera the planner and monitor look through (0 = left).
+    #[serde(default)]
+    pub camera: u32,
+    /// Sim time the robot stands before the scene image is taken and the planner asked.
+    #[serde(default = "default_task_start")]
+    pub start_after_s: f64,
+    /// Sim time the run goes on after the task ended (the outcome settles), then it stops.
+    #[serde(default = "default_task_linger")]
+    pub linger_s: f64,
+    /// Plan skill name → the skill layer's skill (`[hit] skills` name); identity for names not listed.
+    #[serde(default)]
+    pub skill_map: std::collections::BTreeMap<String, String>,
+    /// Named conditions over the sim's privileged object states (services/vlm/src/checks.rs).
+    #[serde(default)]
+    pub conditions: std::collections::BTreeMap<String, Vec<String>>,
+    /// Per skill: conditions that all hold when it is done (ground truth, the oracle monitor).
+    #[serde(default)]
+    pub done_when: std::collections::BTreeMap<String, Vec<String>>,
+    /// Per skill: conditions any of which means it failed.
+    #[serde(default)]
+    pub failed_when: std::collections::BTreeMap<String, Vec<String>>,
+    /// Symbolic atom (`holding(bag)`) → condition: the state the oracle planner replans from.
+    #[serde(default)]
+    pub atoms: std::collections::BTreeMap<String, String>,
+    /// Conditions that all hold when the task has succeeded (ground truth); empty: every step completed.
+    #[serde(default)]
+    pub goal: Vec<String>,
+    /// Noisy oracle monitor: probability per check that an `in_progress` answer is replaced by a
+    /// premature `completed` (the paper's most dangerous monitor failure).
+    #[serde(default)]
+    pub oracle_premature_rate: f64,
+    /// Seed of the noisy oracle.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_vlm_config() -> PathBuf {
+    "config/vlm.toml".into()
+}
+fn default_max_replans() -> u32 {
+    2
+}
+fn default_task_start() -> f64 {
+    1.0
+}
+fn default_task_linger() -> f64 {
+    1.0
+}
+
 impl Pipeline {
     /// Loads a pipeline file and checks values that parse but make no sense.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -748,6 +848,29 @@ impl Pipeline {
             }
             if !(c.fovy_deg > 1.0 && c.fovy_deg < 179.0) {
                 return Err(bad("cameras.fovy_deg", format!("must be in (1, 179) deg, found {}", c.fovy_deg)));
+            }
+        }
+        if let Some(t) = &self.task {
+            if !(t.start_after_s >= 0.0 && t.start_after_s < self.duration_s) {
+                return Err(bad("task.start_after_s", format!("must be in [0, duration_s = {}) s, found {}", self.duration_s, t.start_after_s)));
+            }
+            if !(0.0..=1.0).contains(&t.oracle_premature_rate) {
+                return Err(bad("task.oracle_premature_rate", format!("must be a probability in [0, 1], found {}", t.oracle_premature_rate)));
+            }
+            if t.monitor_rate_hz.is_some_and(|r| !(r > 0.0 && r <= 50.0)) {
+                return Err(bad("task.monitor_rate_hz", format!("must be in (0, 50] Hz, found {:?}", t.monitor_rate_hz)));
+            }
+            for (k, b) in [("task.planner_backend", &t.planner_backend), ("task.monitor_backend", &t.monitor_backend)] {
+                if let Some(b) = b {
+                    if !["openai", "gemini", "oracle"].contains(&b.as_str()) {
+                        return Err(bad(k, format!("unknown backend '{b}' (openai | gemini | oracle)")));
+                    }
+                }
+            }
+            if let Some(c) = &self.cameras {
+                if t.camera as usize >= c.names.len() {
+                    return Err(bad("task.camera", format!("camera {} does not exist ({} cameras)", t.camera, c.names.len())));
+                }
             }
         }
         for s in &self.supervisor.start_order {

@@ -274,6 +274,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let mut last_pub_ns = 0u64;
     let mut last_step: Option<u64> = None;
     let mut switch_at_ns: Option<u64> = None;
+    // Lockstep: a SET_SKILL stamped with a sim time (args[2] > 0, the task layer's) waiting for its step.
+    let mut pending_switch: Option<(Control, u64)> = None;
     let mut stop_reason = "signal";
 
     let publish = |qref_pub: &mut Pub<MotionGoal>, step: u64, out: &[f64], next: &[f64]| -> anyhow::Result<()> {
@@ -301,7 +303,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             if rt_common::signals::stop_requested() {
                 break;
             }
-            if drain_control(&control_sub, &skill_names, &mut exec, last_step, &mut stats, &mut active, &mut switch_at_ns)? {
+            if drain_control(&control_sub, &skill_names, &mut exec, last_step, &mut stats, &mut active, &mut switch_at_ns, Some(&mut pending_switch))? {
                 stop_reason = "control_stop";
                 break 'ls;
             }
@@ -318,6 +320,12 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                         break 'ls;
                     }
                     continue;
+                }
+                // A switch stamped for a sim time applies at the first step after it, whenever it arrived.
+                if pending_switch.is_some_and(|(_, after_ns)| k * STEP_NS > after_ns) {
+                    let (c, _) = pending_switch.take().expect("pending");
+                    active = apply_switch(&c, &skill_names, &mut exec, k, &mut stats);
+                    switch_at_ns = Some(monotonic_ns());
                 }
                 if let Some(a) = active {
                     if exec.wants_query(k, 0) {
@@ -410,7 +418,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             if rt_common::signals::stop_requested() || th.is_finished() {
                 break;
             }
-            if drain_control(&control_sub, &skill_names, &mut exec, last_step, &mut stats, &mut active, &mut switch_at_ns)? {
+            if drain_control(&control_sub, &skill_names, &mut exec, last_step, &mut stats, &mut active, &mut switch_at_ns, None)? {
                 stop_reason = "control_stop";
                 break 'rt;
             }
@@ -505,7 +513,10 @@ pub fn cams_due_ns(sim_ns: u64, rate_hz: f64) -> u64 {
     sim_ns / period * period
 }
 
-/// Handles waiting control messages: STOP (returns true) and SET_SKILL (at the next output step).
+/// Handles waiting control messages: STOP (returns true) and SET_SKILL (at the next output step; in
+/// lockstep one with `args[2]` = a sim time in s > 0 goes to `pending` and applies at the first step after
+/// that time, so the task layer's switches are deterministic).
+#[allow(clippy::too_many_arguments)]
 fn drain_control(
     control_sub: &Sub<Control>,
     skill_names: &[String],
@@ -514,12 +525,18 @@ fn drain_control(
     stats: &mut Stats,
     active: &mut Option<usize>,
     switch_at_ns: &mut Option<u64>,
+    pending: Option<&mut Option<(Control, u64)>>,
 ) -> anyhow::Result<bool> {
+    let mut pending = pending;
     while let Some(c) = control_sub.recv()? {
         if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
             return Ok(true);
         }
         if c.kind == control_kind::SET_SKILL && c.target_kind == service_kind::HIT {
+            if let Some(p) = pending.as_deref_mut().filter(|_| c.args[2] > 0.0) {
+                *p = Some((c, (c.args[2] * 1e9).round() as u64));
+                continue;
+            }
             let k = last_step.map_or(0, |k| k + 1);
             *active = apply_switch(&c, skill_names, exec, k, stats);
             *switch_at_ns = Some(monotonic_ns());

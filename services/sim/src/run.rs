@@ -51,6 +51,8 @@ pub struct SimReport {
     pub wait_pd_s: f64,
     /// Lockstep: total wall time spent waiting for the recorder, s.
     pub wait_recorder_s: f64,
+    /// Lockstep: wall time waiting for the task layer's decisions (planner, monitor), s.
+    pub wait_task_s: f64,
     /// Wall time in MuJoCo, s.
     pub physics_s: f64,
     /// Resets done.
@@ -139,6 +141,8 @@ struct Ports {
     cmd: Sub<MotorCommand>,
     control: Sub<Control>,
     ack: Sub<RecorderAck>,
+    /// Supervisor → sim: task-layer decisions taken through this state (lockstep gate).
+    task_ack: Sub<RecorderAck>,
     info: Pub<shared_types::RobotInfo>,
 }
 
@@ -231,6 +235,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         cmd: Sub::new(&node, &names::motor_command(run), Qos::STREAM, 64)?,
         control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
         ack: Sub::new(&node, &names::recorder_ack(run), Qos::STATUS, 16)?,
+        task_ack: Sub::new(&node, &names::task_ack(run), Qos::STATUS, 16)?,
     };
     let info = core.robot_info();
     ports.info.send(&info)?;
@@ -287,7 +292,41 @@ fn flags_for(p: &Pipeline, n: u64, lockstep: bool) -> u32 {
     if lockstep {
         f |= state_flags::LOCKSTEP;
     }
+    if let Some(every) = task_tick_steps(p) {
+        if n % every == 0 {
+            f |= state_flags::TASK_TICK;
+        }
+    }
     f
+}
+
+/// Physics steps between task-layer checks (`task.monitor_rate_hz`, which the supervisor resolves
+/// from the VLM config; 1 Hz if absent), or None without `[task]`.
+fn task_tick_steps(p: &Pipeline) -> Option<u64> {
+    let t = p.task.as_ref()?;
+    let rate_hz = t.monitor_rate_hz.unwrap_or(1.0);
+    Some(((1.0 / (rate_hz * p.sim.timestep_s)).round() as u64).max(1))
+}
+
+/// Lockstep task gate: on a TASK_TICK state, wait until the supervisor has taken its decisions on it
+/// (planner call, monitor check, skill switch) — so the same seed gives the same run whatever the
+/// backends' latency. No supervisor publishing acks (a sim run on its own): no wait.
+fn wait_task_ack(ports: &mut Ports, state_seq: u64, acked: &mut Option<u64>, stopped: &mut bool) -> anyhow::Result<u64> {
+    let w0 = monotonic_ns();
+    let mut b = Backoff::new();
+    loop {
+        while let Some(a) = ports.task_ack.recv()? {
+            *acked = Some(acked.map_or(a.taken_through_seq, |x: u64| x.max(a.taken_through_seq)));
+        }
+        if acked.is_some_and(|a| a >= state_seq) || ports.task_ack.publishers() == 0 {
+            break;
+        }
+        if signals::stop_requested() || b_check_control(ports, stopped)? {
+            break;
+        }
+        b.snooze();
+    }
+    Ok(monotonic_ns() - w0)
 }
 
 struct Track {
@@ -373,6 +412,8 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     let mut reset_flag = 0u32;
     let mut wait_pd_ns = 0u64;
     let mut wait_rec_ns = 0u64;
+    let mut wait_task_ns = 0u64;
+    let mut task_acked: Option<u64> = None;
     let mut phys_ns = 0u64;
     let mut stopped = false;
     while t.r.steps < total {
@@ -417,6 +458,12 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
                 b.snooze();
             }
             wait_rec_ns += monotonic_ns() - w0;
+        }
+        if flags & state_flags::TASK_TICK != 0 {
+            wait_task_ns += wait_task_ack(ports, state_seq, &mut task_acked, &mut stopped)?;
+            if stopped {
+                break;
+            }
         }
 
         if flags & state_flags::PD_TICK != 0 {
@@ -474,6 +521,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     t.r.wait_pd_s = wait_pd_ns as f64 * 1e-9;
     t.r.pipeline_latency = meter.report();
     t.r.wait_recorder_s = wait_rec_ns as f64 * 1e-9;
+    t.r.wait_task_s = wait_task_ns as f64 * 1e-9;
     t.r.physics_s = phys_ns as f64 * 1e-9;
     rt_common::time::sched_other();
     t.r.stopped_early = stopped;

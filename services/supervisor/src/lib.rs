@@ -4,3 +4,4 @@ pub mod cleanup;
 pub mod resolve;
 pub mod summary;
 pub mod supervise;
+pub mod task;

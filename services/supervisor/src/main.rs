@@ -27,6 +27,9 @@ struct Cli {
     /// Override a pipeline key: dotted path = TOML value.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
+    /// The task sentence for the top layer (pipelines with [task]; same as --set task.sentence=…).
+    #[arg(long)]
+    task: Option<String>,
     /// Validate the pipeline and everything it refers to, then exit.
     #[arg(long)]
     check: bool,
@@ -52,6 +55,21 @@ fn timestamp() -> String {
     format!("{:04}{:02}{:02}T{:02}{:02}{:02}{:03}", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms)
 }
 
+/// Creates `runs/<stem>` (or `<stem>-2`, `-3`, … when two runs start in the same millisecond): the
+/// folder's creation is the claim, so two supervisors never share a run id.
+fn new_run_dir(runs: &std::path::Path, stem: &str) -> std::io::Result<(String, PathBuf)> {
+    std::fs::create_dir_all(runs)?;
+    for n in 1..1000 {
+        let id = if n == 1 { stem.to_string() } else { format!("{stem}-{n}") };
+        match std::fs::create_dir(runs.join(&id)) {
+            Ok(()) => return Ok((id.clone(), runs.join(id))),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::other(format!("no free run folder {stem}-N under {}", runs.display())))
+}
+
 fn main() {
     let t0_ns = monotonic_ns();
     let cli = Cli::parse();
@@ -70,15 +88,24 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     let root = root();
     std::env::set_current_dir(&root)?;
     let mode = if cli.lockstep { Some(Mode::Lockstep) } else if cli.realtime { Some(Mode::Realtime) } else { None };
-    let r = resolve::resolve(&root, &cli.pipeline, &cli.sets, cli.duration, mode).map_err(|e| anyhow::anyhow!(e))?;
+    let mut sets = cli.sets.clone();
+    if let Some(t) = &cli.task {
+        sets.push(format!("task.sentence={}", toml::Value::String(t.clone())));
+    }
+    let r = resolve::resolve(&root, &cli.pipeline, &sets, cli.duration, mode).map_err(|e| anyhow::anyhow!(e))?;
     let bin_dir = std::env::current_exe()?.parent().map(|p| p.to_path_buf()).unwrap_or_else(|| root.join("target/release"));
     if cli.check {
         return rt_supervisor::supervise::check(&r, &bin_dir);
     }
     rt_common::signals::install();
-    let run_id = cli.run_id.unwrap_or_else(|| format!("{}-{}", timestamp(), r.pipeline.name));
-    let run_dir = root.join("runs").join(&run_id);
-    std::fs::create_dir_all(&run_dir)?;
+    let (run_id, run_dir) = match cli.run_id {
+        Some(id) => {
+            let d = root.join("runs").join(&id);
+            std::fs::create_dir_all(&d)?;
+            (id, d)
+        }
+        None => new_run_dir(&root.join("runs"), &format!("{}-{}", timestamp(), r.pipeline.name))?,
+    };
     let pipeline_file = run_dir.join("pipeline.resolved.toml");
     std::fs::write(&pipeline_file, &r.text)?;
     let record = cli.record.map(|p| if p.is_absolute() { p } else { root.join(p) });

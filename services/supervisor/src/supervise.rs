@@ -63,6 +63,35 @@ fn binary(bin_dir: &Path, service: &str) -> PathBuf {
 pub struct Logger {
     log: Option<Pub<LogLine>>,
     file: Option<std::fs::File>,
+    events: Option<std::fs::File>,
+}
+
+/// `v` (serialised as `s`) cut to at most `max` bytes: the longest string fields are shortened until
+/// it fits.
+pub fn fit_event(mut v: serde_json::Value, s: String, max: usize) -> String {
+    if s.len() <= max {
+        return s;
+    }
+    for _ in 0..16 {
+        let Some(o) = v.as_object_mut() else { break };
+        o.insert("truncated".into(), serde_json::Value::Bool(true));
+        let longest = o.iter().filter_map(|(k, x)| x.as_str().map(|t| (k.clone(), t.len()))).max_by_key(|(_, n)| *n);
+        let over = v.to_string().len().saturating_sub(max);
+        let Some((k, n)) = longest else { break };
+        let keep = n.saturating_sub(over + 64);
+        let o = v.as_object_mut().expect("object");
+        let t = o[&k].as_str().unwrap_or("").to_string();
+        let mut cut = keep.min(t.len());
+        while !t.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        o.insert(k, serde_json::Value::String(format!("{}…[{} bytes cut]", &t[..cut], t.len() - cut)));
+        let out = v.to_string();
+        if out.len() <= max {
+            return out;
+        }
+    }
+    serde_json::json!({"event": v.get("event").cloned().unwrap_or_default(), "truncated": true, "bytes": s.len()}).to_string()
 }
 
 impl Logger {
@@ -75,14 +104,20 @@ impl Logger {
         }
         self.publish(LogLine::LOG, 2, msg);
     }
-    /// A machine event (JSON object with an "event" field).
+    /// A machine event (JSON object with an "event" field): whole in the run folder's `events.jsonl`
+    /// and `supervisor.log`; on `/supervisor/events` shortened to fit a [`LogLine`] if it must be
+    /// (the longest strings cut, `"truncated": true`), so every message stays one valid JSON object.
     pub fn event(&mut self, v: serde_json::Value) {
         let s = v.to_string();
+        use std::io::Write;
         if let Some(f) = self.file.as_mut() {
-            use std::io::Write;
             let _ = writeln!(f, "EVENT {s}");
         }
-        self.publish(LogLine::EVENT, 2, &s);
+        if let Some(f) = self.events.as_mut() {
+            let _ = writeln!(f, "{s}");
+        }
+        let fitted = fit_event(v, s, shared_types::LOG_TEXT_BYTES);
+        self.publish(LogLine::EVENT, 2, &fitted);
     }
     fn publish(&mut self, kind: u32, level: u32, text: &str) {
         if let Some(p) = self.log.as_mut() {
@@ -143,6 +178,12 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let mut log = Logger {
         log: Some(Pub::new(&node, &names::supervisor_log(run), Qos::STATUS, 1)?),
         file: std::fs::File::create(spec.run_dir.join("supervisor.log")).ok(),
+        events: std::fs::File::create(spec.run_dir.join("events.jsonl")).ok(),
+    };
+    // The top layer's settings, checked before any process starts.
+    let task_setup = match spec.pipeline.task.as_ref() {
+        Some(_) => Some(crate::task::TaskSetup::new(&spec.pipeline)?),
+        None => None,
     };
     let mut control: Pub<Control> = Pub::new(&node, &names::control(run), Qos::STATUS, 1)?;
     let status_sub: Sub<ServiceStatus> = Sub::new(&node, &names::service_status(run), Qos::STATUS, 64)?;
@@ -233,6 +274,14 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         }
         std::thread::sleep(std::time::Duration::from_micros(500));
     }
+    // The task layer's ports exist before GO (the sim's first task gate must see its ack publisher).
+    let task = match task_setup.map(|t| crate::task::TaskThreads::spawn(t, run)).transpose() {
+        Ok(t) => t,
+        Err(e) => {
+            stop_all(&mut slots, &mut control, &mut log);
+            return Err(e);
+        }
+    };
     for s in slots.iter_mut() {
         s.state = "running";
         s.go_sent = true;
@@ -269,6 +318,9 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
             }
         }
         drain_status(&status_sub, &mut slots)?;
+        if let Some(t) = task.as_ref() {
+            drain_task(t, &mut log);
+        }
         while let Some(st) = pd_status.recv()? {
             if st.stage != last_stage {
                 last_stage = st.stage;
@@ -483,6 +535,14 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         }
         send_reply(&mut ctl_resp, sw.request_id, false, &serde_json::json!({"ok": false, "error": "the run ended during the swap"}));
     }
+    let task_summary = task.map(|t| {
+        // Joins the task threads; what they said last is logged after.
+        let (rx, summary) = t.finish_with_rx();
+        for m in rx.try_iter() {
+            log_task_msg(m, &mut log);
+        }
+        summary
+    });
     if interrupted || failed.is_some() {
         stop_all(&mut slots, &mut control, &mut log);
     } else {
@@ -500,6 +560,9 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     summary["restart_ms"] = serde_json::json!(restart_ms);
     summary["falls"] = serde_json::json!(falls);
     summary["damping_episodes"] = serde_json::json!(damping_episodes);
+    if let Some(t) = task_summary {
+        summary["task"] = t;
+    }
     if let Some(f) = failed {
         summary["error"] = serde_json::Value::String(f);
     }
@@ -507,6 +570,19 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         summary["interrupted"] = serde_json::Value::Bool(true);
     }
     Ok(summary)
+}
+
+fn log_task_msg(m: crate::task::TaskMsg, log: &mut Logger) {
+    match m {
+        crate::task::TaskMsg::Event(v) => log.event(v),
+        crate::task::TaskMsg::Info(s) => log.info(&s),
+    }
+}
+
+fn drain_task(t: &crate::task::TaskThreads, log: &mut Logger) {
+    while let Ok(m) = t.rx.try_recv() {
+        log_task_msg(m, log);
+    }
 }
 
 /// A swap's entry with the PD's figures over its window.

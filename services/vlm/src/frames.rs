@@ -184,6 +184,10 @@ impl<T> FrameRing<T> {
     pub fn is_empty(&self) -> bool {
         self.frames.is_empty()
     }
+    /// The newest frame.
+    pub fn newest(&self) -> Option<&TimedFrame<T>> {
+        self.frames.back()
+    }
     pub fn sample_even(&mut self, window_s: f64, n: usize) -> Vec<&TimedFrame<T>> {
         sample_even(self.frames.make_contiguous(), window_s, n)
     }

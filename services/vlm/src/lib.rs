@@ -5,6 +5,7 @@
 
 pub mod backend;
 pub mod bench;
+pub mod checks;
 pub mod config;
 pub mod fixture;
 pub mod frames;
@@ -13,15 +14,18 @@ pub mod oracle;
 pub mod plan;
 pub mod planner;
 pub mod prompts;
+pub mod selector;
 pub mod skills;
 
 pub use backend::{GeminiBackend, OpenAiBackend, VlmBackend, VlmError, VlmReply, VlmRequest};
 pub use config::VlmConfig;
+pub use checks::{SkillChecks, Truth, World};
 pub use frames::{sample_even, FrameRing, Jpeg, TimedFrame};
 pub use monitor::{ask_verdict, Verdict, VerdictOutcome};
 pub use oracle::{OracleBackend, OracleWorld};
 pub use plan::{Facts, PlanStep};
 pub use planner::{PlanOutcome, Planner, PlannerError};
+pub use selector::{Action, Selector, SelectorConfig};
 pub use skills::Library;
 
 use std::sync::Arc;

@@ -53,14 +53,46 @@ impl PredicatesFile {
 
 pub struct OracleBackend {
     library: Library,
-    facts: Option<Facts>,
+    facts: Mutex<Option<Facts>>,
     max_steps: usize,
     world: Mutex<OracleWorld>,
+    noise: Mutex<Noise>,
+}
+
+/// The noisy oracle: with probability `premature_rate` an `in_progress` answer becomes `completed`.
+#[derive(Debug, Clone, Copy, Default)]
+struct Noise {
+    premature_rate: f64,
+    rng: u64,
+    premature: u64,
+}
+
+/// splitmix64: a seeded, dependency-free stream for the noisy oracle (same seed, same verdicts).
+fn splitmix64(x: &mut u64) -> u64 {
+    *x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *x;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 impl OracleBackend {
     pub fn new(library: Library, facts: Option<Facts>, max_steps: usize) -> Self {
-        OracleBackend { library, facts, max_steps, world: Mutex::new(OracleWorld::default()) }
+        OracleBackend { library, facts: Mutex::new(facts), max_steps, world: Mutex::new(OracleWorld::default()), noise: Mutex::new(Noise::default()) }
+    }
+    /// The noisy oracle monitor: each check whose true answer is `in_progress` answers `completed`
+    /// with probability `premature_rate` (seeded).
+    pub fn with_premature_rate(self, premature_rate: f64, seed: u64) -> Self {
+        *self.noise.lock().unwrap_or_else(|p| p.into_inner()) = Noise { premature_rate, rng: seed ^ 0x6A09_E667_F3BC_C909, premature: 0 };
+        self
+    }
+    /// Premature `completed` answers given so far.
+    pub fn premature_verdicts(&self) -> u64 {
+        self.noise.lock().unwrap_or_else(|p| p.into_inner()).premature
+    }
+    /// Scene facts for the next plan (the supervisor sets the symbolic state the sim shows now).
+    pub fn set_facts(&self, facts: Facts) {
+        *self.facts.lock().unwrap_or_else(|p| p.into_inner()) = Some(facts);
     }
     /// The simulator's predicates now (the supervisor calls this before each check).
     pub fn set_world(&self, world: OracleWorld) {
@@ -68,8 +100,9 @@ impl OracleBackend {
     }
 
     fn plan_text(&self) -> Result<String, VlmError> {
-        let facts = self.facts.as_ref().ok_or_else(|| VlmError::Oracle("the oracle planner needs scene facts (--facts FILE)".into()))?;
-        let plan = solve(&self.library, facts, self.max_steps).map_err(VlmError::Oracle)?;
+        let facts = self.facts.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let facts = facts.ok_or_else(|| VlmError::Oracle("the oracle planner needs scene facts (--facts FILE)".into()))?;
+        let plan = solve(&self.library, &facts, self.max_steps).map_err(VlmError::Oracle)?;
         let steps: Vec<_> = plan.iter().map(|g| step_for(&self.library, g)).collect();
         Ok(json!({"plan": steps}).to_string())
     }
@@ -98,7 +131,14 @@ impl OracleBackend {
         } else if missing.is_empty() {
             ("completed", format!("privileged simulator state: all expected predicates hold: {}", expect.iter().map(|l| l.to_string()).collect::<Vec<_>>().join(", ")))
         } else {
-            ("in_progress", format!("privileged simulator state: not yet: {}", missing.join(", ")))
+            let mut n = self.noise.lock().unwrap_or_else(|p| p.into_inner());
+            let draw = (splitmix64(&mut n.rng) >> 11) as f64 / (1u64 << 53) as f64;
+            if n.premature_rate > 0.0 && draw < n.premature_rate {
+                n.premature += 1;
+                ("completed", format!("noisy oracle: premature completion (true state: not yet: {})", missing.join(", ")))
+            } else {
+                ("in_progress", format!("privileged simulator state: not yet: {}", missing.join(", ")))
+            }
         };
         Ok(json!({"verdict": verdict, "reason": reason}).to_string())
     }
