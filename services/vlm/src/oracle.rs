@@ -160,3 +160,38 @@ impl VlmBackend for OracleBackend {
         Ok(VlmReply { text, latency_ms: t0.elapsed().as_secs_f64() * 1e3, http_tries: 0, privileged_state: true })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::monitor::{ask_verdict, Verdict};
+
+    fn world(done: bool) -> OracleWorld {
+        let l = Literal::parse("bag_held").unwrap();
+        OracleWorld { state: if done { State::from_literals(&[l.clone()]) } else { State::default() }, expect: Some(vec![l]), failure: Some(vec![]) }
+    }
+
+    #[test]
+    fn noisy_oracle_gives_premature_completed_at_its_rate_and_repeats_per_seed() {
+        let run = |seed: u64| {
+            let o = OracleBackend::new(Library::builtin(), None, 4).with_premature_rate(0.1, seed);
+            o.set_world(world(false));
+            let v: Vec<Verdict> = (0..2000).map(|_| ask_verdict(&o, "Has the robot picked up the bag?", &[]).unwrap().verdict).collect();
+            (v, o.premature_verdicts())
+        };
+        let (a, n) = run(7);
+        let completed = a.iter().filter(|v| **v == Verdict::Completed).count();
+        assert_eq!(completed as u64, n);
+        assert!((160..=240).contains(&completed), "{completed} premature of 2000 at rate 0.1");
+        assert_eq!(run(7).0, a, "same seed, same verdicts");
+        assert_ne!(run(8).0, a);
+        // A true completion stays completed and is not counted as premature; rate 0 never lies.
+        let o = OracleBackend::new(Library::builtin(), None, 4).with_premature_rate(0.1, 1);
+        o.set_world(world(true));
+        assert!((0..100).all(|_| ask_verdict(&o, "q", &[]).unwrap().verdict == Verdict::Completed));
+        assert_eq!(o.premature_verdicts(), 0);
+        let o = OracleBackend::new(Library::builtin(), None, 4);
+        o.set_world(world(false));
+        assert!((0..500).all(|_| ask_verdict(&o, "q", &[]).unwrap().verdict == Verdict::InProgress));
+    }
+}
