@@ -3,7 +3,7 @@
 //! a torn record at the end) still yields every message before the cut; the cut is reported, not
 //! an error.
 
-use foxglove::messages::{JointStates, Log, PoseInFrame, RawImage, Timestamp};
+use foxglove::messages::{JointStates, Log, PoseInFrame, RawImage, SceneUpdate, Timestamp};
 use foxglove::Decode;
 use mcap::read::{LinearReader, MessageStream, Options};
 use mcap::records::Record;
@@ -206,6 +206,27 @@ pub fn decode_json(schema: &str, data: &[u8]) -> anyhow::Result<Value> {
             json!({"timestamp_ns": ts_ns(&m.timestamp), "frame_id": m.frame_id, "width": m.width, "height": m.height,
                    "encoding": m.encoding, "step": m.step, "data_bytes": m.data.len(), "fnv1a64": format!("{h:016x}"),
                    "pixel_mean": mean, "pixel_std": (sum2 / n - mean * mean).max(0.0).sqrt()})
+        }
+        "foxglove.SceneUpdate" => {
+            let m = SceneUpdate::decode(data)?;
+            let ents: Vec<Value> = m
+                .entities
+                .iter()
+                .map(|e| {
+                    let meta: serde_json::Map<String, Value> = e.metadata.iter().map(|kv| (kv.key.clone(), json!(kv.value))).collect();
+                    let cubes: Vec<Value> = e
+                        .cubes
+                        .iter()
+                        .map(|c| {
+                            let p = c.pose.clone().unwrap_or_default();
+                            let (pos, q, s) = (p.position.unwrap_or_default(), p.orientation.unwrap_or_default(), c.size.clone().unwrap_or_default());
+                            json!({"position": [pos.x, pos.y, pos.z], "quat_wxyz": [q.w, q.x, q.y, q.z], "size": [s.x, s.y, s.z]})
+                        })
+                        .collect();
+                    json!({"id": e.id, "frame_id": e.frame_id, "timestamp_ns": ts_ns(&e.timestamp), "metadata": meta, "cubes": cubes})
+                })
+                .collect();
+            json!({"timestamp_ns": m.entities.first().map_or(0, |e| ts_ns(&e.timestamp)), "entities": ents})
         }
         other => anyhow::bail!("no JSON decoder for schema '{other}'"),
     })

@@ -38,6 +38,8 @@ pub struct Counts {
     pub frame_gaps: u64,
     /// Frames refused by header validation (malformed or oversized).
     pub frames_rejected: u64,
+    /// Object states taken (and written: every one).
+    pub objects: u64,
 }
 
 /// The recorder's state around one open file.
@@ -192,6 +194,13 @@ impl Recorder {
             n,
             JointValues { position: Some(&t.q_rad[..n]), velocity: Some(&t.dq_rad_s[..n]), ..Default::default() },
         );
+    }
+
+    /// The scene's object states (`/sim/objects`).
+    pub fn on_objects(&mut self, o: &shared_types::ObjectStates) {
+        self.counts.objects += 1;
+        let log_ns = self.clock.to_realtime(o.header.wall_time_ns);
+        self.file.objects(o, log_ns);
     }
 
     /// A motion goal (written only when it carries joint references).

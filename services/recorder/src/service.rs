@@ -141,6 +141,11 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
             frame_subs.push(rt_common::frames::FrameSub::new(&node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
         }
     }
+    // Object states of the task scene (pipelines with [scene]).
+    let objects = match &pipeline.scene {
+        Some(_) => Some(Sub::<shared_types::ObjectStates>::new(&node, &names::sim_objects(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?),
+        None => None,
+    };
     let mut ack_pub = Pub::<RecorderAck>::new(&node, &names::recorder_ack(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
     let mut status_pub = Pub::<ServiceStatus>::new(&node, &names::service_status(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
 
@@ -156,6 +161,9 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let mut rec = Recorder::new(file, pipeline.recorder.clone());
     if let Some(c) = &cams {
         rec.enable_cameras(c.record_rate_hz);
+    }
+    if objects.is_some() {
+        rec.file.enable_objects();
     }
     rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", out.display(), meta.git_commit));
     if out != args.out {
@@ -282,6 +290,9 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         }
         drain!(targets, on_targets);
         drain!(goals, on_motion_goal);
+        if let Some(o) = &objects {
+            drain!(o, on_objects);
+        }
         drain!(pd_status, on_pd_status);
         drain!(logs, on_log_line);
 

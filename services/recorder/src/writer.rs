@@ -5,7 +5,9 @@
 //! time. Joint messages reuse one prebuilt [`JointStates`] per topic (names filled once), so the hot
 //! path only overwrites numbers and encodes.
 
-use foxglove::messages::{JointState, JointStates, Log, Pose, PoseInFrame, Quaternion, RawImage, Timestamp, Vector3};
+use foxglove::messages::{
+    Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate, Timestamp, Vector3,
+};
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -32,6 +34,8 @@ pub mod topics {
     pub const EVENTS: &str = "/supervisor/events";
     /// Camera frames by camera id (0 = left, 1 = right), foxglove.RawImage.
     pub const CAMERAS: [&str; 2] = ["/camera/left", "/camera/right"];
+    /// Task scene object states (pipelines with `[scene]`): foxglove.SceneUpdate.
+    pub const OBJECTS: &str = "/sim/objects";
     /// Every topic the recorder writes, in a fixed order (plus [`CAMERAS`] when the pipeline has cameras).
     pub const ALL: [&str; 7] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS];
 }
@@ -249,6 +253,8 @@ pub struct McapFile {
     events: Channel<Log>,
     cameras: Option<[Channel<RawImage>; 2]>,
     camera_counts: [u64; 2],
+    objects: Option<Channel<SceneUpdate>>,
+    objects_count: u64,
     counts: [u64; 7],
     names: Vec<String>,
     flushes: u64,
@@ -309,6 +315,8 @@ impl McapFile {
             events: ctx.channel_builder(topics::EVENTS).build::<Log>(),
             cameras: None,
             camera_counts: [0; 2],
+            objects: None,
+            objects_count: 0,
             _ctx: ctx,
             handle: Some(handle),
             counts: [0; 7],
@@ -407,9 +415,52 @@ impl McapFile {
         self.camera_counts[camera_id as usize] += 1;
     }
 
+    /// Adds the `/sim/objects` channel (pipelines with `[scene]`).
+    pub fn enable_objects(&mut self) {
+        if self.objects.is_none() {
+            self.objects = Some(self._ctx.channel_builder(topics::OBJECTS).build::<SceneUpdate>());
+        }
+    }
+
+    /// The scene's object states as one foxglove.SceneUpdate in the `world` frame: an entity per
+    /// tracked body (id = body name; a cube of the body's first box geom when it has one; metadata
+    /// `lin_vel_m_s`), and an entity `contacts` whose metadata holds each pair's normal force
+    /// (`"a|b"` → N).
+    pub fn objects(&mut self, o: &shared_types::ObjectStates, log_ns: u64) {
+        let Some(ch) = self.objects.as_ref() else { return };
+        let t = Some(ts(o.header.sim_time_ns));
+        let n = (o.n_objects as usize).min(shared_types::MAX_OBJECTS);
+        let mut entities = Vec::with_capacity(n + 1);
+        for i in 0..n {
+            let (p, q, h, g) = (o.pos_in_world_m[i], o.quat_wxyz[i], o.half_extents_m[i], o.geom_offset_m[i]);
+            let mut e = SceneEntity { timestamp: t, frame_id: "world".into(), id: o.object_name(i).to_string(), ..Default::default() };
+            let v = o.lin_vel_in_world_m_s[i];
+            e.metadata.push(KeyValuePair { key: "lin_vel_m_s".into(), value: format!("{:.6} {:.6} {:.6}", v[0], v[1], v[2]) });
+            if h.iter().any(|x| *x > 0.0) {
+                // The box centre: body origin + R(q)·offset.
+                let r = rotate(q, g);
+                let c = [p[0] + r[0], p[1] + r[1], p[2] + r[2]];
+                e.cubes.push(CubePrimitive {
+                    pose: Some(Pose { position: Some(Vector3 { x: c[0], y: c[1], z: c[2] }), orientation: Some(Quaternion { x: q[1], y: q[2], z: q[3], w: q[0] }) }),
+                    size: Some(Vector3 { x: 2.0 * h[0], y: 2.0 * h[1], z: 2.0 * h[2] }),
+                    color: Some(Color { r: 0.6, g: 0.6, b: 0.6, a: 0.8 }),
+                });
+            }
+            entities.push(e);
+        }
+        let mut c = SceneEntity { timestamp: t, frame_id: "world".into(), id: "contacts".into(), ..Default::default() };
+        for k in 0..(o.n_pairs as usize).min(shared_types::MAX_CONTACT_PAIRS) {
+            let (a, b) = o.pair_name(k);
+            c.metadata.push(KeyValuePair { key: format!("{a}|{b}"), value: format!("{:.6}", o.contact_force_n[k]) });
+        }
+        entities.push(c);
+        ch.log_with_time(&SceneUpdate { deletions: vec![], entities }, log_ns);
+        self.objects_count += 1;
+    }
+
     /// Messages written so far.
     pub fn messages(&self) -> u64 {
-        self.counts.iter().sum::<u64>() + self.camera_counts.iter().sum::<u64>()
+        self.counts.iter().sum::<u64>() + self.camera_counts.iter().sum::<u64>() + self.objects_count
     }
 
     /// Closes the current chunk and writes it out (a reader of the file then sees everything so far).
@@ -445,6 +496,7 @@ impl McapFile {
                 .iter()
                 .zip(self.counts)
                 .chain(if self.cameras.is_some() { topics::CAMERAS.iter().zip(self.camera_counts).collect::<Vec<_>>() } else { vec![] })
+                .chain(self.objects.is_some().then_some((&topics::OBJECTS, self.objects_count)))
                 .map(|(t, c)| (t.to_string(), c))
                 .collect(),
             messages: self.messages(),
@@ -498,4 +550,12 @@ impl Drop for McapFile {
     fn drop(&mut self) {
         let _ = self.finish();
     }
+}
+
+/// Rotates `v` by the unit quaternion `q` (w, x, y, z).
+fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    // v + 2 w (u × v) + 2 u × (u × v), u = (x, y, z)
+    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    [v[0] + w * t[0] + (y * t[2] - z * t[1]), v[1] + w * t[1] + (z * t[0] - x * t[2]), v[2] + w * t[2] + (x * t[1] - y * t[0])]
 }

@@ -100,6 +100,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "swaps": [],
         "pipeline_latency": sim.get("pipeline_latency").cloned().unwrap_or(Value::Null),
         "cameras": cameras_summary(&sim, &recorders),
+        "scene": scene_summary(&sims),
         "run_id": spec.run_id,
         "run_dir": spec.run_dir.display().to_string(),
         "sim": sim,
@@ -109,6 +110,22 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "hit": hits.last().map(|(_, v)| v.clone()).unwrap_or(Value::Null),
         "hit_instances": hits.iter().map(|(e, v)| { let mut v = v.clone(); if let Some(o) = v.as_object_mut() { o.insert("epoch".into(), json!(e)); } v }).collect::<Vec<_>>(),
     }))
+}
+
+/// The task scene (null without `[scene]`): file, seed, the tracked bodies' initial poses
+/// `{body: [x, y, z, yaw_rad]}` (of the first sim instance: a restarted sim continues the run), their
+/// final poses and contact forces (of the last instance).
+fn scene_summary(sims: &[(u32, Value)]) -> Value {
+    let scene = |v: &Value| v.get("scene").filter(|s| s.is_object()).cloned();
+    let Some(first) = sims.iter().find_map(|(_, v)| scene(v)) else { return Value::Null };
+    let last = sims.iter().rev().find_map(|(_, v)| scene(v)).unwrap_or(Value::Null);
+    let g = |s: &Value, k: &str| s.get(k).cloned().unwrap_or(Value::Null);
+    json!({
+        "file": g(&first, "file"), "seed": g(&first, "seed"), "composed_mjcf": g(&first, "composed_mjcf"),
+        "offsets": g(&first, "offsets"), "initial": g(&first, "initial"), "mass_kg": g(&first, "mass_kg"),
+        "final": g(&last, "final"), "final_contact_force_n": g(&last, "final_contact_force_n"),
+        "published": sims.iter().filter_map(|(_, v)| scene(v)).map(|s| s.get("published").and_then(Value::as_u64).unwrap_or(0)).sum::<u64>(),
+    })
 }
 
 /// The head cameras' figures (null without cameras): frames per camera, achieved rate per camera,
