@@ -18,7 +18,7 @@ const COLORS: [RGBColor; 8] = [
 ];
 
 /// Registers a system TTF font for text (plotters' ab_glyph backend has none built in).
-fn font() -> bool {
+pub fn font() -> bool {
     static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *OK.get_or_init(|| {
         let candidates = [

@@ -1,0 +1,57 @@
+//! `rt-eval` (scripts/eval): N randomized lockstep trials of a task pipeline, the paper's table.
+use clap::Parser;
+use std::path::PathBuf;
+
+/// `scripts/eval [PIPELINE] --trials N --seed S [--set KEY=VALUE]... [--record-demos DIR]`
+#[derive(Parser)]
+#[command(name = "scripts/eval", about = "Evaluate a task pipeline over N randomized lockstep trials")]
+struct Cli {
+    /// Pipeline name in config/pipelines/ or a path to a .toml.
+    #[arg(default_value = "task-g1")]
+    pipeline: String,
+    #[arg(long, default_value_t = 10)]
+    trials: u32,
+    /// Trial i uses seed S + i (scene randomization and the noisy oracle).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Passed to every trial's scripts/start.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Keep successful trials as MCAP with every camera frame (demonstrations for scripts/hit/).
+    #[arg(long)]
+    record_demos: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "eval-results")]
+    out: PathBuf,
+}
+
+fn main() {
+    let c = Cli::parse();
+    let root = std::env::var_os("G1RT_ROOT").map(PathBuf::from).unwrap_or_else(|| std::env::current_dir().expect("cwd"));
+    let bin_dir = std::env::current_exe().ok().and_then(|p| p.parent().map(|p| p.to_path_buf())).unwrap_or_else(|| root.join("target/release"));
+    let out = if c.out.is_absolute() { c.out.clone() } else { root.join(&c.out) };
+    let args = rt_bench::eval::EvalArgs {
+        root,
+        bin_dir,
+        pipeline: c.pipeline,
+        trials: c.trials,
+        seed: c.seed,
+        sets: c.sets,
+        record_demos: c.record_demos,
+        out,
+    };
+    match rt_bench::eval::run(&args) {
+        Ok(r) => {
+            let mut brief = r.clone();
+            if let Some(o) = brief.as_object_mut() {
+                o.remove("per_trial");
+                o.remove("sets");
+            }
+            println!("{brief}");
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,292 @@
+//! `scripts/eval`: N randomized lockstep trials of a task pipeline (`task-g1` by default), each failure
+//! put down to a layer as the paper does, per-skill rates, and the table + chart.
+//!
+//! Trial i runs `scripts/start PIPELINE --lockstep --set scene.seed=S+i --set task.seed=S+i [--set …]`
+//! and reads the summary's `task`. Per-skill rates count every attempt of a skill whose run reached it
+//! (a step the selector started): success = ground truth `completed` when the step ended — the sim's
+//! analogue of the paper's per-skill table, where each skill starts from the state the earlier skills
+//! left. Failures: the summary's `task.failure` (skill | monitor | planner).
+
+use anyhow::{bail, Context, Result};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One trial's outcome, from its summary.
+#[derive(Debug, Clone)]
+pub struct Trial {
+    pub index: u32,
+    pub seed: u64,
+    pub success: bool,
+    pub failure: Option<String>,
+    /// (skill, ground truth completed at the step's end)
+    pub attempts: Vec<(String, bool)>,
+    pub fell: bool,
+    pub sim_time_s: f64,
+    pub wall_s: f64,
+    pub run_dir: String,
+    pub reason: String,
+    pub error: Option<String>,
+}
+
+impl Trial {
+    /// From a run's summary JSON (`task` as services/supervisor/README.md describes it).
+    pub fn from_summary(index: u32, seed: u64, s: &Value, wall_s: f64) -> Result<Trial> {
+        let t = s.get("task").filter(|t| t.is_object()).context("the summary has no `task`: is this a task pipeline ([task])?")?;
+        let attempts = t["steps"]
+            .as_array()
+            .map(|steps| {
+                steps.iter().map(|st| (st["skill"].as_str().unwrap_or("?").to_string(), st["ground_truth"].as_str() == Some("completed"))).collect()
+            })
+            .unwrap_or_default();
+        Ok(Trial {
+            index,
+            seed,
+            success: t["success"].as_bool().unwrap_or(false),
+            failure: t["failure"].as_str().map(String::from),
+            attempts,
+            fell: s["fell"].as_bool().unwrap_or(false),
+            sim_time_s: s["sim_time_s"].as_f64().unwrap_or(0.0),
+            wall_s,
+            run_dir: s["run_dir"].as_str().unwrap_or("").to_string(),
+            reason: t["reason"].as_str().unwrap_or("").to_string(),
+            error: t["error"].as_str().map(String::from),
+        })
+    }
+
+    /// A trial whose run itself failed (no summary): counted as a failure of the layer named.
+    pub fn errored(index: u32, seed: u64, why: String, wall_s: f64) -> Trial {
+        Trial {
+            index,
+            seed,
+            success: false,
+            failure: Some("skill".into()),
+            attempts: Vec::new(),
+            fell: false,
+            sim_time_s: 0.0,
+            wall_s,
+            run_dir: String::new(),
+            reason: why.clone(),
+            error: Some(why),
+        }
+    }
+}
+
+fn rate(k: u64, n: u64) -> f64 {
+    if n == 0 {
+        0.0
+    } else {
+        k as f64 / n as f64
+    }
+}
+
+/// The result object of interfaces.md (`scripts/eval`), plus the per-trial rows.
+pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, sets: &[String]) -> Value {
+    let n = trials.len() as u64;
+    let ok = trials.iter().filter(|t| t.success).count() as u64;
+    let mut skills: BTreeMap<String, (u64, u64)> = BTreeMap::new();
+    for t in trials {
+        for (s, done) in &t.attempts {
+            let e = skills.entry(s.clone()).or_default();
+            e.1 += 1;
+            if *done {
+                e.0 += 1;
+            }
+        }
+    }
+    let mut failures: BTreeMap<&str, u64> = [("skill", 0), ("monitor", 0), ("planner", 0)].into_iter().collect();
+    for t in trials.iter().filter(|t| !t.success) {
+        let layer = match t.failure.as_deref() {
+            Some("monitor") => "monitor",
+            Some("planner") => "planner",
+            _ => "skill",
+        };
+        *failures.get_mut(layer).expect("layer") += 1;
+    }
+    json!({
+        "pipeline": pipeline,
+        "trials": n,
+        "seed": seed,
+        "task": {"success": ok, "rate": rate(ok, n)},
+        "skills": skills.iter().map(|(k, (s, a))| (k.clone(), json!({"success": s, "trials": a, "rate": rate(*s, *a)}))).collect::<serde_json::Map<_, _>>(),
+        "failures": failures,
+        "falls": trials.iter().filter(|t| t.fell).count(),
+        "wall_time_s": wall_time_s,
+        "sets": sets,
+        "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "success": t.success, "failure": t.failure,
+            "steps": t.attempts.iter().map(|(s, d)| json!([s, d])).collect::<Vec<_>>(), "fell": t.fell, "sim_time_s": t.sim_time_s,
+            "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir})).collect::<Vec<_>>(),
+    })
+}
+
+/// `eval-results/latest.md`: the paper-style table.
+pub fn markdown(r: &Value) -> String {
+    let mut s = format!(
+        "# Evaluation: `{}` — {} trials, seed {}\n\n| | success | trials | rate |\n|---|---|---|---|\n",
+        r["pipeline"].as_str().unwrap_or(""),
+        r["trials"],
+        r["seed"]
+    );
+    if let Some(sk) = r["skills"].as_object() {
+        for (k, v) in sk {
+            s.push_str(&format!("| {k} | {} | {} | {:.1} % |\n", v["success"], v["trials"], v["rate"].as_f64().unwrap_or(0.0) * 100.0));
+        }
+    }
+    s.push_str(&format!("| **task** | {} | {} | {:.1} % |\n\n", r["task"]["success"], r["trials"], r["task"]["rate"].as_f64().unwrap_or(0.0) * 100.0));
+    s.push_str(&format!(
+        "Failures by layer: skill {}, monitor {}, planner {}. Falls: {}. Wall time {:.0} s.\n\n",
+        r["failures"]["skill"], r["failures"]["monitor"], r["failures"]["planner"], r["falls"], r["wall_time_s"].as_f64().unwrap_or(0.0)
+    ));
+    s.push_str("Per-skill rows count every attempt of the skill (a step the selector started), success = ground truth `completed` when the step ended.\n");
+    if let Some(sets) = r["sets"].as_array().filter(|a| !a.is_empty()) {
+        s.push_str(&format!("\nSettings: {}\n", sets.iter().filter_map(|v| v.as_str()).map(|v| format!("`--set {v}`")).collect::<Vec<_>>().join(" ")));
+    }
+    s
+}
+
+/// A bar chart of the skill and task rates.
+pub fn chart(path: &Path, r: &Value) -> Result<()> {
+    use plotters::prelude::*;
+    let mut bars: Vec<(String, f64)> = r["skills"].as_object().map(|m| m.iter().map(|(k, v)| (k.clone(), v["rate"].as_f64().unwrap_or(0.0))).collect()).unwrap_or_default();
+    bars.push(("task".into(), r["task"]["rate"].as_f64().unwrap_or(0.0)));
+    let root = BitMapBackend::new(path, (640, 420)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let text = crate::plot::font();
+    let mut c = ChartBuilder::on(&root)
+        .margin(16)
+        .x_label_area_size(if text { 36 } else { 0 })
+        .y_label_area_size(if text { 48 } else { 0 })
+        .caption(if text { format!("{} — {} trials", r["pipeline"].as_str().unwrap_or(""), r["trials"]) } else { String::new() }, ("sans-serif", 20))
+        .build_cartesian_2d((0..bars.len()).into_segmented(), 0.0f64..1.0)?;
+    if text {
+        let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
+        c.configure_mesh()
+            .disable_x_mesh()
+            .y_desc("success rate")
+            .x_label_formatter(&|v| match v {
+                SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .draw()?;
+    }
+    c.draw_series(bars.iter().enumerate().map(|(i, (_, v))| {
+        let color = if i + 1 == bars.len() { RGBColor(214, 39, 40) } else { RGBColor(31, 119, 180) };
+        Rectangle::new([(SegmentValue::Exact(i), 0.0), (SegmentValue::Exact(i + 1), *v)], color.filled())
+    }))?;
+    root.present()?;
+    Ok(())
+}
+
+/// Options of one evaluation.
+pub struct EvalArgs {
+    pub root: PathBuf,
+    pub bin_dir: PathBuf,
+    pub pipeline: String,
+    pub trials: u32,
+    pub seed: u64,
+    pub sets: Vec<String>,
+    pub record_demos: Option<PathBuf>,
+    pub out: PathBuf,
+}
+
+/// Runs the trials (sequentially: lockstep runs use both cores), writes latest.json / .md / .png.
+pub fn run(a: &EvalArgs) -> Result<Value> {
+    if a.trials == 0 {
+        bail!("--trials must be ≥ 1");
+    }
+    let t0 = std::time::Instant::now();
+    let bar = indicatif::ProgressBar::new(a.trials as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} ({elapsed}, ~{eta} left)")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("eval {}", a.pipeline));
+    let mut trials = Vec::new();
+    if let Some(d) = &a.record_demos {
+        std::fs::create_dir_all(d).with_context(|| format!("--record-demos {}", d.display()))?;
+    }
+    for i in 0..a.trials {
+        let seed = a.seed + i as u64;
+        let mut cmd = std::process::Command::new(a.bin_dir.join("rt-supervisor"));
+        cmd.current_dir(&a.root).arg(&a.pipeline).arg("--lockstep");
+        cmd.args(["--set", &format!("scene.seed={seed}"), "--set", &format!("task.seed={seed}")]);
+        for s in &a.sets {
+            cmd.args(["--set", s]);
+        }
+        let demo = a.record_demos.as_ref().map(|d| d.join(format!("trial_{i:03}_seed{seed}.mcap")));
+        if let Some(d) = &demo {
+            // Datasets: every camera frame recorded.
+            cmd.arg("--record").arg(d).args(["--set", "cameras.record_rate_hz=0.0"]);
+        }
+        let ts = std::time::Instant::now();
+        let out = cmd.output().with_context(|| format!("starting {}", a.bin_dir.join("rt-supervisor").display()))?;
+        let wall = ts.elapsed().as_secs_f64();
+        let last = String::from_utf8_lossy(&out.stdout).lines().rev().find(|l| !l.trim().is_empty()).map(String::from);
+        let trial = match last.and_then(|l| serde_json::from_str::<Value>(&l).ok()).filter(|_| out.status.success()) {
+            Some(s) => Trial::from_summary(i, seed, &s, wall)?,
+            None => {
+                let err = String::from_utf8_lossy(&out.stderr);
+                let tail: Vec<&str> = err.lines().rev().take(3).collect();
+                Trial::errored(i, seed, format!("scripts/start failed: {}", tail.into_iter().rev().collect::<Vec<_>>().join(" | ")), wall)
+            }
+        };
+        if let Some(d) = &demo {
+            if !trial.success {
+                let _ = std::fs::remove_file(d);
+            }
+        }
+        if let Some(e) = &trial.error {
+            bar.println(format!("trial {i} (seed {seed}): {e}"));
+        }
+        trials.push(trial);
+        let ok = trials.iter().filter(|t| t.success).count();
+        bar.set_message(format!("{ok} succeeded"));
+        bar.inc(1);
+    }
+    bar.finish();
+    let r = aggregate(&a.pipeline, a.seed, &trials, t0.elapsed().as_secs_f64(), &a.sets);
+    std::fs::create_dir_all(&a.out)?;
+    std::fs::write(a.out.join("latest.json"), serde_json::to_vec_pretty(&r)?)?;
+    std::fs::write(a.out.join("latest.md"), markdown(&r))?;
+    if let Err(e) = chart(&a.out.join("latest.png"), &r) {
+        eprintln!("eval: chart not drawn: {e}");
+    }
+    Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(success: bool, failure: Option<&str>, steps: &[(&str, &str)]) -> Value {
+        json!({"fell": false, "sim_time_s": 30.0, "run_dir": "runs/x", "task": {"success": success, "failure": failure, "reason": "r",
+            "steps": steps.iter().map(|(s, g)| json!({"skill": s, "ground_truth": g})).collect::<Vec<_>>()}})
+    }
+
+    #[test]
+    fn aggregates_rates_and_layers() {
+        let ts = vec![
+            Trial::from_summary(0, 5, &summary(true, None, &[("push", "completed"), ("pick", "completed"), ("place", "completed")]), 1.0).unwrap(),
+            Trial::from_summary(1, 6, &summary(false, Some("skill"), &[("push", "completed"), ("pick", "in_progress")]), 1.0).unwrap(),
+            Trial::from_summary(2, 7, &summary(false, Some("monitor"), &[("push", "completed"), ("pick", "in_progress"), ("place", "failed")]), 1.0).unwrap(),
+            Trial::errored(3, 8, "boom".into(), 1.0),
+        ];
+        let r = aggregate("task-g1", 5, &ts, 4.0, &[]);
+        assert_eq!(r["trials"], 4);
+        assert_eq!(r["task"]["success"], 1);
+        assert_eq!(r["task"]["rate"], 0.25);
+        assert_eq!(r["skills"]["push"], json!({"success": 3, "trials": 3, "rate": 1.0}));
+        assert_eq!(r["skills"]["pick"]["success"], 1);
+        assert_eq!(r["skills"]["pick"]["trials"], 3);
+        assert_eq!(r["skills"]["place"]["trials"], 2);
+        assert_eq!(r["failures"], json!({"skill": 2, "monitor": 1, "planner": 0}));
+        let md = markdown(&r);
+        assert!(md.contains("| pick | 1 | 3 | 33.3 % |") && md.contains("| **task** | 1 | 4 | 25.0 % |"), "{md}");
+        assert!(Trial::from_summary(0, 0, &json!({"fell": false}), 0.0).unwrap_err().to_string().contains("no `task`"));
+        let png = std::env::temp_dir().join(format!("eval-chart-{}.png", std::process::id()));
+        chart(&png, &r).unwrap();
+        assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+        let _ = std::fs::remove_file(png);
+    }
+}
