@@ -194,3 +194,54 @@ fn the_top_layer_speaks_gemini_and_replans_after_failed_then_times_out() {
     let (_, hits) = files_containing(&[run_dir, mcap], KEY);
     assert!(hits.is_empty(), "the API key was written to {hits:?}");
 }
+
+/// task-g1 with the oracle (privileged checks on the task scene), every skill the tiny plumbing model
+/// (it does none of them), and a monitor that always answers `completed` early: each premature
+/// completion is counted as such (ground truth `in_progress`), place then fails by ground truth and the
+/// selector replans from the sim's state; the failure is put down to the monitor; and two runs with the
+/// same seed take the same decisions at the same sim times.
+#[test]
+fn task_g1_oracle_premature_completions_are_monitor_failures_and_runs_repeat() {
+    let args = [
+        "task-g1", "--duration", "8", "--set", "task.oracle_premature_rate=1.0", "--set", "task.max_replans=1",
+        "--set", "hit.skills=[{ name = \"tiny\", model = \"config/skills/hit_tiny.onnx\" }]",
+        "--set", "task.skill_map={ push = \"tiny\", pick = \"tiny\", place = \"tiny\" }",
+    ];
+    let run = || {
+        let out = start_raw(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        summary_of(&out.stdout).unwrap()
+    };
+    let a = run();
+    let t = &a["task"];
+    eprintln!("task: {}", serde_json::to_string(&t["steps"]).unwrap());
+    assert_eq!(t["planner_backend"], "oracle");
+    assert_eq!(t["success"], false);
+    assert_eq!(t["failure"], "monitor");
+    assert_eq!(t["plans"], 2);
+    let got: Vec<(&str, &str, &str)> = t["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| (s["skill"].as_str().unwrap(), s["verdict"].as_str().unwrap(), s["ground_truth"].as_str().unwrap()))
+        .collect();
+    let one = [("push", "completed", "in_progress"), ("pick", "completed", "in_progress"), ("place", "failed", "failed")];
+    assert_eq!(got, [one, one].concat());
+    assert_eq!(t["premature_verdicts"], 4);
+    assert_eq!(a["fell"], false);
+    // The oracle's events say it used privileged state.
+    let ev = events(Path::new(a["run_dir"].as_str().unwrap()));
+    assert!(ev.iter().filter(|e| e["event"] == "verdict").all(|e| e["privileged_state"] == true));
+    // Same seed, same decisions at the same sim times.
+    let b = run();
+    let decisions = |s: &Value| -> Vec<(String, String)> {
+        events(Path::new(s["run_dir"].as_str().unwrap()))
+            .iter()
+            .filter(|e| e["event"] == "verdict" || e["event"] == "step_start")
+            .map(|e| (e["sim_time_s"].to_string(), e["verdict"].as_str().or(e["skill"].as_str()).unwrap_or("").to_string()))
+            .collect()
+    };
+    assert_eq!(b["task"]["steps"], a["task"]["steps"]);
+    assert_eq!(decisions(&b), decisions(&a));
+    assert!(decisions(&a).len() >= 12);
+}
