@@ -129,6 +129,9 @@ pub struct Pipeline {
     /// The top layer: planner, monitor and skill selector hosted by the supervisor (none when absent).
     #[serde(default)]
     pub task: Option<TaskConfig>,
+    /// Which implementation the `[hit]` skills use (`--set skills.backend=hit`); the supervisor resolves it.
+    #[serde(default)]
+    pub skills: Option<SkillsSelect>,
 }
 
 /// `[cameras]`: a binocular head camera pair rendered offscreen by the sim.
@@ -694,6 +697,27 @@ pub struct RobotConfig {
 
 fn default_base() -> String {
     "pelvis".into()
+}
+
+/// `[skills]`: `backend = "scripted"` keeps `[hit] skills` as written; `backend = "hit"` makes every
+/// skill the HIT model `<hit_models_dir>/<name>.onnx` (trained from demonstrations by
+/// scripts/hit/train_skills.py), resolved before any service starts.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkillsSelect {
+    /// `scripted` | `hit`.
+    #[serde(default = "default_skills_backend")]
+    pub backend: String,
+    /// Folder of the learned skills.
+    #[serde(default = "default_hit_models_dir")]
+    pub hit_models_dir: PathBuf,
+}
+
+fn default_skills_backend() -> String {
+    "scripted".into()
+}
+fn default_hit_models_dir() -> PathBuf {
+    "build/hit/skills".into()
 }
 
 /// `[task]`: the top layer (services/vlm, hosted by the supervisor). The VLM backends' settings come from

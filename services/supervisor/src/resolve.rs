@@ -48,12 +48,45 @@ pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Optio
     if let Some(m) = mode {
         apply_set(&mut value, &format!("mode=\"{}\"", m.as_str()))?;
     }
-    crate::task::resolve_rate(&mut value)?;
+    crate::task::resolve_rate(&mut value, root)?;
+    resolve_skills_backend(&mut value, root)?;
     let label = if sets.is_empty() { path.display().to_string() } else { format!("{} (with --set {})", path.display(), sets.join(" ")) };
     let pipeline: Pipeline = from_value(Path::new(&label), value.clone()).map_err(|e| e.to_string())?;
     pipeline.validate(Path::new(&label)).map_err(|e| e.to_string())?;
     let text = toml::to_string_pretty(&value).map_err(|e| format!("cannot serialise the resolved pipeline: {e}"))?;
     Ok(Resolved { path, pipeline, text })
+}
+
+/// `skills.backend = "hit"`: every `[hit] skills` entry becomes the ONNX model
+/// `<skills.hit_models_dir>/<name>.onnx` (the scripted expert's script and parameters dropped).
+fn resolve_skills_backend(value: &mut toml::Value, root: &Path) -> Result<(), String> {
+    let Some(sel) = value.get("skills").and_then(|s| s.as_table()).cloned() else { return Ok(()) };
+    let backend = sel.get("backend").and_then(|b| b.as_str()).unwrap_or("scripted").to_string();
+    match backend.as_str() {
+        "scripted" => return Ok(()),
+        "hit" => {}
+        other => return Err(format!("skills.backend: unknown backend '{other}' (scripted | hit)")),
+    }
+    let dir = sel.get("hit_models_dir").and_then(|d| d.as_str()).unwrap_or("build/hit/skills").to_string();
+    let skills = value
+        .get_mut("hit")
+        .and_then(|h| h.get_mut("skills"))
+        .and_then(|s| s.as_array_mut())
+        .ok_or("skills.backend = \"hit\" needs [hit] skills to replace")?;
+    for s in skills.iter_mut() {
+        let t = s.as_table_mut().ok_or("[hit] skills: each entry must be a table")?;
+        let name = t.get("name").and_then(|n| n.as_str()).ok_or("[hit] skills: an entry without a name")?.to_string();
+        let model = format!("{dir}/{name}.onnx");
+        if !root.join(&model).exists() {
+            return Err(format!(
+                "skills.backend = \"hit\": no learned model {model} for skill `{name}` (make them with scripts/hit/train_skills.py from demonstrations: scripts/eval … --record-demos DIR)"
+            ));
+        }
+        t.retain(|k, _| k == "name" || k.starts_with("arm_"));
+        t.insert("backend".into(), toml::Value::String("onnx".into()));
+        t.insert("model".into(), toml::Value::String(model));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -90,5 +123,30 @@ mod tests {
         let e = resolve(&root(), "walk-g1", &["pd.watchdog.hold_ms=\"soon\"".into()], None, None).err().unwrap();
         assert!(e.contains("hold_ms"), "{e}");
         assert!(resolve(&root(), "no-such", &[], None, None).err().unwrap().contains("walk-g1"));
+    }
+
+    #[test]
+    fn skills_backend_hit_swaps_in_the_learned_models() {
+        let dir = std::env::temp_dir().join(format!("g1rt-skills-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let d = format!("skills.hit_models_dir=\"{}\"", dir.display());
+        let e = resolve(&root(), "task-g1", &["skills.backend=hit".into(), d.clone()], None, None).err().unwrap();
+        assert!(e.contains("no learned model") && e.contains("train_skills.py"), "{e}");
+        let e = resolve(&root(), "task-g1", &["skills.backend=learned".into()], None, None).err().unwrap();
+        assert!(e.contains("unknown backend 'learned'"), "{e}");
+        let names: Vec<String> = resolve(&root(), "task-g1", &[], None, None).unwrap().pipeline.hit.unwrap().skills.iter().map(|s| s.name.clone()).collect();
+        for n in &names {
+            std::fs::write(dir.join(format!("{n}.onnx")), b"").unwrap();
+        }
+        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into(), d], None, None).unwrap();
+        let v: toml::Value = toml::from_str(&r.text).unwrap();
+        let skills = v["hit"]["skills"].as_array().unwrap();
+        assert_eq!(skills.len(), names.len());
+        for (s, n) in skills.iter().zip(&names) {
+            assert_eq!(s["model"].as_str().unwrap(), dir.join(format!("{n}.onnx")).display().to_string());
+            assert_eq!(s["backend"].as_str(), Some("onnx"));
+            assert!(s.get("script").is_none() && s.get("params").is_none());
+        }
+        let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -138,13 +138,13 @@ impl TaskSetup {
 
 /// Fills `task.monitor_rate_hz` from the VLM config when the pipeline leaves it out, so the sim's task
 /// gate (which does not read the VLM config) ticks at the monitor's rate.
-pub fn resolve_rate(value: &mut toml::Value) -> Result<(), String> {
+pub fn resolve_rate(value: &mut toml::Value, root: &Path) -> Result<(), String> {
     let Some(task) = value.get_mut("task").and_then(|t| t.as_table_mut()) else { return Ok(()) };
     if task.contains_key("monitor_rate_hz") {
         return Ok(());
     }
     let path = task.get("vlm_config").and_then(|v| v.as_str()).unwrap_or("config/vlm.toml").to_string();
-    let vlm = VlmConfig::load(Path::new(&path)).map_err(|e| e.to_string())?;
+    let vlm = VlmConfig::load(&root.join(&path)).map_err(|e| e.to_string())?;
     task.insert("monitor_rate_hz".into(), toml::Value::Float(vlm.monitor.rate_hz));
     Ok(())
 }
