@@ -696,6 +696,30 @@ impl ObjectStates {
     }
 }
 
+/// Per-joint PD gains the skill layer asks for while a skill is active (`<run>/hit/gains`, hit →
+/// tracker, published with every q_ref step just before it): e.g. a scripted carrying skill's stiffer
+/// arm gains. The tracker applies them to its `external_joints` where `mask` is set (clamped; a
+/// non-finite or masked-off entry keeps the policy's gain). A new payload with its own type name: the
+/// layout version of the others is unchanged.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.JointGains.v1")]
+pub struct JointGains {
+    /// Header (`sim_time_ns` = the q_ref step's).
+    pub header: Header,
+    /// Joints in use (robot order).
+    pub n_joints: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Position gains, N·m/rad.
+    pub kp_nm_rad: [f64; MAX_JOINTS],
+    /// Velocity gains, N·m·s/rad.
+    pub kd_nm_s_rad: [f64; MAX_JOINTS],
+    /// 1 where the gains are given.
+    pub mask: [u8; MAX_JOINTS],
+}
+payload!(JointGains, "JointGains");
+
 /// Guards against a joint count beyond capacity.
 pub fn check_joint_count(n: usize) -> Result<(), String> {
     if n > MAX_JOINTS {

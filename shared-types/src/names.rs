@@ -67,6 +67,10 @@ pub fn ctl_response(run: &str) -> String {
 pub fn camera(run: &str, camera_id: u32) -> String {
     format!("{run}/camera/{camera_id}")
 }
+/// Arm gains of the active skill as [`crate::JointGains`], with every q_ref step (hit → tracker).
+pub fn hit_gains(run: &str) -> String {
+    format!("{run}/hit/gains")
+}
 /// The skill layer's q_ref at 25 Hz as a [`crate::MotionGoal`] (hit → tracker, recorder).
 pub fn hit_q_ref(run: &str) -> String {
     format!("{run}/hit/q_ref")

@@ -312,14 +312,46 @@ pub enum ChunkMode {
     Blend,
 }
 
-/// One skill: a name and an ONNX model whose metadata carries its contract.
+/// One skill: a name and either an ONNX model whose metadata carries its contract (`backend =
+/// "onnx"`, the default) or a scripted expert (`backend = "scripted"`, `script = "pick"`, its
+/// parameters in `params`; see services/hit/README.md).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SkillConfig {
     /// Skill name (the planner's `skill_name`).
     pub name: String,
-    /// ONNX model (contract in its metadata; see services/hit/README.md).
-    pub model: PathBuf,
+    /// ONNX model (contract in its metadata; see services/hit/README.md); `onnx` backend only.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// Where the chunks come from.
+    #[serde(default)]
+    pub backend: SkillBackend,
+    /// `scripted` backend: which script (`push`, `pick`, `place`).
+    #[serde(default)]
+    pub script: Option<String>,
+    /// `scripted` backend: the script's parameters (name → number; the script refuses names it
+    /// does not know, listing those it does).
+    #[serde(default)]
+    pub params: std::collections::BTreeMap<String, f64>,
+    /// `scripted` backend: arm kp while the skill is active, N·m/rad — 7 values (shoulder pitch,
+    /// roll, yaw, elbow, wrist roll, pitch, yaw; both arms) or 14 (left then right); none: the
+    /// locomotion policy's.
+    #[serde(default)]
+    pub arm_kp_nm_rad: Option<Vec<f64>>,
+    /// `scripted` backend: arm kd while the skill is active, N·m·s/rad (as `arm_kp_nm_rad`).
+    #[serde(default)]
+    pub arm_kd_nm_s_rad: Option<Vec<f64>>,
+}
+
+/// Skill backend.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SkillBackend {
+    /// An ONNX HIT model.
+    #[default]
+    Onnx,
+    /// A scripted expert on the sim's privileged object poses (services/hit/src/scripted.rs).
+    Scripted,
 }
 
 /// `[hit]`: the skill layer.
@@ -355,6 +387,10 @@ pub struct HitConfig {
     /// Realtime: its priority.
     #[serde(default = "default_hit_prio")]
     pub priority: i32,
+    /// Skill switches by sim time without a task layer, `[[t_s, "skill" | "none"], …]` (demos and
+    /// tests: e.g. pick, then place); each applies at the first 25 Hz step after `t_s`.
+    #[serde(default)]
+    pub sequence: Vec<(f64, String)>,
 }
 
 fn default_chunk_mode() -> ChunkMode {
@@ -551,6 +587,28 @@ pub struct TrackerConfig {
     /// (decoupled upper body).
     #[serde(default)]
     pub external_joints: Vec<String>,
+    /// Where the velocity command comes from: `schedule` (`[command] schedule`, the default) or
+    /// `skill` (the skill layer's q_ref `MotionGoal` vx/vy/yaw rate; zero until its first q_ref).
+    /// `SET_COMMAND` overrides either. The policy spec's `[command] clamp` applies to both.
+    #[serde(default)]
+    pub command_source: CommandSource,
+    /// For `external_joints`, give the policy its own last target as `dof_pos` and zero `dof_vel`
+    /// instead of the measured arm (default false: measured). Arms held far from the policy's
+    /// default pose are out of its training distribution; with this they look nominal to it and
+    /// their load is a disturbance it balances against.
+    #[serde(default)]
+    pub external_obs_nominal: bool,
+}
+
+/// `tracker.command_source`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandSource {
+    /// `[command] schedule`.
+    #[default]
+    Schedule,
+    /// The skill layer's q_ref (`/hit/q_ref` MotionGoal vx_m_s, vy_m_s, yaw_rate_rad_s).
+    Skill,
 }
 
 /// `[command]`: the velocity command.

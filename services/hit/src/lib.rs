@@ -7,5 +7,6 @@
 pub mod contract;
 pub mod executor;
 pub mod frames;
+pub mod scripted;
 pub mod service;
 pub mod skill;

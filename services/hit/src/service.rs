@@ -8,16 +8,19 @@
 
 use crate::executor::{ExecConfig, Executor, Source};
 use crate::frames::frame_into_chw;
+use crate::scripted::ScriptedSkill;
 use crate::skill::OnnxSkill;
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use hdrhistogram::Histogram;
-use rt_common::config::{HitConfig, Mode, Pipeline};
+use rt_common::config::{HitConfig, Mode, Pipeline, RobotConfig, SkillBackend};
 use rt_common::frames::FrameSub;
 use rt_common::ipc::{self, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::ServiceArgs;
-use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, MotionGoal, RobotInfo, RobotState, ServiceStatus, MAX_JOINTS};
+use shared_types::{
+    control_kind, names, service_kind, service_state, state_flags, Control, JointGains, MotionGoal, ObjectStates, Payload, RobotInfo, RobotState, ServiceStatus, MAX_JOINTS,
+};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -104,6 +107,8 @@ impl Inputs {
 
 struct Query {
     skill: usize,
+    /// Switch count when the skill was made active (a scripted skill starts over when it changes).
+    activation: u64,
 }
 
 struct Done {
@@ -112,34 +117,149 @@ struct Done {
     buf: Vec<f64>,
     inference_ns: u64,
     error: Option<String>,
+    /// Locomotion command of a scripted skill (zero for HIT).
+    command: [f64; 3],
 }
 
-/// Loads and checks every skill.
-pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String]) -> anyhow::Result<Vec<OnnxSkill>> {
-    let cams = pipeline.cameras.as_ref().context("[hit] needs [cameras]: the skills take camera images (add a [cameras] section to the pipeline)")?;
-    if !cams.enabled {
-        bail!("[hit] needs the cameras, but [cameras] enabled = false");
+/// A loaded skill: an ONNX HIT model or a scripted expert ([`crate::scripted`]).
+pub enum AnySkill {
+    /// HIT.
+    Onnx(OnnxSkill),
+    /// Scripted (privileged object poses, IK).
+    Scripted(Box<ScriptedSkill>),
+}
+
+impl AnySkill {
+    /// Name from the pipeline.
+    pub fn name(&self) -> &str {
+        match self {
+            AnySkill::Onnx(s) => &s.name,
+            AnySkill::Scripted(s) => &s.name,
+        }
     }
+    /// Robot index of each action joint.
+    pub fn action_index(&self) -> &[usize] {
+        match self {
+            AnySkill::Onnx(s) => &s.action_index,
+            AnySkill::Scripted(s) => &s.action_index,
+        }
+    }
+    /// Action joint names.
+    pub fn action_joints(&self) -> Vec<String> {
+        match self {
+            AnySkill::Onnx(s) => s.contract.action_joints.clone(),
+            AnySkill::Scripted(_) => crate::scripted::arm_joint_names(),
+        }
+    }
+    /// Steps per chunk.
+    pub fn chunk(&self) -> usize {
+        match self {
+            AnySkill::Onnx(s) => s.contract.chunk,
+            AnySkill::Scripted(_) => crate::scripted::CHUNK,
+        }
+    }
+    /// What it is (errors).
+    fn what(&self) -> String {
+        match self {
+            AnySkill::Onnx(s) => s.contract.model.clone(),
+            AnySkill::Scripted(s) => format!("scripted {:?}", s.script).to_lowercase(),
+        }
+    }
+}
+
+/// Loads and checks every skill. ONNX skills need `[cameras]`; scripted ones the robot's MJCF
+/// (kinematics) and, at run time, the sim's `[scene]` objects.
+pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String], q_init: &[f64]) -> anyhow::Result<Vec<AnySkill>> {
     if hc.skills.is_empty() {
         bail!("[hit] skills is empty: name at least one skill model");
     }
-    let mut skills: Vec<OnnxSkill> = Vec::new();
+    let any_onnx = hc.skills.iter().any(|s| s.backend == SkillBackend::Onnx);
+    let cams = if any_onnx {
+        let cams = pipeline.cameras.as_ref().context("[hit] needs [cameras]: the skills take camera images (add a [cameras] section to the pipeline)")?;
+        if !cams.enabled {
+            bail!("[hit] needs the cameras, but [cameras] enabled = false");
+        }
+        Some(cams)
+    } else {
+        None
+    };
+    let mut robot_mjcf = None;
+    let mut skills: Vec<AnySkill> = Vec::new();
     for sc in &hc.skills {
-        let s = OnnxSkill::load(&sc.name, &sc.model, hc.intra_threads as usize, robot_joints, &cams.names, (cams.width_px, cams.height_px))?;
+        let s = match sc.backend {
+            SkillBackend::Onnx => {
+                let cams = cams.expect("checked");
+                let model = sc.model.as_ref().with_context(|| format!("skill '{}': an ONNX skill needs model = \"….onnx\" (or backend = \"scripted\")", sc.name))?;
+                if sc.script.is_some() || !sc.params.is_empty() || sc.arm_kp_nm_rad.is_some() || sc.arm_kd_nm_s_rad.is_some() {
+                    bail!("skill '{}': script, params and arm gains belong to backend = \"scripted\"", sc.name);
+                }
+                let s = OnnxSkill::load(&sc.name, model, hc.intra_threads as usize, robot_joints, &cams.names, (cams.width_px, cams.height_px))?;
+                if (s.contract.rate_hz - 1e9 / STEP_NS as f64).abs() > 1e-6 {
+                    bail!("skill '{}' ({}): g1rt.rate_hz {} — this runtime plays skills at 25 Hz", s.name, s.contract.model, s.contract.rate_hz);
+                }
+                AnySkill::Onnx(s)
+            }
+            SkillBackend::Scripted => {
+                if robot_mjcf.is_none() {
+                    let rc: RobotConfig = rt_common::config::load_toml(&pipeline.sim.robot)?;
+                    robot_mjcf = Some(rc.mjcf);
+                }
+                AnySkill::Scripted(Box::new(ScriptedSkill::new(sc, robot_mjcf.as_ref().expect("set"), robot_joints, q_init)?))
+            }
+        };
         if let Some(first) = skills.first() {
-            if s.contract.action_joints != first.contract.action_joints || s.contract.chunk != first.contract.chunk {
+            if s.action_joints() != first.action_joints() || s.chunk() != first.chunk() {
                 bail!(
-                    "skill '{}' ({}) drives joints {:?} with chunk {}, skill '{}' drives {:?} with chunk {}: every skill of one pipeline must share action joints and chunk length",
-                    s.name, s.contract.model, s.contract.action_joints, s.contract.chunk, first.name, first.contract.action_joints, first.contract.chunk
+                    "skill '{}' ({}) drives joints {:?} with chunk {}, skill '{}' ({}) drives {:?} with chunk {}: every skill of one pipeline must share action joints and chunk length",
+                    s.name(), s.what(), s.action_joints(), s.chunk(), first.name(), first.what(), first.action_joints(), first.chunk()
                 );
             }
-        }
-        if (s.contract.rate_hz - 1e9 / STEP_NS as f64).abs() > 1e-6 {
-            bail!("skill '{}' ({}): g1rt.rate_hz {} — this runtime plays skills at 25 Hz", s.name, s.contract.model, s.contract.rate_hz);
         }
         skills.push(s);
     }
     Ok(skills)
+}
+
+/// Lockstep: the objects the sim published for state `seq` (sent right after it).
+fn objects_for(sub: &Sub<ObjectStates>, last: &mut Option<ObjectStates>, seq: u64, backoff: &mut Backoff) -> anyhow::Result<Option<ObjectStates>> {
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(o) = sub.latest()? {
+            *last = Some(o);
+        }
+        if last.is_some_and(|o| o.header.source_seq >= seq) {
+            backoff.reset();
+            return Ok(*last);
+        }
+        if rt_common::signals::stop_requested() {
+            return Ok(None);
+        }
+        if t0.elapsed() > INPUT_WAIT {
+            bail!("lockstep: no ObjectStates for state {seq} on <run>/sim/objects after {} s: scripted skills need the sim's [scene] (tracked_bodies with bag, obstacle, table_b)", INPUT_WAIT.as_secs());
+        }
+        backoff.snooze();
+    }
+}
+
+/// `[hit] sequence` resolved: (sim time ns, SET_SKILL control), in time order.
+fn sequence_controls(hc: &HitConfig, names: &[String]) -> anyhow::Result<Vec<(u64, Control)>> {
+    let mut v = Vec::new();
+    for (t, n) in &hc.sequence {
+        if !t.is_finite() || *t < 0.0 {
+            bail!("[hit] sequence: time {t} must be ≥ 0");
+        }
+        let mut c = Control::zeroed();
+        c.kind = control_kind::SET_SKILL;
+        c.target_kind = service_kind::HIT;
+        if n == "none" {
+            c.args[1] = 1.0;
+        } else {
+            c.args[0] = names.iter().position(|s| s == n).with_context(|| format!("[hit] sequence: '{n}' is not one of the skills {names:?} (or \"none\")"))? as f64;
+        }
+        v.push(((t * 1e9).round() as u64, c));
+    }
+    v.sort_by_key(|(t, _)| *t);
+    Ok(v)
 }
 
 struct Stats {
@@ -231,25 +351,37 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let info = rt_tracker::service::wait_robot_info(&info_sub, &names::robot_info(run), Duration::from_secs(20))?;
     let n_robot = info.n_joints as usize;
     let robot_joints: Vec<String> = (0..n_robot).map(|i| info.joint_name(i).to_string()).collect();
-    let mut skills = load_skills(&hc, &pipeline, &robot_joints)?;
-    let cams = pipeline.cameras.clone().expect("checked");
+    let mut skills = load_skills(&hc, &pipeline, &robot_joints, &info.q_init_rad[..n_robot])?;
     status(&mut status_pub, service_state::WARMING, 0);
 
-    // Warm-up: one inference per skill on zero inputs (first-run allocations happen now).
-    let c0 = skills[0].contract.clone();
-    let (chunk_len, dim) = (c0.chunk, c0.action_joints.len());
+    // Warm-up: one inference per ONNX skill on zero inputs (first-run allocations happen now).
+    let (chunk_len, dim) = (skills[0].chunk(), skills[0].action_joints().len());
     let mut warm_ms = Vec::new();
     let mut buf = vec![0.0; chunk_len * dim];
     for s in skills.iter_mut() {
-        let t0 = monotonic_ns();
-        s.run(&mut buf)?;
-        warm_ms.push((s.name.clone(), (monotonic_ns() - t0) as f64 * 1e-6));
+        if let AnySkill::Onnx(s) = s {
+            let t0 = monotonic_ns();
+            s.run(&mut buf)?;
+            warm_ms.push((s.name.clone(), (monotonic_ns() - t0) as f64 * 1e-6));
+        }
     }
-    let action_index = skills[0].action_index.clone();
-    let mask: Vec<bool> = c0.joint_mask.iter().map(|&m| m != 0).collect();
-    let slot_camera = c0.check_cameras(&cams.names, cams.width_px, cams.height_px)?;
-    let frame_limit = (cams.width_px * cams.height_px * 3) as usize + 4096;
-    let skill_names: Vec<String> = skills.iter().map(|s| s.name.clone()).collect();
+    let action_index = skills[0].action_index().to_vec();
+    let mask: Vec<bool> = match &skills[0] {
+        AnySkill::Onnx(s) => s.contract.joint_mask.iter().map(|&m| m != 0).collect(),
+        AnySkill::Scripted(_) => vec![true; dim],
+    };
+    // Cameras: those of the first ONNX skill (none for scripted-only pipelines).
+    let first_onnx = skills.iter().find_map(|s| if let AnySkill::Onnx(o) = s { Some(o) } else { None });
+    let (slot_camera, frame_limit, cams_rate_hz) = match (first_onnx, pipeline.cameras.as_ref()) {
+        (Some(o), Some(cams)) => (o.contract.check_cameras(&cams.names, cams.width_px, cams.height_px)?, (cams.width_px * cams.height_px * 3) as usize + 4096, cams.rate_hz),
+        _ => (Vec::new(), 4096, 25.0),
+    };
+    let any_scripted = skills.iter().any(|s| matches!(s, AnySkill::Scripted(_)));
+    // Per skill: the arm gains it asks for while active (action order), published on /hit/gains.
+    let skill_gains: Vec<Option<(Vec<f64>, Vec<f64>)>> = skills.iter().map(|s| if let AnySkill::Scripted(s) = s { s.gains.clone() } else { None }).collect();
+    let skill_names: Vec<String> = skills.iter().map(|s| s.name().to_string()).collect();
+    let sequence = sequence_controls(&hc, &skill_names)?;
+    let mut seq_next = 0usize;
     let mut active: Option<usize> = match &hc.active {
         Some(n) => Some(skill_names.iter().position(|s| s == n).with_context(|| format!("[hit] active = '{n}' is not one of the skills {skill_names:?}"))?),
         None => None,
@@ -257,6 +389,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
 
     let control_sub = Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, 16)?;
     let mut qref_pub = Pub::<MotionGoal>::new(&node, &names::hit_q_ref(run), Qos::POLICY, args.epoch)?;
+    let mut gains_pub = Pub::<JointGains>::new(&node, &names::hit_gains(run), Qos::POLICY, args.epoch)?;
     let state_sub = Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, 64)?;
     let lockstep = pipeline.mode == Mode::Lockstep;
 
@@ -278,10 +411,32 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let mut pending_switch: Option<(Control, u64)> = None;
     let mut stop_reason = "signal";
 
-    let publish = |qref_pub: &mut Pub<MotionGoal>, step: u64, out: &[f64], next: &[f64]| -> anyhow::Result<()> {
+    // The active skill's gains first (the tracker reads them once the q_ref of the step is in).
+    let publish_gains = |gains_pub: &mut Pub<JointGains>, step: u64, active: Option<usize>| -> anyhow::Result<()> {
+        let gains = active.and_then(|a| skill_gains[a].as_ref());
+        gains_pub.send_with(|g| {
+            g.header.sim_time_ns = step * STEP_NS;
+            g.n_joints = n_robot as u32;
+            g.mask = [0; MAX_JOINTS];
+            if let Some((kp, kd)) = gains {
+                for (i, &r) in action_index.iter().enumerate() {
+                    if r < MAX_JOINTS {
+                        g.kp_nm_rad[r] = kp[i];
+                        g.kd_nm_s_rad[r] = kd[i];
+                        g.mask[r] = 1;
+                    }
+                }
+            }
+        })?;
+        Ok(())
+    };
+    let publish = |qref_pub: &mut Pub<MotionGoal>, step: u64, out: &[f64], next: &[f64], cmd: [f64; 3]| -> anyhow::Result<()> {
         qref_pub.send_with(|g| {
             g.header.sim_time_ns = step * STEP_NS;
             g.n_joints = n_robot as u32;
+            g.vx_m_s = cmd[0];
+            g.vy_m_s = cmd[1];
+            g.yaw_rate_rad_s = cmd[2];
             for (i, &r) in action_index.iter().enumerate() {
                 if mask[i] && r < MAX_JOINTS {
                     g.q_ref_rad[r] = out[i];
@@ -297,6 +452,10 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     if lockstep {
         // Inline inference at each query step; frames and state from this thread's subscribers.
         let mut inputs = Inputs::new(&node, run, slot_camera.clone(), frame_limit)?;
+        let objects_sub = if any_scripted { Some(Sub::<ObjectStates>::new(&node, &names::sim_objects(run), Qos::POLICY, 16)?) } else { None };
+        let mut last_objects: Option<ObjectStates> = None;
+        let mut seen_switches = stats.switches;
+        let mut cmd = [0.0f64; 3];
         status(&mut status_pub, service_state::READY, 0);
         let mut backoff = Backoff::new();
         'ls: loop {
@@ -327,12 +486,38 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                     active = apply_switch(&c, &skill_names, &mut exec, k, &mut stats);
                     switch_at_ns = Some(monotonic_ns());
                 }
-                if let Some(a) = active {
+                // `[hit] sequence`: at the first step at or after each entry's time.
+                while seq_next < sequence.len() && k * STEP_NS >= sequence[seq_next].0 {
+                    active = apply_switch(&sequence[seq_next].1, &skill_names, &mut exec, k, &mut stats);
+                    switch_at_ns = Some(monotonic_ns());
+                    seq_next += 1;
+                }
+                if stats.switches != seen_switches {
+                    seen_switches = stats.switches;
+                    cmd = [0.0; 3];
+                    if let Some(AnySkill::Scripted(sk)) = active.map(|a| &mut skills[a]) {
+                        sk.activate();
+                    }
+                }
+                if active.is_none_or(|a| !matches!(skills[a], AnySkill::Scripted(_))) {
+                    cmd = [0.0; 3];
+                }
+                if let Some(AnySkill::Scripted(sk)) = active.map(|a| &mut skills[a]) {
+                    let Some(o) = objects_for(objects_sub.as_ref().expect("scripted"), &mut last_objects, s.header.seq, &mut backoff)? else { break 'ls };
+                    let want = exec.wants_query(k, 0);
+                    let t1 = monotonic_ns();
+                    cmd = sk.step(k, &s, &o, if want { Some(&mut buf[..]) } else { None })?;
+                    if want {
+                        let _ = stats.infer_hist.record((monotonic_ns() - t1).max(1));
+                        exec.push(k, &buf, k);
+                        stats.chunk_taken(&mut switch_at_ns);
+                    }
+                } else if let Some(a) = active {
                     if exec.wants_query(k, 0) {
                         // The frame due at this step (the sim publishes frames before the state of their step).
-                        let due_ns = cams_due_ns(s.header.sim_time_ns, cams.rate_hz);
+                        let due_ns = cams_due_ns(s.header.sim_time_ns, cams_rate_hz);
                         let t0 = std::time::Instant::now();
-                        let skill = &mut skills[a];
+                        let AnySkill::Onnx(skill) = &mut skills[a] else { unreachable!("scripted handled above") };
                         loop {
                             // Converts each newly arrived frame once, straight into the tensor.
                             inputs.fill(skill)?;
@@ -357,7 +542,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                     }
                 }
                 step_out(&mut exec, k, &mut out, &mut next, &mut prev_out, &mut stats);
-                publish(&mut qref_pub, k, &out, &next)?;
+                publish_gains(&mut gains_pub, k, active)?;
+                publish(&mut qref_pub, k, &out, &next, cmd)?;
                 let now = monotonic_ns();
                 stats.published(now, &mut last_pub_ns);
                 last_step = Some(k);
@@ -373,7 +559,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             }
         }
         let (acc, rej) = inputs.frame_counts();
-        frames_info = serde_json::json!({"accepted_per_camera": acc, "rejected": rej, "converted": inputs.frames_used});
+        let scripted: serde_json::Map<String, serde_json::Value> =
+            skills.iter().filter_map(|s| if let AnySkill::Scripted(s) = s { Some((s.name.clone(), s.report())) } else { None }).collect();
+        frames_info = serde_json::json!({"accepted_per_camera": acc, "rejected": rej, "converted": inputs.frames_used, "scripted": scripted});
     } else {
         // Realtime: inference thread + 25 Hz loop.
         let (q_tx, q_rx) = bounded::<Query>(1);
@@ -391,7 +579,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             let slot_camera = slot_camera.clone();
             std::thread::Builder::new()
                 .name("hit-inference".into())
-                .spawn(move || inference_thread(run, skills, slot_camera, frame_limit, q_rx, d_tx, pool_rx, stop, ready))
+                .spawn(move || inference_thread(run, skills, slot_camera, frame_limit, any_scripted, q_rx, d_tx, pool_rx, stop, ready))
                 .context("spawning the inference thread")?
         };
         // Warm = models loaded and run once (above). Frames and state only flow after GO: until
@@ -413,6 +601,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
         let mut clock = Periodic::new(STEP_NS, monotonic_ns() + STEP_NS);
         let mut beat = monotonic_ns();
         let mut running = false;
+        let mut rt_cmd = [0.0f64; 3];
+        let mut seen_switches = stats.switches;
         'rt: loop {
             clock.wait();
             if rt_common::signals::stop_requested() || th.is_finished() {
@@ -434,6 +624,18 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                 stop_reason = "end_of_run";
                 break;
             }
+            if let Some(t) = sim_ns {
+                while seq_next < sequence.len() && t / STEP_NS * STEP_NS >= sequence[seq_next].0 {
+                    let k = last_step.map_or(0, |k| k + 1);
+                    active = apply_switch(&sequence[seq_next].1, &skill_names, &mut exec, k, &mut stats);
+                    switch_at_ns = Some(monotonic_ns());
+                    seq_next += 1;
+                }
+            }
+            if stats.switches != seen_switches {
+                seen_switches = stats.switches;
+                rt_cmd = [0.0; 3];
+            }
             // Chunks that arrived (a chunk of a skill no longer active is dropped).
             while let Ok(d) = d_rx.try_recv() {
                 busy = false;
@@ -441,6 +643,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
                     stats.inference_errors += 1;
                     stats.last_error = Some(e.clone());
                 } else if Some(d.skill) == active {
+                    rt_cmd = d.command;
                     let now_step = last_step.map_or(d.query_step, |k| k + 1).max(d.query_step);
                     exec.push(d.query_step, &d.buf, now_step);
                     let _ = stats.infer_hist.record(d.inference_ns.max(1));
@@ -452,12 +655,16 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             let Some(sim_ns) = sim_ns.or(last_step.map(|k| (k + 1) * STEP_NS)) else { continue };
             let k = (sim_ns / STEP_NS).max(last_step.map_or(0, |l| l + 1));
             if let Some(a) = active {
-                if !busy && inputs_ready.load(Ordering::Acquire) && exec.wants_query(k, latency_steps) && q_tx.try_send(Query { skill: a }).is_ok() {
+                if !busy && inputs_ready.load(Ordering::Acquire) && exec.wants_query(k, latency_steps) && q_tx.try_send(Query { skill: a, activation: seen_switches }).is_ok() {
                     busy = true;
                 }
             }
+            if active.is_none() {
+                rt_cmd = [0.0; 3];
+            }
             step_out(&mut exec, k, &mut out, &mut next, &mut prev_out, &mut stats);
-            publish(&mut qref_pub, k, &out, &next)?;
+            publish_gains(&mut gains_pub, k, active)?;
+            publish(&mut qref_pub, k, &out, &next, rt_cmd)?;
             let now = monotonic_ns();
             stats.published(now, &mut last_pub_ns);
             last_step = Some(k);
@@ -590,9 +797,10 @@ fn step_out(exec: &mut Executor, k: u64, out: &mut [f64], next: &mut [f64], prev
 #[allow(clippy::too_many_arguments)]
 fn inference_thread(
     run: String,
-    mut skills: Vec<OnnxSkill>,
+    mut skills: Vec<AnySkill>,
     slot_camera: Vec<usize>,
     frame_limit: usize,
+    any_scripted: bool,
     q_rx: Receiver<Query>,
     d_tx: Sender<Done>,
     pool_rx: Receiver<Vec<f64>>,
@@ -602,10 +810,29 @@ fn inference_thread(
     let body = || -> anyhow::Result<serde_json::Value> {
         let node = ipc::node(&run, "hit-inference")?;
         let mut inputs = Inputs::new(&node, &run, slot_camera, frame_limit)?;
-        // Inputs received: one frame per camera and a state (converted into skill 0's tensor).
+        let objects_sub = if any_scripted { Some(Sub::<ObjectStates>::new(&node, &names::sim_objects(run.as_str()), Qos::POLICY, 16)?) } else { None };
+        let mut objects: Option<ObjectStates> = None;
+        let mut activation: Vec<Option<u64>> = vec![None; skills.len()];
+        let onnx0 = skills.iter().position(|s| matches!(s, AnySkill::Onnx(_)));
+        // Drains frames (into the first ONNX skill's tensor) and the state.
+        let drain = |skills: &mut Vec<AnySkill>, inputs: &mut Inputs| -> anyhow::Result<()> {
+            match onnx0.map(|i| &mut skills[i]) {
+                Some(AnySkill::Onnx(s)) => {
+                    inputs.fill(s)?;
+                }
+                _ => {
+                    inputs.poll_state()?;
+                }
+            }
+            Ok(())
+        };
+        // Inputs received: one frame per camera and a state (and objects for scripted skills).
         while !stop.load(Ordering::Acquire) {
-            inputs.fill(&mut skills[0])?;
-            if inputs.have_frames_since() && inputs.last_state.is_some() {
+            drain(&mut skills, &mut inputs)?;
+            if let Some(o) = objects_sub.as_ref().map(|s| s.latest()).transpose()?.flatten() {
+                objects = Some(o);
+            }
+            if inputs.have_frames_since() && inputs.last_state.is_some() && (objects_sub.is_none() || objects.is_some()) {
                 break;
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -619,29 +846,56 @@ fn inference_thread(
                         break;
                     }
                     // Keep the frame queues drained while idle.
-                    inputs.fill(&mut skills[0])?;
+                    drain(&mut skills, &mut inputs)?;
                     continue;
                 }
                 Err(_) => break,
             };
             let Ok(mut buf) = pool_rx.try_recv() else { continue };
-            let skill = &mut skills[q.skill];
             let t0 = monotonic_ns();
-            let (query_step, error) = match inputs.fill(skill) {
-                Ok(Some(sim_ns)) => match skill.run(&mut buf) {
-                    Ok(()) => (sim_ns / STEP_NS, None),
-                    Err(e) => (sim_ns / STEP_NS, Some(e.to_string())),
+            let mut command = [0.0; 3];
+            let (query_step, error) = match &mut skills[q.skill] {
+                AnySkill::Onnx(skill) => match inputs.fill(skill) {
+                    Ok(Some(sim_ns)) => match skill.run(&mut buf) {
+                        Ok(()) => (sim_ns / STEP_NS, None),
+                        Err(e) => (sim_ns / STEP_NS, Some(e.to_string())),
+                    },
+                    Ok(None) => (0, Some("no robot state".into())),
+                    Err(e) => (0, Some(format!("{e:#}"))),
                 },
-                Ok(None) => (0, Some("no robot state".into())),
-                Err(e) => (0, Some(format!("{e:#}"))),
+                AnySkill::Scripted(sk) => {
+                    if activation[q.skill] != Some(q.activation) {
+                        activation[q.skill] = Some(q.activation);
+                        sk.activate();
+                    }
+                    if let Some(o) = objects_sub.as_ref().map(|s| s.latest()).transpose()?.flatten() {
+                        objects = Some(o);
+                    }
+                    inputs.poll_state()?;
+                    match (inputs.last_state, objects) {
+                        (Some(s), Some(o)) => {
+                            let k = s.header.sim_time_ns / STEP_NS;
+                            match sk.step(k, &s, &o, Some(&mut buf[..])) {
+                                Ok(c) => {
+                                    command = c;
+                                    (k, None)
+                                }
+                                Err(e) => (k, Some(format!("{e:#}"))),
+                            }
+                        }
+                        _ => (0, Some("no robot state or objects".into())),
+                    }
+                }
             };
             let inference_ns = monotonic_ns() - t0;
-            if d_tx.send(Done { skill: q.skill, query_step, buf, inference_ns, error }).is_err() {
+            if d_tx.send(Done { skill: q.skill, query_step, buf, inference_ns, error, command }).is_err() {
                 break;
             }
         }
         let (acc, rej) = inputs.frame_counts();
-        Ok(serde_json::json!({"accepted_per_camera": acc, "rejected": rej, "converted": inputs.frames_used}))
+        let scripted: serde_json::Map<String, serde_json::Value> =
+            skills.iter().filter_map(|s| if let AnySkill::Scripted(s) = s { Some((s.name.clone(), s.report())) } else { None }).collect();
+        Ok(serde_json::json!({"accepted_per_camera": acc, "rejected": rej, "converted": inputs.frames_used, "scripted": scripted}))
     };
     match body() {
         Ok(v) => v,

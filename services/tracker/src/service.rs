@@ -3,13 +3,13 @@
 use crate::stats::LatencyHist;
 use crate::{Policy, PolicySpec, Tracker, TrackerOptions};
 use anyhow::{bail, Context};
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::{CommandSource, Mode, Pipeline};
 use rt_common::ipc::{self, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff};
 use rt_common::ServiceArgs;
 use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, JointTargets,
-    MotionGoal, Payload, RobotInfo, RobotState, ServiceStatus,
+    control_kind, names, service_kind, service_state, state_flags, Control, JointGains,
+    JointTargets, MotionGoal, Payload, RobotInfo, RobotState, ServiceStatus,
 };
 use std::time::Duration;
 
@@ -137,6 +137,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         .collect();
     let opts = TrackerOptions {
         external_joints: tc.external_joints.clone(),
+        external_obs_nominal: tc.external_obs_nominal,
     };
     let mut tracker = Tracker::new(
         policy,
@@ -148,6 +149,12 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let state_sub = Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, 16)?;
     let control_sub = Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, 16)?;
     let goal_sub = Sub::<MotionGoal>::new(&node, &goal_input(run), Qos::POLICY, 4)?;
+    // The skill layer's arm gains (scripted skills with arm_kp/kd; published before each q_ref step).
+    let gains_sub = if pipeline.hit.is_some() && !tc.external_joints.is_empty() {
+        Some(Sub::<JointGains>::new(&node, &names::hit_gains(run), Qos::POLICY, 4)?)
+    } else {
+        None
+    };
     let mut targets_pub =
         Pub::<JointTargets>::new(&node, &names::joint_targets(run), Qos::POLICY, args.epoch)?;
     let mut goal_pub =
@@ -237,7 +244,19 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
                     tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);
                     stats.goal_ticks += 1;
                 }
-                let cmd = override_cmd.unwrap_or_else(|| pipeline.command.at(t_s));
+                if let Some(gs) = gains_sub.as_ref() {
+                    // Sent just before the q_ref of the same step: in lockstep it is here by now.
+                    if let Some(g) = gs.latest()? {
+                        tracker.set_external_gains(&g);
+                    }
+                }
+                let cmd = override_cmd.unwrap_or_else(|| match tc.command_source {
+                    CommandSource::Schedule => pipeline.command.at(t_s),
+                    CommandSource::Skill => last_goal.map_or([0.0; 3], |g| {
+                        let c = [g.vx_m_s, g.vy_m_s, g.yaw_rate_rad_s];
+                        if c.iter().all(|v| v.is_finite()) { c } else { [0.0; 3] }
+                    }),
+                });
                 let run_policy = tc.run_at_start || s.header.seq != 0;
                 let info = tracker.tick(&s, cmd, run_policy)?;
                 targets_pub.send_with(|t| {

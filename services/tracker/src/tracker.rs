@@ -5,7 +5,7 @@ use crate::math;
 use crate::model::Model;
 use crate::spec::*;
 use crate::TrackerError;
-use shared_types::{JointTargets, MotionGoal, RobotState, MAX_JOINTS};
+use shared_types::{JointGains, JointTargets, MotionGoal, RobotState, MAX_JOINTS};
 use std::path::{Path, PathBuf};
 
 /// A loaded policy: spec, model (contract checked), resolved joint names, gains, default pose, action scale.
@@ -306,11 +306,20 @@ impl Policy {
     }
 }
 
+/// Largest kp the skill layer may set for an external joint, N·m/rad (the G1 arm's stiffest
+/// sensible PD; the locomotion policy's own arm kp is ~14–17).
+pub const MAX_EXTERNAL_KP: f64 = 150.0;
+/// Largest kd the skill layer may set for an external joint, N·m·s/rad.
+pub const MAX_EXTERNAL_KD: f64 = 10.0;
+
 /// Options from the pipeline's `[tracker]`.
 #[derive(Debug, Clone, Default)]
 pub struct TrackerOptions {
     /// Robot joints whose targets come from an external motion goal.
     pub external_joints: Vec<String>,
+    /// Feed the policy, for external joints, its own last target as `dof_pos` and 0 as `dof_vel`
+    /// instead of the measured values (`tracker.external_obs_nominal`).
+    pub external_obs_nominal: bool,
 }
 
 /// Result of one tick.
@@ -334,8 +343,14 @@ pub struct Tracker {
     map: Vec<usize>,
     /// Robot joints with external targets.
     external: Vec<usize>,
+    /// Per policy joint: observe the policy's own last target instead of the measured joint.
+    nominal_obs: Vec<bool>,
     goal_q: [f64; MAX_JOINTS],
     goal_mask: [u8; MAX_JOINTS],
+    /// The skill layer's gains for external joints (robot order), where `ext_gain_mask` is set.
+    ext_kp: [f64; MAX_JOINTS],
+    ext_kd: [f64; MAX_JOINTS],
+    ext_gain_mask: [u8; MAX_JOINTS],
     q_init: [f64; MAX_JOINTS],
     // State.
     prev_action: Vec<f64>,
@@ -411,15 +426,20 @@ impl Tracker {
                 *d = *s;
             }
         }
+        let nominal_obs: Vec<bool> = map.iter().map(|r| opts.external_obs_nominal && external.contains(r)).collect();
         let frame_len = policy.frame_len;
         let hist = policy.spec.observation.history;
         let mut t = Self {
             n,
             n_robot: robot_joints.len(),
+            nominal_obs,
             map,
             external,
             goal_q: [0.0; MAX_JOINTS],
             goal_mask: [0; MAX_JOINTS],
+            ext_kp: [0.0; MAX_JOINTS],
+            ext_kd: [0.0; MAX_JOINTS],
+            ext_gain_mask: [0; MAX_JOINTS],
             q_init: qi,
             prev_action: vec![0.0; n],
             target: policy.action_offset.clone(),
@@ -506,6 +526,7 @@ impl Tracker {
             .map(|m| m.start_step)
             .unwrap_or(0);
         self.q_ref_valid = false;
+        self.ext_gain_mask = [0; MAX_JOINTS];
     }
 
     /// Policy joints.
@@ -561,6 +582,26 @@ impl Tracker {
         for m in self.goal_mask[n..].iter_mut() {
             *m = 0;
         }
+    }
+
+    /// Sets the skill layer's gains for `external_joints` (robot order): where `g.mask` is set and the
+    /// values are finite, kp is clamped to [0, [`MAX_EXTERNAL_KP`]] and kd to [0, [`MAX_EXTERNAL_KD`]];
+    /// elsewhere (and for non-external joints) the policy's gains stay.
+    pub fn set_external_gains(&mut self, g: &JointGains) {
+        let n = (g.n_joints as usize).min(MAX_JOINTS);
+        self.ext_gain_mask = [0; MAX_JOINTS];
+        for &r in &self.external {
+            if r < n && g.mask[r] != 0 && g.kp_nm_rad[r].is_finite() && g.kd_nm_s_rad[r].is_finite() {
+                self.ext_kp[r] = g.kp_nm_rad[r].clamp(0.0, MAX_EXTERNAL_KP);
+                self.ext_kd[r] = g.kd_nm_s_rad[r].clamp(0.0, MAX_EXTERNAL_KD);
+                self.ext_gain_mask[r] = 1;
+            }
+        }
+    }
+
+    /// Back to the policy's gains for every external joint.
+    pub fn clear_external_gains(&mut self) {
+        self.ext_gain_mask = [0; MAX_JOINTS];
     }
 
     fn body_quat(&self, s: &RobotState) -> [f64; 4] {
@@ -666,6 +707,8 @@ impl Tracker {
                     Source::Command => cmd[k],
                     Source::CommandLinVel => cmd[k],
                     Source::CommandAngVel => cmd[2],
+                    Source::DofPos if self.nominal_obs[k] => self.target[k] - p.default_q[k],
+                    Source::DofVel if self.nominal_obs[k] => 0.0,
                     Source::DofPos => state_q(s, self.map[k]) - p.default_q[k],
                     Source::DofVel => s.dq_rad_s[self.map[k]],
                     Source::Actions => self.prev_action[k],
@@ -811,6 +854,10 @@ impl Tracker {
         for &r in &self.external {
             if self.goal_mask[r] != 0 {
                 out.q_rad[r] = self.goal_q[r];
+            }
+            if self.ext_gain_mask[r] != 0 {
+                out.kp_nm_rad[r] = self.ext_kp[r];
+                out.kd_nm_s_rad[r] = self.ext_kd[r];
             }
         }
     }

@@ -180,6 +180,7 @@ fn external_joints_take_the_motion_goal() {
             "left_shoulder_pitch_joint".into(),
             "right_elbow_joint".into(),
         ],
+        ..Default::default()
     };
     let mut ext = tracker(policy_from("p.toml", &spec).unwrap(), &g, &opts);
     let (mut a, mut b) = (JointTargets::zeroed(), JointTargets::zeroed());
@@ -214,6 +215,7 @@ fn external_joints_take_the_motion_goal() {
     }
     let bad = TrackerOptions {
         external_joints: vec!["left_hand_thumb_joint".into()],
+        ..Default::default()
     };
     let e = err_of(Tracker::new(
         policy_from("p.toml", &spec).unwrap(),

@@ -1,0 +1,729 @@
+//! Scripted expert skills (`backend = "scripted"`): `push`, `pick`, `place` on the sim's privileged
+//! object poses (`<run>/sim/objects`). Each one is a small phase machine that, at every 25 Hz step,
+//! (a) gives a locomotion command (vx, vy, yaw rate; zero while the arms work) and (b) when the
+//! executor asks for a chunk, plans the palm targets of the next 50 steps and turns them into arm
+//! q_ref with rt-kinematics' damped-least-squares IK (targets in the pelvis frame, the robot's
+//! measured waist in the chain). The chunks go through the same [`crate::executor::Executor`] as
+//! HIT's, so chunk modes, switch fades and lockstep waiting apply unchanged.
+//!
+//! Palm targets are piecewise smooth (smoothstep) segments, each in the world frame (hands fixed
+//! in the world while the body sways) or in the pelvis frame (hands carried with the body while it
+//! walks). Waist and legs stay with the locomotion policy; the body moves only through commands.
+//!
+//! The numbers (see services/hit/README.md, "Scripted skills"): the G1 hand is a capsule of
+//! radius `palm_radius_m` (0.05 m) around the palm point 8 cm along x of `*_wrist_yaw_link`, so a
+//! palm touching a face sits `palm_radius_m` off it; a squeeze of `squeeze_m` puts the target that
+//! far inside the bag, and the arm PD turns the error into the normal force.
+
+use anyhow::{bail, Context};
+use rt_common::config::SkillConfig;
+use rt_kinematics::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use rt_kinematics::{ArmIk, ArmSide, IkConfig, IkTarget, JointMap, Model};
+use shared_types::{ObjectStates, RobotState};
+use std::collections::BTreeMap;
+
+type V3 = Vector3<f64>;
+
+/// The arm joints every scripted skill drives (the action joints), left arm then right arm.
+pub fn arm_joint_names() -> Vec<String> {
+    let mut v = Vec::new();
+    for side in ["left", "right"] {
+        for j in rt_kinematics::ik::G1_ARM_JOINTS {
+            v.push(format!("{side}_{j}_joint"));
+        }
+    }
+    v
+}
+
+/// Steps per chunk (as HIT's).
+pub const CHUNK: usize = 50;
+/// Output step, s.
+pub const DT_S: f64 = 0.04;
+
+/// Which script.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Script {
+    /// Sweep the obstacle sideways along table A with one palm.
+    Push,
+    /// Squeeze the bag between both palms and lift it.
+    Pick,
+    /// Carry the held bag to table B (locomotion commands), lower it, open, retract.
+    Place,
+}
+
+impl Script {
+    fn parse(s: &str) -> Option<Self> {
+        match s {
+            "push" => Some(Self::Push),
+            "pick" => Some(Self::Pick),
+            "place" => Some(Self::Place),
+            _ => None,
+        }
+    }
+}
+
+/// Every parameter (name, default, meaning); a skill's `params` may override any of them.
+pub const PARAMS: &[(&str, f64, &str)] = &[
+    ("palm_radius_m", 0.05, "hand capsule radius: palm point to the touched face"),
+    ("hand_speed_m_s", 0.15, "palm speed of free moves (a move takes at least min_move_s)"),
+    ("min_move_s", 1.5, "shortest free move"),
+    ("ready_x_m", 0.24, "ready pose of the palms, pelvis frame: forward"),
+    ("ready_y_m", 0.24, "ready pose: |lateral|"),
+    ("ready_z_m", 0.09, "ready pose: up (above the pelvis; table A's top is ~0.02 m above it)"),
+    ("walk_filter_s", 0.5, "time constant of the low-pass pelvis position the walking command uses (the gait sways it ±5–10 cm)"),
+    ("walk_gain", 1.5, "position gain of the walking command, 1/s"),
+    ("walk_yaw_gain", 1.5, "heading gain, 1/s"),
+    ("walk_max_vx_m_s", 0.25, "|vx| limit (the policy's trained range is 1.0)"),
+    ("walk_max_vy_m_s", 0.2, "|vy| limit"),
+    ("walk_max_yaw_rad_s", 0.5, "|yaw rate| limit"),
+    ("walk_min_speed_m_s", 0.06, "smallest commanded speed while not yet in tolerance (the policy stands below 0.01)"),
+    ("walk_tol_m", 0.03, "stance reached: position error"),
+    ("walk_tol_rad", 0.08, "stance reached: heading error"),
+    ("walk_timeout_s", 10.0, "give up walking after this and go on from where the robot is"),
+    ("settle_s", 0.6, "standing still after walking before the arms start"),
+    // pick
+    ("standoff_m", 0.34, "pick: pelvis → bag centre along the bag's x"),
+    ("grasp_dx_m", -0.01, "pick: palm offset from the bag centre along the bag's x"),
+    ("grasp_dz_m", 0.0, "pick: palm offset from the bag centre, up"),
+    ("open_m", 0.04, "pick/place: gap between palm and face when open"),
+    ("approach_dz_m", 0.08, "pick/push: palms come down from this far above their grasp point"),
+    ("squeeze_m", 0.03, "pick: palm target this far inside each side face"),
+    ("squeeze_s", 1.0, "pick: closing time"),
+    ("grip_settle_s", 0.5, "pick: wait after closing before lifting"),
+    ("lift_m", 0.08, "pick: lift height"),
+    ("lift_s", 1.5, "pick: lifting time"),
+    // push
+    ("push_standoff_m", 0.24, "push: pelvis → obstacle centre along x"),
+    ("push_dy_m", -0.25, "push: sweep along world y (< 0: the left palm pushes it to the right)"),
+    ("push_gap_m", 0.03, "push: gap between palm and obstacle before the sweep"),
+    ("push_dz_m", 0.0, "push: palm height relative to the obstacle centre"),
+    ("push_s", 2.5, "push: sweep time"),
+    // place
+    ("back_m", 0.15, "place: step back this far before turning"),
+    ("turn_rad", 1.5708, "place: turn left by this much (table B is on the robot's left)"),
+    ("place_inset_m", 0.14, "place: bag centre this far in from table B's near edge"),
+    ("place_dx_m", -0.18, "place: bag centre offset from table B's centre along world x"),
+    ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
+    ("lower_s", 1.5, "place: lowering time"),
+    ("release_s", 1.0, "place: opening time"),
+    ("retract_s", 1.5, "place: retract time"),
+];
+
+fn param_help() -> String {
+    PARAMS.iter().map(|(n, d, _)| format!("{n} ({d})")).collect::<Vec<_>>().join(", ")
+}
+
+/// Parameter values by name (defaults overridden by the skill's `params`).
+#[derive(Debug, Clone)]
+pub struct Params(BTreeMap<&'static str, f64>);
+
+impl Params {
+    /// Defaults overridden by `over`; refuses unknown names and non-finite values.
+    pub fn new(skill: &str, over: &BTreeMap<String, f64>) -> anyhow::Result<Self> {
+        let mut m: BTreeMap<&'static str, f64> = PARAMS.iter().map(|(n, d, _)| (*n, *d)).collect();
+        for (k, v) in over {
+            let Some((n, _, _)) = PARAMS.iter().find(|(n, _, _)| n == k) else {
+                bail!("skill '{skill}': unknown scripted parameter '{k}' (known: {})", param_help());
+            };
+            if !v.is_finite() {
+                bail!("skill '{skill}': parameter '{k}' = {v} is not finite");
+            }
+            m.insert(n, *v);
+        }
+        Ok(Self(m))
+    }
+    fn g(&self, k: &str) -> f64 {
+        *self.0.get(k).unwrap_or_else(|| panic!("parameter {k} not in PARAMS"))
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Frame {
+    World,
+    Pelvis,
+}
+
+/// One arm's palm path over a segment.
+#[derive(Debug, Clone, Copy)]
+struct ArmPath {
+    frame: Frame,
+    from: V3,
+    to: V3,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Seg {
+    t0: f64,
+    dur: f64,
+    arms: [ArmPath; 2],
+}
+
+/// Rigid pose (world ← body).
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    p: V3,
+    r: Matrix3<f64>,
+}
+
+impl Pose {
+    fn from_wxyz(p: [f64; 3], q: [f64; 4]) -> Self {
+        let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+        Self { p: V3::from(p), r: *uq.to_rotation_matrix().matrix() }
+    }
+    fn to_world(&self, v: &V3) -> V3 {
+        self.p + self.r * v
+    }
+    fn to_local(&self, w: &V3) -> V3 {
+        self.r.transpose() * (w - self.p)
+    }
+    fn yaw(&self) -> f64 {
+        self.r[(1, 0)].atan2(self.r[(0, 0)])
+    }
+}
+
+fn rz(yaw: f64) -> Matrix3<f64> {
+    let (s, c) = yaw.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+fn wrap(a: f64) -> f64 {
+    let mut a = a % std::f64::consts::TAU;
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    } else if a < -std::f64::consts::PI {
+        a += std::f64::consts::TAU;
+    }
+    a
+}
+
+fn smooth(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// A tracked box of the scene: centre pose and half extents.
+#[derive(Debug, Clone, Copy)]
+struct BoxObj {
+    pose: Pose,
+    half: V3,
+}
+
+fn find_box(o: &ObjectStates, name: &str) -> anyhow::Result<BoxObj> {
+    let i = o.find(name).with_context(|| format!("scripted skill: '{name}' is not in the sim's ObjectStates (add it to scene.tracked_bodies)"))?;
+    let body = Pose::from_wxyz(o.pos_in_world_m[i], o.quat_wxyz[i]);
+    let c = body.to_world(&V3::from(o.geom_offset_m[i]));
+    Ok(BoxObj { pose: Pose { p: c, r: body.r }, half: V3::from(o.half_extents_m[i]) })
+}
+
+/// The walking target: pelvis position (world xy) and heading.
+#[derive(Debug, Clone, Copy)]
+struct Stance {
+    x: f64,
+    y: f64,
+    yaw: f64,
+}
+
+/// A scripted skill.
+pub struct ScriptedSkill {
+    /// Name from the pipeline.
+    pub name: String,
+    /// Script.
+    pub script: Script,
+    p: Params,
+    model: Model,
+    map: JointMap,
+    ik: [ArmIk; 2],
+    /// Robot index of each action joint (left arm 7, right arm 7).
+    pub action_index: Vec<usize>,
+    /// kp/kd per action joint while active (none: the policy's).
+    pub gains: Option<(Vec<f64>, Vec<f64>)>,
+    qpos: Vec<f64>,
+    /// Neutral arm pose (action order): the start pose.
+    rest_q: Vec<f64>,
+    // Run state.
+    t_start: Option<f64>,
+    phase: u32,
+    phase_t0: f64,
+    in_tol_since: Option<f64>,
+    segs: Vec<Seg>,
+    stance: Option<Stance>,
+    /// Pick/place: the bag when the grasp was planned.
+    bag0: Option<BoxObj>,
+    /// Place: the heading and position the robot started from.
+    start_pelvis: Option<Pose>,
+    /// The last chunk's IK solutions (action order) and its first step (seeds for the next).
+    last_sol: Vec<f64>,
+    last_sol_step: Option<u64>,
+    /// Latest locomotion command.
+    pub command: [f64; 3],
+    /// Low-pass pelvis position and yaw (walking).
+    pel_f: Option<(V3, f64)>,
+    /// Phase names visited (report).
+    pub phase_log: Vec<(f64, &'static str)>,
+    /// `G1RT_SKILL_DEBUG=1`: a line on stderr every 0.2 s.
+    debug: bool,
+}
+
+fn side_gains(v: &Option<Vec<f64>>, what: &str, skill: &str) -> anyhow::Result<Option<Vec<f64>>> {
+    let Some(v) = v else { return Ok(None) };
+    let full: Vec<f64> = match v.len() {
+        7 => v.iter().chain(v.iter()).copied().collect(),
+        14 => v.clone(),
+        n => bail!("skill '{skill}': {what} has {n} values; give 7 (both arms) or 14 (left then right)"),
+    };
+    if full.iter().any(|g| !g.is_finite() || *g < 0.0) {
+        bail!("skill '{skill}': {what} {full:?} must be finite and ≥ 0");
+    }
+    Ok(Some(full))
+}
+
+impl ScriptedSkill {
+    /// Builds the skill from its config: the robot's MJCF (`robot_mjcf`) and joints (robot order).
+    pub fn new(sc: &SkillConfig, robot_mjcf: &std::path::Path, robot_joints: &[String], q_init: &[f64]) -> anyhow::Result<Self> {
+        let script_name = sc.script.as_deref().with_context(|| format!("skill '{}': backend = \"scripted\" needs script = \"push\" | \"pick\" | \"place\"", sc.name))?;
+        let script = Script::parse(script_name).with_context(|| format!("skill '{}': unknown script '{script_name}' (known: push, pick, place)", sc.name))?;
+        if sc.model.is_some() {
+            bail!("skill '{}': a scripted skill takes no model", sc.name);
+        }
+        let p = Params::new(&sc.name, &sc.params)?;
+        let model = Model::from_mjcf(robot_mjcf).with_context(|| format!("skill '{}': kinematics of {}", sc.name, robot_mjcf.display()))?;
+        let map = JointMap::new(&model, robot_joints).with_context(|| format!("skill '{}': robot joints in {}", sc.name, robot_mjcf.display()))?;
+        let cfg = IkConfig { damping: 0.03, max_iterations: 40, max_step_rad: 0.15, tolerance_m: 5e-4, ..IkConfig::default() };
+        let ik = [ArmIk::g1(&model, ArmSide::Left, "pelvis", cfg)?, ArmIk::g1(&model, ArmSide::Right, "pelvis", cfg)?];
+        let names = arm_joint_names();
+        let mut action_index = Vec::new();
+        for n in &names {
+            action_index.push(robot_joints.iter().position(|r| r == n).with_context(|| format!("skill '{}': the robot has no joint '{n}'", sc.name))?);
+        }
+        let kp = side_gains(&sc.arm_kp_nm_rad, "arm_kp_nm_rad", &sc.name)?;
+        let kd = side_gains(&sc.arm_kd_nm_s_rad, "arm_kd_nm_s_rad", &sc.name)?;
+        let gains = match (kp, kd) {
+            (Some(kp), Some(kd)) => Some((kp, kd)),
+            (None, None) => None,
+            _ => bail!("skill '{}': give both arm_kp_nm_rad and arm_kd_nm_s_rad, or neither", sc.name),
+        };
+        let qpos = model.qpos0().to_vec();
+        let rest_q = action_index.iter().map(|&r| q_init.get(r).copied().unwrap_or(0.0)).collect();
+        Ok(Self {
+            name: sc.name.clone(),
+            script,
+            p,
+            model,
+            map,
+            ik,
+            action_index,
+            gains,
+            qpos,
+            rest_q,
+            t_start: None,
+            phase: 0,
+            phase_t0: 0.0,
+            in_tol_since: None,
+            segs: Vec::new(),
+            stance: None,
+            bag0: None,
+            start_pelvis: None,
+            last_sol: vec![0.0; CHUNK * 14],
+            last_sol_step: None,
+            command: [0.0; 3],
+            pel_f: None,
+            phase_log: Vec::new(),
+            debug: std::env::var_os("G1RT_SKILL_DEBUG").is_some(),
+        })
+    }
+
+    /// Starts over (the skill was switched to).
+    pub fn activate(&mut self) {
+        self.t_start = None;
+        self.phase = 0;
+        self.phase_t0 = 0.0;
+        self.in_tol_since = None;
+        self.segs.clear();
+        self.stance = None;
+        self.bag0 = None;
+        self.start_pelvis = None;
+        self.last_sol_step = None;
+        self.command = [0.0; 3];
+        self.pel_f = None;
+    }
+
+    fn set_phase(&mut self, t: f64, phase: u32, name: &'static str) {
+        self.phase = phase;
+        self.phase_t0 = t;
+        self.in_tol_since = None;
+        self.phase_log.push((t, name));
+    }
+
+    /// Palm target of `arm` at time `t` in `frame` (pelvis pose `pel`); None before the first segment.
+    fn target_at(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> Option<V3> {
+        let seg = self.segs.iter().rev().find(|s| s.t0 <= t + 1e-9).or_else(|| self.segs.first())?;
+        let a = &seg.arms[arm];
+        let x = if seg.dur > 0.0 { smooth((t - seg.t0) / seg.dur) } else { 1.0 };
+        let v = a.from + (a.to - a.from) * x;
+        Some(match (a.frame, frame) {
+            (Frame::World, Frame::Pelvis) => pel.to_local(&v),
+            (Frame::Pelvis, Frame::World) => pel.to_world(&v),
+            _ => v,
+        })
+    }
+
+    /// Appends a segment at `t0` moving each arm from where its target is at `t0` to `to` (in `frames`).
+    fn move_to(&mut self, t0: f64, dur: Option<f64>, to: [(Frame, V3); 2], pel: &Pose) -> f64 {
+        let from = [0, 1].map(|a| self.target_at(t0, a, to[a].0, pel).unwrap_or(to[a].1));
+        let dist = (0..2).map(|a| (to[a].1 - from[a]).norm()).fold(0.0, f64::max);
+        let dur = dur.unwrap_or_else(|| (dist / self.p.g("hand_speed_m_s")).max(self.p.g("min_move_s")));
+        // Later segments are replaced (a plan is made from t0 on).
+        self.segs.retain(|s| s.t0 < t0);
+        self.segs.push(Seg { t0, dur, arms: [0, 1].map(|a| ArmPath { frame: to[a].0, from: from[a], to: to[a].1 }) });
+        t0 + dur
+    }
+
+    /// Palm positions (pelvis frame) at the measured joints.
+    fn measured_palms(&mut self, s: &RobotState) -> anyhow::Result<[V3; 2]> {
+        self.load_qpos(&s.q_rad[..self.map.len()])?;
+        let mut out = [V3::zeros(); 2];
+        for (a, o) in out.iter_mut().enumerate() {
+            let (p, _) = self.ik[a].end_effector_in_frame(&self.model, &self.qpos)?;
+            *o = V3::from(p);
+        }
+        Ok(out)
+    }
+
+    fn load_qpos(&mut self, q_robot: &[f64]) -> anyhow::Result<()> {
+        // Free joint at the identity: targets are in the pelvis frame.
+        self.qpos.copy_from_slice(self.model.qpos0());
+        self.map.write_qpos(q_robot, &mut self.qpos)?;
+        Ok(())
+    }
+
+    fn ready(&self, arm: usize) -> (Frame, V3) {
+        let y = if arm == 0 { 1.0 } else { -1.0 } * self.p.g("ready_y_m");
+        (Frame::Pelvis, V3::new(self.p.g("ready_x_m"), y, self.p.g("ready_z_m")))
+    }
+
+    /// Walking command toward `st` from pelvis pose `pel`; returns (command, within tolerance).
+    fn walk_command(&self, st: &Stance, pel: &Pose) -> ([f64; 3], bool) {
+        let p = &self.p;
+        let (pf, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
+        let ew = V3::new(st.x - pf.x, st.y - pf.y, 0.0);
+        let eb = rz(yaw).transpose() * ew;
+        let eyaw = wrap(st.yaw - yaw);
+        let ok = ew.norm() < p.g("walk_tol_m") && eyaw.abs() < p.g("walk_tol_rad");
+        if ok {
+            return ([0.0; 3], true);
+        }
+        let mut v = [p.g("walk_gain") * eb.x, p.g("walk_gain") * eb.y, p.g("walk_yaw_gain") * eyaw];
+        let lim = [p.g("walk_max_vx_m_s"), p.g("walk_max_vy_m_s"), p.g("walk_max_yaw_rad_s")];
+        // Below the policy's standing threshold it stops stepping: keep a minimal speed until in tolerance.
+        let lin = (v[0] * v[0] + v[1] * v[1]).sqrt();
+        let min = p.g("walk_min_speed_m_s");
+        if ew.norm() >= p.g("walk_tol_m") && lin < min && lin > 1e-9 {
+            v[0] *= min / lin;
+            v[1] *= min / lin;
+        }
+        if eyaw.abs() >= p.g("walk_tol_rad") && v[2].abs() < 0.1 {
+            v[2] = 0.1 * v[2].signum();
+        }
+        for i in 0..3 {
+            v[i] = v[i].clamp(-lim[i].min(1.0), lim[i].min(1.0));
+        }
+        (v, false)
+    }
+
+    /// Walking phase bookkeeping: command toward the stance; true once in tolerance for 0.3 s (or timed out).
+    fn walk(&mut self, t: f64, pel: &Pose) -> bool {
+        let st = self.stance.expect("stance set");
+        let (cmd, ok) = self.walk_command(&st, pel);
+        self.command = cmd;
+        if ok {
+            let since = *self.in_tol_since.get_or_insert(t);
+            if t - since >= 0.3 {
+                self.command = [0.0; 3];
+                return true;
+            }
+        } else {
+            self.in_tol_since = None;
+        }
+        if t - self.phase_t0 > self.p.g("walk_timeout_s") {
+            self.command = [0.0; 3];
+            return true;
+        }
+        false
+    }
+
+    /// One 25 Hz step at sim time `t` (s): advances the phase machine, sets [`Self::command`] and, with
+    /// `chunk` (`CHUNK × 14`, step-major, action order), plans the arms for steps k … k+49.
+    pub fn step(&mut self, k: u64, s: &RobotState, o: &ObjectStates, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+        let t = k as f64 * DT_S;
+        let pel = Pose::from_wxyz(s.base_pos_in_world_m, s.base_quat_wxyz_in_world);
+        let a = (DT_S / self.p.g("walk_filter_s").max(DT_S)).min(1.0);
+        self.pel_f = Some(match self.pel_f {
+            None => (pel.p, pel.yaw()),
+            Some((p, y)) => (p + (pel.p - p) * a, y + wrap(pel.yaw() - y) * a),
+        });
+        if self.t_start.is_none() {
+            self.t_start = Some(t);
+            let m = self.measured_palms(s)?;
+            // Start from where the palms are.
+            self.segs.clear();
+            self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: m[a], to: m[a] }) });
+            self.start_pelvis = Some(pel);
+            self.set_phase(t, 0, "start");
+        }
+        match self.script {
+            Script::Pick => self.pick(t, &pel, o)?,
+            Script::Place => self.place(t, &pel, o)?,
+            Script::Push => self.push(t, &pel, o)?,
+        }
+        if let Some(out) = chunk {
+            self.plan(k, t, s, &pel, out)?;
+        }
+        if self.debug && k % 5 == 0 {
+            let palms = self.measured_palms(s)?;
+            let tg = [0, 1].map(|a| self.target_at(t, a, Frame::Pelvis, &pel).unwrap_or_default());
+            eprintln!(
+                "scripted {} t {t:.2} phase {} pelvis ({:.3}, {:.3}, {:.3}) yaw {:.3} cmd ({:.2}, {:.2}, {:.2}) palmL {:.3?} tgtL {:.3?} palmR {:.3?} tgtR {:.3?}",
+                self.name, self.phase, pel.p.x, pel.p.y, pel.p.z, pel.yaw(), self.command[0], self.command[1], self.command[2],
+                palms[0].as_slice(), tg[0].as_slice(), palms[1].as_slice(), tg[1].as_slice()
+            );
+        }
+        Ok(self.command)
+    }
+
+    fn pick(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
+        let p = self.p.clone();
+        match self.phase {
+            0 => {
+                let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
+                let bag = find_box(o, "bag")?;
+                let byaw = bag.pose.yaw();
+                let d = rz(byaw) * V3::new(p.g("standoff_m"), 0.0, 0.0);
+                self.stance = Some(Stance { x: bag.pose.p.x - d.x, y: bag.pose.p.y - d.y, yaw: byaw });
+                self.phase_t0 = end; // raise, then walk
+                self.set_phase(t, 1, "raise");
+                self.phase_t0 = end;
+            }
+            1 => {
+                if t >= self.phase_t0 {
+                    self.set_phase(t, 2, "walk");
+                }
+            }
+            2 => {
+                if self.walk(t, pel) {
+                    self.set_phase(t, 3, "settle");
+                }
+            }
+            3 => {
+                self.command = [0.0; 3];
+                if t - self.phase_t0 >= p.g("settle_s") {
+                    let bag = find_box(o, "bag")?;
+                    self.bag0 = Some(bag);
+                    let r = p.g("palm_radius_m");
+                    let side = |w: f64, dz: f64| -> [(Frame, V3); 2] {
+                        [1.0, -1.0].map(|sg| (Frame::World, bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r + w), p.g("grasp_dz_m") + dz))))
+                    };
+                    let open = p.g("open_m");
+                    let t1 = self.move_to(t, None, side(open, p.g("approach_dz_m")), pel);
+                    let t2 = self.move_to(t1, Some(0.8), side(open, 0.0), pel);
+                    let t3 = self.move_to(t2, Some(p.g("squeeze_s")), side(-p.g("squeeze_m"), 0.0), pel);
+                    let t4 = t3 + p.g("grip_settle_s");
+                    let lifted = side(-p.g("squeeze_m"), 0.0).map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("lift_m"))));
+                    self.move_to(t4, Some(p.g("lift_s")), lifted, pel);
+                    self.set_phase(t, 4, "reach_squeeze_lift");
+                }
+            }
+            _ => self.command = [0.0; 3],
+        }
+        Ok(())
+    }
+
+    fn place(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
+        let p = self.p.clone();
+        match self.phase {
+            0 => {
+                // Grip the bag where it is now, carried with the body (pelvis frame).
+                let bag = find_box(o, "bag")?;
+                self.bag0 = Some(bag);
+                let r = p.g("palm_radius_m");
+                let grip = [1.0, -1.0].map(|sg| (Frame::Pelvis, pel.to_local(&bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r - p.g("squeeze_m")), p.g("grasp_dz_m"))))));
+                self.segs.clear();
+                self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: grip[a].0, from: grip[a].1, to: grip[a].1 }) });
+                let y0 = pel.yaw();
+                let back = rz(y0) * V3::new(-p.g("back_m"), 0.0, 0.0);
+                self.stance = Some(Stance { x: pel.p.x + back.x, y: pel.p.y + back.y, yaw: y0 });
+                self.set_phase(t, 1, "back");
+            }
+            1 => {
+                if self.walk(t, pel) {
+                    let st = self.stance.expect("set");
+                    self.stance = Some(Stance { yaw: st.yaw + p.g("turn_rad"), ..st });
+                    self.set_phase(t, 2, "turn");
+                }
+            }
+            2 => {
+                if self.walk(t, pel) {
+                    // Stance such that the carried bag lands on the place point of table B.
+                    let tb = find_box(o, "table_b")?;
+                    let bag = find_box(o, "bag")?;
+                    let carry = pel.to_local(&bag.pose.p);
+                    let place = V3::new(tb.pose.p.x + p.g("place_dx_m"), tb.pose.p.y - tb.half.y + p.g("place_inset_m"), 0.0);
+                    let yaw = self.stance.expect("set").yaw;
+                    let c = rz(yaw) * V3::new(carry.x, carry.y, 0.0);
+                    self.stance = Some(Stance { x: place.x - c.x, y: place.y - c.y, yaw });
+                    self.set_phase(t, 3, "walk_to_table_b");
+                }
+            }
+            3 => {
+                if self.walk(t, pel) {
+                    self.set_phase(t, 4, "settle");
+                }
+            }
+            4 => {
+                self.command = [0.0; 3];
+                if t - self.phase_t0 >= p.g("settle_s") {
+                    let tb = find_box(o, "table_b")?;
+                    let bag = find_box(o, "bag")?;
+                    let top = tb.pose.p.z + tb.half.z;
+                    let dz = (top + bag.half.z + p.g("place_clear_m")) - bag.pose.p.z;
+                    // Hands fixed in the world from here on.
+                    let now = [0, 1].map(|a| self.target_at(t, a, Frame::World, pel).expect("segments"));
+                    let lowered = now.map(|v| (Frame::World, v + V3::new(0.0, 0.0, dz)));
+                    let t1 = self.move_to(t, Some(p.g("lower_s")), lowered, pel);
+                    // Open along the bag's lateral axis.
+                    let lat = bag.pose.r * V3::new(0.0, 1.0, 0.0);
+                    let w = p.g("open_m") + p.g("squeeze_m");
+                    let opened = [0, 1].map(|a| {
+                        let sg = if (lowered[a].1 - bag.pose.p).dot(&lat) >= 0.0 { 1.0 } else { -1.0 };
+                        (Frame::World, lowered[a].1 + lat * (sg * w))
+                    });
+                    let t2 = self.move_to(t1, Some(p.g("release_s")), opened, pel);
+                    let up = opened.map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("approach_dz_m"))));
+                    let t3 = self.move_to(t2, Some(0.8), up, pel);
+                    self.move_to(t3, Some(p.g("retract_s")), [self.ready(0), self.ready(1)], pel);
+                    self.set_phase(t, 5, "lower_release_retract");
+                }
+            }
+            _ => self.command = [0.0; 3],
+        }
+        Ok(())
+    }
+
+    fn push(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
+        let p = self.p.clone();
+        let dy = p.g("push_dy_m");
+        // The pushing arm: left pushes toward −y, right toward +y.
+        let arm = if dy < 0.0 { 0 } else { 1 };
+        let other = 1 - arm;
+        match self.phase {
+            0 => {
+                let rest = self.target_at(t, other, Frame::Pelvis, pel).expect("start segment");
+                let mut to = [self.ready(0), self.ready(1)];
+                to[other] = (Frame::Pelvis, rest);
+                let end = self.move_to(t, None, to, pel);
+                let ob = find_box(o, "obstacle")?;
+                self.stance = Some(Stance { x: ob.pose.p.x - p.g("push_standoff_m"), y: pel.p.y, yaw: 0.0 });
+                self.set_phase(t, 1, "raise");
+                self.phase_t0 = end;
+            }
+            1 => {
+                if t >= self.phase_t0 {
+                    self.set_phase(t, 2, "walk");
+                }
+            }
+            2 => {
+                if self.walk(t, pel) {
+                    self.set_phase(t, 3, "settle");
+                }
+            }
+            3 => {
+                self.command = [0.0; 3];
+                if t - self.phase_t0 >= p.g("settle_s") {
+                    let ob = find_box(o, "obstacle")?;
+                    let r = p.g("palm_radius_m");
+                    let sg = -dy.signum(); // the palm starts on the far side from the push direction
+                    // Extent of the (yawed) box along world y.
+                    let rr = &ob.pose.r;
+                    let ext_y = rr[(1, 0)].abs() * ob.half.x + rr[(1, 1)].abs() * ob.half.y + rr[(1, 2)].abs() * ob.half.z;
+                    let start = ob.pose.p + V3::new(0.0, sg * (ext_y + r + p.g("push_gap_m")), p.g("push_dz_m"));
+                    let hold = (Frame::Pelvis, self.target_at(t, other, Frame::Pelvis, pel).expect("segments"));
+                    let mk = |v: V3| {
+                        let mut a = [hold, hold];
+                        a[arm] = (Frame::World, v);
+                        a
+                    };
+                    let above = start + V3::new(0.0, 0.0, p.g("approach_dz_m"));
+                    let t1 = self.move_to(t, None, mk(above), pel);
+                    let t2 = self.move_to(t1, Some(0.8), mk(start), pel);
+                    let end = start + V3::new(0.0, dy, 0.0);
+                    let t3 = self.move_to(t2, Some(p.g("push_s")), mk(end), pel);
+                    let t4 = self.move_to(t3, Some(0.8), mk(end + V3::new(0.0, 0.0, p.g("approach_dz_m"))), pel);
+                    let mut back = [hold, hold];
+                    back[arm] = self.ready(arm);
+                    self.move_to(t4, None, back, pel);
+                    self.set_phase(t, 4, "sweep");
+                }
+            }
+            _ => self.command = [0.0; 3],
+        }
+        Ok(())
+    }
+
+    /// IK of the palm targets for steps k … k+49 into `out` (action order).
+    fn plan(&mut self, k: u64, t: f64, s: &RobotState, pel: &Pose, out: &mut [f64]) -> anyhow::Result<()> {
+        assert_eq!(out.len(), CHUNK * 14);
+        // Seed: the previous plan's solution for this step where there is one (continuity of the
+        // redundant arm), else the measured joints.
+        self.load_qpos(&s.q_rad[..self.map.len()])?;
+        let seed_from_last = self.last_sol_step.filter(|&l| k >= l && k < l + CHUNK as u64).map(|l| (k - l) as usize);
+        if let Some(j) = seed_from_last {
+            for (i, &r) in self.action_index.iter().enumerate() {
+                let a = self.map.qpos_adr()[r];
+                self.qpos[a] = self.last_sol[j * 14 + i];
+            }
+        }
+        for j in 0..CHUNK {
+            let tj = t + j as f64 * DT_S;
+            for arm in 0..2 {
+                let Some(target) = self.target_at(tj, arm, Frame::Pelvis, pel) else {
+                    for i in 0..7 {
+                        out[j * 14 + arm * 7 + i] = self.rest_q[arm * 7 + i];
+                    }
+                    continue;
+                };
+                let sol = self.ik[arm].solve(&self.model, &self.qpos, &IkTarget::position([target.x, target.y, target.z]));
+                match sol {
+                    Ok(sol) => {
+                        for (i, q) in sol.q_rad.iter().enumerate() {
+                            let r = self.action_index[arm * 7 + i];
+                            let a = self.map.qpos_adr()[r];
+                            self.qpos[a] = *q;
+                            out[j * 14 + arm * 7 + i] = *q;
+                        }
+                    }
+                    Err(_) => {
+                        // Keep the seed (last good) on a failed solve: never a non-finite q_ref.
+                        for i in 0..7 {
+                            let r = self.action_index[arm * 7 + i];
+                            out[j * 14 + arm * 7 + i] = self.qpos[self.map.qpos_adr()[r]];
+                        }
+                    }
+                }
+            }
+        }
+        if out.iter().any(|v| !v.is_finite()) {
+            bail!("skill '{}': non-finite arm q_ref planned", self.name);
+        }
+        self.last_sol.copy_from_slice(out);
+        self.last_sol_step = Some(k);
+        Ok(())
+    }
+
+    /// Report entry.
+    pub fn report(&self) -> serde_json::Value {
+        serde_json::json!({
+            "script": format!("{:?}", self.script).to_lowercase(),
+            "phases": self.phase_log.iter().map(|(t, n)| serde_json::json!([t, n])).collect::<Vec<_>>(),
+            "gains": self.gains.as_ref().map(|(kp, kd)| serde_json::json!({"kp": kp, "kd": kd})),
+        })
+    }
+}
