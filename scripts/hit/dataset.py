@@ -13,6 +13,14 @@ state at t (linear interpolation) and the action chunk: the action topic at t + 
 position in the message (the recorder leaves masked joints out), are marked invalid and left out of
 the loss (ACT's `is_pad`). Joints are picked by name, so the message's joint order doesn't matter.
 
+Per-skill episodes (task pipelines, e.g. task-g1): `/supervisor/events` (foxglove.Log, `message` = one JSON
+object) has `step_start` {step, skill, hit_skill, sim_time_s, plan_no} and `step_end` {skill, verdict,
+ground_truth, duration_s, sim_time_s}; `step_segments` turns them into the sim-time intervals each step was
+active, `skill_intervals` picks one skill's (by default only steps whose step_end says ground_truth
+"completed"), and `read_episode(..., intervals=...)` keeps only the samples inside them, with chunk steps
+past the segment's end invalid (the next skill's actions are not this skill's) and the feature-loss frame
+clamped to the segment. `read_skill_episodes` does this over many recordings with clear errors.
+
 Decoding uses the schemas stored in the file (mcap-protobuf-support), so no generated classes are needed.
 Only numpy, mcap and mcap-protobuf-support are imported here (torch stays in train.py).
 """
@@ -27,6 +35,7 @@ import numpy as np
 DEFAULT_CAMERA_TOPICS = {"cam_left": "/camera/left", "cam_right": "/camera/right"}
 ACTION_TOPICS = ("/hit/q_ref", "/tracker/motion_goal", "/tracker/targets")
 JOINT_TOPIC = "/robot/joint_states"
+EVENTS_TOPIC = "/supervisor/events"
 
 
 class DatasetError(ValueError):
@@ -134,6 +143,8 @@ class Episode:
     actions: np.ndarray  # (N, chunk, action_dim) float32, raw; NaN where invalid
     future: np.ndarray  # (N,) index of the frame `future_steps` action steps later (clamped to the last)
     action_topic: str
+    segment: np.ndarray | None = None  # (N,) index into `intervals` of each sample (cropped episodes)
+    intervals: list[tuple[float, float]] | None = None  # the sim-time intervals kept, s
 
     def __len__(self) -> int:
         return len(self.times)
@@ -157,6 +168,7 @@ def read_episode(
     future_steps: int | None = None,
     frame_stride: int = 1,
     allow_missing_cameras: bool = False,
+    intervals: list[tuple[float, float]] | None = None,
 ) -> Episode:
     """Reads one recording into memory (frames as uint8).
 
@@ -164,11 +176,24 @@ def read_episode(
     `allow_missing_cameras`: a recording without camera topics gives black frames at `rate_hz` (to try
     the pipeline on the recordings that exist before the cameras do); otherwise it is an error.
     `image_hw` None: the frames' own size (all cameras must agree); else frames are resized to it.
+    `intervals`: [(start_s, end_s), ...] sim-time intervals (e.g. one skill's steps, `skill_intervals`): only
+    samples with start ≤ t < end are kept, chunk steps after `end` are invalid, and the feature-loss frame
+    stays inside the sample's interval. None: the whole recording.
     """
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
     path = str(path)
+    if intervals is not None:
+        intervals = sorted((float(a), float(b)) for a, b in intervals if b > a)
+        if not intervals:
+            raise DatasetError(f"{path}: no non-empty interval to read")
+        iv = np.array(intervals)
+        margin = 0.5  # s: frames just outside an interval may still pair with one inside
+
+        def near(ts: float) -> bool:
+            k = int(np.searchsorted(iv[:, 0], ts, side="right")) - 1
+            return (k >= 0 and ts < iv[k, 1] + margin) or (k + 1 < len(iv) and ts > iv[k + 1, 0] - margin)
     camera_topics = {c: (camera_topics or {}).get(c, camera_topic(c)) for c in cameras}
     future_steps = chunk if future_steps is None else future_steps
     with open(path, "rb") as f:
@@ -199,7 +224,8 @@ def read_episode(
         for schema, channel, message, proto in reader.iter_decoded_messages(topics=wanted, log_time_order=False):
             ts = _stamp_s(proto, message.log_time)
             if channel.topic in frames:
-                frames[channel.topic].append((ts, decode_image(schema.name, proto)))
+                if intervals is None or near(ts):  # decode (and keep in memory) only the frames wanted
+                    frames[channel.topic].append((ts, decode_image(schema.name, proto)))
             if channel.topic == JOINT_TOPIC:
                 joint_msgs.append((ts, proto))
             if channel.topic in action_msgs:  # may be the same topic as the joints
@@ -224,7 +250,8 @@ def read_episode(
         for t in cam_topics:
             fr = sorted(frames[t], key=lambda x: x[0])
             if not fr:
-                raise DatasetError(f"{path}: {t} has no frames")
+                where = "" if intervals is None else f" in the intervals {_fmt_intervals(intervals)}"
+                raise DatasetError(f"{path}: {t} has no frames{where}")
             per_cam.append((np.array([x[0] for x in fr]), [x[1] for x in fr]))
         t0 = per_cam[0][0]
         if pair_tol_s is None:
@@ -252,23 +279,40 @@ def read_episode(
         times = np.arange(tj[0], tj[-1] + 1e-9, 1.0 / rate_hz)
         images = np.zeros((len(times), len(cameras), *image_hw, 3), np.uint8)
 
-    # Frames sampled every `frame_stride`; state at t; chunk at t + k/rate_hz.
+    # Cropped to the intervals (sample times inside one), then every `frame_stride`-th frame.
+    seg = None
+    if intervals is not None:
+        k = np.searchsorted(iv[:, 0], times, side="right") - 1
+        inside = (k >= 0) & (times < iv[np.clip(k, 0, None), 1] - 1e-9)
+        if not inside.any():
+            raise DatasetError(f"{path}: no frame in the intervals {_fmt_intervals(intervals)} "
+                               f"(frames {times[:1]}..{times[-1:]} s)")
+        times, images, seg = times[inside], images[inside], k[inside]
     sel = np.arange(0, len(times), max(1, frame_stride))
     times, images = times[sel], images[sel]
+    seg = None if seg is None else seg[sel]
+    # State at t; chunk at t + k/rate_hz (invalid past the end of the sample's interval).
     qpos = interp_rows(tj, qj, times)
     grid = times[:, None] + np.arange(chunk)[None, :] / rate_hz
     actions = interp_rows(ta, qa, grid)
+    if seg is not None:
+        actions[grid > iv[seg, 1][:, None] + 1e-6] = np.nan
     keep = np.isfinite(qpos).all(axis=1) & np.isfinite(actions[:, 0, :]).any(axis=1)
     if not keep.any():
         raise DatasetError(f"{path}: no sample has both a joint state and an action at its time "
                            f"(frames {times[:1]}..{times[-1:]}, joints {tj[0]:.3f}..{tj[-1]:.3f} s, "
                            f"actions {ta[0]:.3f}..{ta[-1]:.3f} s)")
     times, images, qpos, actions = times[keep], images[keep], qpos[keep], actions[keep]
-    # Frame future_steps action steps ahead (nearest; clamped to the last frame).
+    # Frame future_steps action steps ahead (nearest; clamped to the last frame of the sample's interval).
     tf = times + future_steps / rate_hz
     future = np.clip(np.searchsorted(times, tf - 1e-9, side="left"), 0, len(times) - 1)
+    if seg is not None:
+        seg = seg[keep]
+        last = np.array([np.flatnonzero(seg == s).max() if (seg == s).any() else -1 for s in range(len(iv))])
+        future = np.minimum(future, last[seg])
     return Episode(path=path, times=times, images=images, qpos=qpos.astype(np.float32),
-                   actions=actions.astype(np.float32), future=future, action_topic=action_topic)
+                   actions=actions.astype(np.float32), future=future, action_topic=action_topic,
+                   segment=seg, intervals=intervals)
 
 
 def statistics(episodes: list[Episode], std_min: float = 1e-2) -> dict[str, np.ndarray]:
@@ -286,3 +330,187 @@ def statistics(episodes: list[Episode], std_min: float = 1e-2) -> dict[str, np.n
         "action_mean": a_mean,
         "action_std": np.maximum(a_std, std_min),
     }
+
+
+# --- per-skill segments from the task layer's events ------------------------------------------------------
+
+@dataclass
+class Segment:
+    """One step of a task run: the sim-time interval its skill was active."""
+
+    skill: str  # the library skill (push, pick, place)
+    hit_skill: str | None  # the [hit] skill that ran it
+    step: int | None
+    plan_no: int | None
+    start_s: float
+    end_s: float
+    ground_truth: str | None  # the step_end's ground truth; None: the recording ended before its step_end
+    verdict: str | None
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+
+def read_events(path: str | Path) -> list[dict]:
+    """The `/supervisor/events` JSON objects in recording order; each has `sim_time_s` (from the object,
+    else the message's timestamp). A recording without the topic is an error naming what it has."""
+    import json
+
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    path = str(path)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        if summary is None:
+            raise DatasetError(f"{path}: no MCAP summary (unfinished recording?)")
+        topics = {c.topic for c in summary.channels.values()}
+        if EVENTS_TOPIC not in topics:
+            raise DatasetError(f"{path}: no {EVENTS_TOPIC}: not a recording of a task pipeline, so there are no "
+                               f"skill steps to crop (record with scripts/eval task-g1 --record-demos DIR or "
+                               f"scripts/start task-g1 --record FILE; train a whole recording as one skill with "
+                               f"train.py --whole-episodes); topics: {sorted(topics)}")
+        out = []
+        for _, _, message, proto in reader.iter_decoded_messages(topics=[EVENTS_TOPIC], log_time_order=True):
+            try:
+                ev = json.loads(proto.message)
+            except ValueError:
+                continue
+            if not isinstance(ev, dict) or "event" not in ev:
+                continue
+            if not isinstance(ev.get("sim_time_s"), (int, float)):
+                ev["sim_time_s"] = _stamp_s(proto, message.log_time)
+            out.append(ev)
+    return out
+
+
+def end_time_s(path: str | Path) -> float | None:
+    """Sim time of the last joint state (the end of the recording's data); None without joint states."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(str(path), "rb") as f:
+        r = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, _, m, p in r.iter_decoded_messages(topics=[JOINT_TOPIC], log_time_order=True, reverse=True):
+            return _stamp_s(p, m.log_time)
+    return None
+
+
+def step_segments(events: list[dict], end_s: float | None = None) -> list[Segment]:
+    """Every step's active interval: step_start → its step_end (else the next step_start, else `end_s`,
+    with ground_truth None)."""
+    segs: list[Segment] = []
+    open_: dict | None = None
+
+    def close(at: float, end: dict | None):
+        segs.append(Segment(skill=str(open_["skill"]), hit_skill=open_.get("hit_skill"), step=open_.get("step"),
+                            plan_no=open_.get("plan_no"), start_s=float(open_["sim_time_s"]), end_s=float(at),
+                            ground_truth=None if end is None else end.get("ground_truth"),
+                            verdict=None if end is None else end.get("verdict")))
+
+    for ev in events:
+        kind = ev.get("event")
+        if kind == "step_start" and "skill" in ev:
+            if open_ is not None:
+                close(ev["sim_time_s"], None)
+            open_ = ev
+        elif kind == "step_end" and open_ is not None:
+            close(ev["sim_time_s"], ev)
+            open_ = None
+    if open_ is not None and end_s is not None and end_s > float(open_["sim_time_s"]):
+        close(end_s, None)
+    return segs
+
+
+def parse_ground_truth(spec: str | None) -> frozenset[str] | None:
+    """`--ground-truth`: 'completed' (default), 'any' (every step, also unfinished ones), or a comma list."""
+    if spec is None:
+        return frozenset({"completed"})
+    spec = spec.strip()
+    if spec == "any":
+        return None
+    return frozenset(s.strip() for s in spec.split(",") if s.strip())
+
+
+def _fmt_intervals(iv) -> str:
+    return ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in iv)
+
+
+def _tally(segs: list[Segment]) -> str:
+    from collections import Counter
+
+    c = Counter((s.skill, s.ground_truth or "unfinished") for s in segs)
+    by: dict[str, list[str]] = {}
+    for (sk, gt), n in sorted(c.items()):
+        by.setdefault(sk, []).append(f"{gt} ×{n}")
+    return "; ".join(f"{sk}: {', '.join(v)}" for sk, v in by.items()) or "none"
+
+
+def select_segments(segs: list[Segment], skill: str, ground_truth: frozenset[str] | None) -> list[Segment]:
+    return [s for s in segs if s.skill == skill and (ground_truth is None or s.ground_truth in ground_truth)
+            and s.duration_s > 0]
+
+
+@dataclass
+class SkillData:
+    """One skill's episodes over many recordings, and what was found where."""
+
+    skill: str
+    episodes: list[Episode]
+    segments: list[Segment]  # the segments used
+    per_file: dict[str, dict]  # path → {"segments": n used, "samples": n, "skipped": why} for every file
+
+    @property
+    def samples(self) -> int:
+        return sum(len(e) for e in self.episodes)
+
+    @property
+    def seconds(self) -> float:
+        return sum(s.duration_s for s in self.segments)
+
+
+def read_skill_episodes(files: list[str | Path], skill: str, ground_truth: frozenset[str] | None = frozenset({"completed"}),
+                        segments: dict[str, list[Segment]] | None = None, **read_kw) -> SkillData:
+    """`skill`'s segments of every recording, read with `read_episode(..., intervals=...)`.
+
+    Errors (DatasetError): a recording without events; the skill never ran in any recording (says which
+    skills did); it ran but no step has the wanted ground truth; no valid sample in its segments.
+    A recording where the skill didn't run (or not with that ground truth) is skipped when others have it.
+    `segments`: path → step_segments(...) already read (else read here)."""
+    if not files:
+        raise DatasetError("no recordings given")
+    all_segs: dict[str, list[Segment]] = {}
+    for f in map(str, files):
+        all_segs[f] = segments[f] if segments and f in segments else step_segments(read_events(f), end_time_s(f))
+    ran = {f: [s for s in v if s.skill == skill] for f, v in all_segs.items()}
+    if not any(ran.values()):
+        every = [s for v in all_segs.values() for s in v]
+        raise DatasetError(f"skill {skill!r} never ran in the {len(files)} recording(s) "
+                           f"(steps found: {_tally(every)})")
+    use = {f: select_segments(v, skill, ground_truth) for f, v in all_segs.items()}
+    if not any(use.values()):
+        want = "any" if ground_truth is None else ", ".join(sorted(ground_truth))
+        raise DatasetError(f"skill {skill!r} ran {sum(map(len, ran.values()))} time(s) in {len(files)} recording(s) "
+                           f"but no step of it ended with ground_truth {want} (found: "
+                           f"{_tally([s for v in ran.values() for s in v])}); --ground-truth any uses every step")
+    episodes, used, per_file, errors = [], [], {}, []
+    for f, segs in use.items():
+        if not segs:
+            per_file[f] = {"segments": 0, "samples": 0,
+                           "skipped": "never ran" if not ran[f] else f"no step with that ground truth ({_tally(ran[f])})"}
+            continue
+        try:
+            ep = read_episode(f, intervals=[(s.start_s, s.end_s) for s in segs], **read_kw)
+        except DatasetError as e:
+            per_file[f] = {"segments": len(segs), "samples": 0, "skipped": str(e)}
+            errors.append(str(e))
+            continue
+        episodes.append(ep)
+        used += segs
+        per_file[f] = {"segments": len(segs), "samples": len(ep), "skipped": None}
+    if not episodes:
+        raise DatasetError(f"skill {skill!r}: no valid samples in its {sum(map(len, use.values()))} segment(s): "
+                           + "; ".join(errors))
+    return SkillData(skill=skill, episodes=episodes, segments=used, per_file=per_file)

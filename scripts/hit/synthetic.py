@@ -6,6 +6,9 @@ Topics as the recorder writes them: /robot/joint_states (50 Hz, all 29 joints, p
 joints out), /camera/left and /camera/right (foxglove.RawImage rgb8, 25 Hz, same sim time for both).
 `timestamp` = sim time from 0; `log_time` = a wall clock base + sim time.
 
+`events`: JSON objects written as foxglove.Log on /supervisor/events (as the supervisor's task layer does;
+`task_events` makes step_start/step_end pairs for a list of steps), each at its `sim_time_s`.
+
 `empty_goal_topic`: also a JointStates topic with names but no positions (as walk-g1 records its motion goal).
 
 Content: arms and waist follow smooth sinusoids of a phase; each frame shows a coloured disc whose
@@ -79,6 +82,7 @@ def write(
     seed: int = 0,
     row_padding: int = 0,
     empty_goal_topic: str | None = None,
+    events: list[dict] | None = None,
 ) -> dict:
     """Writes the recording; returns what was written (times and values) for tests to compare against."""
     from foxglove_schemas_protobuf.JointState_pb2 import JointState
@@ -88,6 +92,7 @@ def write(
 
     from dataset import camera_topic
 
+    events_in = events
     names = C.robot_joints()
     driven = set(q_ref_driven if q_ref_driven is not None else C.default_action_joints())
     tj = np.arange(0, duration_s + 1e-9, 1.0 / joint_rate_hz)
@@ -129,6 +134,15 @@ def write(
                 data = img.tobytes()
             m = RawImage(timestamp=_ts(t), frame_id=cam, width=w, height=h, encoding="rgb8", step=step, data=data)
             events.append((t, 2 + k, camera_topic(cam), m))
+    if events_in:
+        import json
+
+        from foxglove_schemas_protobuf.Log_pb2 import Log
+
+        for ev in events_in:
+            t = float(ev["sim_time_s"])
+            events.append((t, 9, "/supervisor/events", Log(timestamp=_ts(t), level=Log.INFO, name="supervisor",
+                                                          message=json.dumps(ev))))
     events.sort(key=lambda e: (e[0], e[1]))
     with open(path, "wb") as f:
         wr = Writer(f)
@@ -140,3 +154,18 @@ def write(
         wr.finish()
     return {"joint_t": tj, "joint_q": qj, "q_ref_t": tq, "q_ref": qr, "frame_t": tc, "names": names,
             "driven": driven, "period_s": period_s}
+
+
+def task_events(steps: list[tuple[str, float, float, str]], hit_skill: str = "tiny") -> list[dict]:
+    """[(skill, start_s, end_s, ground_truth), ...] → the task layer's step_start / step_end events (one plan,
+    steps numbered in order; end_s None: no step_end, as when a recording is cut)."""
+    out: list[dict] = [{"event": "start", "mode": "lockstep", "pipeline": "task-g1", "sim_time_s": 0.0}]
+    for k, (skill, t0, t1, gt) in enumerate(steps, 1):
+        out.append({"event": "step_start", "step": k, "skill": skill, "hit_skill": hit_skill, "plan_no": 1,
+                    "sim_time_s": t0})
+        if t1 is not None:
+            out.append({"event": "verdict", "skill": skill, "step": k, "verdict": "in_progress",
+                        "ground_truth": "in_progress", "sim_time_s": (t0 + t1) / 2})
+            out.append({"event": "step_end", "step": k, "skill": skill, "plan_no": 1, "verdict": gt,
+                        "ground_truth": gt, "duration_s": t1 - t0, "sim_time_s": t1})
+    return out

@@ -14,6 +14,13 @@ Loss = L1 on the normalised actions (steps past an episode's end or without a po
 (default: one chunk). Dataset statistics (qpos mean/std with std ≥ 1e-2, action mean/std) are computed
 over the training data and stored in each checkpoint and in the exported contract.
 
+--skill NAME: trains on that skill's segments only — the sim-time intervals in which the task layer ran it,
+from the recordings' /supervisor/events (step_start → step_end; by default only steps whose ground truth
+is "completed", --ground-truth any|LIST), as scripts/eval --record-demos and scripts/start task-g1 --record
+write them. --whole-episodes: every recording whole (one skill per recording, e.g. hit-g1's), --skill then
+only names the contract (as it does with --synthetic, whose recordings have no events). Without --skill:
+whole recordings, contract skill "pick". A folder in --data means its *.mcap. scripts/hit/train_skills.py trains one model per skill this way.
+
 --synthetic N: writes N synthetic recordings (scripts/hit/synthetic.py, same topics and schemas as the
 recorder) under --out and trains on them: for the tiny test model and for trying the loop.
 """
@@ -73,7 +80,12 @@ class Batcher:
 
 def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", nargs="*", default=[], help="MCAP recordings, one episode each")
+    p.add_argument("--data", nargs="*", default=[], help="MCAP recordings, one episode each (a folder: its *.mcap)")
+    p.add_argument("--ground-truth", default=None,
+                   help="with --skill: steps whose step_end ground_truth is in this comma list (default completed), or 'any'")
+    p.add_argument("--whole-episodes", action="store_true",
+                   help="train on whole recordings even with --skill (no cropping to the skill's steps)")
+    p.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda, cuda:N or auto")
     p.add_argument("--synthetic", type=int, default=0, metavar="N", help="train on N synthetic recordings")
     p.add_argument("--synthetic-seconds", type=float, default=8.0)
     p.add_argument("--tiny", action="store_true")
@@ -112,6 +124,32 @@ def parse(argv=None) -> argparse.Namespace:
     return a
 
 
+def expand_data(paths: list[str]) -> list[str]:
+    """Files as given; a folder → its *.mcap (sorted). A missing path or an empty folder is an error."""
+    out = []
+    for s in paths:
+        q = Path(s)
+        if q.is_dir():
+            found = sorted(str(f) for f in q.glob("*.mcap"))
+            if not found:
+                raise D.DatasetError(f"{q}: no *.mcap in this folder")
+            out += found
+        elif q.exists():
+            out.append(str(q))
+        else:
+            raise D.DatasetError(f"{q}: no such file or folder")
+    return out
+
+
+def pick_device(spec: str) -> torch.device:
+    if spec == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    d = torch.device(spec)
+    if d.type == "cuda" and not torch.cuda.is_available():
+        raise SystemExit(f"--device {spec}: torch sees no CUDA device here")
+    return d
+
+
 def main(argv=None) -> dict:
     a = parse(argv)
     made_by = C.command_line()
@@ -129,7 +167,7 @@ def main(argv=None) -> dict:
     cams = a.cameras.split(",") if a.cameras else list(C.DEFAULT_CAMERAS)
     image_hw = tuple(a.image_hw) if a.image_hw else ((240, 320) if a.tiny else None)
 
-    files = list(a.data)
+    files = expand_data(a.data)
     if a.synthetic:
         import synthetic
 
@@ -140,11 +178,26 @@ def main(argv=None) -> dict:
                             period_s=3.0 + k)
             files.append(str(f))
     t0 = time.time()
-    episodes = [D.read_episode(f, state, act, cams, image_hw=image_hw, chunk=a.chunk, rate_hz=a.rate_hz,
-                               action_topic=a.action_topic, future_steps=a.future_steps, frame_stride=a.frame_stride,
-                               allow_missing_cameras=a.allow_missing_cameras) for f in files]
+    read_kw = dict(state_joints=state, action_joints=act, cameras=cams, image_hw=image_hw, chunk=a.chunk,
+                   rate_hz=a.rate_hz, action_topic=a.action_topic, future_steps=a.future_steps,
+                   frame_stride=a.frame_stride, allow_missing_cameras=a.allow_missing_cameras)
+    crop = bool(a.skill) and not a.whole_episodes and not a.synthetic
+    data_info: dict = {"recordings": len(files), "cropped_to_skill": crop}
+    if crop:
+        gt = D.parse_ground_truth(a.ground_truth)
+        sd = D.read_skill_episodes(files, a.skill, gt, **read_kw)
+        episodes = sd.episodes
+        data_info.update(segments=len(sd.segments), segment_seconds=round(sd.seconds, 3),
+                         ground_truth="any" if gt is None else sorted(gt), per_file=sd.per_file)
+        skipped = {f: v["skipped"] for f, v in sd.per_file.items() if v["skipped"]}
+        print(f"train: skill {a.skill}: {len(sd.segments)} segment(s), {sd.seconds:.1f} s of sim time in "
+              f"{len(episodes)} of {len(files)} recording(s)" + (f"; skipped {len(skipped)}" if skipped else ""))
+    else:
+        episodes = [D.read_episode(f, **read_kw) for f in files]
     image_hw = tuple(episodes[0].images.shape[2:4])
     n = sum(len(e) for e in episodes)
+    data_info.update(episodes=len(episodes), samples=n,
+                     valid_action_steps=int(sum(e.valid.all(axis=-1).sum() for e in episodes)))
     print(f"train: {len(episodes)} episode(s), {n} samples, image {image_hw[0]}×{image_hw[1]}, "
           f"action topic {episodes[0].action_topic}, read in {time.time() - t0:.1f} s")
 
@@ -154,18 +207,20 @@ def main(argv=None) -> dict:
         if getattr(a, k) is not None:
             kw[k] = getattr(a, k)
     cfg = HITConfig.tiny(**kw) if a.tiny else HITConfig.paper(**kw)
-    model = HIT(cfg)
+    device = pick_device(a.device)
+    model = HIT(cfg).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=a.weight_decay)
     step0 = 0
     if a.resume:
-        ck = torch.load(a.resume, map_location="cpu", weights_only=False)
+        ck = torch.load(a.resume, map_location=device, weights_only=False)
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
         step0 = ck["step"]
         stats = {k: np.asarray(v) for k, v in ck["stats"].items()}
     else:
         stats = D.statistics(episodes, C.STD_MIN)
-    print(f"train: {count_params(model):,} parameters, {steps} steps, batch {a.batch}, AdamW lr {lr:g}, seed {a.seed}")
+    print(f"train: {count_params(model):,} parameters, {steps} steps, batch {a.batch}, AdamW lr {lr:g}, seed {a.seed}, "
+          f"device {device}")
     batcher = Batcher(episodes, stats, a.seed)
     contract = dict(skill=a.skill or "pick", cameras=cams, image_hw=list(image_hw), state_joints=state,
                     action_joints=act, joint_mask=mask, chunk=a.chunk, rate_hz=a.rate_hz,
@@ -181,8 +236,9 @@ def main(argv=None) -> dict:
     model.train()
     t0 = time.time()
     first = last = None
+    hist: list[float] = []
     for step in range(step0 + 1, step0 + steps + 1):
-        b = batcher.batch(a.batch)
+        b = {k: v.to(device, non_blocking=True) for k, v in batcher.batch(a.batch).items()}
         losses = model.losses(b["qpos"], b["image"], b["actions"], b["valid"], b["future_image"])
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
@@ -190,6 +246,7 @@ def main(argv=None) -> dict:
         rec = {"step": step, **{k: float(v.detach()) for k, v in losses.items()}, "wall_s": round(time.time() - t0, 3)}
         first = first or rec
         last = rec
+        hist.append(rec["loss"])
         if step % a.log_every == 0 or step == step0 + 1 or step == step0 + steps:
             log.write(json.dumps(rec) + "\n")
             log.flush()
@@ -197,14 +254,19 @@ def main(argv=None) -> dict:
                   f"({rec['wall_s'] / (step - step0):.2f} s/step)")
         if a.save_every and step % a.save_every == 0:
             save(out / f"step_{step}.pt", step)
+    train_s = time.time() - t0
     save(out / "last.pt", step0 + steps)
     print(f"train: wrote {out / 'last.pt'}")
-    res = {"first": first, "last": last, "checkpoint": str(out / "last.pt")}
+    tail = hist[-max(1, len(hist) // 10):]  # one batch's loss is noisy: also the mean over the last 10% of steps
+    res = {"first": first, "last": last, "loss_tail_mean": float(np.mean(tail)) if tail else None,
+           "loss_tail_steps": len(tail), "checkpoint": str(out / "last.pt"), "data": data_info, "steps": steps,
+           "batch": a.batch, "lr": lr, "params": count_params(model), "train_s": round(train_s, 3),
+           "device": str(device), "config": cfg.to_dict()}
     if a.export:
         from export import export_onnx
 
         ctr = C.Contract(**contract, made_by=made_by)
-        res["export"] = export_onnx(model.eval(), ctr, a.export)
+        res["export"] = export_onnx(model.cpu().eval(), ctr, a.export)
     return res
 
 
