@@ -60,14 +60,16 @@ fn events(run_dir: &Path) -> Vec<Value> {
     std::fs::read_to_string(run_dir.join("events.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
-fn mcap_events(mcap: &Path) -> Vec<Value> {
+/// `/supervisor/events` of a recording: (message timestamp ns = sim time, the event JSON).
+fn mcap_events(mcap: &Path) -> Vec<(u64, Value)> {
     let out = Command::new(root().join("target/release/rt-mcap")).arg("topic").arg(mcap).arg("/supervisor/events").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| {
             let v: Value = serde_json::from_str(l).unwrap();
-            serde_json::from_str(v["message"].as_str().expect("foxglove.Log message")).expect("each event message is one JSON object")
+            let ev = serde_json::from_str(v["message"].as_str().expect("foxglove.Log message")).expect("each event message is one JSON object");
+            (v["timestamp_ns"].as_u64().unwrap_or(0), ev)
         })
         .collect()
 }
@@ -149,7 +151,17 @@ fn the_top_layer_plans_switches_skills_and_monitors_against_a_local_openai_serve
         assert!(v["frames"].as_u64().unwrap() >= 10);
     }
     let rec = mcap_events(&mcap);
-    let rec_kinds: Vec<&str> = rec.iter().map(|e| e["event"].as_str().unwrap()).collect();
+    let rec_kinds: Vec<&str> = rec.iter().map(|(_, e)| e["event"].as_str().unwrap()).collect();
+    // Each decision's message is stamped with its sim time.
+    for (ts, e) in rec.iter().filter(|(_, e)| e["event"] == "verdict" || e["event"] == "step_start") {
+        assert_eq!(*ts, (e["sim_time_s"].as_f64().unwrap() * 1e9).round() as u64, "{e}");
+    }
+    // The skill layer's q_ref is recorded at 25 Hz (the expert's actions in a demonstration).
+    let out = Command::new(root().join("target/release/rt-mcap")).arg("info").arg(&mcap).output().unwrap();
+    let info: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let q_refs = info["topics"]["/hit/q_ref"]["messages"].as_f64().unwrap();
+    let sim_s = s["sim_time_s"].as_f64().unwrap();
+    assert!((q_refs - 25.0 * sim_s).abs() <= 2.0, "{q_refs} /hit/q_ref messages in {sim_s} s");
     for k in ["vlm_request", "plan", "step_start", "verdict", "step_end", "task_end"] {
         assert_eq!(rec_kinds.iter().filter(|x| **x == k).count(), kinds.iter().filter(|x| **x == k).count(), "`{k}` events: run folder vs MCAP");
     }

@@ -18,6 +18,8 @@ pub struct Counts {
     pub targets: u64,
     /// Motion goals taken.
     pub motion_goals: u64,
+    /// Skill-layer q_ref samples taken.
+    pub hit_q_refs: u64,
     /// PD status samples taken.
     pub pd_status: u64,
     /// Log lines taken.
@@ -206,13 +208,23 @@ impl Recorder {
     /// A motion goal (written only when it carries joint references).
     pub fn on_motion_goal(&mut self, g: &MotionGoal) {
         self.counts.motion_goals += 1;
+        self.goal(JointTopic::MotionGoal, g);
+    }
+
+    /// The skill layer's q_ref (`/hit/q_ref`): the expert's or the learned skill's actions.
+    pub fn on_hit_q_ref(&mut self, g: &MotionGoal) {
+        self.counts.hit_q_refs += 1;
+        self.goal(JointTopic::HitQRef, g);
+    }
+
+    fn goal(&mut self, topic: JointTopic, g: &MotionGoal) {
         let n = (g.n_joints as usize).min(shared_types::MAX_JOINTS);
         if n == 0 {
             return;
         }
         let log_ns = self.clock.to_realtime(g.header.wall_time_ns);
         self.file.joints(
-            JointTopic::MotionGoal,
+            topic,
             g.header.sim_time_ns,
             log_ns,
             n,

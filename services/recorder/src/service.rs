@@ -128,6 +128,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let commands = Sub::<MotorCommand>::new(&node, &names::motor_command(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?;
     let targets = Sub::<JointTargets>::new(&node, &names::joint_targets(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?;
     let goals = Sub::<MotionGoal>::new(&node, &names::motion_goal(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?;
+    let hit_q_ref = Sub::<MotionGoal>::new(&node, &names::hit_q_ref(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?;
     let pd_status = Sub::<PdStatus>::new(&node, &names::pd_status(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
     let logs = Sub::<LogLine>::new(&node, &names::supervisor_log(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
     let info = Sub::<RobotInfo>::new(&node, &names::robot_info(run), Qos::LATCHED, Qos::LATCHED.max_buffer).map_err(io_err)?;
@@ -290,6 +291,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         }
         drain!(targets, on_targets);
         drain!(goals, on_motion_goal);
+        drain!(hit_q_ref, on_hit_q_ref);
         if let Some(o) = &objects {
             drain!(o, on_objects);
         }

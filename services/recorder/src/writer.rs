@@ -36,8 +36,10 @@ pub mod topics {
     pub const CAMERAS: [&str; 2] = ["/camera/left", "/camera/right"];
     /// Task scene object states (pipelines with `[scene]`): foxglove.SceneUpdate.
     pub const OBJECTS: &str = "/sim/objects";
+    /// The skill layer's q_ref (pipelines with `[hit]`), 25 Hz.
+    pub const HIT_Q_REF: &str = "/hit/q_ref";
     /// Every topic the recorder writes, in a fixed order (plus [`CAMERAS`] when the pipeline has cameras).
-    pub const ALL: [&str; 7] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS];
+    pub const ALL: [&str; 8] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS, HIT_Q_REF];
 }
 
 /// Foxglove log levels.
@@ -247,15 +249,15 @@ pub struct McapFile {
     _ctx: Arc<Context>,
     handle: Option<McapWriterHandle<BufWriter<File>>>,
     base_pose: Channel<PoseInFrame>,
-    joints: [Channel<JointStates>; 4],
-    templates: [JointTemplate; 4],
+    joints: [Channel<JointStates>; 5],
+    templates: [JointTemplate; 5],
     log: Channel<Log>,
     events: Channel<Log>,
     cameras: Option<[Channel<RawImage>; 2]>,
     camera_counts: [u64; 2],
     objects: Option<Channel<SceneUpdate>>,
     objects_count: u64,
-    counts: [u64; 7],
+    counts: [u64; 8],
     names: Vec<String>,
     flushes: u64,
     flush_ns_total: u64,
@@ -274,6 +276,8 @@ pub enum JointTopic {
     MotionGoal = 2,
     /// `/pd/torques`.
     Torques = 3,
+    /// `/hit/q_ref`.
+    HitQRef = 4,
 }
 
 impl JointTopic {
@@ -284,6 +288,7 @@ impl JointTopic {
             JointTopic::Targets => topics::TARGETS,
             JointTopic::MotionGoal => topics::MOTION_GOAL,
             JointTopic::Torques => topics::TORQUES,
+            JointTopic::HitQRef => topics::HIT_Q_REF,
         }
     }
     fn count_index(self) -> usize {
@@ -309,8 +314,8 @@ impl McapFile {
         let mut f = Self {
             path: path.to_path_buf(),
             base_pose: ctx.channel_builder(topics::BASE_POSE).build::<PoseInFrame>(),
-            joints: [jb(topics::JOINT_STATES), jb(topics::TARGETS), jb(topics::MOTION_GOAL), jb(topics::TORQUES)],
-            templates: [JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new()],
+            joints: [jb(topics::JOINT_STATES), jb(topics::TARGETS), jb(topics::MOTION_GOAL), jb(topics::TORQUES), jb(topics::HIT_Q_REF)],
+            templates: [JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new()],
             log: ctx.channel_builder(topics::LOG).build::<Log>(),
             events: ctx.channel_builder(topics::EVENTS).build::<Log>(),
             cameras: None,
@@ -319,7 +324,7 @@ impl McapFile {
             objects_count: 0,
             _ctx: ctx,
             handle: Some(handle),
-            counts: [0; 7],
+            counts: [0; 8],
             names: Vec::new(),
             flushes: 0,
             flush_ns_total: 0,

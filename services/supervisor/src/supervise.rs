@@ -64,6 +64,8 @@ pub struct Logger {
     log: Option<Pub<LogLine>>,
     file: Option<std::fs::File>,
     events: Option<std::fs::File>,
+    /// Sim time of the newest robot state seen: the message timestamp of what is published.
+    pub sim_ns: u64,
 }
 
 /// `v` (serialised as `s`) cut to at most `max` bytes: the longest string fields are shortened until
@@ -116,12 +118,18 @@ impl Logger {
         if let Some(f) = self.events.as_mut() {
             let _ = writeln!(f, "{s}");
         }
+        // The event's own sim time when it has one (task-layer decisions), else the newest state's.
+        let sim_ns = v.get("sim_time_s").and_then(|t| t.as_f64()).filter(|t| *t >= 0.0).map(|t| (t * 1e9).round() as u64);
         let fitted = fit_event(v, s, shared_types::LOG_TEXT_BYTES);
+        let now = self.sim_ns;
+        self.sim_ns = sim_ns.unwrap_or(now);
         self.publish(LogLine::EVENT, 2, &fitted);
+        self.sim_ns = now;
     }
     fn publish(&mut self, kind: u32, level: u32, text: &str) {
         if let Some(p) = self.log.as_mut() {
             let mut l = LogLine::zeroed();
+            l.header.sim_time_ns = self.sim_ns;
             l.kind = kind;
             l.level = level;
             l.set_text(text);
@@ -179,6 +187,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         log: Some(Pub::new(&node, &names::supervisor_log(run), Qos::STATUS, 1)?),
         file: std::fs::File::create(spec.run_dir.join("supervisor.log")).ok(),
         events: std::fs::File::create(spec.run_dir.join("events.jsonl")).ok(),
+        sim_ns: 0,
     };
     // The top layer's settings, checked before any process starts.
     let task_setup = match spec.pipeline.task.as_ref() {
@@ -308,6 +317,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     loop {
         if let Some(st) = state_sub.latest()? {
             base = st.base_pos_in_world_m;
+            log.sim_ns = st.header.sim_time_ns;
             let z = base[2];
             if upright && z < p.sim.fall_z_m {
                 upright = false;
