@@ -361,6 +361,13 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
                             send_control(&mut control, control_kind::SET_COMMAND, service_kind::TRACKER, 0, [c[0], c[1], c[2], 0.0]);
                         }
                     }
+                    // A restarted or swapped-in skill layer starts with no skill: the task layer
+                    // sends it the active step's skill again.
+                    "hit" => {
+                        if let Some(t) = task.as_ref() {
+                            t.resend_skill();
+                        }
+                    }
                     _ => {}
                 }
             }

@@ -170,6 +170,7 @@ type Ring = Arc<Mutex<FrameRing<Arc<RgbFrame>>>>;
 pub struct TaskThreads {
     pub rx: Receiver<TaskMsg>,
     stop: Arc<AtomicBool>,
+    resend: Arc<AtomicBool>,
     task: std::thread::JoinHandle<Value>,
     grab: Option<std::thread::JoinHandle<()>>,
 }
@@ -191,7 +192,8 @@ impl TaskThreads {
         } else {
             None
         };
-        let (run_s, stop_t) = (run.to_string(), stop.clone());
+        let resend = Arc::new(AtomicBool::new(false));
+        let (run_s, stop_t, resend_t) = (run.to_string(), stop.clone(), resend.clone());
         let task = std::thread::Builder::new().name("task".into()).spawn(move || {
             let mut t = match Task::new(setup, &run_s, tx.clone(), ring, newest) {
                 Ok(t) => {
@@ -203,7 +205,7 @@ impl TaskThreads {
                     return json!({"error": format!("{e:#}")});
                 }
             };
-            t.run(&stop_t)
+            t.run(&stop_t, &resend_t)
         })?;
         let waiting = if grab.is_some() { 2 } else { 1 };
         for _ in 0..waiting {
@@ -213,7 +215,12 @@ impl TaskThreads {
                 Err(_) => anyhow::bail!("task layer: its threads did not start within 30 s"),
             }
         }
-        Ok(TaskThreads { rx, stop, task, grab })
+        Ok(TaskThreads { rx, stop, resend, task, grab })
+    }
+
+    /// The skill layer restarted (or was swapped): send it the active step's skill again.
+    pub fn resend_skill(&self) {
+        self.resend.store(true, Ordering::SeqCst);
     }
 
     /// Stops both threads; returns the channel (with what they said last) and the summary's `task`.
@@ -364,7 +371,7 @@ impl Task {
         let _ = self.tx.send(TaskMsg::Info(m));
     }
 
-    fn run(&mut self, stop: &AtomicBool) -> Value {
+    fn run(&mut self, stop: &AtomicBool, resend: &AtomicBool) -> Value {
         let lockstep = self.s.mode == Mode::Lockstep;
         let period_ns = (1e9 / self.s.rate_hz) as u64;
         let mut next_wall_ns = 0u64;
@@ -407,6 +414,13 @@ impl Task {
                 }
             }
             self.drain_objects();
+            if resend.swap(false, Ordering::SeqCst) {
+                let hit = self.sel.active().map(|(_, s)| self.s.cfg.skill_map.get(&s.skill_name).cloned().unwrap_or_else(|| s.skill_name.clone()));
+                let t_s = last_state.map_or(0.0, |s| s.header.sim_time_ns as f64 * 1e-9);
+                // At once (args[2] = 0): the new instance has no step to wait for.
+                self.set_skill_at(hit.as_deref(), 0.0);
+                self.event(json!({"event": "skill_resent", "hit_skill": hit, "sim_time_s": t_s}));
+            }
             if lockstep {
                 if let Some(st) = pending_tick.take() {
                     last_tick_seq = Some(st.header.seq);
@@ -635,11 +649,15 @@ impl Task {
     /// SET_SKILL to the skill layer (`None`: hold the current q_ref). Lockstep: stamped with the tick's
     /// sim time, applied at the skill layer's first step after it.
     fn set_skill(&mut self, hit_skill: Option<&str>, t_s: f64) {
+        let after_s = if self.s.mode == Mode::Lockstep { t_s.max(1e-9) } else { 0.0 };
+        self.set_skill_at(hit_skill, after_s);
+    }
+
+    fn set_skill_at(&mut self, hit_skill: Option<&str>, after_s: f64) {
         if self.s.hit_skills.is_empty() {
             return;
         }
         let idx = hit_skill.and_then(|n| self.s.hit_skills.iter().position(|h| h == n));
-        let after_s = if self.s.mode == Mode::Lockstep { t_s.max(1e-9) } else { 0.0 };
         self.send_control(control_kind::SET_SKILL, service_kind::HIT, [idx.map_or(0.0, |i| i as f64), if idx.is_none() { 1.0 } else { 0.0 }, after_s, 0.0]);
     }
 
