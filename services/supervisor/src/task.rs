@@ -626,6 +626,13 @@ impl Task {
                 if truth.is_some_and(|t| t.as_str() != o.verdict.as_str()) {
                     self.disagreements += 1;
                 }
+                self.info(format!(
+                    "task: t = {t_s:.1} s step {} ({skill}): {} ({:.0} ms; ground truth {})",
+                    step.unwrap_or(0),
+                    o.verdict.as_str(),
+                    o.latency_ms,
+                    truth.map_or("n/a", Truth::as_str)
+                ));
                 self.event(ev);
                 let a = self.sel.on_verdict(t_s, o.verdict, truth);
                 self.act(a, t_s);
