@@ -48,7 +48,7 @@
     <body name="bag" pos="0.46 0 0.85">
       <freejoint name="bag_free"/>
       <geom name="bag_box" type="box" size="0.06 0.11 0.07" mass="1.0" condim="4"
-            friction="1.2 0.02 0.0001" contype="1" conaffinity="1" material="bag_red"/>
+            friction="1.2 0.02 0.0001" priority="1" solimp="0.95 0.99 0.001" solref="0.01 1" contype="1" conaffinity="1" material="bag_red"/>
     </body>
 
     <!-- The obstacle: a lighter box (0.3 kg, friction 0.5) between the robot and the bag, near

@@ -35,6 +35,10 @@ pub fn arm_joint_names() -> Vec<String> {
     v
 }
 
+/// The palm correction of the skill that ran last (skills of one rt-hit share it: place takes over
+/// pick's, so the held bag does not sag at the switch).
+static HANDOVER: std::sync::Mutex<Option<[V3; 2]>> = std::sync::Mutex::new(None);
+
 /// Steps per chunk (as HIT's).
 pub const CHUNK: usize = 50;
 /// Output step, s.
@@ -67,15 +71,19 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("palm_radius_m", 0.05, "hand capsule radius: palm point to the touched face"),
     ("hand_speed_m_s", 0.15, "palm speed of free moves (a move takes at least min_move_s)"),
     ("min_move_s", 1.5, "shortest free move"),
-    ("ready_x_m", 0.24, "ready pose of the palms, pelvis frame: forward"),
-    ("ready_y_m", 0.24, "ready pose: |lateral|"),
-    ("ready_z_m", 0.09, "ready pose: up (above the pelvis; table A's top is ~0.02 m above it)"),
+    ("ready_x_m", 0.18, "ready pose of the palms, pelvis frame: forward"),
+    ("ready_y_m", 0.20, "ready pose: |lateral| (narrow: the palms pass beside a pushed-aside obstacle)"),
+    ("palm_ki", 1.5, "integral gain (1/s) of the palm offset correction: the IK target is the planned palm target plus the integrated error planned − measured (FK of the measured q), which takes out gravity sag and arm-PD offsets"),
+    ("palm_bias_max_m", 0.08, "largest offset correction per axis"),
+    ("hand_orient_weight_m_rad", 0.0, "IK weight of a fixed hand orientation target (m per rad; 0: position only) before the grip: the hand (wrist_yaw_link) aligned with the pelvis frame"),
+    ("grip_orient_weight_m_rad", 0.0, "IK weight (m per rad; 0: off, the default: it made the bag tilt more) of holding each hand's orientation at the moment the grip closes, from then on: the bag turns with the hands through the palms' torsional friction, so hands that keep their orientation while lifting and carrying keep the bag level"),
+    ("ready_z_m", 0.20, "ready pose: up (above the pelvis; table A's top is ~0.02 m above it): high enough to pass over the obstacle and the bag while the gait sways"),
     ("walk_filter_s", 0.5, "time constant of the low-pass pelvis position the walking command uses (the gait sways it ±5–10 cm)"),
     ("walk_gain", 1.5, "position gain of the walking command, 1/s"),
     ("walk_yaw_gain", 1.5, "heading gain, 1/s"),
-    ("walk_max_vx_m_s", 0.25, "|vx| limit (the policy's trained range is 1.0)"),
-    ("walk_max_vy_m_s", 0.2, "|vy| limit"),
-    ("walk_max_yaw_rad_s", 0.5, "|yaw rate| limit"),
+    ("walk_max_vx_m_s", 0.15, "|vx| limit (the policy's trained range is 1.0)"),
+    ("walk_max_vy_m_s", 0.1, "|vy| limit"),
+    ("walk_max_yaw_rad_s", 0.3, "|yaw rate| limit"),
     ("walk_min_speed_m_s", 0.06, "smallest commanded speed while not yet in tolerance (the policy stands below 0.01)"),
     ("walk_tol_m", 0.03, "stance reached: position error"),
     ("walk_tol_rad", 0.08, "stance reached: heading error"),
@@ -83,14 +91,14 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("settle_s", 0.6, "standing still after walking before the arms start"),
     // pick
     ("standoff_m", 0.34, "pick: pelvis → bag centre along the bag's x"),
-    ("grasp_dx_m", -0.01, "pick: palm offset from the bag centre along the bag's x"),
-    ("grasp_dz_m", 0.0, "pick: palm offset from the bag centre, up"),
-    ("open_m", 0.04, "pick/place: gap between palm and face when open"),
+    ("grasp_dx_m", 0.0, "pick: palm offset from the bag centre along the bag's x"),
+    ("grasp_dz_m", 0.01, "pick: palm offset from the bag centre, up"),
+    ("open_m", 0.03, "pick/place: gap between palm and face when open"),
     ("approach_dz_m", 0.08, "pick/push: palms come down from this far above their grasp point"),
-    ("squeeze_m", 0.03, "pick: palm target this far inside each side face"),
+    ("squeeze_m", 0.05, "pick: palm target this far inside each side face"),
     ("squeeze_s", 1.0, "pick: closing time"),
     ("grip_settle_s", 0.5, "pick: wait after closing before lifting"),
-    ("lift_m", 0.08, "pick: lift height"),
+    ("lift_m", 0.10, "pick: lift height"),
     ("lift_s", 1.5, "pick: lifting time"),
     // push
     ("push_standoff_m", 0.24, "push: pelvis → obstacle centre along x"),
@@ -256,6 +264,13 @@ pub struct ScriptedSkill {
     last_sol_step: Option<u64>,
     /// Latest locomotion command.
     pub command: [f64; 3],
+    /// Palm offset correction per arm (pelvis frame), added to the IK targets.
+    bias: [V3; 2],
+    /// From this time on the correction along the pelvis y (the squeeze direction) is frozen: the
+    /// palm is held off its target by the object it presses.
+    grip_from: Option<f64>,
+    /// Hand orientations (pelvis frame, wxyz) held from the grip on.
+    hold_quat: Option<[[f64; 4]; 2]>,
     /// Low-pass pelvis position and yaw (walking).
     pel_f: Option<(V3, f64)>,
     /// Phase names visited (report).
@@ -288,7 +303,8 @@ impl ScriptedSkill {
         let p = Params::new(&sc.name, &sc.params)?;
         let model = Model::from_mjcf(robot_mjcf).with_context(|| format!("skill '{}': kinematics of {}", sc.name, robot_mjcf.display()))?;
         let map = JointMap::new(&model, robot_joints).with_context(|| format!("skill '{}': robot joints in {}", sc.name, robot_mjcf.display()))?;
-        let cfg = IkConfig { damping: 0.03, max_iterations: 40, max_step_rad: 0.15, tolerance_m: 5e-4, ..IkConfig::default() };
+        let ow = p.g("hand_orient_weight_m_rad").max(p.g("grip_orient_weight_m_rad")).max(0.0);
+        let cfg = IkConfig { damping: 0.03, max_iterations: 40, max_step_rad: 0.15, tolerance_m: 5e-4, tolerance_rad: 0.02, orientation_weight_m_per_rad: ow.max(1e-9), ..IkConfig::default() };
         let ik = [ArmIk::g1(&model, ArmSide::Left, "pelvis", cfg)?, ArmIk::g1(&model, ArmSide::Right, "pelvis", cfg)?];
         let names = arm_joint_names();
         let mut action_index = Vec::new();
@@ -326,6 +342,9 @@ impl ScriptedSkill {
             last_sol: vec![0.0; CHUNK * 14],
             last_sol_step: None,
             command: [0.0; 3],
+            bias: [V3::zeros(); 2],
+            grip_from: None,
+            hold_quat: None,
             pel_f: None,
             phase_log: Vec::new(),
             debug: std::env::var_os("G1RT_SKILL_DEBUG").is_some(),
@@ -344,6 +363,9 @@ impl ScriptedSkill {
         self.start_pelvis = None;
         self.last_sol_step = None;
         self.command = [0.0; 3];
+        self.bias = [V3::zeros(); 2];
+        self.grip_from = None;
+        self.hold_quat = None;
         self.pel_f = None;
     }
 
@@ -475,10 +497,16 @@ impl ScriptedSkill {
             Script::Place => self.place(t, &pel, o)?,
             Script::Push => self.push(t, &pel, o)?,
         }
+        self.update_bias(t, s, &pel)?;
+        *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) = Some(self.bias);
         if let Some(out) = chunk {
             self.plan(k, t, s, &pel, out)?;
         }
         if self.debug && k % 5 == 0 {
+            if let Ok(b) = find_box(o, "bag") {
+                let f: Vec<String> = (0..o.n_pairs as usize).map(|i| format!("{:.1}", o.contact_force_n[i])).collect();
+                eprintln!("scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}", self.name, b.pose.p.x, b.pose.p.y, b.pose.p.z, b.pose.yaw(), b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(), f.join(", "), self.bias[0].as_slice(), self.bias[1].as_slice());
+            }
             let palms = self.measured_palms(s)?;
             let tg = [0, 1].map(|a| self.target_at(t, a, Frame::Pelvis, &pel).unwrap_or_default());
             eprintln!(
@@ -525,6 +553,7 @@ impl ScriptedSkill {
                     let open = p.g("open_m");
                     let t1 = self.move_to(t, None, side(open, p.g("approach_dz_m")), pel);
                     let t2 = self.move_to(t1, Some(0.8), side(open, 0.0), pel);
+                    self.grip_from = Some(t2);
                     let t3 = self.move_to(t2, Some(p.g("squeeze_s")), side(-p.g("squeeze_m"), 0.0), pel);
                     let t4 = t3 + p.g("grip_settle_s");
                     let lifted = side(-p.g("squeeze_m"), 0.0).map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("lift_m"))));
@@ -548,6 +577,11 @@ impl ScriptedSkill {
                 let grip = [1.0, -1.0].map(|sg| (Frame::Pelvis, pel.to_local(&bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r - p.g("squeeze_m")), p.g("grasp_dz_m"))))));
                 self.segs.clear();
                 self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: grip[a].0, from: grip[a].1, to: grip[a].1 }) });
+                // Take over the palm correction of the skill that gripped (pick), so the bag does not sag.
+                if let Some(b) = *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) {
+                    self.bias = b;
+                }
+                self.grip_from = Some(t);
                 let y0 = pel.yaw();
                 let back = rz(y0) * V3::new(-p.g("back_m"), 0.0, 0.0);
                 self.stance = Some(Stance { x: pel.p.x + back.x, y: pel.p.y + back.y, yaw: y0 });
@@ -668,6 +702,35 @@ impl ScriptedSkill {
         Ok(())
     }
 
+    /// Integrates planned − measured palm position (pelvis frame) into [`Self::bias`].
+    fn update_bias(&mut self, t: f64, s: &RobotState, pel: &Pose) -> anyhow::Result<()> {
+        let ki = self.p.g("palm_ki");
+        if ki <= 0.0 {
+            return Ok(());
+        }
+        let m = self.measured_palms(s)?;
+        let lim = self.p.g("palm_bias_max_m");
+        let gripping = self.grip_from.is_some_and(|g| t >= g);
+        if gripping && self.hold_quat.is_none() && self.p.g("grip_orient_weight_m_rad") > 0.0 {
+            let mut hq = [[1.0, 0.0, 0.0, 0.0]; 2];
+            for (a, q) in hq.iter_mut().enumerate() {
+                *q = self.ik[a].end_effector_in_frame(&self.model, &self.qpos)?.1;
+            }
+            self.hold_quat = Some(hq);
+        }
+        for a in 0..2 {
+            let Some(tg) = self.target_at(t, a, Frame::Pelvis, pel) else { continue };
+            let e = tg - m[a];
+            for i in 0..3 {
+                if i == 1 && gripping {
+                    continue;
+                }
+                self.bias[a][i] = (self.bias[a][i] + ki * DT_S * e[i]).clamp(-lim, lim);
+            }
+        }
+        Ok(())
+    }
+
     /// IK of the palm targets for steps k … k+49 into `out` (action order).
     fn plan(&mut self, k: u64, t: f64, s: &RobotState, pel: &Pose, out: &mut [f64]) -> anyhow::Result<()> {
         assert_eq!(out.len(), CHUNK * 14);
@@ -684,13 +747,19 @@ impl ScriptedSkill {
         for j in 0..CHUNK {
             let tj = t + j as f64 * DT_S;
             for arm in 0..2 {
-                let Some(target) = self.target_at(tj, arm, Frame::Pelvis, pel) else {
+                let Some(target) = self.target_at(tj, arm, Frame::Pelvis, pel).map(|v| v + self.bias[arm]) else {
                     for i in 0..7 {
                         out[j * 14 + arm * 7 + i] = self.rest_q[arm * 7 + i];
                     }
                     continue;
                 };
-                let sol = self.ik[arm].solve(&self.model, &self.qpos, &IkTarget::position([target.x, target.y, target.z]));
+                let mut goal = IkTarget::position([target.x, target.y, target.z]);
+                if let Some(hq) = self.hold_quat {
+                    goal.quat_in_frame_wxyz = Some(hq[arm]);
+                } else if self.p.g("hand_orient_weight_m_rad") > 0.0 {
+                    goal.quat_in_frame_wxyz = Some([1.0, 0.0, 0.0, 0.0]);
+                }
+                let sol = self.ik[arm].solve(&self.model, &self.qpos, &goal);
                 match sol {
                     Ok(sol) => {
                         for (i, q) in sol.q_rad.iter().enumerate() {
