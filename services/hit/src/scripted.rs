@@ -35,9 +35,17 @@ pub fn arm_joint_names() -> Vec<String> {
     v
 }
 
-/// The palm correction of the skill that ran last (skills of one rt-hit share it: place takes over
-/// pick's, so the held bag does not sag at the switch).
-static HANDOVER: std::sync::Mutex<Option<[V3; 2]>> = std::sync::Mutex::new(None);
+/// What the skill that ran last hands over to the next one (skills of one rt-hit share it): its palm
+/// correction and, while it grips, its planned palm targets (pelvis frame, without the correction),
+/// so place carries the bag pick holds without re-gripping (same squeeze, same offsets).
+#[derive(Debug, Clone, Copy)]
+struct Handover {
+    bias: [V3; 2],
+    /// Planned palm targets at the last step, pelvis frame; Some only while gripping.
+    grip_targets: Option<[V3; 2]>,
+}
+
+static HANDOVER: std::sync::Mutex<Option<Handover>> = std::sync::Mutex::new(None);
 
 /// Steps per chunk (as HIT's).
 pub const CHUNK: usize = 50;
@@ -107,13 +115,19 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("push_dz_m", 0.0, "push: palm height relative to the obstacle centre"),
     ("push_s", 2.5, "push: sweep time"),
     // place
-    ("back_m", 0.15, "place: step back this far before turning"),
+    ("carry_dx_m", -0.04, "place: palms this far toward the body (pelvis x) from pick's grip before turning"),
+    ("carry_raise_m", 0.03, "place: and this far up"),
+    ("carry_squeeze_m", 0.0, "place: and this far further inward each (more squeeze while carried)"),
+    ("carry_s", 1.5, "place: time of that move"),
     ("turn_rad", 1.5708, "place: turn left by this much (table B is on the robot's left)"),
     ("place_inset_m", 0.14, "place: bag centre this far in from table B's near edge"),
-    ("place_dx_m", -0.18, "place: bag centre offset from table B's centre along world x"),
+    ("place_dx_m", -0.24, "place: bag centre offset from table B's centre along world x"),
+    ("place_max_pelvis_x_m", 0.10, "place: pelvis x at most this while walking to table B (the right foot passes table A's near left leg at x 0.25–0.29, y 0.37)"),
+    ("sidestep_tol_m", 0.04, "place: sideways step done within this"),
     ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
     ("lower_s", 1.5, "place: lowering time"),
     ("release_s", 1.0, "place: opening time"),
+    ("retract_x_m", 0.10, "place: palms retract to the ready pose but this far forward (pelvis x)"),
     ("retract_s", 1.5, "place: retract time"),
 ];
 
@@ -229,6 +243,9 @@ struct Stance {
     x: f64,
     y: f64,
     yaw: f64,
+    /// Turn only: the position is not controlled (holosoma cannot step back in place; the turn
+    /// drifts the pelvis a few cm, the next stance takes that out).
+    yaw_only: bool,
 }
 
 /// A scripted skill.
@@ -427,7 +444,7 @@ impl ScriptedSkill {
     fn walk_command(&self, st: &Stance, pel: &Pose) -> ([f64; 3], bool) {
         let p = &self.p;
         let (pf, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
-        let ew = V3::new(st.x - pf.x, st.y - pf.y, 0.0);
+        let ew = if st.yaw_only { V3::zeros() } else { V3::new(st.x - pf.x, st.y - pf.y, 0.0) };
         let eb = rz(yaw).transpose() * ew;
         let eyaw = wrap(st.yaw - yaw);
         let ok = ew.norm() < p.g("walk_tol_m") && eyaw.abs() < p.g("walk_tol_rad");
@@ -498,7 +515,16 @@ impl ScriptedSkill {
             Script::Push => self.push(t, &pel, o)?,
         }
         self.update_bias(t, s, &pel)?;
-        *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) = Some(self.bias);
+        let gripping = self.grip_from.is_some_and(|g| t >= g);
+        let grip_targets = if gripping {
+            match (self.target_at(t, 0, Frame::Pelvis, &pel), self.target_at(t, 1, Frame::Pelvis, &pel)) {
+                (Some(l), Some(r)) => Some([l, r]),
+                _ => None,
+            }
+        } else {
+            None
+        };
+        *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) = Some(Handover { bias: self.bias, grip_targets });
         if let Some(out) = chunk {
             self.plan(k, t, s, &pel, out)?;
         }
@@ -526,7 +552,7 @@ impl ScriptedSkill {
                 let bag = find_box(o, "bag")?;
                 let byaw = bag.pose.yaw();
                 let d = rz(byaw) * V3::new(p.g("standoff_m"), 0.0, 0.0);
-                self.stance = Some(Stance { x: bag.pose.p.x - d.x, y: bag.pose.p.y - d.y, yaw: byaw });
+                self.stance = Some(Stance { x: bag.pose.p.x - d.x, y: bag.pose.p.y - d.y, yaw: byaw, yaw_only: false });
                 self.phase_t0 = end; // raise, then walk
                 self.set_phase(t, 1, "raise");
                 self.phase_t0 = end;
@@ -570,49 +596,93 @@ impl ScriptedSkill {
         let p = self.p.clone();
         match self.phase {
             0 => {
-                // Grip the bag where it is now, carried with the body (pelvis frame).
                 let bag = find_box(o, "bag")?;
                 self.bag0 = Some(bag);
-                let r = p.g("palm_radius_m");
-                let grip = [1.0, -1.0].map(|sg| (Frame::Pelvis, pel.to_local(&bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r - p.g("squeeze_m")), p.g("grasp_dz_m"))))));
                 self.segs.clear();
-                self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: grip[a].0, from: grip[a].1, to: grip[a].1 }) });
-                // Take over the palm correction of the skill that gripped (pick), so the bag does not sag.
-                if let Some(b) = *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) {
-                    self.bias = b;
-                }
+                let ho = *HANDOVER.lock().unwrap_or_else(|e| e.into_inner());
+                let grip: [V3; 2] = match ho.and_then(|h| h.grip_targets.map(|g| (h, g))) {
+                    // Carry on with the gripping skill's (pick's) palm targets and correction: the
+                    // squeeze stays as it was.
+                    Some((h, g)) => {
+                        self.bias = h.bias;
+                        g
+                    }
+                    // Nobody gripped: grip the bag where it is now, carried with the body.
+                    None => {
+                        let r = p.g("palm_radius_m");
+                        if let Some(h) = ho {
+                            self.bias = h.bias;
+                        }
+                        [1.0, -1.0].map(|sg| pel.to_local(&bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r - p.g("squeeze_m")), p.g("grasp_dz_m")))))
+                    }
+                };
+                self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: grip[a], to: grip[a] }) });
                 self.grip_from = Some(t);
-                let y0 = pel.yaw();
-                let back = rz(y0) * V3::new(-p.g("back_m"), 0.0, 0.0);
-                self.stance = Some(Stance { x: pel.p.x + back.x, y: pel.p.y + back.y, yaw: y0 });
-                self.set_phase(t, 1, "back");
+                // Carry pose: up (clear of table A while turning), closer to the body, a little
+                // more squeeze (the bag creeps down the palms while carried).
+                let sq = p.g("carry_squeeze_m");
+                let carry = [0, 1].map(|a| {
+                    let sg = if a == 0 { 1.0 } else { -1.0 };
+                    (Frame::Pelvis, grip[a] + V3::new(p.g("carry_dx_m"), -sg * sq, p.g("carry_raise_m")))
+                });
+                let end = self.move_to(t, Some(p.g("carry_s")), carry, pel);
+                self.phase_t0 = end;
+                self.set_phase(t, 1, "carry_pose");
+                self.phase_t0 = end;
             }
             1 => {
-                if self.walk(t, pel) {
-                    let st = self.stance.expect("set");
-                    self.stance = Some(Stance { yaw: st.yaw + p.g("turn_rad"), ..st });
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    // Turn in place (the bag passes over table A).
+                    let (_, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
+                    self.stance = Some(Stance { x: 0.0, y: 0.0, yaw: yaw + p.g("turn_rad"), yaw_only: true });
                     self.set_phase(t, 2, "turn");
                 }
             }
-            2 => {
-                if self.walk(t, pel) {
-                    // Stance such that the carried bag lands on the place point of table B.
+            2 | 3 => {
+                let done = if self.phase == 2 {
+                    self.walk(t, pel)
+                } else {
+                    // Sideways only: the stance follows the pelvis along the heading.
+                    let (pf, _) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
+                    let st = self.stance.expect("set");
+                    let ex = rz(-st.yaw) * V3::new(st.x - pf.x, st.y - pf.y, 0.0);
+                    let fwd = rz(st.yaw) * V3::new(ex.x, 0.0, 0.0);
+                    self.stance = Some(Stance { x: st.x - fwd.x, y: st.y - fwd.y, ..st });
+                    let w = self.walk(t, pel);
+                    w || ex.y.abs() < p.g("sidestep_tol_m")
+                };
+                if done {
+                    // Stance such that the carried bag lands on the place point of table B; first
+                    // sideways (clear of table A's near left leg), then forward.
                     let tb = find_box(o, "table_b")?;
                     let bag = find_box(o, "bag")?;
                     let carry = pel.to_local(&bag.pose.p);
                     let place = V3::new(tb.pose.p.x + p.g("place_dx_m"), tb.pose.p.y - tb.half.y + p.g("place_inset_m"), 0.0);
                     let yaw = self.stance.expect("set").yaw;
                     let c = rz(yaw) * V3::new(carry.x, carry.y, 0.0);
-                    self.stance = Some(Stance { x: place.x - c.x, y: place.y - c.y, yaw });
-                    self.set_phase(t, 3, "walk_to_table_b");
-                }
-            }
-            3 => {
-                if self.walk(t, pel) {
-                    self.set_phase(t, 4, "settle");
+                    let (x, y) = ((place.x - c.x).min(p.g("place_max_pelvis_x_m")), place.y - c.y);
+                    self.stance = Some(Stance { x, y, yaw, yaw_only: false });
+                    if self.phase == 2 {
+                        self.set_phase(t, 3, "sidestep");
+                    } else {
+                        self.set_phase(t, 4, "walk_to_table_b");
+                    }
                 }
             }
             4 => {
+                // Done once the bag is over the place point or past it (further onto table B):
+                // never step back with the bag (holosoma's backward steps shake it loose).
+                let (pf, _) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
+                let st = self.stance.expect("set");
+                let e = rz(-st.yaw) * V3::new(st.x - pf.x, st.y - pf.y, 0.0);
+                let w = self.walk(t, pel);
+                if w || (e.x < p.g("walk_tol_m") && e.y.abs() < p.g("sidestep_tol_m")) {
+                    self.command = [0.0; 3];
+                    self.set_phase(t, 5, "settle");
+                }
+            }
+            5 => {
                 self.command = [0.0; 3];
                 if t - self.phase_t0 >= p.g("settle_s") {
                     let tb = find_box(o, "table_b")?;
@@ -623,18 +693,25 @@ impl ScriptedSkill {
                     let now = [0, 1].map(|a| self.target_at(t, a, Frame::World, pel).expect("segments"));
                     let lowered = now.map(|v| (Frame::World, v + V3::new(0.0, 0.0, dz)));
                     let t1 = self.move_to(t, Some(p.g("lower_s")), lowered, pel);
-                    // Open along the bag's lateral axis.
-                    let lat = bag.pose.r * V3::new(0.0, 1.0, 0.0);
-                    let w = p.g("open_m") + p.g("squeeze_m");
+                    // Open along the pelvis' lateral axis (the squeeze direction): left palm to +y.
+                    let lat = pel.r * V3::new(0.0, 1.0, 0.0);
+                    let w = p.g("open_m") + p.g("squeeze_m") + p.g("carry_squeeze_m");
                     let opened = [0, 1].map(|a| {
-                        let sg = if (lowered[a].1 - bag.pose.p).dot(&lat) >= 0.0 { 1.0 } else { -1.0 };
+                        let sg = if a == 0 { 1.0 } else { -1.0 };
                         (Frame::World, lowered[a].1 + lat * (sg * w))
                     });
                     let t2 = self.move_to(t1, Some(p.g("release_s")), opened, pel);
                     let up = opened.map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("approach_dz_m"))));
                     let t3 = self.move_to(t2, Some(0.8), up, pel);
-                    self.move_to(t3, Some(p.g("retract_s")), [self.ready(0), self.ready(1)], pel);
-                    self.set_phase(t, 5, "lower_release_retract");
+                    // Retract closer to the body than the ready pose (the placed bag's near face is
+                    // ~0.2 m ahead of the pelvis).
+                    let back = [0, 1].map(|a| {
+                        let (f, mut v) = self.ready(a);
+                        v.x = p.g("retract_x_m");
+                        (f, v)
+                    });
+                    self.move_to(t3, Some(p.g("retract_s")), back, pel);
+                    self.set_phase(t, 6, "lower_release_retract");
                 }
             }
             _ => self.command = [0.0; 3],
@@ -655,7 +732,7 @@ impl ScriptedSkill {
                 to[other] = (Frame::Pelvis, rest);
                 let end = self.move_to(t, None, to, pel);
                 let ob = find_box(o, "obstacle")?;
-                self.stance = Some(Stance { x: ob.pose.p.x - p.g("push_standoff_m"), y: pel.p.y, yaw: 0.0 });
+                self.stance = Some(Stance { x: ob.pose.p.x - p.g("push_standoff_m"), y: pel.p.y, yaw: 0.0, yaw_only: false });
                 self.set_phase(t, 1, "raise");
                 self.phase_t0 = end;
             }
