@@ -123,6 +123,7 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("place_inset_m", 0.14, "place: bag centre this far in from table B's near edge"),
     ("place_dx_m", -0.24, "place: bag centre offset from table B's centre along world x"),
     ("place_max_pelvis_x_m", 0.10, "place: pelvis x at most this while walking to table B (the right foot passes table A's near left leg at x 0.25–0.29, y 0.37)"),
+    ("place_leg_clear_y_m", 0.45, "place: … until the pelvis is at y ≥ this"),
     ("sidestep_tol_m", 0.04, "place: sideways step done within this"),
     ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
     ("lower_s", 1.5, "place: lowering time"),
@@ -661,7 +662,8 @@ impl ScriptedSkill {
                     let place = V3::new(tb.pose.p.x + p.g("place_dx_m"), tb.pose.p.y - tb.half.y + p.g("place_inset_m"), 0.0);
                     let yaw = self.stance.expect("set").yaw;
                     let c = rz(yaw) * V3::new(carry.x, carry.y, 0.0);
-                    let (x, y) = ((place.x - c.x).min(p.g("place_max_pelvis_x_m")), place.y - c.y);
+                    let (x, y) = (place.x - c.x, place.y - c.y);
+                    let x = if self.phase == 2 { x.min(p.g("place_max_pelvis_x_m")) } else { x };
                     self.stance = Some(Stance { x, y, yaw, yaw_only: false });
                     if self.phase == 2 {
                         self.set_phase(t, 3, "sidestep");
@@ -676,7 +678,13 @@ impl ScriptedSkill {
                 let (pf, _) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
                 let st = self.stance.expect("set");
                 let e = rz(-st.yaw) * V3::new(st.x - pf.x, st.y - pf.y, 0.0);
+                // Until the feet are past table A's near left leg, the pelvis stays at x ≤
+                // place_max_pelvis_x_m; then it goes on to the stance's x.
+                if pf.y < p.g("place_leg_clear_y_m") {
+                    self.stance = Some(Stance { x: st.x.min(p.g("place_max_pelvis_x_m")), ..st });
+                }
                 let w = self.walk(t, pel);
+                self.stance = Some(st);
                 if w || (e.x < p.g("walk_tol_m") && e.y.abs() < p.g("sidestep_tol_m")) {
                     self.command = [0.0; 3];
                     self.set_phase(t, 5, "settle");
