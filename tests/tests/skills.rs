@@ -2,8 +2,8 @@
 //! judged on the summary's final scene with the task layer's own criteria
 //! (config/pipelines/task-g1.toml `bag_held`: both palm contacts > 1 N and the bag's bottom > 3 cm
 //! above table A's top) and the robot never falling. The obstacle starts pushed aside (as after the
-//! push skill), so pick runs alone. Only skills that work have a test here (place and push: see
-//! services/hit/README.md, "Scripted skills").
+//! push skill), so pick runs alone; pick → place runs as a `hit.sequence`. Only what works has a
+//! test here (push: see services/hit/README.md, "Scripted skills").
 
 use rt_tests::*;
 use serde_json::Value;
@@ -50,4 +50,46 @@ fn scripted_pick_lifts_the_bag_with_both_palms() {
         ok += 1;
     }
     assert_eq!(ok, 2);
+}
+
+/// Pick, then place at 14 s (pick's lift has ended by ~12.5 s on these seeds), 36 s of sim time.
+fn pick_place(seed: u32) -> Value {
+    let seed = format!("scene.seed={seed}");
+    start(&[
+        "skills-g1",
+        "--duration",
+        "36",
+        "--set",
+        &seed,
+        "--set",
+        "scene.randomize.obstacle.y_m=[-0.36,-0.32]",
+        "--set",
+        r#"hit.sequence=[[0.0,"pick"],[14.0,"place"]]"#,
+    ])
+}
+
+#[test]
+fn scripted_place_puts_the_picked_bag_on_table_b() {
+    if !root().join("build/assets/holosoma_g1").exists() {
+        eprintln!("skipped: run scripts/setup");
+        return;
+    }
+    for seed in [0, 5] {
+        let s = pick_place(seed);
+        assert_eq!(s["fell"], false, "seed {seed}: {s}");
+        let sc = &s["scene"];
+        let bag = &sc["final"]["bag"];
+        let tb = &sc["final"]["table_b"];
+        let fc = &sc["final_contact_force_n"];
+        // The task layer's bag_on_b: resting on table B (bottom within 3 cm of its top, centre over
+        // its top face: half 0.30 × 0.25), no palm contact.
+        let bottom_over_b = f(&bag[2]) - 0.07 - (f(&tb[2]) + 0.02);
+        let (dx, dy) = (f(&bag[0]) - f(&tb[0]), f(&bag[1]) - f(&tb[1]));
+        let (l, r) = (f(&fc["left_wrist_yaw_link|bag"]), f(&fc["right_wrist_yaw_link|bag"]));
+        eprintln!("seed {seed}: bag bottom {:.1} cm over table B, centre ({dx:.3}, {dy:.3}) from its centre, palms {l:.1} N / {r:.1} N, phases {}", bottom_over_b * 100.0, s["hit"]["inputs"]["scripted"]["place"]["phases"]);
+        assert!(bottom_over_b.abs() < 0.03, "seed {seed}: bag bottom {bottom_over_b} m from table B's top");
+        assert!(dx.abs() < 0.30 && dy.abs() < 0.25, "seed {seed}: bag centre ({dx}, {dy}) not over table B");
+        assert!(f(&fc["bag|table_b"]) > 1.0, "seed {seed}: bag not resting on table B");
+        assert!(l < 1e-6 && r < 1e-6, "seed {seed}: palms still touch the bag ({l} N, {r} N)");
+    }
 }
