@@ -53,23 +53,6 @@ impl Trial {
             error: t["error"].as_str().map(String::from),
         })
     }
-
-    /// A trial whose run itself failed (no summary): counted as a failure of the layer named.
-    pub fn errored(index: u32, seed: u64, why: String, wall_s: f64) -> Trial {
-        Trial {
-            index,
-            seed,
-            success: false,
-            failure: Some("skill".into()),
-            attempts: Vec::new(),
-            fell: false,
-            sim_time_s: 0.0,
-            wall_s,
-            run_dir: String::new(),
-            reason: why.clone(),
-            error: Some(why),
-        }
-    }
 }
 
 fn rate(k: u64, n: u64) -> f64 {
@@ -157,7 +140,7 @@ pub fn chart(path: &Path, r: &Value) -> Result<()> {
         .x_label_area_size(if text { 36 } else { 0 })
         .y_label_area_size(if text { 48 } else { 0 })
         .caption(if text { format!("{} — {} trials", r["pipeline"].as_str().unwrap_or(""), r["trials"]) } else { String::new() }, ("sans-serif", 20))
-        .build_cartesian_2d((0..bars.len()).into_segmented(), 0.0f64..1.0)?;
+        .build_cartesian_2d((0..bars.len() - 1).into_segmented(), 0.0f64..1.0)?;
     if text {
         let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
         c.configure_mesh()
@@ -226,9 +209,11 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
         let trial = match last.and_then(|l| serde_json::from_str::<Value>(&l).ok()).filter(|_| out.status.success()) {
             Some(s) => Trial::from_summary(i, seed, &s, wall)?,
             None => {
+                // A run that cannot start is no trial result: stop and say why.
                 let err = String::from_utf8_lossy(&out.stderr);
-                let tail: Vec<&str> = err.lines().rev().take(3).collect();
-                Trial::errored(i, seed, format!("scripts/start failed: {}", tail.into_iter().rev().collect::<Vec<_>>().join(" | ")), wall)
+                let tail: Vec<&str> = err.lines().rev().take(6).collect();
+                bar.abandon();
+                bail!("trial {i} (seed {seed}): scripts/start {} failed:\n{}", a.pipeline, tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
             }
         };
         if let Some(d) = &demo {
@@ -270,7 +255,7 @@ mod tests {
             Trial::from_summary(0, 5, &summary(true, None, &[("push", "completed"), ("pick", "completed"), ("place", "completed")]), 1.0).unwrap(),
             Trial::from_summary(1, 6, &summary(false, Some("skill"), &[("push", "completed"), ("pick", "in_progress")]), 1.0).unwrap(),
             Trial::from_summary(2, 7, &summary(false, Some("monitor"), &[("push", "completed"), ("pick", "in_progress"), ("place", "failed")]), 1.0).unwrap(),
-            Trial::errored(3, 8, "boom".into(), 1.0),
+            Trial::from_summary(3, 8, &summary(false, None, &[]), 1.0).unwrap(),
         ];
         let r = aggregate("task-g1", 5, &ts, 4.0, &[]);
         assert_eq!(r["trials"], 4);
