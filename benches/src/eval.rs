@@ -224,6 +224,18 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
         if let Some(e) = &trial.error {
             bar.println(format!("trial {i} (seed {seed}): {e}"));
         }
+        if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            // No bar without a terminal (CI, logs): a line per trial.
+            eprintln!(
+                "eval: trial {}/{} (seed {seed}): {} in {:.1} s wall ({:.1} s sim){}",
+                i + 1,
+                a.trials,
+                if trial.success { "success" } else { "failure" },
+                trial.wall_s,
+                trial.sim_time_s,
+                trial.failure.as_deref().map(|l| format!(", {l} layer: {}", trial.reason)).unwrap_or_default()
+            );
+        }
         trials.push(trial);
         let ok = trials.iter().filter(|t| t.success).count();
         bar.set_message(format!("{ok} succeeded"));
