@@ -144,6 +144,23 @@ struct Ports {
     /// Supervisor → sim: task-layer decisions taken through this state (lockstep gate).
     task_ack: Sub<RecorderAck>,
     info: Pub<shared_types::RobotInfo>,
+    /// A STOP stamped with a sim time (`args[0]` s > 0, the task layer's in lockstep): the run ends at
+    /// the first step at or after it, whenever the message was read — so runs repeat exactly.
+    stop_at_ns: Option<u64>,
+    /// Control messages read while waiting (only STOP acts there), handled at the next step.
+    deferred: [Option<Control>; 4],
+}
+
+impl Ports {
+    /// A STOP: true when it ends the run now; a stamped one is remembered instead.
+    fn stop_now(&mut self, c: &Control) -> bool {
+        if c.args[0] > 0.0 && c.args[0].is_finite() {
+            self.stop_at_ns = Some((c.args[0] * 1e9).round() as u64);
+            false
+        } else {
+            true
+        }
+    }
 }
 
 /// Recorder flow control: wait when more than this many states are unacknowledged — half the
@@ -236,6 +253,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
         ack: Sub::new(&node, &names::recorder_ack(run), Qos::STATUS, 16)?,
         task_ack: Sub::new(&node, &names::task_ack(run), Qos::STATUS, 16)?,
+        stop_at_ns: None,
+        deferred: [None; 4],
     };
     let info = core.robot_info();
     ports.info.send(&info)?;
@@ -369,12 +388,23 @@ fn new_track(p: &Pipeline, core: &SimCore) -> Track {
 
 /// Handles control messages; returns true on STOP.
 fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut u64, reset_flag: &mut u32) -> anyhow::Result<bool> {
-    while let Some(c) = ports.control.recv()? {
+    loop {
+        let c = match ports.deferred.iter_mut().find_map(|d| d.take()) {
+            Some(c) => c,
+            None => match ports.control.recv()? {
+                Some(c) => c,
+                None => break,
+            },
+        };
         if c.target_kind != u32::MAX && c.target_kind != service_kind::SIM {
             continue;
         }
         match c.kind {
-            control_kind::STOP => return Ok(true),
+            control_kind::STOP => {
+                if ports.stop_now(&c) {
+                    return Ok(true);
+                }
+            }
             control_kind::RESET => {
                 core.reset();
                 *n = 0;
@@ -417,6 +447,10 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     let mut phys_ns = 0u64;
     let mut stopped = false;
     while t.r.steps < total {
+        if ports.stop_at_ns.is_some_and(|at| (core.time_s() * 1e9).round() as u64 >= at) {
+            stopped = true;
+            break;
+        }
         // Control is checked every 64 steps (cheap) so STOP/RESET take effect promptly.
         if seq % 64 == 0 {
             // A restarted or swapped-in service subscribes late: re-reading the subscriber list
@@ -536,9 +570,13 @@ fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool
         return Ok(false);
     }
     if let Some(c) = ports.control.recv()? {
-        if c.kind == control_kind::STOP {
-            *stopped = true;
-            return Ok(true);
+        if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::SIM) {
+            if ports.stop_now(&c) {
+                *stopped = true;
+                return Ok(true);
+            }
+        } else if let Some(slot) = ports.deferred.iter_mut().find(|d| d.is_none()) {
+            *slot = Some(c);
         }
     }
     Ok(false)
@@ -587,7 +625,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     let stale_ns = (p.sim.stale_command_ms * 1e6) as u64;
     while t.r.steps < total {
         clock.wait();
-        if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? {
+        if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? || ports.stop_at_ns.is_some_and(|at| (core.time_s() * 1e9).round() as u64 >= at) {
             stopped = true;
             break;
         }

@@ -427,6 +427,8 @@ impl Task {
                     let t_ns = st.header.sim_time_ns;
                     self.wait_inputs(t_ns, stop);
                     self.tick(t_ns as f64 * 1e-9);
+                    // Before the ack: the sim then stops at the same step in every run.
+                    self.maybe_stop(t_ns as f64 * 1e-9);
                     let mut a = RecorderAck::zeroed();
                     a.header.seq = st.header.seq;
                     a.header.sim_time_ns = t_ns;
@@ -441,12 +443,8 @@ impl Task {
                     self.tick(st.header.sim_time_ns as f64 * 1e-9);
                 }
             }
-            if let (Phase::Done(at), Some(st)) = (self.phase, last_state) {
-                if !self.stop_sent && st.header.sim_time_ns as f64 * 1e-9 >= at + self.s.cfg.linger_s {
-                    // The outcome has settled: end the run (the sim publishes END, everybody drains).
-                    self.send_control(control_kind::STOP, service_kind::SIM, [0.0; 4]);
-                    self.stop_sent = true;
-                }
+            if let (false, Some(st)) = (lockstep, last_state) {
+                self.maybe_stop(st.header.sim_time_ns as f64 * 1e-9);
             }
             if ended {
                 break;
@@ -462,6 +460,20 @@ impl Task {
         self.drain_objects();
         let t_end = last_state.map_or(0.0, |s| s.header.sim_time_ns as f64 * 1e-9);
         self.summary(t_end)
+    }
+
+    /// `linger_s` after the task ended the outcome has settled: end the run (the sim publishes END and
+    /// everybody drains). Lockstep: checked at task ticks only, before their ack.
+    fn maybe_stop(&mut self, t_s: f64) {
+        if let Phase::Done(at) = self.phase {
+            if !self.stop_sent && t_s + 1e-9 >= at + self.s.cfg.linger_s {
+                // Lockstep: stamped half a second ahead (the sim reads control at least every 64
+                // steps), so it ends at the same step in every run.
+                let at_s = if self.s.mode == Mode::Lockstep { t_s + 0.5 } else { 0.0 };
+                self.send_control(control_kind::STOP, service_kind::SIM, [at_s, 0.0, 0.0, 0.0]);
+                self.stop_sent = true;
+            }
+        }
     }
 
     fn drain_objects(&mut self) {
