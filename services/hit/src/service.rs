@@ -732,9 +732,8 @@ fn drain_control(
     stats: &mut Stats,
     active: &mut Option<usize>,
     switch_at_ns: &mut Option<u64>,
-    pending: Option<&mut Option<(Control, u64)>>,
+    mut pending: Option<&mut Option<(Control, u64)>>,
 ) -> anyhow::Result<bool> {
-    let mut pending = pending;
     while let Some(c) = control_sub.recv()? {
         if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
             return Ok(true);

@@ -104,7 +104,7 @@ impl Logger {
             use std::io::Write;
             let _ = writeln!(f, "{msg}");
         }
-        self.publish(LogLine::LOG, 2, msg);
+        self.publish(LogLine::LOG, 2, msg, self.sim_ns);
     }
     /// A machine event (JSON object with an "event" field): whole in the run folder's `events.jsonl`
     /// and `supervisor.log`; on `/supervisor/events` shortened to fit a [`LogLine`] if it must be
@@ -121,15 +121,12 @@ impl Logger {
         // The event's own sim time when it has one (task-layer decisions), else the newest state's.
         let sim_ns = v.get("sim_time_s").and_then(|t| t.as_f64()).filter(|t| *t >= 0.0).map(|t| (t * 1e9).round() as u64);
         let fitted = fit_event(v, s, shared_types::LOG_TEXT_BYTES);
-        let now = self.sim_ns;
-        self.sim_ns = sim_ns.unwrap_or(now);
-        self.publish(LogLine::EVENT, 2, &fitted);
-        self.sim_ns = now;
+        self.publish(LogLine::EVENT, 2, &fitted, sim_ns.unwrap_or(self.sim_ns));
     }
-    fn publish(&mut self, kind: u32, level: u32, text: &str) {
+    fn publish(&mut self, kind: u32, level: u32, text: &str, sim_ns: u64) {
         if let Some(p) = self.log.as_mut() {
             let mut l = LogLine::zeroed();
-            l.header.sim_time_ns = self.sim_ns;
+            l.header.sim_time_ns = sim_ns;
             l.kind = kind;
             l.level = level;
             l.set_text(text);

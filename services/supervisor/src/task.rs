@@ -548,9 +548,7 @@ impl Task {
     }
 
     fn newest_image(&self) -> Vec<Jpeg> {
-        let ring = self.ring.lock().unwrap_or_else(|p| p.into_inner());
-        let newest = ring_newest(&ring);
-        drop(ring);
+        let newest = self.ring.lock().unwrap_or_else(|p| p.into_inner()).newest().map(|f| f.frame.clone());
         newest
             .and_then(|f| Jpeg::from_rgb8_scaled(&f.rgb, f.width_px, f.height_px, self.s.vlm.monitor.max_width_px, self.s.vlm.monitor.jpeg_quality).ok())
             .into_iter()
@@ -778,10 +776,6 @@ impl Task {
         });
         v
     }
-}
-
-fn ring_newest(ring: &FrameRing<Arc<RgbFrame>>) -> Option<Arc<RgbFrame>> {
-    ring.newest().map(|f| f.frame.clone())
 }
 
 fn world_of(o: &shared_types::ObjectStates) -> World {
