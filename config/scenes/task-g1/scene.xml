@@ -32,9 +32,11 @@
       <geom name="table_a_leg4" class="table" pos="-0.22 -0.37 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
     </body>
 
-    <!-- Table B (white), to the robot's left: 0.60 m (x) × 0.50 m (y), top at z = 0.78 m, near
-         edge at y = 0.70 m. Static body; origin = centre of the top slab. -->
-    <body name="table_b" pos="0.35 0.95 0.76">
+    <!-- Table B (white), behind the robot's left, turned 45° to face it (the robot turns left 135°
+         in place with the bag to face it): 0.60 m wide (local x) × 0.50 m deep (local y), top at
+         z = 0.78 m. Its near edge is 0.25 m from its centre along local −y, i.e. toward the start
+         pose. Static body; origin = centre of the top slab; yaw 45° (quat about z). -->
+    <body name="table_b" pos="-0.19 0.64 0.76" quat="0.92388 0 0 0.38268">
       <geom name="table_b_top" class="table" size="0.30 0.25 0.02" material="table_b_white"/>
       <geom name="table_b_leg1" class="table" pos=" 0.27  0.22 -0.39" size="0.02 0.02 0.37" material="table_b_white"/>
       <geom name="table_b_leg2" class="table" pos=" 0.27 -0.22 -0.39" size="0.02 0.02 0.37" material="table_b_white"/>

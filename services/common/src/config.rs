@@ -996,8 +996,22 @@ pub fn apply_set(root: &mut toml::Value, assignment: &str) -> Result<(), String>
     let parts: Vec<&str> = key.split('.').collect();
     let mut cur = root;
     for (i, part) in parts.iter().enumerate() {
+        let last = i + 1 == parts.len();
+        // An array of tables (`[[hit.skills]]`) is indexed by position: `hit.skills.1.params.x=…`.
+        if cur.is_array() {
+            let arr = cur.as_array_mut().expect("is an array");
+            let n = arr.len();
+            let idx: usize = part.parse().map_err(|_| format!("--set {key}: '{}' is an array; index it by position (0 … {})", parts[..i].join("."), n.saturating_sub(1)))?;
+            let slot = arr.get_mut(idx).ok_or_else(|| format!("--set {key}: index {idx} is past the end of '{}' ({n} entries)", parts[..i].join(".")))?;
+            if last {
+                *slot = parsed;
+                return Ok(());
+            }
+            cur = slot;
+            continue;
+        }
         let table = cur.as_table_mut().ok_or_else(|| format!("--set {key}: '{}' is not a table", parts[..i].join(".")))?;
-        if i + 1 == parts.len() {
+        if last {
             table.insert((*part).to_string(), parsed);
             return Ok(());
         }
@@ -1029,6 +1043,18 @@ decimation = 10
         assert_eq!(p.pd.watchdog.hold_ms, 50.0);
         assert_eq!(p.pd.watchdog.damp_ms, 1500.0);
         assert_eq!(p.mode, Mode::Lockstep);
+    }
+
+    #[test]
+    fn set_indexes_arrays_of_tables() {
+        let mut v: toml::Value = toml::from_str("[[s]]\nname = \"a\"\n[[s]]\nname = \"b\"\n").unwrap();
+        apply_set(&mut v, "s.1.params.k=2.5").unwrap();
+        assert_eq!(v["s"][1]["params"]["k"].as_float(), Some(2.5));
+        assert_eq!(v["s"][0].get("params"), None);
+        let e = apply_set(&mut v, "s.2.name=\"c\"").unwrap_err();
+        assert!(e.contains("index 2") && e.contains("2 entries"), "{e}");
+        let e = apply_set(&mut v, "s.x=1").unwrap_err();
+        assert!(e.contains("is an array"), "{e}");
     }
 
     #[test]

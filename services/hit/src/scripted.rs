@@ -119,12 +119,10 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("carry_raise_m", 0.03, "place: and this far up"),
     ("carry_squeeze_m", 0.0, "place: and this far further inward each (more squeeze while carried)"),
     ("carry_s", 1.5, "place: time of that move"),
-    ("turn_rad", 1.5708, "place: turn left by this much (table B is on the robot's left)"),
-    ("place_inset_m", 0.14, "place: bag centre this far in from table B's near edge"),
-    ("place_dx_m", -0.24, "place: bag centre offset from table B's centre along world x"),
-    ("place_max_pelvis_x_m", 0.10, "place: pelvis x at most this while walking to table B (the right foot passes table A's near left leg at x 0.25–0.29, y 0.37)"),
-    ("place_leg_clear_y_m", 0.45, "place: … until the pelvis is at y ≥ this"),
-    ("sidestep_tol_m", 0.04, "place: sideways step done within this"),
+    ("turn_rad", 2.356, "place: turn left in place by this much (table B stands behind the robot's left, facing it after the turn)"),
+    ("place_inset_m", 0.04, "place: the bag's footprint this far in from every edge of table B's top"),
+    ("place_reach_m", 0.12, "place: the arms move the bag at most this far (horizontally) to get it over table B"),
+    ("reach_s", 1.5, "place: time of that move"),
     ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
     ("lower_s", 1.5, "place: lowering time"),
     ("release_s", 1.0, "place: opening time"),
@@ -236,6 +234,26 @@ fn find_box(o: &ObjectStates, name: &str) -> anyhow::Result<BoxObj> {
     let body = Pose::from_wxyz(o.pos_in_world_m[i], o.quat_wxyz[i]);
     let c = body.to_world(&V3::from(o.geom_offset_m[i]));
     Ok(BoxObj { pose: Pose { p: c, r: body.r }, half: V3::from(o.half_extents_m[i]) })
+}
+
+/// World-frame horizontal shift (z = 0) that brings `bag`'s footprint inside `table`'s top, `inset_m`
+/// in from each edge, the least move that does; its length is capped at `max_m`.
+fn place_shift(table: &BoxObj, bag: &BoxObj, inset_m: f64, max_m: f64) -> V3 {
+    let local = table.pose.to_local(&bag.pose.p);
+    let rel = table.pose.r.transpose() * bag.pose.r;
+    let mut d = V3::zeros();
+    for i in 0..2 {
+        let ext = (0..3).map(|j| rel[(i, j)].abs() * bag.half[j]).sum::<f64>();
+        let lim = (table.half[i] - ext - inset_m).max(0.0);
+        d[i] = local[i].clamp(-lim, lim) - local[i];
+    }
+    let mut w = table.pose.r * d;
+    w.z = 0.0;
+    let n = w.norm();
+    if n > max_m && n > 0.0 {
+        w *= max_m / n;
+    }
+    w
 }
 
 /// The walking target: pelvis position (world xy) and heading.
@@ -472,6 +490,11 @@ impl ScriptedSkill {
 
     /// Walking phase bookkeeping: command toward the stance; true once in tolerance for 0.3 s (or timed out).
     fn walk(&mut self, t: f64, pel: &Pose) -> bool {
+        self.walk_for(t, pel, self.p.g("walk_timeout_s"))
+    }
+
+    /// [`Self::walk`] with its own timeout, s.
+    fn walk_for(&mut self, t: f64, pel: &Pose, timeout_s: f64) -> bool {
         let st = self.stance.expect("stance set");
         let (cmd, ok) = self.walk_command(&st, pel);
         self.command = cmd;
@@ -484,7 +507,7 @@ impl ScriptedSkill {
         } else {
             self.in_tol_since = None;
         }
-        if t - self.phase_t0 > self.p.g("walk_timeout_s") {
+        if t - self.phase_t0 > timeout_s {
             self.command = [0.0; 3];
             return true;
         }
@@ -640,52 +663,10 @@ impl ScriptedSkill {
                     self.set_phase(t, 2, "turn");
                 }
             }
-            2 | 3 => {
-                let done = if self.phase == 2 {
-                    self.walk(t, pel)
-                } else {
-                    // Sideways only: the stance follows the pelvis along the heading.
-                    let (pf, _) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
-                    let st = self.stance.expect("set");
-                    let ex = rz(-st.yaw) * V3::new(st.x - pf.x, st.y - pf.y, 0.0);
-                    let fwd = rz(st.yaw) * V3::new(ex.x, 0.0, 0.0);
-                    self.stance = Some(Stance { x: st.x - fwd.x, y: st.y - fwd.y, ..st });
-                    let w = self.walk(t, pel);
-                    w || ex.y.abs() < p.g("sidestep_tol_m")
-                };
-                if done {
-                    // Stance such that the carried bag lands on the place point of table B; first
-                    // sideways (clear of table A's near left leg), then forward.
-                    let tb = find_box(o, "table_b")?;
-                    let bag = find_box(o, "bag")?;
-                    let carry = pel.to_local(&bag.pose.p);
-                    let place = V3::new(tb.pose.p.x + p.g("place_dx_m"), tb.pose.p.y - tb.half.y + p.g("place_inset_m"), 0.0);
-                    let yaw = self.stance.expect("set").yaw;
-                    let c = rz(yaw) * V3::new(carry.x, carry.y, 0.0);
-                    let (x, y) = (place.x - c.x, place.y - c.y);
-                    let x = if self.phase == 2 { x.min(p.g("place_max_pelvis_x_m")) } else { x };
-                    self.stance = Some(Stance { x, y, yaw, yaw_only: false });
-                    if self.phase == 2 {
-                        self.set_phase(t, 3, "sidestep");
-                    } else {
-                        self.set_phase(t, 4, "walk_to_table_b");
-                    }
-                }
-            }
-            4 => {
-                // Done once the bag is over the place point or past it (further onto table B):
-                // never step back with the bag (holosoma's backward steps shake it loose).
-                let (pf, _) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
-                let st = self.stance.expect("set");
-                let e = rz(-st.yaw) * V3::new(st.x - pf.x, st.y - pf.y, 0.0);
-                // Until the feet are past table A's near left leg, the pelvis stays at x ≤
-                // place_max_pelvis_x_m; then it goes on to the stance's x.
-                if pf.y < p.g("place_leg_clear_y_m") {
-                    self.stance = Some(Stance { x: st.x.min(p.g("place_max_pelvis_x_m")), ..st });
-                }
-                let w = self.walk(t, pel);
-                self.stance = Some(st);
-                if w || (e.x < p.g("walk_tol_m") && e.y.abs() < p.g("sidestep_tol_m")) {
+            2 => {
+                // The turn's own timeout: the nominal turning time plus walk_timeout_s.
+                let turn_s = p.g("turn_rad").abs() / p.g("walk_max_yaw_rad_s").max(1e-3);
+                if self.walk_for(t, pel, turn_s + p.g("walk_timeout_s")) {
                     self.command = [0.0; 3];
                     self.set_phase(t, 5, "settle");
                 }
@@ -697,10 +678,16 @@ impl ScriptedSkill {
                     let bag = find_box(o, "bag")?;
                     let top = tb.pose.p.z + tb.half.z;
                     let dz = (top + bag.half.z + p.g("place_clear_m")) - bag.pose.p.z;
+                    // The least horizontal move of the bag that puts its whole footprint on table B,
+                    // place_inset_m in from every edge (no bag left hanging over an edge), at most
+                    // place_reach_m: the arms make it, the feet stay.
+                    let shift = place_shift(&tb, &bag, p.g("place_inset_m"), p.g("place_reach_m"));
                     // Hands fixed in the world from here on.
                     let now = [0, 1].map(|a| self.target_at(t, a, Frame::World, pel).expect("segments"));
-                    let lowered = now.map(|v| (Frame::World, v + V3::new(0.0, 0.0, dz)));
-                    let t1 = self.move_to(t, Some(p.g("lower_s")), lowered, pel);
+                    let over = now.map(|v| (Frame::World, v + shift));
+                    let t0 = self.move_to(t, Some(p.g("reach_s")), over, pel);
+                    let lowered = over.map(|(f, v)| (f, v + V3::new(0.0, 0.0, dz)));
+                    let t1 = self.move_to(t0, Some(p.g("lower_s")), lowered, pel);
                     // Open along the pelvis' lateral axis (the squeeze direction): left palm to +y.
                     let lat = pel.r * V3::new(0.0, 1.0, 0.0);
                     let w = p.g("open_m") + p.g("squeeze_m") + p.g("carry_squeeze_m");
