@@ -22,14 +22,14 @@
   </asset>
 
   <worldbody>
-    <!-- Table A: 0.50 m deep (x) × 0.80 m wide (y), top surface at z = 0.78 m, front edge at
+    <!-- Table A: 0.50 m deep (x) × 1.10 m wide (y), top surface at z = 0.78 m, front edge at
          x = 0.24 m. Static body; its origin is the centre of the top slab (its first geom). -->
     <body name="table_a" pos="0.49 0 0.76">
-      <geom name="table_a_top" class="table" size="0.25 0.40 0.02" material="table_a_wood"/>
-      <geom name="table_a_leg1" class="table" pos=" 0.22  0.37 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
-      <geom name="table_a_leg2" class="table" pos=" 0.22 -0.37 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
-      <geom name="table_a_leg3" class="table" pos="-0.22  0.37 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
-      <geom name="table_a_leg4" class="table" pos="-0.22 -0.37 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
+      <geom name="table_a_top" class="table" size="0.25 0.55 0.02" material="table_a_wood"/>
+      <geom name="table_a_leg1" class="table" pos=" 0.22  0.52 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
+      <geom name="table_a_leg2" class="table" pos=" 0.22 -0.52 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
+      <geom name="table_a_leg3" class="table" pos="-0.22  0.52 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
+      <geom name="table_a_leg4" class="table" pos="-0.22 -0.52 -0.39" size="0.02 0.02 0.37" material="table_a_wood"/>
     </body>
 
     <!-- Table B (white), behind the robot's left, turned 45° to face it (the robot turns left 135°

@@ -109,11 +109,13 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("lift_m", 0.10, "pick: lift height"),
     ("lift_s", 1.5, "pick: lifting time"),
     // push
-    ("push_standoff_m", 0.24, "push: pelvis → obstacle centre along x"),
-    ("push_dy_m", -0.25, "push: sweep along world y (< 0: the left palm pushes it to the right)"),
+    ("push1_palm_y_m", -0.03, "push: the left palm's first stroke ends here (pelvis y; it reaches little further across the body)"),
+    ("push_clear_m", 0.36, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
+    ("push_dx_m", 0.0, "push: palm this far behind the obstacle's centre (world +x): > 0 pushes it a little away from table A's front edge"),
+    ("push_sweep_dx_m", 0.0, "push: each stroke also moves this far along world +x (> 0: away from table A's front edge, which the obstacle starts 2 cm from)"),
     ("push_gap_m", 0.03, "push: gap between palm and obstacle before the sweep"),
     ("push_dz_m", 0.0, "push: palm height relative to the obstacle centre"),
-    ("push_s", 2.5, "push: sweep time"),
+    ("push_speed_m_s", 0.12, "push: sweep speed"),
     // place
     ("carry_dx_m", -0.04, "place: palms this far toward the body (pelvis x) from pick's grip before turning"),
     ("carry_raise_m", 0.03, "place: and this far up"),
@@ -553,6 +555,9 @@ impl ScriptedSkill {
             self.plan(k, t, s, &pel, out)?;
         }
         if self.debug && k % 5 == 0 {
+            if let Ok(ob) = find_box(o, "obstacle") {
+                eprintln!("scripted {} t {t:.2} obstacle ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3}", self.name, ob.pose.p.x, ob.pose.p.y, ob.pose.p.z, ob.pose.yaw(), ob.pose.r[(2, 2)].clamp(-1.0, 1.0).acos());
+            }
             if let Ok(b) = find_box(o, "bag") {
                 let f: Vec<String> = (0..o.n_pairs as usize).map(|i| format!("{:.1}", o.contact_force_n[i])).collect();
                 eprintln!("scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}", self.name, b.pose.p.x, b.pose.p.y, b.pose.p.z, b.pose.yaw(), b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(), f.join(", "), self.bias[0].as_slice(), self.bias[1].as_slice());
@@ -716,57 +721,79 @@ impl ScriptedSkill {
 
     fn push(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
         let p = self.p.clone();
-        let dy = p.g("push_dy_m");
-        // The pushing arm: left pushes toward −y, right toward +y.
-        let arm = if dy < 0.0 { 0 } else { 1 };
-        let other = 1 - arm;
+        // Two strokes toward −y (to the robot's right, away from table B), the robot standing where
+        // it is: the left palm sweeps the obstacle from the +y side to just past the pelvis'
+        // midline (as far as the left arm reaches in front of the body), then the right palm,
+        // coming down on the obstacle's new +y side, sweeps it on until it is push_clear_m to the
+        // bag's right (out of the right forearm's way when pick reaches for the bag).
         match self.phase {
             0 => {
-                let rest = self.target_at(t, other, Frame::Pelvis, pel).expect("start segment");
-                let mut to = [self.ready(0), self.ready(1)];
-                to[other] = (Frame::Pelvis, rest);
-                let end = self.move_to(t, None, to, pel);
-                let ob = find_box(o, "obstacle")?;
-                self.stance = Some(Stance { x: ob.pose.p.x - p.g("push_standoff_m"), y: pel.p.y, yaw: 0.0, yaw_only: false });
+                // Both palms up first (from below table A's top, past its front edge), so neither
+                // rises into the obstacle later.
+                let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
                 self.set_phase(t, 1, "raise");
-                self.phase_t0 = end;
+                self.phase_t0 = end + p.g("settle_s");
             }
-            1 => {
-                if t >= self.phase_t0 {
-                    self.set_phase(t, 2, "walk");
-                }
-            }
-            2 => {
-                if self.walk(t, pel) {
-                    self.set_phase(t, 3, "settle");
-                }
-            }
-            3 => {
+            1 | 3 => {
                 self.command = [0.0; 3];
-                if t - self.phase_t0 >= p.g("settle_s") {
+                if t >= self.phase_t0 {
+                    let first = self.phase == 1;
+                    let arm = if first { 0 } else { 1 };
+                    let other = 1 - arm;
                     let ob = find_box(o, "obstacle")?;
+                    let bag = find_box(o, "bag")?;
                     let r = p.g("palm_radius_m");
-                    let sg = -dy.signum(); // the palm starts on the far side from the push direction
                     // Extent of the (yawed) box along world y.
                     let rr = &ob.pose.r;
                     let ext_y = rr[(1, 0)].abs() * ob.half.x + rr[(1, 1)].abs() * ob.half.y + rr[(1, 2)].abs() * ob.half.z;
-                    let start = ob.pose.p + V3::new(0.0, sg * (ext_y + r + p.g("push_gap_m")), p.g("push_dz_m"));
+                    // Off table A (knocked down): nothing left to push; the monitor reports it.
+                    let ta = find_box(o, "table_a")?;
+                    if ob.pose.p.z < ta.pose.p.z {
+                        let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
+                        self.set_phase(t, 4, "obstacle_off_table");
+                        self.phase_t0 = end;
+                        return Ok(());
+                    }
+                    let start = ob.pose.p + V3::new(p.g("push_dx_m"), ext_y + r + p.g("push_gap_m"), p.g("push_dz_m"));
+                    // Where the obstacle's centre should end: stroke 1 as far as the left palm
+                    // reaches, stroke 2 push_clear_m right of the bag; never back toward +y.
+                    let goal_y = if first {
+                        pel.to_world(&V3::new(0.0, p.g("push1_palm_y_m"), 0.0)).y - ext_y - r
+                    } else {
+                        bag.pose.p.y - p.g("push_clear_m")
+                    }
+                    .min(ob.pose.p.y);
+                    let end = V3::new(start.x + p.g("push_sweep_dx_m"), goal_y + ext_y + r, start.z);
                     let hold = (Frame::Pelvis, self.target_at(t, other, Frame::Pelvis, pel).expect("segments"));
-                    let mk = |v: V3| {
+                    let mk = |v: (Frame, V3)| {
                         let mut a = [hold, hold];
-                        a[arm] = (Frame::World, v);
+                        a[arm] = v;
                         a
                     };
-                    let above = start + V3::new(0.0, 0.0, p.g("approach_dz_m"));
-                    let t1 = self.move_to(t, None, mk(above), pel);
-                    let t2 = self.move_to(t1, Some(0.8), mk(start), pel);
-                    let end = start + V3::new(0.0, dy, 0.0);
-                    let t3 = self.move_to(t2, Some(p.g("push_s")), mk(end), pel);
-                    let t4 = self.move_to(t3, Some(0.8), mk(end + V3::new(0.0, 0.0, p.g("approach_dz_m"))), pel);
-                    let mut back = [hold, hold];
-                    back[arm] = self.ready(arm);
-                    self.move_to(t4, None, back, pel);
-                    self.set_phase(t, 4, "sweep");
+                    let up = V3::new(0.0, 0.0, p.g("approach_dz_m"));
+                    // Come down beside the obstacle from above its top (palm clear of it).
+                    let top = ob.pose.p.z + rr[(2, 0)].abs() * ob.half.x + rr[(2, 1)].abs() * ob.half.y + rr[(2, 2)].abs() * ob.half.z;
+                    let high = V3::new(start.x, start.y, (start.z + p.g("approach_dz_m")).max(top + r + 0.05));
+                    let t1 = self.move_to(t, None, mk((Frame::World, high)), pel);
+                    let t2 = self.move_to(t1, Some(0.8), mk((Frame::World, start)), pel);
+                    let dur = ((start.y - end.y).abs() / p.g("push_speed_m_s").max(1e-3)).max(1.0);
+                    let t3 = self.move_to(t2, Some(dur), mk((Frame::World, end)), pel);
+                    // Up clear of the obstacle's top before the palm goes back over it (a palm
+                    // lifted only approach_dz_m drags it toward the robot, off the front edge).
+                    let t4 = self.move_to(t3, Some(1.0), mk((Frame::World, V3::new(end.x, end.y, high.z.max(end.z + up.z)))), pel);
+                    let t5 = self.move_to(t4, None, mk(self.ready(arm)), pel);
+                    if first {
+                        self.set_phase(t, 2, "sweep_left");
+                    } else {
+                        self.set_phase(t, 4, "sweep_right");
+                    }
+                    self.phase_t0 = t5;
+                }
+            }
+            2 => {
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    self.set_phase(t, 3, "second_stroke");
                 }
             }
             _ => self.command = [0.0; 3],
