@@ -30,14 +30,15 @@ fn scene_g1_stands_with_seeded_objects_at_rest_and_records_them() {
     assert_eq!(sc["seed"], 5);
     assert_eq!(sc["file"], "config/scenes/task-g1/scene.xml");
     // The seed's poses: MJCF pose + the drawn offsets, offsets inside the documented ranges.
-    let nominal = [("bag", [0.46, 0.0, 0.85]), ("obstacle", [0.30, 0.0, 0.84]), ("table_b", [0.35, 0.95, 0.76])];
-    let ranges = [("bag", [0.02, 0.05, 8.0]), ("obstacle", [0.01, 0.08, 10.0]), ("table_b", [0.05, 0.05, 0.0])];
+    // [x, y, z, yaw]: table B stands turned 45°.
+    let nominal = [("bag", [0.46, 0.0, 0.85, 0.0]), ("obstacle", [0.30, 0.0, 0.84, 0.0]), ("table_b", [-0.19, 0.64, 0.76, std::f64::consts::FRAC_PI_4])];
+    let ranges = [("bag", [0.02, 0.05, 8.0]), ("obstacle", [0.01, 0.08, 10.0]), ("table_b", [0.03, 0.03, 5.0])];
     for ((name, n), (_, r)) in nominal.iter().zip(ranges) {
         let i = v3(&sc["initial"][name]);
         let o = &sc["offsets"][name];
         let (dx, dy, yaw) = (o["dx_m"].as_f64().unwrap(), o["dy_m"].as_f64().unwrap(), o["yaw_rad"].as_f64().unwrap());
         assert!((i[0] - n[0] - dx).abs() < 1e-9 && (i[1] - n[1] - dy).abs() < 1e-9 && (i[2] - n[2]).abs() < 1e-9, "{name}: {i:?}");
-        assert!((i[3] - yaw).abs() < 1e-9, "{name}: yaw {} vs {yaw}", i[3]);
+        assert!((i[3] - n[3] - yaw).abs() < 1e-4, "{name}: yaw {} vs {} + {yaw}", i[3], n[3]);
         assert!(dx.abs() <= r[0] && dy.abs() <= r[1] && yaw.to_degrees().abs() <= r[2] + 1e-9, "{name}: offsets {o} outside {r:?}");
     }
     // At rest on table A while the robot stands (5 s).

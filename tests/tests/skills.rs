@@ -2,8 +2,9 @@
 //! judged on the summary's final scene with the task layer's own criteria
 //! (config/pipelines/task-g1.toml `bag_held`: both palm contacts > 1 N and the bag's bottom > 3 cm
 //! above table A's top) and the robot never falling. The obstacle starts pushed aside (as after the
-//! push skill), so pick runs alone; pick → place runs as a `hit.sequence`. Only what works has a
-//! test here (push: see services/hit/README.md, "Scripted skills").
+//! push skill), so pick runs alone; pick → place runs as a `hit.sequence`. Push runs alone from the
+//! scene's own start (obstacle in front of the bag) and is judged by task-g1's `obstacle_clear` and
+//! `obstacle_on_a` (it must not knock the obstacle off table A).
 
 use rt_tests::*;
 use serde_json::Value;
@@ -22,7 +23,7 @@ fn pick(seed: u32) -> Value {
         "--set",
         &seed,
         "--set",
-        "scene.randomize.obstacle.y_m=[-0.36,-0.32]",
+        "scene.randomize.obstacle.y_m=[-0.42,-0.38]",
     ])
 }
 
@@ -62,7 +63,7 @@ fn pick_place(seed: u32) -> Value {
         "--set",
         &seed,
         "--set",
-        "scene.randomize.obstacle.y_m=[-0.36,-0.32]",
+        "scene.randomize.obstacle.y_m=[-0.42,-0.38]",
         "--set",
         r#"hit.sequence=[[0.0,"pick"],[14.0,"place"]]"#,
     ])
@@ -84,12 +85,39 @@ fn scripted_place_puts_the_picked_bag_on_table_b() {
         // The task layer's bag_on_b: resting on table B (bottom within 3 cm of its top, centre over
         // its top face: half 0.30 × 0.25), no palm contact.
         let bottom_over_b = f(&bag[2]) - 0.07 - (f(&tb[2]) + 0.02);
-        let (dx, dy) = (f(&bag[0]) - f(&tb[0]), f(&bag[1]) - f(&tb[1]));
+        // In table B's frame (it stands turned 45°, plus the seed's yaw).
+        let (wx, wy) = (f(&bag[0]) - f(&tb[0]), f(&bag[1]) - f(&tb[1]));
+        let yaw = f(&tb[3]);
+        let (dx, dy) = (wx * yaw.cos() + wy * yaw.sin(), -wx * yaw.sin() + wy * yaw.cos());
         let (l, r) = (f(&fc["left_wrist_yaw_link|bag"]), f(&fc["right_wrist_yaw_link|bag"]));
         eprintln!("seed {seed}: bag bottom {:.1} cm over table B, centre ({dx:.3}, {dy:.3}) from its centre, palms {l:.1} N / {r:.1} N, phases {}", bottom_over_b * 100.0, s["hit"]["inputs"]["scripted"]["place"]["phases"]);
         assert!(bottom_over_b.abs() < 0.03, "seed {seed}: bag bottom {bottom_over_b} m from table B's top");
         assert!(dx.abs() < 0.30 && dy.abs() < 0.25, "seed {seed}: bag centre ({dx}, {dy}) not over table B");
         assert!(f(&fc["bag|table_b"]) > 1.0, "seed {seed}: bag not resting on table B");
         assert!(l < 1e-6 && r < 1e-6, "seed {seed}: palms still touch the bag ({l} N, {r} N)");
+    }
+}
+
+/// Push alone from the scene's start (obstacle in front of the bag), 18 s of sim time.
+#[test]
+fn scripted_push_moves_the_obstacle_out_of_the_bags_way_on_table_a() {
+    if !root().join("build/assets/holosoma_g1").exists() {
+        eprintln!("skipped: run scripts/setup");
+        return;
+    }
+    for seed in [0, 11] {
+        let s = start(&["skills-g1", "--duration", "18", "--set", &format!("scene.seed={seed}"), "--set", "hit.active=push"]);
+        assert_eq!(s["fell"], false, "seed {seed}: {s}");
+        let sc = &s["scene"];
+        let (ob, bag, ta) = (&sc["final"]["obstacle"], &sc["final"]["bag"], &sc["final"]["table_a"]);
+        let d = ((f(&ob[0]) - f(&bag[0])).powi(2) + (f(&ob[1]) - f(&bag[1])).powi(2)).sqrt();
+        let fc = &sc["final_contact_force_n"];
+        let moved = ((f(&bag[0]) - f(&sc["initial"]["bag"][0])).powi(2) + (f(&bag[1]) - f(&sc["initial"]["bag"][1])).powi(2)).sqrt();
+        eprintln!("seed {seed}: obstacle {:.3} m from the bag (xy), obstacle–table_a {:.2} N, bag moved {:.1} mm, phases {}", d, f(&fc["obstacle|table_a"]), moved * 1e3, s["hit"]["inputs"]["scripted"]["push"]["phases"]);
+        // task-g1 obstacle_clear: far_xy(obstacle, bag, 0.34); obstacle_on_a: resting on table A.
+        assert!(d > 0.34, "seed {seed}: obstacle only {d} m from the bag");
+        assert!(f(&fc["obstacle|table_a"]) > 1.0 && f(&fc["obstacle|floor"]) < 1e-6, "seed {seed}: obstacle not on table A: {fc}");
+        assert!((f(&ob[2]) - f(&ta[2])) > 0.0, "seed {seed}: obstacle below table A's top");
+        assert!(moved < 0.01, "seed {seed}: the bag was moved {moved} m");
     }
 }

@@ -127,6 +127,7 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("reach_s", 1.5, "place: time of that move"),
     ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
     ("lower_s", 1.5, "place: lowering time"),
+    ("release_open_m", 0.06, "place: gap between palm and bag face after opening (wider than pick's open_m: the bag may stand turned against the palms)"),
     ("release_s", 1.0, "place: opening time"),
     ("retract_x_m", 0.10, "place: palms retract to the ready pose but this far forward (pelvis x)"),
     ("retract_s", 1.5, "place: retract time"),
@@ -695,14 +696,17 @@ impl ScriptedSkill {
                     let t1 = self.move_to(t0, Some(p.g("lower_s")), lowered, pel);
                     // Open along the pelvis' lateral axis (the squeeze direction): left palm to +y.
                     let lat = pel.r * V3::new(0.0, 1.0, 0.0);
-                    let w = p.g("open_m") + p.g("squeeze_m") + p.g("carry_squeeze_m");
+                    let w = p.g("release_open_m") + p.g("squeeze_m") + p.g("carry_squeeze_m");
                     let opened = [0, 1].map(|a| {
                         let sg = if a == 0 { 1.0 } else { -1.0 };
                         (Frame::World, lowered[a].1 + lat * (sg * w))
                     });
                     let t2 = self.move_to(t1, Some(p.g("release_s")), opened, pel);
-                    let up = opened.map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("approach_dz_m"))));
-                    let t3 = self.move_to(t2, Some(0.8), up, pel);
+                    // Up until the palms clear the placed bag's top, then back: a palm that goes
+                    // back beside a bag turned against the body catches its corner and drags it.
+                    let bag_top = top + 2.0 * bag.half.z;
+                    let up = opened.map(|(f, v)| (f, V3::new(v.x, v.y, (v.z + p.g("approach_dz_m")).max(bag_top + p.g("palm_radius_m") + 0.03))));
+                    let t3 = self.move_to(t2, Some(1.0), up, pel);
                     // Retract closer to the body than the ready pose (the placed bag's near face is
                     // ~0.2 m ahead of the pelvis).
                     let back = [0, 1].map(|a| {
