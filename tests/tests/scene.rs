@@ -31,7 +31,7 @@ fn scene_g1_stands_with_seeded_objects_at_rest_and_records_them() {
     assert_eq!(sc["file"], "config/scenes/task-g1/scene.xml");
     // The seed's poses: MJCF pose + the drawn offsets, offsets inside the documented ranges.
     // [x, y, z, yaw]: table B stands turned 45°.
-    let nominal = [("bag", [0.46, 0.0, 0.85, 0.0]), ("obstacle", [0.30, 0.0, 0.84, 0.0]), ("table_b", [-0.19, 0.64, 0.76, std::f64::consts::FRAC_PI_4])];
+    let nominal = [("bag", [0.52, 0.0, 0.85, 0.0]), ("obstacle", [0.34, 0.0, 0.84, 0.0]), ("table_b", [-0.19, 0.64, 0.76, std::f64::consts::FRAC_PI_4])];
     let ranges = [("bag", [0.02, 0.05, 8.0]), ("obstacle", [0.01, 0.08, 10.0]), ("table_b", [0.03, 0.03, 5.0])];
     for ((name, n), (_, r)) in nominal.iter().zip(ranges) {
         let i = v3(&sc["initial"][name]);

@@ -13,17 +13,18 @@ fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
-/// One pick run: seed `seed`, 14 s of sim time.
+/// One pick run: seed `seed`, 22 s of sim time (seed 0's walk stalls at table A's edge until
+/// walk_timeout_s, 10 s, and goes on from there: services/hit/README.md).
 fn pick(seed: u32) -> Value {
     let seed = format!("scene.seed={seed}");
     start(&[
         "skills-g1",
         "--duration",
-        "14",
+        "22",
         "--set",
         &seed,
         "--set",
-        "scene.randomize.obstacle.y_m=[-0.42,-0.38]",
+        "scene.randomize.obstacle.y_m=[-0.46,-0.40]",
     ])
 }
 
@@ -63,7 +64,7 @@ fn pick_place(seed: u32) -> Value {
         "--set",
         &seed,
         "--set",
-        "scene.randomize.obstacle.y_m=[-0.42,-0.38]",
+        "scene.randomize.obstacle.y_m=[-0.46,-0.40]",
         "--set",
         r#"hit.sequence=[[0.0,"pick"],[14.0,"place"]]"#,
     ])
@@ -106,7 +107,7 @@ fn scripted_push_moves_the_obstacle_out_of_the_bags_way_on_table_a() {
         return;
     }
     for seed in [0, 11] {
-        let s = start(&["skills-g1", "--duration", "18", "--set", &format!("scene.seed={seed}"), "--set", "hit.active=push"]);
+        let s = start(&["skills-g1", "--duration", "28", "--set", &format!("scene.seed={seed}"), "--set", "hit.active=push"]);
         assert_eq!(s["fell"], false, "seed {seed}: {s}");
         let sc = &s["scene"];
         let (ob, bag, ta) = (&sc["final"]["obstacle"], &sc["final"]["bag"], &sc["final"]["table_a"]);

@@ -47,7 +47,7 @@
     <!-- The bag: a rigid box, 0.12 m deep × 0.22 m wide (between the palms) × 0.14 m tall,
          1.0 kg, high friction (1.2, torsional 0.02: condim 4) so two palms can squeeze and lift
          it. Resting on table A (centre z = 0.78 + 0.07). -->
-    <body name="bag" pos="0.46 0 0.85">
+    <body name="bag" pos="0.52 0 0.85">
       <freejoint name="bag_free"/>
       <geom name="bag_box" type="box" size="0.06 0.11 0.07" mass="1.0" condim="4"
             friction="1.2 0.02 0.0001" priority="1" solimp="0.95 0.99 0.001" solref="0.01 1" contype="1" conaffinity="1" material="bag_red"/>
@@ -55,10 +55,10 @@
 
     <!-- The obstacle: a lighter box (0.3 kg, friction 0.5) between the robot and the bag, near
          table A's front edge: it must be pushed aside before the bag can be reached. -->
-    <body name="obstacle" pos="0.30 0 0.84">
+    <body name="obstacle" pos="0.34 0 0.84">
       <freejoint name="obstacle_free"/>
       <geom name="obstacle_box" type="box" size="0.04 0.06 0.06" mass="0.3"
-            friction="0.5 0.005 0.0001" contype="1" conaffinity="1" material="obstacle_green"/>
+            friction="0.4 0.005 0.0001" priority="1" contype="1" conaffinity="1" material="obstacle_green"/>
     </body>
   </worldbody>
 </mujoco>

@@ -98,7 +98,7 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("walk_timeout_s", 10.0, "give up walking after this and go on from where the robot is"),
     ("settle_s", 0.6, "standing still after walking before the arms start"),
     // pick
-    ("standoff_m", 0.34, "pick: pelvis → bag centre along the bag's x"),
+    ("standoff_m", 0.34, "pick: pelvis → bag centre along the bag's x (with the bag at x 0.52 the pelvis stands 0.06 m behind table A's front edge: a sideways step there can stall against the edge until walk_timeout_s; 0.37 walked freely but the bag, held farther out, fell in place's turn)"),
     ("grasp_dx_m", 0.0, "pick: palm offset from the bag centre along the bag's x"),
     ("grasp_dz_m", 0.01, "pick: palm offset from the bag centre, up"),
     ("open_m", 0.03, "pick/place: gap between palm and face when open"),
@@ -110,12 +110,13 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("lift_s", 1.5, "pick: lifting time"),
     // push
     ("push1_palm_y_m", -0.03, "push: the left palm's first stroke ends here (pelvis y; it reaches little further across the body)"),
-    ("push_clear_m", 0.36, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
+    ("push_clear_m", 0.42, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
     ("push_dx_m", 0.0, "push: palm this far behind the obstacle's centre (world +x): > 0 pushes it a little away from table A's front edge"),
     ("push_sweep_dx_m", 0.0, "push: each stroke also moves this far along world +x (> 0: away from table A's front edge, which the obstacle starts 2 cm from)"),
     ("push_gap_m", 0.03, "push: gap between palm and obstacle before the sweep"),
     ("push_dz_m", 0.0, "push: palm height relative to the obstacle centre"),
     ("push_speed_m_s", 0.12, "push: sweep speed"),
+    ("push_retry_m", 0.04, "push: one more right stroke when the obstacle ends farther than this short of push_clear_m"),
     // place
     ("carry_dx_m", -0.04, "place: palms this far toward the body (pelvis x) from pick's grip before turning"),
     ("carry_raise_m", 0.03, "place: and this far up"),
@@ -709,9 +710,12 @@ impl ScriptedSkill {
                     let t3 = self.move_to(t2, Some(1.0), up, pel);
                     // Retract closer to the body than the ready pose (the placed bag's near face is
                     // ~0.2 m ahead of the pelvis).
+                    // … at the lifted height at least (the ready height is below the bag's top
+                    // here: a palm sinking to it on the way back caught the bag's near edge).
                     let back = [0, 1].map(|a| {
                         let (f, mut v) = self.ready(a);
                         v.x = p.g("retract_x_m");
+                        v.z = v.z.max(up[a].1.z - pel.p.z);
                         (f, v)
                     });
                     self.move_to(t3, Some(p.g("retract_s")), back, pel);
@@ -738,7 +742,7 @@ impl ScriptedSkill {
                 self.set_phase(t, 1, "raise");
                 self.phase_t0 = end + p.g("settle_s");
             }
-            1 | 3 => {
+            1 | 3 | 5 => {
                 self.command = [0.0; 3];
                 if t >= self.phase_t0 {
                     let first = self.phase == 1;
@@ -754,7 +758,7 @@ impl ScriptedSkill {
                     let ta = find_box(o, "table_a")?;
                     if ob.pose.p.z < ta.pose.p.z {
                         let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
-                        self.set_phase(t, 4, "obstacle_off_table");
+                        self.set_phase(t, 6, "obstacle_off_table");
                         self.phase_t0 = end;
                         return Ok(());
                     }
@@ -762,7 +766,10 @@ impl ScriptedSkill {
                     // Where the obstacle's centre should end: stroke 1 as far as the left palm
                     // reaches, stroke 2 push_clear_m right of the bag; never back toward +y.
                     let goal_y = if first {
-                        pel.to_world(&V3::new(0.0, p.g("push1_palm_y_m"), 0.0)).y - ext_y - r
+                        // The palm's end at pelvis y push1_palm_y_m where the palm is (ahead of a
+                        // pelvis that has yawed, not on its x axis).
+                        let s_loc = pel.to_local(&start);
+                        pel.to_world(&V3::new(s_loc.x, p.g("push1_palm_y_m"), s_loc.z)).y - ext_y - r
                     } else {
                         bag.pose.p.y - p.g("push_clear_m")
                     }
@@ -786,10 +793,10 @@ impl ScriptedSkill {
                     // lifted only approach_dz_m drags it toward the robot, off the front edge).
                     let t4 = self.move_to(t3, Some(1.0), mk((Frame::World, V3::new(end.x, end.y, high.z.max(end.z + up.z)))), pel);
                     let t5 = self.move_to(t4, None, mk(self.ready(arm)), pel);
-                    if first {
-                        self.set_phase(t, 2, "sweep_left");
-                    } else {
-                        self.set_phase(t, 4, "sweep_right");
+                    match self.phase {
+                        1 => self.set_phase(t, 2, "sweep_left"),
+                        3 => self.set_phase(t, 4, "sweep_right"),
+                        _ => self.set_phase(t, 6, "sweep_right_again"),
                     }
                     self.phase_t0 = t5;
                 }
@@ -798,6 +805,21 @@ impl ScriptedSkill {
                 self.command = [0.0; 3];
                 if t >= self.phase_t0 {
                     self.set_phase(t, 3, "second_stroke");
+                }
+            }
+            4 => {
+                // The obstacle slides less far than the palm (it turns and slips along the palm):
+                // one more right stroke from where it is when it stopped short by more than
+                // push_retry_m.
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    let ob = find_box(o, "obstacle")?;
+                    let bag = find_box(o, "bag")?;
+                    if ob.pose.p.y > bag.pose.p.y - p.g("push_clear_m") + p.g("push_retry_m") {
+                        self.set_phase(t, 5, "third_stroke");
+                    } else {
+                        self.set_phase(t, 6, "done");
+                    }
                 }
             }
             _ => self.command = [0.0; 3],

@@ -147,7 +147,7 @@ fn objects_rest_on_their_tables_and_the_bag_weighs_m_g() {
     let o = msg.find("bag").unwrap();
     assert_eq!(msg.object_name(o), "bag");
     assert_eq!(msg.half_extents_m[o], [0.06, 0.11, 0.07]);
-    assert_eq!(msg.half_extents_m[msg.find("table_a").unwrap()], [0.25, 0.40, 0.02]);
+    assert_eq!(msg.half_extents_m[msg.find("table_a").unwrap()], [0.25, 0.55, 0.02]);
     assert_eq!(msg.half_extents_m[msg.find("pelvis").unwrap()], [0.0; 3], "no box geom");
     assert!(msg.lin_vel_in_world_m_s[o].iter().all(|v| v.abs() < 1e-3), "{:?}", msg.lin_vel_in_world_m_s[o]);
     let fb = msg.pair_force("table_a", "bag").unwrap();
