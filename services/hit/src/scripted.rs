@@ -109,7 +109,7 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("lift_m", 0.10, "pick: lift height"),
     ("lift_s", 1.5, "pick: lifting time"),
     // push
-    ("push1_palm_y_m", -0.03, "push: the left palm's first stroke ends here (pelvis y; it reaches little further across the body)"),
+    ("push1_palm_y_m", 0.0, "push: the left palm's first stroke ends here (pelvis y; at −0.05 the left arm's IK switched branch and the arm stayed 9 cm off its targets through the next skills)"),
     ("push_clear_m", 0.42, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
     ("push_dx_m", 0.0, "push: palm this far behind the obstacle's centre (world +x): > 0 pushes it a little away from table A's front edge"),
     ("push_sweep_dx_m", 0.0, "push: each stroke also moves this far along world +x (> 0: away from table A's front edge, which the obstacle starts 2 cm from)"),
