@@ -110,6 +110,7 @@ pub const PARAMS: &[(&str, f64, &str)] = &[
     ("lift_s", 1.5, "pick: lifting time"),
     // push
     ("push1_palm_y_m", 0.0, "push: the left palm's first stroke ends here (pelvis y; at −0.05 the left arm's IK switched branch and the arm stayed 9 cm off its targets through the next skills)"),
+    ("push2_palm_min_y_m", -0.36, "push: the right palm's strokes end at pelvis y ≥ this (its reach to the side)"),
     ("push_clear_m", 0.42, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
     ("push_dx_m", 0.0, "push: palm this far behind the obstacle's centre (world +x): > 0 pushes it a little away from table A's front edge"),
     ("push_sweep_dx_m", 0.0, "push: each stroke also moves this far along world +x (> 0: away from table A's front edge, which the obstacle starts 2 cm from)"),
@@ -774,7 +775,16 @@ impl ScriptedSkill {
                         bag.pose.p.y - p.g("push_clear_m")
                     }
                     .min(ob.pose.p.y);
-                    let end = V3::new(start.x + p.g("push_sweep_dx_m"), goal_y + ext_y + r, start.z);
+                    let mut end = V3::new(start.x + p.g("push_sweep_dx_m"), goal_y + ext_y + r, start.z);
+                    if !first {
+                        // The right arm's reach to its side: farther out its IK switched branch and
+                        // the palm stayed off its targets through pick.
+                        let mut e = pel.to_local(&end);
+                        if e.y < p.g("push2_palm_min_y_m") {
+                            e.y = p.g("push2_palm_min_y_m");
+                            end = pel.to_world(&e);
+                        }
+                    }
                     let hold = (Frame::Pelvis, self.target_at(t, other, Frame::Pelvis, pel).expect("segments"));
                     let mk = |v: (Frame, V3)| {
                         let mut a = [hold, hold];
@@ -867,6 +877,13 @@ impl ScriptedSkill {
             for (i, &r) in self.action_index.iter().enumerate() {
                 let a = self.map.qpos_adr()[r];
                 self.qpos[a] = self.last_sol[j * 14 + i];
+            }
+        } else {
+            // A skill's first plan: seed the arms from the rest pose, not the measured joints, so an
+            // arm the previous skill left in another IK branch (after a stroke far across or out to
+            // the side: its palm then stayed 6–9 cm off every target) comes back to the usual one.
+            for (i, &r) in self.action_index.iter().enumerate() {
+                self.qpos[self.map.qpos_adr()[r]] = self.rest_q[i];
             }
         }
         for j in 0..CHUNK {
