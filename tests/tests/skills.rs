@@ -122,3 +122,33 @@ fn scripted_push_moves_the_obstacle_out_of_the_bags_way_on_table_a() {
         assert!(moved < 0.01, "seed {seed}: the bag was moved {moved} m");
     }
 }
+
+/// The whole task through the top layer (oracle planner and monitor, scripted skills): push → pick →
+/// place succeeds on seeds 100–102 (scripts/eval task-g1 --seed 100: 39/40), each step's verdict
+/// agreeing with the ground truth.
+#[test]
+fn oracle_task_pushes_picks_and_places_through_all_layers() {
+    if !root().join("build/assets/holosoma_g1").exists() {
+        eprintln!("skipped: run scripts/setup");
+        return;
+    }
+    for seed in [100, 101, 102] {
+        let s = start(&["task-g1", "--lockstep", "--set", &format!("scene.seed={seed}"), "--set", "cameras.enabled=false"]);
+        let t = &s["task"];
+        eprintln!("seed {seed}: success {}, {} s sim, steps {}", t["success"], t["sim_time_s"], t["steps"]);
+        assert_eq!(s["fell"], false, "seed {seed}");
+        assert_eq!(t["success"], true, "seed {seed}: {t}");
+        assert_eq!(t["goal_met"], true, "seed {seed}: {t}");
+        let steps = t["steps"].as_array().unwrap();
+        let skills: Vec<&str> = steps.iter().map(|x| x["skill"].as_str().unwrap()).collect();
+        assert_eq!(skills, ["push", "pick", "place"], "seed {seed}: {t}");
+        for x in steps {
+            assert_eq!(x["verdict"], "completed", "seed {seed}: {x}");
+            assert_eq!(x["ground_truth"], "completed", "seed {seed}: {x}");
+        }
+        assert_eq!(t["verdicts_disagreeing_with_ground_truth"], 0, "seed {seed}");
+        // The bag ends on table B, the obstacle on table A.
+        let fc = &s["scene"]["final_contact_force_n"];
+        assert!(f(&fc["bag|table_b"]) > 5.0 && f(&fc["obstacle|table_a"]) > 1.0, "seed {seed}: {fc}");
+    }
+}
