@@ -333,12 +333,12 @@ pub struct SkillConfig {
     /// does not know, listing those it does).
     #[serde(default)]
     pub params: std::collections::BTreeMap<String, f64>,
-    /// `scripted` backend: arm kp while the skill is active, N·m/rad — 7 values (shoulder pitch,
+    /// Any backend: arm kp while the skill is active, N·m/rad — 7 values (shoulder pitch,
     /// roll, yaw, elbow, wrist roll, pitch, yaw; both arms) or 14 (left then right); none: the
     /// locomotion policy's.
     #[serde(default)]
     pub arm_kp_nm_rad: Option<Vec<f64>>,
-    /// `scripted` backend: arm kd while the skill is active, N·m·s/rad (as `arm_kp_nm_rad`).
+    /// Any backend: arm kd while the skill is active, N·m·s/rad (as `arm_kp_nm_rad`).
     #[serde(default)]
     pub arm_kd_nm_s_rad: Option<Vec<f64>>,
 }

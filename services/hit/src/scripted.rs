@@ -333,6 +333,25 @@ fn side_gains(v: &Option<Vec<f64>>, what: &str, skill: &str) -> anyhow::Result<O
     Ok(Some(full))
 }
 
+/// A skill's arm gains (`arm_kp_nm_rad` / `arm_kd_nm_s_rad`, 7 values for both arms or 14, left then
+/// right, in [`arm_joint_names`] order) as (robot joint index, kp, kd), for any backend; None when the
+/// skill gives none.
+pub fn arm_gains(sc: &SkillConfig, robot_joints: &[String]) -> anyhow::Result<Option<Vec<(usize, f64, f64)>>> {
+    let kp = side_gains(&sc.arm_kp_nm_rad, "arm_kp_nm_rad", &sc.name)?;
+    let kd = side_gains(&sc.arm_kd_nm_s_rad, "arm_kd_nm_s_rad", &sc.name)?;
+    let (kp, kd) = match (kp, kd) {
+        (Some(kp), Some(kd)) => (kp, kd),
+        (None, None) => return Ok(None),
+        _ => bail!("skill '{}': give both arm_kp_nm_rad and arm_kd_nm_s_rad, or neither", sc.name),
+    };
+    let mut out = Vec::with_capacity(14);
+    for (i, n) in arm_joint_names().iter().enumerate() {
+        let r = robot_joints.iter().position(|j| j == n).with_context(|| format!("skill '{}': arm gains: the robot has no joint '{n}'", sc.name))?;
+        out.push((r, kp[i], kd[i]));
+    }
+    Ok(Some(out))
+}
+
 impl ScriptedSkill {
     /// Builds the skill from its config: the robot's MJCF (`robot_mjcf`) and joints (robot order).
     pub fn new(sc: &SkillConfig, robot_mjcf: &std::path::Path, robot_joints: &[String], q_init: &[f64]) -> anyhow::Result<Self> {

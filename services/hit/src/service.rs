@@ -190,8 +190,8 @@ pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String],
             SkillBackend::Onnx => {
                 let cams = cams.expect("checked");
                 let model = sc.model.as_ref().with_context(|| format!("skill '{}': an ONNX skill needs model = \"….onnx\" (or backend = \"scripted\")", sc.name))?;
-                if sc.script.is_some() || !sc.params.is_empty() || sc.arm_kp_nm_rad.is_some() || sc.arm_kd_nm_s_rad.is_some() {
-                    bail!("skill '{}': script, params and arm gains belong to backend = \"scripted\"", sc.name);
+                if sc.script.is_some() || !sc.params.is_empty() {
+                    bail!("skill '{}': script and params belong to backend = \"scripted\"", sc.name);
                 }
                 let s = OnnxSkill::load(&sc.name, model, hc.intra_threads as usize, robot_joints, &cams.names, (cams.width_px, cams.height_px))?;
                 if (s.contract.rate_hz - 1e9 / STEP_NS as f64).abs() > 1e-6 {
@@ -378,7 +378,9 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     };
     let any_scripted = skills.iter().any(|s| matches!(s, AnySkill::Scripted(_)));
     // Per skill: the arm gains it asks for while active (action order), published on /hit/gains.
-    let skill_gains: Vec<Option<(Vec<f64>, Vec<f64>)>> = skills.iter().map(|s| if let AnySkill::Scripted(s) = s { s.gains.clone() } else { None }).collect();
+    // Any backend: a learned skill imitates an expert that ran with these gains.
+    let skill_gains: Vec<Option<Vec<(usize, f64, f64)>>> =
+        hc.skills.iter().map(|sc| crate::scripted::arm_gains(sc, &robot_joints)).collect::<anyhow::Result<_>>()?;
     let skill_names: Vec<String> = skills.iter().map(|s| s.name().to_string()).collect();
     let sequence = sequence_controls(&hc, &skill_names)?;
     let mut seq_next = 0usize;
@@ -418,11 +420,11 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             g.header.sim_time_ns = step * STEP_NS;
             g.n_joints = n_robot as u32;
             g.mask = [0; MAX_JOINTS];
-            if let Some((kp, kd)) = gains {
-                for (i, &r) in action_index.iter().enumerate() {
+            if let Some(gs) = gains {
+                for &(r, kp, kd) in gs {
                     if r < MAX_JOINTS {
-                        g.kp_nm_rad[r] = kp[i];
-                        g.kd_nm_s_rad[r] = kd[i];
+                        g.kp_nm_rad[r] = kp;
+                        g.kd_nm_s_rad[r] = kd;
                         g.mask[r] = 1;
                     }
                 }

@@ -125,3 +125,23 @@ fn frames_reach_the_input_tensor_with_exactly_one_copy() {
     drop(node);
     rt_common::ipc::remove_namespace_if_unused(&run);
 }
+
+/// Arm gains come from any skill's config (a learned skill imitates an expert that ran with them),
+/// mapped to robot joints by name; a half-given pair or a wrong count is refused by name.
+#[test]
+fn arm_gains_map_to_robot_joints_for_any_backend() {
+    let rj = robot_joints();
+    let toml = |extra: &str| -> rt_common::config::SkillConfig { toml::from_str(&format!("name = \"pick\"\nmodel = \"x.onnx\"\n{extra}")).unwrap() };
+    let sc = toml("arm_kp_nm_rad = [100.0, 100.0, 60.0, 100.0, 20.0, 20.0, 20.0]\narm_kd_nm_s_rad = [3.0, 3.0, 2.0, 3.0, 1.0, 1.0, 1.0]");
+    let g = rt_hit::scripted::arm_gains(&sc, &rj).unwrap().unwrap();
+    assert_eq!(g.len(), 14);
+    let ls = rj.iter().position(|j| j == "left_shoulder_pitch_joint").unwrap();
+    let re = rj.iter().position(|j| j == "right_elbow_joint").unwrap();
+    assert_eq!(g[0], (ls, 100.0, 3.0));
+    assert_eq!(g[10], (re, 100.0, 3.0));
+    assert!(rt_hit::scripted::arm_gains(&toml(""), &rj).unwrap().is_none());
+    let e = rt_hit::scripted::arm_gains(&toml("arm_kp_nm_rad = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]"), &rj).unwrap_err().to_string();
+    assert!(e.contains("both"), "{e}");
+    let e = rt_hit::scripted::arm_gains(&toml("arm_kp_nm_rad = [1.0]\narm_kd_nm_s_rad = [1.0]"), &rj).unwrap_err().to_string();
+    assert!(e.contains("arm_kp_nm_rad has 1 values"), "{e}");
+}
