@@ -371,13 +371,8 @@ impl ScriptedSkill {
         for n in &names {
             action_index.push(robot_joints.iter().position(|r| r == n).with_context(|| format!("skill '{}': the robot has no joint '{n}'", sc.name))?);
         }
-        let kp = side_gains(&sc.arm_kp_nm_rad, "arm_kp_nm_rad", &sc.name)?;
-        let kd = side_gains(&sc.arm_kd_nm_s_rad, "arm_kd_nm_s_rad", &sc.name)?;
-        let gains = match (kp, kd) {
-            (Some(kp), Some(kd)) => Some((kp, kd)),
-            (None, None) => None,
-            _ => bail!("skill '{}': give both arm_kp_nm_rad and arm_kd_nm_s_rad, or neither", sc.name),
-        };
+        // For the report (the service publishes them from arm_gains).
+        let gains = arm_gains(sc, robot_joints)?.map(|g| (g.iter().map(|x| x.1).collect(), g.iter().map(|x| x.2).collect()));
         let qpos = model.qpos0().to_vec();
         let rest_q = action_index.iter().map(|&r| q_init.get(r).copied().unwrap_or(0.0)).collect();
         Ok(Self {
