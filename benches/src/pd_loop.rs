@@ -1,5 +1,5 @@
 //! Control-loop jitter: the PD service's own realtime loop (rt_common::time::Periodic +
-//! PdController::compute each tick, set up as services/pd/src/run.rs `realtime()` does: SCHED_FIFO
+//! PdController::compute each tick, set up as services/low/pd/src/run.rs `realtime()` does: SCHED_FIFO
 //! where asked, pinned, 1 ns timer slack, mlockall) at 200 Hz, versus a relative `sleep(period)`
 //! after the work. One row per child process, so SCHED_FIFO never leaks into the next row.
 

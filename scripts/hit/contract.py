@@ -1,4 +1,4 @@
-"""The HIT skill contract: the ONNX metadata keys services/hit reads, and the G1's default joint sets.
+"""The HIT skill contract: the ONNX metadata keys services/mid/hit reads, and the G1's default joint sets.
 
 No torch here: scripts/hit/make_test_models.py and the tests use this with only `onnx` installed.
 """
@@ -17,7 +17,7 @@ ROBOT_TOML = ROOT / "config/robots/g1_29dof_holosoma.toml"
 LOCO_POLICY_TOML = ROOT / "config/policies/holosoma_g1_29dof_loco.toml"
 
 CONTRACT = "hit/1"
-# Every key services/hit reads (all values strings; JSON where structured).
+# Every key services/mid/hit reads (all values strings; JSON where structured).
 KEYS = (
     "g1rt.contract",
     "g1rt.skill",

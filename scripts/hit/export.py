@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Export a HIT model to ONNX with the skill contract in its metadata (services/hit reads it).
+"""Export a HIT model to ONNX with the skill contract in its metadata (services/mid/hit reads it).
 
   .venv-hit/bin/python scripts/hit/export.py --checkpoint runs/hit/pick/last.pt --out config/skills/pick.onnx
   .venv-hit/bin/python scripts/hit/export.py --paper-size --image-hw 480 640 --out build/hit/hit_paper_640x480.onnx

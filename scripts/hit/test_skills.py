@@ -196,7 +196,7 @@ def test_train_skills_exports_models_the_pipeline_accepts(tmp_path):
         act, mask = json.loads(md["g1rt.action_joints"]), json.loads(md["g1rt.joint_mask"])
         assert [j for j, m in zip(act, mask) if m] == pc["external_joints"]
         assert "train_skills" in md["g1rt.made_by"] or "pytest" in md["g1rt.made_by"]
-    # The pipeline check catches what services/hit would refuse.
+    # The pipeline check catches what services/mid/hit would refuse.
     toml = (C.ROOT / "config/pipelines/task-g1.toml").read_text()
     other = tmp_path / "vga.toml"
     other.write_text(toml.replace("width_px = 320", "width_px = 640").replace("height_px = 240", "height_px = 480")

@@ -13,7 +13,7 @@ OUT/<skill>.onnx. The contract is the pipeline's (--pipeline, default config/pip
 its [cameras] names and size, the robot's joints as qpos, and actions = 14 arm + 3 waist joints with
 joint_mask 1 exactly on the tracker's external_joints (the same joint set as config/skills/hit_tiny.onnx,
 so learned and plumbing models can share a pipeline). Every export is checked with ONNX Runtime
-(verify_onnx.py: contract keys, shapes, torch vs ONNX Runtime) and against the pipeline as services/hit
+(verify_onnx.py: contract keys, shapes, torch vs ONNX Runtime) and against the pipeline as services/mid/hit
 checks it (cameras, size, joints on the robot, chunk, rate, the same joints and chunk in every skill).
 
 Prints per skill: segments, samples, train loss first/last, train time, model size, export path; writes
@@ -86,7 +86,7 @@ def pipeline_contract(path: str | Path) -> dict:
 
 
 def pipeline_problems(models: dict[str, str | Path], pc: dict) -> dict[str, list[str]]:
-    """services/hit's checks of each model's metadata against the pipeline (empty lists: all fine):
+    """services/mid/hit's checks of each model's metadata against the pipeline (empty lists: all fine):
     camera names/count/size, every joint on the robot, 25 Hz, the driven joints = the tracker's
     external_joints, and every skill with the same action joints and chunk as the first."""
     import onnx

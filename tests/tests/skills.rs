@@ -1,4 +1,4 @@
-//! End-to-end: the scripted expert skills (`skills-g1`, services/hit/src/scripted.rs) in lockstep sim,
+//! End-to-end: the scripted expert skills (`skills-g1`, services/mid/hit/src/scripted.rs) in lockstep sim,
 //! judged on the summary's final scene with the task layer's own criteria
 //! (config/pipelines/task-g1.toml `bag_held`: both palm contacts > 1 N and the bag's bottom > 3 cm
 //! above table A's top) and the robot never falling. The obstacle starts pushed aside (as after the
@@ -14,7 +14,7 @@ fn f(v: &Value) -> f64 {
 }
 
 /// One pick run: seed `seed`, 22 s of sim time (seed 0's walk stalls at table A's edge until
-/// walk_timeout_s, 10 s, and goes on from there: services/hit/README.md).
+/// walk_timeout_s, 10 s, and goes on from there: services/mid/hit/README.md).
 fn pick(seed: u32) -> Value {
     let seed = format!("scene.seed={seed}");
     start(&[

@@ -1,6 +1,6 @@
 //! The top layer live: the supervisor's planner, monitor and skill selector drive the skill layer of a
 //! running pipeline (vlm-hit-g1, lockstep, head cameras) against a local HTTP server replaying
-//! hand-written OpenAI / Gemini replies (services/vlm/tests/fixtures/README.md). They check the plan
+//! hand-written OpenAI / Gemini replies (services/top/vlm/tests/fixtures/README.md). They check the plan
 //! retry, the step sequence and timing, what each request carried (images, the rejection reason, the
 //! key), the events in the run folder and the recording, replanning after `failed`, the step timeout,
 //! and that the API key appears nowhere in the run folder or the MCAP.
@@ -14,7 +14,7 @@ use std::process::Command;
 const KEY: &str = "sk-g1rt-e2e-SECRET-7f3a9c1d2e";
 
 fn fx(rel: &str) -> FixtureReply {
-    FixtureReply::load(&root().join("services/vlm/tests/fixtures").join(rel)).unwrap()
+    FixtureReply::load(&root().join("services/top/vlm/tests/fixtures").join(rel)).unwrap()
 }
 
 /// `scripts/start vlm-hit-g1` with both backends on `server`, the key in the environment.

@@ -1,0 +1,409 @@
+//! The PD process: lockstep (driven by the sim's states) and realtime (own absolute-deadline loop).
+
+use crate::controller::{Limits, PdController, Timing, Transition};
+use hdrhistogram::Histogram;
+use rt_common::config::{Mode, Pipeline};
+use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::time::{monotonic_ns, Backoff, Periodic};
+use rt_common::{signals, ServiceArgs};
+use serde::Serialize;
+use shared_types::{
+    control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus, RobotInfo,
+    RobotState, ServiceStatus,
+};
+
+/// What the PD reports at exit.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct PdReport {
+    /// "lockstep" | "realtime".
+    pub mode: String,
+    /// PD ticks.
+    pub ticks: u64,
+    /// Realtime: ticks started more than one period late.
+    pub deadline_misses: u64,
+    /// Realtime: |actual − nominal period| p50, µs.
+    pub period_err_p50_us: Option<f64>,
+    /// Realtime: p99, µs.
+    pub period_err_p99_us: Option<f64>,
+    /// Realtime: max, µs.
+    pub period_err_max_us: Option<f64>,
+    /// Targets rejected (NaN/inf, wrong size, negative gains).
+    pub rejected_targets: u64,
+    /// Non-finite torques zeroed (must be 0).
+    pub nonfinite_torques: u64,
+    /// Largest gap between fresh targets, ms.
+    pub max_target_gap_ms: f64,
+    /// Times the hold stage was entered.
+    pub hold_entries: u64,
+    /// Times the damping stage was entered.
+    pub damp_entries: u64,
+    /// Stage changes (time base: sim ns in lockstep, monotonic ns in realtime).
+    pub transitions: Vec<Transition>,
+    /// SCHED_FIFO obtained.
+    pub sched: String,
+    /// PD period, ms.
+    pub period_ms: f64,
+    /// Period-error histogram (HdrHistogram V2 + deflate, base64) for merging across instances.
+    pub period_err_hist_b64: Option<String>,
+    /// Lockstep: ticks whose targets did not arrive within `lockstep_wait_ms`.
+    pub lockstep_missing_targets: u64,
+    /// Realtime: `/dev/cpu_dma_latency` was held at 0.
+    pub cpu_dma_latency_zero: bool,
+    /// Realtime: a damping command was sent at exit (end of run, STOP, or SIGTERM after the supervisor died).
+    pub exit_damping_sent: bool,
+}
+
+struct Ports {
+    state: Sub<RobotState>,
+    targets: Sub<JointTargets>,
+    control: Sub<Control>,
+    cmd: Pub<MotorCommand>,
+    pd_status: Pub<PdStatus>,
+    status: Pub<ServiceStatus>,
+    window_mark: u64,
+    /// Realtime: longest tick and latest wake-up since the window mark, ns.
+    win_tick_ns: u64,
+    win_late_ns: u64,
+}
+
+fn heartbeat(p: &mut Pub<ServiceStatus>, state: u32, ticks: u64) {
+    let mut s = ServiceStatus::zeroed();
+    s.kind = service_kind::PD;
+    s.state = state;
+    s.pid = std::process::id();
+    s.counter = ticks;
+    let _ = p.send(&s);
+}
+
+fn publish_status(ports: &mut Ports, pd: &PdController, now_ns: u64, misses: u64, sim_ns: u64, epoch: u32) {
+    let mut st = PdStatus::zeroed();
+    st.header.sim_time_ns = sim_ns;
+    st.stage = pd.stage();
+    st.active_targets_epoch = epoch;
+    st.ticks = pd.ticks;
+    st.deadline_misses = misses;
+    st.rejected_targets = pd.rejected;
+    st.target_age_ns = pd.target_age_ns(now_ns);
+    st.max_target_gap_ns = pd.max_gap_ns;
+    st.window_max_target_gap_ns = pd.window_max_gap_ns;
+    st.window_mark = ports.window_mark;
+    st.window_max_tick_ns = ports.win_tick_ns;
+    st.window_max_wake_late_ns = ports.win_late_ns;
+    let _ = ports.pd_status.send(&st);
+}
+
+/// Runs the PD process.
+pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
+    let p = Pipeline::load(&args.pipeline)?;
+    let node = ipc::node(&args.run_id, "pd")?;
+    let run = &args.run_id;
+    let info_sub: Sub<RobotInfo> = Sub::new(&node, &names::robot_info(run), Qos::LATCHED, 2)?;
+    let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
+    let mut ports = Ports {
+        // Targets first, then state: by the time a state arrives we can receive its targets.
+        targets: Sub::new(&node, &names::joint_targets(run), Qos::POLICY, 16)?,
+        control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
+        cmd: Pub::new(&node, &names::motor_command(run), Qos::STREAM, args.epoch)?,
+        pd_status: Pub::new(&node, &names::pd_status(run), Qos::STATUS, args.epoch)?,
+        status: Pub::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?,
+        state: Sub::new(&node, &names::robot_state(run), Qos::STREAM, 64)?,
+        window_mark: 0,
+        win_tick_ns: 0,
+        win_late_ns: 0,
+    };
+    let lim = Limits::from_info(&info);
+    let tm = Timing::new(&p.pd.watchdog, p.pd.start_ramp_s);
+    let mut pd = PdController::new(lim, tm);
+    // A PD joining late (restart) may get the latest targets from the service's history. Lockstep
+    // drops them (the sim's next state brings its own); realtime keeps them, aged by their own stamp,
+    // so a restarted PD takes over at once if they are fresh and holds/damps if they are not.
+    if p.mode == Mode::Lockstep {
+        while ports.targets.recv()?.is_some() {}
+    }
+    heartbeat(&mut ports.status, service_state::READY, 0);
+    let period_ns = info.physics_dt_ns * p.pd.decimation as u64;
+    let report = match p.mode {
+        Mode::Lockstep => lockstep(&p, &mut pd, &mut ports),
+        Mode::Realtime => realtime(&p, &mut pd, &mut ports, period_ns),
+    }?;
+    Ok(PdReport { period_ms: period_ns as f64 * 1e-6, ..report })
+}
+
+/// Follows the newest tracker instance (epoch) unless told otherwise.
+struct EpochFilter {
+    follow: Option<u32>,
+    newest: u32,
+}
+
+impl EpochFilter {
+    #[inline]
+    fn accept(&mut self, epoch: u32) -> bool {
+        match self.follow {
+            Some(e) => epoch == e,
+            None => {
+                if epoch >= self.newest {
+                    self.newest = epoch;
+                    true
+                } else {
+                    false
+                }
+            }
+        }
+    }
+}
+
+fn handle_control(c: &Control, pd: &mut PdController, f: &mut EpochFilter, now: u64, mark: &mut u64) -> bool {
+    if c.target_kind != u32::MAX && c.target_kind != service_kind::PD && c.kind != control_kind::FOLLOW_EPOCH {
+        return false;
+    }
+    match c.kind {
+        control_kind::MARK_WINDOW => {
+            pd.mark_window();
+            *mark = c.args[0] as u64;
+        }
+        control_kind::STOP => return true,
+        control_kind::DAMP => pd.damp(now),
+        control_kind::RESUME => pd.resume(now),
+        control_kind::FOLLOW_EPOCH if c.target_kind == service_kind::TRACKER => f.follow = Some(c.arg_epoch),
+        _ => {}
+    }
+    false
+}
+
+fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::Result<PdReport> {
+    let mut out = MotorCommand::zeroed();
+    let mut filt = EpochFilter { follow: None, newest: 0 };
+    let wait_ns = p.pd.lockstep_wait_ms * 1_000_000;
+    let mut missing = 0u64;
+    let mut last_stage = pd.stage();
+    let mut beat = monotonic_ns();
+    let mut b = Backoff::new();
+    let mut targets_for: u64 = u64::MAX; // source_seq of the newest accepted targets
+    let mut used = shared_types::Header::default(); // header of the targets in use
+    heartbeat(&mut ports.status, service_state::RUNNING, 0);
+    'outer: loop {
+        let Some(s) = ports.state.recv()? else {
+            if signals::stop_requested() {
+                break;
+            }
+            if let Some(c) = ports.control.recv()? {
+                if handle_control(&c, pd, &mut filt, 0, &mut ports.window_mark) {
+                    break;
+                }
+            }
+            let now = monotonic_ns();
+            if now - beat > 500_000_000 {
+                heartbeat(&mut ports.status, service_state::RUNNING, pd.ticks);
+                beat = now;
+            }
+            b.snooze();
+            continue;
+        };
+        b.reset();
+        if s.flags & state_flags::END != 0 {
+            break;
+        }
+        if s.flags & state_flags::PD_TICK == 0 {
+            continue;
+        }
+        let sim_ns = s.header.sim_time_ns;
+        // Take targets; on a policy tick wait for the ones computed from this very state.
+        let need = s.flags & state_flags::POLICY_TICK != 0;
+        let w0 = monotonic_ns();
+        let mut wb = Backoff::new();
+        loop {
+            while let Some(t) = ports.targets.recv()? {
+                if !filt.accept(t.header.epoch) {
+                    continue;
+                }
+                // Freshness in sim time: the targets are as old as the state they were computed from.
+                if pd.offer(&t, t.header.sim_time_ns).is_ok() {
+                    targets_for = t.header.source_seq;
+                    used = t.header;
+                }
+            }
+            if !need || targets_for == s.header.seq {
+                break;
+            }
+            if monotonic_ns() - w0 > wait_ns {
+                missing += 1;
+                break;
+            }
+            if signals::stop_requested() {
+                break 'outer;
+            }
+            wb.snooze();
+        }
+        pd.compute(&s, sim_ns, &mut out);
+        send_command(ports, &mut out, &s, &used)?;
+        if pd.stage() != last_stage || pd.ticks % p.pd.status_every as u64 == 0 {
+            last_stage = pd.stage();
+            publish_status(ports, pd, sim_ns, 0, sim_ns, filt.newest);
+        }
+    }
+    Ok(PdReport {
+        mode: "lockstep".into(),
+        ticks: pd.ticks,
+        rejected_targets: pd.rejected,
+        nonfinite_torques: pd.nonfinite_out,
+        max_target_gap_ms: pd.max_gap_ns as f64 * 1e-6,
+        hold_entries: pd.hold_entries,
+        damp_entries: pd.damp_entries,
+        transitions: pd.transitions.clone(),
+        sched: "other".into(),
+        lockstep_missing_targets: missing,
+        ..Default::default()
+    })
+}
+
+fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u64) -> anyhow::Result<PdReport> {
+    let sched = if p.pd.sched_fifo {
+        match rt_common::time::try_sched_fifo(p.pd.priority) {
+            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
+            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
+        }
+    } else {
+        "other".into()
+    };
+    if let Some(cpu) = p.pd.cpu {
+        rt_common::time::pin_to_cpu(cpu);
+    }
+    rt_common::time::set_timer_slack_ns(1);
+    rt_common::time::lock_memory();
+    // Kept open for the whole loop: the kernel drops the request when the file closes.
+    let dma_qos = if p.pd.cpu_dma_latency_zero { rt_common::time::hold_cpu_dma_latency_zero().ok() } else { None };
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("histogram bounds");
+    let mut out = MotorCommand::zeroed();
+    let mut filt = EpochFilter { follow: None, newest: 0 };
+    let mut last_state: Option<RobotState> = None;
+    let mut used = shared_types::Header::default();
+    let mut last_stage = pd.stage();
+    let mut clock = Periodic::new(period_ns, monotonic_ns() + period_ns);
+    let mut beat = monotonic_ns();
+    heartbeat(&mut ports.status, service_state::RUNNING, 0);
+    let mut ended = false;
+    let mut exit_damping_sent = false;
+    loop {
+        let (now, err) = clock.wait();
+        if let Some(e) = err {
+            let _ = hist.record(e.max(1));
+        }
+        if signals::stop_requested() {
+            // SIGTERM (also sent by the kernel when the supervisor dies): damping, then exit.
+            ended = true;
+        }
+        let mark = ports.window_mark;
+        while let Some(c) = ports.control.recv()? {
+            if handle_control(&c, pd, &mut filt, now, &mut ports.window_mark) {
+                ended = true;
+            }
+        }
+        if ports.window_mark != mark {
+            ports.win_tick_ns = 0;
+            ports.win_late_ns = 0;
+        }
+        ports.win_late_ns = ports.win_late_ns.max(clock.last_late_ns);
+        while let Some(s) = ports.state.recv()? {
+            if s.flags & state_flags::END != 0 {
+                ended = true;
+            }
+            last_state = Some(s);
+        }
+        while let Some(t) = ports.targets.recv()? {
+            // Fresh as of its publication (same monotonic clock in every process), not of its receipt.
+            let stamp = if t.header.wall_time_ns > 0 && t.header.wall_time_ns <= now { t.header.wall_time_ns } else { now };
+            if filt.accept(t.header.epoch) && pd.offer(&t, stamp).is_ok() {
+                used = t.header;
+            }
+        }
+        if ended {
+            if let Some(s) = last_state.as_ref() {
+                pd.damping_command(s, &mut out);
+                out.header.sim_time_ns = s.header.sim_time_ns;
+                out.header.wall_time_ns = 0;
+                exit_damping_sent = ports.cmd.send(&out).is_ok();
+            }
+            break;
+        }
+        let Some(s) = last_state.as_ref() else { continue };
+        pd.compute(s, now, &mut out);
+        if pd.stage() == pd_stage::WAITING {
+            // No targets yet (e.g. restarted after a crash): publish nothing, so the sim keeps the
+            // last command of the previous instance instead of a zero torque.
+            continue;
+        }
+        send_command(ports, &mut out, s, &used)?;
+        ports.win_tick_ns = ports.win_tick_ns.max(monotonic_ns() - now);
+        if pd.stage() != last_stage || pd.ticks % p.pd.status_every as u64 == 0 {
+            last_stage = pd.stage();
+            publish_status(ports, pd, now, clock.misses, s.header.sim_time_ns, filt.newest);
+        }
+        if now - beat > 500_000_000 {
+            heartbeat(&mut ports.status, service_state::RUNNING, pd.ticks);
+            beat = now;
+        }
+    }
+    rt_common::time::sched_other();
+    let q = |x: f64| if hist.is_empty() { None } else { Some(hist.value_at_quantile(x) as f64 * 1e-3) };
+    let mut ser = Vec::new();
+    let b64 = {
+        use hdrhistogram::serialization::Serializer;
+        let mut s = hdrhistogram::serialization::V2DeflateSerializer::new();
+        s.serialize(&hist, &mut ser).ok().map(|_| base64_encode(&ser))
+    };
+    Ok(PdReport {
+        mode: "realtime".into(),
+        ticks: pd.ticks,
+        deadline_misses: clock.misses,
+        period_err_p50_us: q(0.5),
+        period_err_p99_us: q(0.99),
+        period_err_max_us: if hist.is_empty() { None } else { Some(hist.max() as f64 * 1e-3) },
+        rejected_targets: pd.rejected,
+        nonfinite_torques: pd.nonfinite_out,
+        max_target_gap_ms: pd.max_gap_ns as f64 * 1e-6,
+        hold_entries: pd.hold_entries,
+        damp_entries: pd.damp_entries,
+        transitions: pd.transitions.clone(),
+        sched,
+        period_err_hist_b64: b64,
+        exit_damping_sent,
+        cpu_dma_latency_zero: dma_qos.is_some(),
+        ..Default::default()
+    })
+}
+
+/// Stamps a computed command with the state and targets it came from, and publishes it.
+#[inline]
+fn send_command(ports: &mut Ports, out: &mut MotorCommand, s: &RobotState, used: &shared_types::Header) -> anyhow::Result<()> {
+    stamp_targets(out, used);
+    out.header.sim_time_ns = s.header.sim_time_ns;
+    out.header.source_seq = s.header.seq;
+    out.header.source_wall_ns = s.header.wall_time_ns;
+    out.header.wall_time_ns = 0;
+    ports.cmd.send(out)?;
+    Ok(())
+}
+
+/// Which targets the command was computed from (for pipeline latency and swap accounting).
+#[inline]
+fn stamp_targets(out: &mut MotorCommand, used: &shared_types::Header) {
+    out.targets_seq = used.seq;
+    out.targets_epoch = used.epoch;
+    out.targets_source_seq = used.source_seq;
+    out.targets_source_wall_ns = used.source_wall_ns;
+    out.targets_wall_ns = used.wall_time_ns;
+}
+
+fn base64_encode(data: &[u8]) -> String {
+    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(data.len().div_ceil(3) * 4);
+    for ch in data.chunks(3) {
+        let b = [ch[0], *ch.get(1).unwrap_or(&0), *ch.get(2).unwrap_or(&0)];
+        let v = ((b[0] as u32) << 16) | ((b[1] as u32) << 8) | b[2] as u32;
+        out.push(T[(v >> 18) as usize & 63] as char);
+        out.push(T[(v >> 12) as usize & 63] as char);
+        out.push(if ch.len() > 1 { T[(v >> 6) as usize & 63] as char } else { '=' });
+        out.push(if ch.len() > 2 { T[v as usize & 63] as char } else { '=' });
+    }
+    out
+}

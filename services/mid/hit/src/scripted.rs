@@ -1,0 +1,954 @@
+//! Scripted expert skills (`backend = "scripted"`): `push`, `pick`, `place` on the sim's privileged
+//! object poses (`<run>/sim/objects`). Each one is a small phase machine that, at every 25 Hz step,
+//! (a) gives a locomotion command (vx, vy, yaw rate; zero while the arms work) and (b) when the
+//! executor asks for a chunk, plans the palm targets of the next 50 steps and turns them into arm
+//! q_ref with rt-kinematics' damped-least-squares IK (targets in the pelvis frame, the robot's
+//! measured waist in the chain). The chunks go through the same [`crate::executor::Executor`] as
+//! HIT's, so chunk modes, switch fades and lockstep waiting apply unchanged.
+//!
+//! Palm targets are piecewise smooth (smoothstep) segments, each in the world frame (hands fixed
+//! in the world while the body sways) or in the pelvis frame (hands carried with the body while it
+//! walks). Waist and legs stay with the locomotion policy; the body moves only through commands.
+//!
+//! The numbers (see services/mid/hit/README.md, "Scripted skills"): the G1 hand is a capsule of
+//! radius `palm_radius_m` (0.05 m) around the palm point 8 cm along x of `*_wrist_yaw_link`, so a
+//! palm touching a face sits `palm_radius_m` off it; a squeeze of `squeeze_m` puts the target that
+//! far inside the bag, and the arm PD turns the error into the normal force.
+
+use anyhow::{bail, Context};
+use rt_common::config::SkillConfig;
+use rt_kinematics::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use rt_kinematics::{ArmIk, ArmSide, IkConfig, IkTarget, JointMap, Model};
+use shared_types::{ObjectStates, RobotState};
+use std::collections::BTreeMap;
+
+type V3 = Vector3<f64>;
+
+/// The arm joints every scripted skill drives (the action joints), left arm then right arm.
+pub fn arm_joint_names() -> Vec<String> {
+    let mut v = Vec::new();
+    for side in ["left", "right"] {
+        for j in rt_kinematics::ik::G1_ARM_JOINTS {
+            v.push(format!("{side}_{j}_joint"));
+        }
+    }
+    v
+}
+
+/// What the skill that ran last hands over to the next one (skills of one rt-hit share it): its palm
+/// correction and, while it grips, its planned palm targets (pelvis frame, without the correction),
+/// so place carries the bag pick holds without re-gripping (same squeeze, same offsets).
+#[derive(Debug, Clone, Copy)]
+struct Handover {
+    bias: [V3; 2],
+    /// Planned palm targets at the last step, pelvis frame; Some only while gripping.
+    grip_targets: Option<[V3; 2]>,
+}
+
+static HANDOVER: std::sync::Mutex<Option<Handover>> = std::sync::Mutex::new(None);
+
+/// Steps per chunk (as HIT's).
+pub const CHUNK: usize = 50;
+/// Output step, s.
+pub const DT_S: f64 = 0.04;
+
+/// Which script.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Script {
+    /// Sweep the obstacle sideways along table A with one palm.
+    Push,
+    /// Squeeze the bag between both palms and lift it.
+    Pick,
+    /// Carry the held bag to table B (locomotion commands), lower it, open, retract.
+    Place,
+}
+
+impl Script {
+    fn parse(s: &str) -> Option<Self> {
+        match s {
+            "push" => Some(Self::Push),
+            "pick" => Some(Self::Pick),
+            "place" => Some(Self::Place),
+            _ => None,
+        }
+    }
+}
+
+/// Every parameter (name, default, meaning); a skill's `params` may override any of them.
+pub const PARAMS: &[(&str, f64, &str)] = &[
+    ("palm_radius_m", 0.05, "hand capsule radius: palm point to the touched face"),
+    ("hand_speed_m_s", 0.15, "palm speed of free moves (a move takes at least min_move_s)"),
+    ("min_move_s", 1.5, "shortest free move"),
+    ("ready_x_m", 0.18, "ready pose of the palms, pelvis frame: forward"),
+    ("ready_y_m", 0.20, "ready pose: |lateral| (narrow: the palms pass beside a pushed-aside obstacle)"),
+    ("palm_ki", 1.5, "integral gain (1/s) of the palm offset correction: the IK target is the planned palm target plus the integrated error planned − measured (FK of the measured q), which takes out gravity sag and arm-PD offsets"),
+    ("palm_bias_max_m", 0.08, "largest offset correction per axis"),
+    ("hand_orient_weight_m_rad", 0.0, "IK weight of a fixed hand orientation target (m per rad; 0: position only) before the grip: the hand (wrist_yaw_link) aligned with the pelvis frame"),
+    ("grip_orient_weight_m_rad", 0.0, "IK weight (m per rad; 0: off, the default: it made the bag tilt more) of holding each hand's orientation at the moment the grip closes, from then on: the bag turns with the hands through the palms' torsional friction, so hands that keep their orientation while lifting and carrying keep the bag level"),
+    ("ready_z_m", 0.20, "ready pose: up (above the pelvis; table A's top is ~0.02 m above it): high enough to pass over the obstacle and the bag while the gait sways"),
+    ("walk_filter_s", 0.5, "time constant of the low-pass pelvis position the walking command uses (the gait sways it ±5–10 cm)"),
+    ("walk_gain", 1.5, "position gain of the walking command, 1/s"),
+    ("walk_yaw_gain", 1.5, "heading gain, 1/s"),
+    ("walk_max_vx_m_s", 0.15, "|vx| limit (the policy's trained range is 1.0)"),
+    ("walk_max_vy_m_s", 0.1, "|vy| limit"),
+    ("walk_max_yaw_rad_s", 0.3, "|yaw rate| limit"),
+    ("walk_min_speed_m_s", 0.06, "smallest commanded speed while not yet in tolerance (the policy stands below 0.01)"),
+    ("walk_tol_m", 0.03, "stance reached: position error"),
+    ("walk_tol_rad", 0.08, "stance reached: heading error"),
+    ("walk_timeout_s", 10.0, "give up walking after this and go on from where the robot is"),
+    ("settle_s", 0.6, "standing still after walking before the arms start"),
+    // pick
+    ("standoff_m", 0.34, "pick: pelvis → bag centre along the bag's x (with the bag at x 0.52 the pelvis stands 0.06 m behind table A's front edge: a sideways step there can stall against the edge until walk_timeout_s; 0.37 walked freely but the bag, held farther out, fell in place's turn)"),
+    ("grasp_dx_m", 0.0, "pick: palm offset from the bag centre along the bag's x"),
+    ("grasp_dz_m", 0.01, "pick: palm offset from the bag centre, up"),
+    ("open_m", 0.03, "pick/place: gap between palm and face when open"),
+    ("approach_dz_m", 0.08, "pick/push: palms come down from this far above their grasp point"),
+    ("squeeze_m", 0.05, "pick: palm target this far inside each side face"),
+    ("squeeze_s", 1.0, "pick: closing time"),
+    ("grip_settle_s", 0.5, "pick: wait after closing before lifting"),
+    ("lift_m", 0.10, "pick: lift height"),
+    ("lift_s", 1.5, "pick: lifting time"),
+    // push
+    ("push1_palm_y_m", 0.0, "push: the left palm's first stroke ends here (pelvis y; at −0.05 the left arm's IK switched branch and the arm stayed 9 cm off its targets through the next skills)"),
+    ("push2_palm_min_y_m", -0.36, "push: the right palm's strokes end at pelvis y ≥ this (its reach to the side)"),
+    ("push_clear_m", 0.42, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
+    ("push_dx_m", 0.0, "push: palm this far behind the obstacle's centre (world +x): > 0 pushes it a little away from table A's front edge"),
+    ("push_sweep_dx_m", 0.0, "push: each stroke also moves this far along world +x (> 0: away from table A's front edge, which the obstacle starts 2 cm from)"),
+    ("push_gap_m", 0.03, "push: gap between palm and obstacle before the sweep"),
+    ("push_dz_m", 0.0, "push: palm height relative to the obstacle centre"),
+    ("push_speed_m_s", 0.12, "push: sweep speed"),
+    ("push_retry_m", 0.04, "push: one more right stroke when the obstacle ends farther than this short of push_clear_m"),
+    // place
+    ("carry_dx_m", -0.04, "place: palms this far toward the body (pelvis x) from pick's grip before turning"),
+    ("carry_raise_m", 0.03, "place: and this far up"),
+    ("carry_squeeze_m", 0.0, "place: and this far further inward each (more squeeze while carried)"),
+    ("carry_s", 1.5, "place: time of that move"),
+    ("turn_rad", 2.356, "place: turn left in place by this much (table B stands behind the robot's left, facing it after the turn)"),
+    ("place_inset_m", 0.04, "place: the bag's footprint this far in from every edge of table B's top"),
+    ("place_reach_m", 0.12, "place: the arms move the bag at most this far (horizontally) to get it over table B"),
+    ("reach_s", 1.5, "place: time of that move"),
+    ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
+    ("lower_s", 1.5, "place: lowering time"),
+    ("release_open_m", 0.06, "place: gap between palm and bag face after opening (wider than pick's open_m: the bag may stand turned against the palms)"),
+    ("release_s", 1.0, "place: opening time"),
+    ("retract_x_m", 0.10, "place: palms retract to the ready pose but this far forward (pelvis x)"),
+    ("retract_s", 1.5, "place: retract time"),
+];
+
+fn param_help() -> String {
+    PARAMS.iter().map(|(n, d, _)| format!("{n} ({d})")).collect::<Vec<_>>().join(", ")
+}
+
+/// Parameter values by name (defaults overridden by the skill's `params`).
+#[derive(Debug, Clone)]
+pub struct Params(BTreeMap<&'static str, f64>);
+
+impl Params {
+    /// Defaults overridden by `over`; refuses unknown names and non-finite values.
+    pub fn new(skill: &str, over: &BTreeMap<String, f64>) -> anyhow::Result<Self> {
+        let mut m: BTreeMap<&'static str, f64> = PARAMS.iter().map(|(n, d, _)| (*n, *d)).collect();
+        for (k, v) in over {
+            let Some((n, _, _)) = PARAMS.iter().find(|(n, _, _)| n == k) else {
+                bail!("skill '{skill}': unknown scripted parameter '{k}' (known: {})", param_help());
+            };
+            if !v.is_finite() {
+                bail!("skill '{skill}': parameter '{k}' = {v} is not finite");
+            }
+            m.insert(n, *v);
+        }
+        Ok(Self(m))
+    }
+    fn g(&self, k: &str) -> f64 {
+        *self.0.get(k).unwrap_or_else(|| panic!("parameter {k} not in PARAMS"))
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Frame {
+    World,
+    Pelvis,
+}
+
+/// One arm's palm path over a segment.
+#[derive(Debug, Clone, Copy)]
+struct ArmPath {
+    frame: Frame,
+    from: V3,
+    to: V3,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Seg {
+    t0: f64,
+    dur: f64,
+    arms: [ArmPath; 2],
+}
+
+/// Rigid pose (world ← body).
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    p: V3,
+    r: Matrix3<f64>,
+}
+
+impl Pose {
+    fn from_wxyz(p: [f64; 3], q: [f64; 4]) -> Self {
+        let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+        Self { p: V3::from(p), r: *uq.to_rotation_matrix().matrix() }
+    }
+    fn to_world(&self, v: &V3) -> V3 {
+        self.p + self.r * v
+    }
+    fn to_local(&self, w: &V3) -> V3 {
+        self.r.transpose() * (w - self.p)
+    }
+    fn yaw(&self) -> f64 {
+        self.r[(1, 0)].atan2(self.r[(0, 0)])
+    }
+}
+
+fn rz(yaw: f64) -> Matrix3<f64> {
+    let (s, c) = yaw.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+fn wrap(a: f64) -> f64 {
+    let mut a = a % std::f64::consts::TAU;
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    } else if a < -std::f64::consts::PI {
+        a += std::f64::consts::TAU;
+    }
+    a
+}
+
+fn smooth(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// A tracked box of the scene: centre pose and half extents.
+#[derive(Debug, Clone, Copy)]
+struct BoxObj {
+    pose: Pose,
+    half: V3,
+}
+
+fn find_box(o: &ObjectStates, name: &str) -> anyhow::Result<BoxObj> {
+    let i = o.find(name).with_context(|| format!("scripted skill: '{name}' is not in the sim's ObjectStates (add it to scene.tracked_bodies)"))?;
+    let body = Pose::from_wxyz(o.pos_in_world_m[i], o.quat_wxyz[i]);
+    let c = body.to_world(&V3::from(o.geom_offset_m[i]));
+    Ok(BoxObj { pose: Pose { p: c, r: body.r }, half: V3::from(o.half_extents_m[i]) })
+}
+
+/// World-frame horizontal shift (z = 0) that brings `bag`'s footprint inside `table`'s top, `inset_m`
+/// in from each edge, the least move that does; its length is capped at `max_m`.
+fn place_shift(table: &BoxObj, bag: &BoxObj, inset_m: f64, max_m: f64) -> V3 {
+    let local = table.pose.to_local(&bag.pose.p);
+    let rel = table.pose.r.transpose() * bag.pose.r;
+    let mut d = V3::zeros();
+    for i in 0..2 {
+        let ext = (0..3).map(|j| rel[(i, j)].abs() * bag.half[j]).sum::<f64>();
+        let lim = (table.half[i] - ext - inset_m).max(0.0);
+        d[i] = local[i].clamp(-lim, lim) - local[i];
+    }
+    let mut w = table.pose.r * d;
+    w.z = 0.0;
+    let n = w.norm();
+    if n > max_m && n > 0.0 {
+        w *= max_m / n;
+    }
+    w
+}
+
+/// The walking target: pelvis position (world xy) and heading.
+#[derive(Debug, Clone, Copy)]
+struct Stance {
+    x: f64,
+    y: f64,
+    yaw: f64,
+    /// Turn only: the position is not controlled (holosoma cannot step back in place; the turn
+    /// drifts the pelvis a few cm, the next stance takes that out).
+    yaw_only: bool,
+}
+
+/// A scripted skill.
+pub struct ScriptedSkill {
+    /// Name from the pipeline.
+    pub name: String,
+    /// Script.
+    pub script: Script,
+    p: Params,
+    model: Model,
+    map: JointMap,
+    ik: [ArmIk; 2],
+    /// Robot index of each action joint (left arm 7, right arm 7).
+    pub action_index: Vec<usize>,
+    /// kp/kd per action joint while active (none: the policy's).
+    pub gains: Option<(Vec<f64>, Vec<f64>)>,
+    qpos: Vec<f64>,
+    /// Neutral arm pose (action order): the start pose.
+    rest_q: Vec<f64>,
+    // Run state.
+    t_start: Option<f64>,
+    phase: u32,
+    phase_t0: f64,
+    in_tol_since: Option<f64>,
+    segs: Vec<Seg>,
+    stance: Option<Stance>,
+    /// Pick/place: the bag when the grasp was planned.
+    bag0: Option<BoxObj>,
+    /// Place: the heading and position the robot started from.
+    start_pelvis: Option<Pose>,
+    /// The last chunk's IK solutions (action order) and its first step (seeds for the next).
+    last_sol: Vec<f64>,
+    last_sol_step: Option<u64>,
+    /// Latest locomotion command.
+    pub command: [f64; 3],
+    /// Palm offset correction per arm (pelvis frame), added to the IK targets.
+    bias: [V3; 2],
+    /// From this time on the correction along the pelvis y (the squeeze direction) is frozen: the
+    /// palm is held off its target by the object it presses.
+    grip_from: Option<f64>,
+    /// Hand orientations (pelvis frame, wxyz) held from the grip on.
+    hold_quat: Option<[[f64; 4]; 2]>,
+    /// Low-pass pelvis position and yaw (walking).
+    pel_f: Option<(V3, f64)>,
+    /// Phase names visited (report).
+    pub phase_log: Vec<(f64, &'static str)>,
+    /// `G1RT_SKILL_DEBUG=1`: a line on stderr every 0.2 s.
+    debug: bool,
+}
+
+fn side_gains(v: &Option<Vec<f64>>, what: &str, skill: &str) -> anyhow::Result<Option<Vec<f64>>> {
+    let Some(v) = v else { return Ok(None) };
+    let full: Vec<f64> = match v.len() {
+        7 => v.iter().chain(v.iter()).copied().collect(),
+        14 => v.clone(),
+        n => bail!("skill '{skill}': {what} has {n} values; give 7 (both arms) or 14 (left then right)"),
+    };
+    if full.iter().any(|g| !g.is_finite() || *g < 0.0) {
+        bail!("skill '{skill}': {what} {full:?} must be finite and ≥ 0");
+    }
+    Ok(Some(full))
+}
+
+/// A skill's arm gains (`arm_kp_nm_rad` / `arm_kd_nm_s_rad`, 7 values for both arms or 14, left then
+/// right, in [`arm_joint_names`] order) as (robot joint index, kp, kd), for any backend; None when the
+/// skill gives none.
+pub fn arm_gains(sc: &SkillConfig, robot_joints: &[String]) -> anyhow::Result<Option<Vec<(usize, f64, f64)>>> {
+    let kp = side_gains(&sc.arm_kp_nm_rad, "arm_kp_nm_rad", &sc.name)?;
+    let kd = side_gains(&sc.arm_kd_nm_s_rad, "arm_kd_nm_s_rad", &sc.name)?;
+    let (kp, kd) = match (kp, kd) {
+        (Some(kp), Some(kd)) => (kp, kd),
+        (None, None) => return Ok(None),
+        _ => bail!("skill '{}': give both arm_kp_nm_rad and arm_kd_nm_s_rad, or neither", sc.name),
+    };
+    let mut out = Vec::with_capacity(14);
+    for (i, n) in arm_joint_names().iter().enumerate() {
+        let r = robot_joints.iter().position(|j| j == n).with_context(|| format!("skill '{}': arm gains: the robot has no joint '{n}'", sc.name))?;
+        out.push((r, kp[i], kd[i]));
+    }
+    Ok(Some(out))
+}
+
+impl ScriptedSkill {
+    /// Builds the skill from its config: the robot's MJCF (`robot_mjcf`) and joints (robot order).
+    pub fn new(sc: &SkillConfig, robot_mjcf: &std::path::Path, robot_joints: &[String], q_init: &[f64]) -> anyhow::Result<Self> {
+        let script_name = sc.script.as_deref().with_context(|| format!("skill '{}': backend = \"scripted\" needs script = \"push\" | \"pick\" | \"place\"", sc.name))?;
+        let script = Script::parse(script_name).with_context(|| format!("skill '{}': unknown script '{script_name}' (known: push, pick, place)", sc.name))?;
+        if sc.model.is_some() {
+            bail!("skill '{}': a scripted skill takes no model", sc.name);
+        }
+        let p = Params::new(&sc.name, &sc.params)?;
+        let model = Model::from_mjcf(robot_mjcf).with_context(|| format!("skill '{}': kinematics of {}", sc.name, robot_mjcf.display()))?;
+        let map = JointMap::new(&model, robot_joints).with_context(|| format!("skill '{}': robot joints in {}", sc.name, robot_mjcf.display()))?;
+        let ow = p.g("hand_orient_weight_m_rad").max(p.g("grip_orient_weight_m_rad")).max(0.0);
+        let cfg = IkConfig { damping: 0.03, max_iterations: 40, max_step_rad: 0.15, tolerance_m: 5e-4, tolerance_rad: 0.02, orientation_weight_m_per_rad: ow.max(1e-9), ..IkConfig::default() };
+        let ik = [ArmIk::g1(&model, ArmSide::Left, "pelvis", cfg)?, ArmIk::g1(&model, ArmSide::Right, "pelvis", cfg)?];
+        let names = arm_joint_names();
+        let mut action_index = Vec::new();
+        for n in &names {
+            action_index.push(robot_joints.iter().position(|r| r == n).with_context(|| format!("skill '{}': the robot has no joint '{n}'", sc.name))?);
+        }
+        // For the report (the service publishes them from arm_gains).
+        let gains = arm_gains(sc, robot_joints)?.map(|g| (g.iter().map(|x| x.1).collect(), g.iter().map(|x| x.2).collect()));
+        let qpos = model.qpos0().to_vec();
+        let rest_q = action_index.iter().map(|&r| q_init.get(r).copied().unwrap_or(0.0)).collect();
+        Ok(Self {
+            name: sc.name.clone(),
+            script,
+            p,
+            model,
+            map,
+            ik,
+            action_index,
+            gains,
+            qpos,
+            rest_q,
+            t_start: None,
+            phase: 0,
+            phase_t0: 0.0,
+            in_tol_since: None,
+            segs: Vec::new(),
+            stance: None,
+            bag0: None,
+            start_pelvis: None,
+            last_sol: vec![0.0; CHUNK * 14],
+            last_sol_step: None,
+            command: [0.0; 3],
+            bias: [V3::zeros(); 2],
+            grip_from: None,
+            hold_quat: None,
+            pel_f: None,
+            phase_log: Vec::new(),
+            debug: std::env::var_os("G1RT_SKILL_DEBUG").is_some(),
+        })
+    }
+
+    /// Starts over (the skill was switched to).
+    pub fn activate(&mut self) {
+        self.t_start = None;
+        self.phase = 0;
+        self.phase_t0 = 0.0;
+        self.in_tol_since = None;
+        self.segs.clear();
+        self.stance = None;
+        self.bag0 = None;
+        self.start_pelvis = None;
+        self.last_sol_step = None;
+        self.command = [0.0; 3];
+        self.bias = [V3::zeros(); 2];
+        self.grip_from = None;
+        self.hold_quat = None;
+        self.pel_f = None;
+    }
+
+    fn set_phase(&mut self, t: f64, phase: u32, name: &'static str) {
+        self.phase = phase;
+        self.phase_t0 = t;
+        self.in_tol_since = None;
+        self.phase_log.push((t, name));
+    }
+
+    /// Palm target of `arm` at time `t` in `frame` (pelvis pose `pel`); None before the first segment.
+    fn target_at(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> Option<V3> {
+        let seg = self.segs.iter().rev().find(|s| s.t0 <= t + 1e-9).or_else(|| self.segs.first())?;
+        let a = &seg.arms[arm];
+        let x = if seg.dur > 0.0 { smooth((t - seg.t0) / seg.dur) } else { 1.0 };
+        let v = a.from + (a.to - a.from) * x;
+        Some(match (a.frame, frame) {
+            (Frame::World, Frame::Pelvis) => pel.to_local(&v),
+            (Frame::Pelvis, Frame::World) => pel.to_world(&v),
+            _ => v,
+        })
+    }
+
+    /// Appends a segment at `t0` moving each arm from where its target is at `t0` to `to` (in `frames`).
+    fn move_to(&mut self, t0: f64, dur: Option<f64>, to: [(Frame, V3); 2], pel: &Pose) -> f64 {
+        let from = [0, 1].map(|a| self.target_at(t0, a, to[a].0, pel).unwrap_or(to[a].1));
+        let dist = (0..2).map(|a| (to[a].1 - from[a]).norm()).fold(0.0, f64::max);
+        let dur = dur.unwrap_or_else(|| (dist / self.p.g("hand_speed_m_s")).max(self.p.g("min_move_s")));
+        // Later segments are replaced (a plan is made from t0 on).
+        self.segs.retain(|s| s.t0 < t0);
+        self.segs.push(Seg { t0, dur, arms: [0, 1].map(|a| ArmPath { frame: to[a].0, from: from[a], to: to[a].1 }) });
+        t0 + dur
+    }
+
+    /// Palm positions (pelvis frame) at the measured joints.
+    fn measured_palms(&mut self, s: &RobotState) -> anyhow::Result<[V3; 2]> {
+        self.load_qpos(&s.q_rad[..self.map.len()])?;
+        let mut out = [V3::zeros(); 2];
+        for (a, o) in out.iter_mut().enumerate() {
+            let (p, _) = self.ik[a].end_effector_in_frame(&self.model, &self.qpos)?;
+            *o = V3::from(p);
+        }
+        Ok(out)
+    }
+
+    fn load_qpos(&mut self, q_robot: &[f64]) -> anyhow::Result<()> {
+        // Free joint at the identity: targets are in the pelvis frame.
+        self.qpos.copy_from_slice(self.model.qpos0());
+        self.map.write_qpos(q_robot, &mut self.qpos)?;
+        Ok(())
+    }
+
+    fn ready(&self, arm: usize) -> (Frame, V3) {
+        let y = if arm == 0 { 1.0 } else { -1.0 } * self.p.g("ready_y_m");
+        (Frame::Pelvis, V3::new(self.p.g("ready_x_m"), y, self.p.g("ready_z_m")))
+    }
+
+    /// Walking command toward `st` from pelvis pose `pel`; returns (command, within tolerance).
+    fn walk_command(&self, st: &Stance, pel: &Pose) -> ([f64; 3], bool) {
+        let p = &self.p;
+        let (pf, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
+        let ew = if st.yaw_only { V3::zeros() } else { V3::new(st.x - pf.x, st.y - pf.y, 0.0) };
+        let eb = rz(yaw).transpose() * ew;
+        let eyaw = wrap(st.yaw - yaw);
+        let ok = ew.norm() < p.g("walk_tol_m") && eyaw.abs() < p.g("walk_tol_rad");
+        if ok {
+            return ([0.0; 3], true);
+        }
+        let mut v = [p.g("walk_gain") * eb.x, p.g("walk_gain") * eb.y, p.g("walk_yaw_gain") * eyaw];
+        let lim = [p.g("walk_max_vx_m_s"), p.g("walk_max_vy_m_s"), p.g("walk_max_yaw_rad_s")];
+        // Below the policy's standing threshold it stops stepping: keep a minimal speed until in tolerance.
+        let lin = (v[0] * v[0] + v[1] * v[1]).sqrt();
+        let min = p.g("walk_min_speed_m_s");
+        if ew.norm() >= p.g("walk_tol_m") && lin < min && lin > 1e-9 {
+            v[0] *= min / lin;
+            v[1] *= min / lin;
+        }
+        if eyaw.abs() >= p.g("walk_tol_rad") && v[2].abs() < 0.1 {
+            v[2] = 0.1 * v[2].signum();
+        }
+        for i in 0..3 {
+            v[i] = v[i].clamp(-lim[i].min(1.0), lim[i].min(1.0));
+        }
+        (v, false)
+    }
+
+    /// Walking phase bookkeeping: command toward the stance; true once in tolerance for 0.3 s (or timed out).
+    fn walk(&mut self, t: f64, pel: &Pose) -> bool {
+        self.walk_for(t, pel, self.p.g("walk_timeout_s"))
+    }
+
+    /// [`Self::walk`] with its own timeout, s.
+    fn walk_for(&mut self, t: f64, pel: &Pose, timeout_s: f64) -> bool {
+        let st = self.stance.expect("stance set");
+        let (cmd, ok) = self.walk_command(&st, pel);
+        self.command = cmd;
+        if ok {
+            let since = *self.in_tol_since.get_or_insert(t);
+            if t - since >= 0.3 {
+                self.command = [0.0; 3];
+                return true;
+            }
+        } else {
+            self.in_tol_since = None;
+        }
+        if t - self.phase_t0 > timeout_s {
+            self.command = [0.0; 3];
+            return true;
+        }
+        false
+    }
+
+    /// One 25 Hz step at sim time `t` (s): advances the phase machine, sets [`Self::command`] and, with
+    /// `chunk` (`CHUNK × 14`, step-major, action order), plans the arms for steps k … k+49.
+    pub fn step(&mut self, k: u64, s: &RobotState, o: &ObjectStates, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+        let t = k as f64 * DT_S;
+        let pel = Pose::from_wxyz(s.base_pos_in_world_m, s.base_quat_wxyz_in_world);
+        let a = (DT_S / self.p.g("walk_filter_s").max(DT_S)).min(1.0);
+        self.pel_f = Some(match self.pel_f {
+            None => (pel.p, pel.yaw()),
+            Some((p, y)) => (p + (pel.p - p) * a, y + wrap(pel.yaw() - y) * a),
+        });
+        if self.t_start.is_none() {
+            self.t_start = Some(t);
+            let m = self.measured_palms(s)?;
+            // Start from where the palms are.
+            self.segs.clear();
+            self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: m[a], to: m[a] }) });
+            self.start_pelvis = Some(pel);
+            self.set_phase(t, 0, "start");
+        }
+        match self.script {
+            Script::Pick => self.pick(t, &pel, o)?,
+            Script::Place => self.place(t, &pel, o)?,
+            Script::Push => self.push(t, &pel, o)?,
+        }
+        self.update_bias(t, s, &pel)?;
+        let gripping = self.grip_from.is_some_and(|g| t >= g);
+        let grip_targets = if gripping {
+            match (self.target_at(t, 0, Frame::Pelvis, &pel), self.target_at(t, 1, Frame::Pelvis, &pel)) {
+                (Some(l), Some(r)) => Some([l, r]),
+                _ => None,
+            }
+        } else {
+            None
+        };
+        *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) = Some(Handover { bias: self.bias, grip_targets });
+        if let Some(out) = chunk {
+            self.plan(k, t, s, &pel, out)?;
+        }
+        if self.debug && k % 5 == 0 {
+            if let Ok(ob) = find_box(o, "obstacle") {
+                eprintln!("scripted {} t {t:.2} obstacle ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3}", self.name, ob.pose.p.x, ob.pose.p.y, ob.pose.p.z, ob.pose.yaw(), ob.pose.r[(2, 2)].clamp(-1.0, 1.0).acos());
+            }
+            if let Ok(b) = find_box(o, "bag") {
+                let f: Vec<String> = (0..o.n_pairs as usize).map(|i| format!("{:.1}", o.contact_force_n[i])).collect();
+                eprintln!("scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}", self.name, b.pose.p.x, b.pose.p.y, b.pose.p.z, b.pose.yaw(), b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(), f.join(", "), self.bias[0].as_slice(), self.bias[1].as_slice());
+            }
+            let palms = self.measured_palms(s)?;
+            let tg = [0, 1].map(|a| self.target_at(t, a, Frame::Pelvis, &pel).unwrap_or_default());
+            eprintln!(
+                "scripted {} t {t:.2} phase {} pelvis ({:.3}, {:.3}, {:.3}) yaw {:.3} cmd ({:.2}, {:.2}, {:.2}) palmL {:.3?} tgtL {:.3?} palmR {:.3?} tgtR {:.3?}",
+                self.name, self.phase, pel.p.x, pel.p.y, pel.p.z, pel.yaw(), self.command[0], self.command[1], self.command[2],
+                palms[0].as_slice(), tg[0].as_slice(), palms[1].as_slice(), tg[1].as_slice()
+            );
+        }
+        Ok(self.command)
+    }
+
+    fn pick(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
+        let p = self.p.clone();
+        match self.phase {
+            0 => {
+                let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
+                let bag = find_box(o, "bag")?;
+                let byaw = bag.pose.yaw();
+                let d = rz(byaw) * V3::new(p.g("standoff_m"), 0.0, 0.0);
+                self.stance = Some(Stance { x: bag.pose.p.x - d.x, y: bag.pose.p.y - d.y, yaw: byaw, yaw_only: false });
+                self.phase_t0 = end; // raise, then walk
+                self.set_phase(t, 1, "raise");
+                self.phase_t0 = end;
+            }
+            1 => {
+                if t >= self.phase_t0 {
+                    self.set_phase(t, 2, "walk");
+                }
+            }
+            2 => {
+                if self.walk(t, pel) {
+                    self.set_phase(t, 3, "settle");
+                }
+            }
+            3 => {
+                self.command = [0.0; 3];
+                if t - self.phase_t0 >= p.g("settle_s") {
+                    let bag = find_box(o, "bag")?;
+                    self.bag0 = Some(bag);
+                    let r = p.g("palm_radius_m");
+                    let side = |w: f64, dz: f64| -> [(Frame, V3); 2] {
+                        [1.0, -1.0].map(|sg| (Frame::World, bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r + w), p.g("grasp_dz_m") + dz))))
+                    };
+                    let open = p.g("open_m");
+                    let t1 = self.move_to(t, None, side(open, p.g("approach_dz_m")), pel);
+                    let t2 = self.move_to(t1, Some(0.8), side(open, 0.0), pel);
+                    self.grip_from = Some(t2);
+                    let t3 = self.move_to(t2, Some(p.g("squeeze_s")), side(-p.g("squeeze_m"), 0.0), pel);
+                    let t4 = t3 + p.g("grip_settle_s");
+                    let lifted = side(-p.g("squeeze_m"), 0.0).map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("lift_m"))));
+                    self.move_to(t4, Some(p.g("lift_s")), lifted, pel);
+                    self.set_phase(t, 4, "reach_squeeze_lift");
+                }
+            }
+            _ => self.command = [0.0; 3],
+        }
+        Ok(())
+    }
+
+    fn place(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
+        let p = self.p.clone();
+        match self.phase {
+            0 => {
+                let bag = find_box(o, "bag")?;
+                self.bag0 = Some(bag);
+                self.segs.clear();
+                let ho = *HANDOVER.lock().unwrap_or_else(|e| e.into_inner());
+                let grip: [V3; 2] = match ho.and_then(|h| h.grip_targets.map(|g| (h, g))) {
+                    // Carry on with the gripping skill's (pick's) palm targets and correction: the
+                    // squeeze stays as it was.
+                    Some((h, g)) => {
+                        self.bias = h.bias;
+                        g
+                    }
+                    // Nobody gripped: grip the bag where it is now, carried with the body.
+                    None => {
+                        let r = p.g("palm_radius_m");
+                        if let Some(h) = ho {
+                            self.bias = h.bias;
+                        }
+                        [1.0, -1.0].map(|sg| pel.to_local(&bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r - p.g("squeeze_m")), p.g("grasp_dz_m")))))
+                    }
+                };
+                self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: grip[a], to: grip[a] }) });
+                self.grip_from = Some(t);
+                // Carry pose: up (clear of table A while turning), closer to the body, a little
+                // more squeeze (the bag creeps down the palms while carried).
+                let sq = p.g("carry_squeeze_m");
+                let carry = [0, 1].map(|a| {
+                    let sg = if a == 0 { 1.0 } else { -1.0 };
+                    (Frame::Pelvis, grip[a] + V3::new(p.g("carry_dx_m"), -sg * sq, p.g("carry_raise_m")))
+                });
+                let end = self.move_to(t, Some(p.g("carry_s")), carry, pel);
+                self.phase_t0 = end;
+                self.set_phase(t, 1, "carry_pose");
+                self.phase_t0 = end;
+            }
+            1 => {
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    // Turn in place (the bag passes over table A).
+                    let (_, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
+                    self.stance = Some(Stance { x: 0.0, y: 0.0, yaw: yaw + p.g("turn_rad"), yaw_only: true });
+                    self.set_phase(t, 2, "turn");
+                }
+            }
+            2 => {
+                // The turn's own timeout: the nominal turning time plus walk_timeout_s.
+                let turn_s = p.g("turn_rad").abs() / p.g("walk_max_yaw_rad_s").max(1e-3);
+                if self.walk_for(t, pel, turn_s + p.g("walk_timeout_s")) {
+                    self.command = [0.0; 3];
+                    self.set_phase(t, 5, "settle");
+                }
+            }
+            5 => {
+                self.command = [0.0; 3];
+                if t - self.phase_t0 >= p.g("settle_s") {
+                    let tb = find_box(o, "table_b")?;
+                    let bag = find_box(o, "bag")?;
+                    let top = tb.pose.p.z + tb.half.z;
+                    let dz = (top + bag.half.z + p.g("place_clear_m")) - bag.pose.p.z;
+                    // The least horizontal move of the bag that puts its whole footprint on table B,
+                    // place_inset_m in from every edge (no bag left hanging over an edge), at most
+                    // place_reach_m: the arms make it, the feet stay.
+                    let shift = place_shift(&tb, &bag, p.g("place_inset_m"), p.g("place_reach_m"));
+                    // Hands fixed in the world from here on.
+                    let now = [0, 1].map(|a| self.target_at(t, a, Frame::World, pel).expect("segments"));
+                    let over = now.map(|v| (Frame::World, v + shift));
+                    let t0 = self.move_to(t, Some(p.g("reach_s")), over, pel);
+                    let lowered = over.map(|(f, v)| (f, v + V3::new(0.0, 0.0, dz)));
+                    let t1 = self.move_to(t0, Some(p.g("lower_s")), lowered, pel);
+                    // Open along the pelvis' lateral axis (the squeeze direction): left palm to +y.
+                    let lat = pel.r * V3::new(0.0, 1.0, 0.0);
+                    let w = p.g("release_open_m") + p.g("squeeze_m") + p.g("carry_squeeze_m");
+                    let opened = [0, 1].map(|a| {
+                        let sg = if a == 0 { 1.0 } else { -1.0 };
+                        (Frame::World, lowered[a].1 + lat * (sg * w))
+                    });
+                    let t2 = self.move_to(t1, Some(p.g("release_s")), opened, pel);
+                    // Up until the palms clear the placed bag's top, then back: a palm that goes
+                    // back beside a bag turned against the body catches its corner and drags it.
+                    let bag_top = top + 2.0 * bag.half.z;
+                    let up = opened.map(|(f, v)| (f, V3::new(v.x, v.y, (v.z + p.g("approach_dz_m")).max(bag_top + p.g("palm_radius_m") + 0.03))));
+                    let t3 = self.move_to(t2, Some(1.0), up, pel);
+                    // Retract closer to the body than the ready pose (the placed bag's near face is
+                    // ~0.2 m ahead of the pelvis).
+                    // … at the lifted height at least (the ready height is below the bag's top
+                    // here: a palm sinking to it on the way back caught the bag's near edge).
+                    let back = [0, 1].map(|a| {
+                        let (f, mut v) = self.ready(a);
+                        v.x = p.g("retract_x_m");
+                        v.z = v.z.max(up[a].1.z - pel.p.z);
+                        (f, v)
+                    });
+                    self.move_to(t3, Some(p.g("retract_s")), back, pel);
+                    self.set_phase(t, 6, "lower_release_retract");
+                }
+            }
+            _ => self.command = [0.0; 3],
+        }
+        Ok(())
+    }
+
+    fn push(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
+        let p = self.p.clone();
+        // Two strokes toward −y (to the robot's right, away from table B), the robot standing where
+        // it is: the left palm sweeps the obstacle from the +y side to just past the pelvis'
+        // midline (as far as the left arm reaches in front of the body), then the right palm,
+        // coming down on the obstacle's new +y side, sweeps it on until it is push_clear_m to the
+        // bag's right (out of the right forearm's way when pick reaches for the bag).
+        match self.phase {
+            0 => {
+                // Both palms up first (from below table A's top, past its front edge), so neither
+                // rises into the obstacle later.
+                let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
+                self.set_phase(t, 1, "raise");
+                self.phase_t0 = end + p.g("settle_s");
+            }
+            1 | 3 | 5 => {
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    let first = self.phase == 1;
+                    let arm = if first { 0 } else { 1 };
+                    let other = 1 - arm;
+                    let ob = find_box(o, "obstacle")?;
+                    let bag = find_box(o, "bag")?;
+                    let r = p.g("palm_radius_m");
+                    // Extent of the (yawed) box along world y.
+                    let rr = &ob.pose.r;
+                    let ext_y = rr[(1, 0)].abs() * ob.half.x + rr[(1, 1)].abs() * ob.half.y + rr[(1, 2)].abs() * ob.half.z;
+                    // Off table A (knocked down): nothing left to push; the monitor reports it.
+                    let ta = find_box(o, "table_a")?;
+                    if ob.pose.p.z < ta.pose.p.z {
+                        let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
+                        self.set_phase(t, 6, "obstacle_off_table");
+                        self.phase_t0 = end;
+                        return Ok(());
+                    }
+                    let start = ob.pose.p + V3::new(p.g("push_dx_m"), ext_y + r + p.g("push_gap_m"), p.g("push_dz_m"));
+                    // Where the obstacle's centre should end: stroke 1 as far as the left palm
+                    // reaches, stroke 2 push_clear_m right of the bag; never back toward +y.
+                    let goal_y = if first {
+                        // The palm's end at pelvis y push1_palm_y_m where the palm is (ahead of a
+                        // pelvis that has yawed, not on its x axis).
+                        let s_loc = pel.to_local(&start);
+                        pel.to_world(&V3::new(s_loc.x, p.g("push1_palm_y_m"), s_loc.z)).y - ext_y - r
+                    } else {
+                        bag.pose.p.y - p.g("push_clear_m")
+                    }
+                    .min(ob.pose.p.y);
+                    let mut end = V3::new(start.x + p.g("push_sweep_dx_m"), goal_y + ext_y + r, start.z);
+                    if !first {
+                        // The right arm's reach to its side: farther out its IK switched branch and
+                        // the palm stayed off its targets through pick.
+                        let mut e = pel.to_local(&end);
+                        if e.y < p.g("push2_palm_min_y_m") {
+                            e.y = p.g("push2_palm_min_y_m");
+                            end = pel.to_world(&e);
+                        }
+                    }
+                    let hold = (Frame::Pelvis, self.target_at(t, other, Frame::Pelvis, pel).expect("segments"));
+                    let mk = |v: (Frame, V3)| {
+                        let mut a = [hold, hold];
+                        a[arm] = v;
+                        a
+                    };
+                    let up = V3::new(0.0, 0.0, p.g("approach_dz_m"));
+                    // Come down beside the obstacle from above its top (palm clear of it).
+                    let top = ob.pose.p.z + rr[(2, 0)].abs() * ob.half.x + rr[(2, 1)].abs() * ob.half.y + rr[(2, 2)].abs() * ob.half.z;
+                    let high = V3::new(start.x, start.y, (start.z + p.g("approach_dz_m")).max(top + r + 0.05));
+                    let t1 = self.move_to(t, None, mk((Frame::World, high)), pel);
+                    let t2 = self.move_to(t1, Some(0.8), mk((Frame::World, start)), pel);
+                    let dur = ((start.y - end.y).abs() / p.g("push_speed_m_s").max(1e-3)).max(1.0);
+                    let t3 = self.move_to(t2, Some(dur), mk((Frame::World, end)), pel);
+                    // Up clear of the obstacle's top before the palm goes back over it (a palm
+                    // lifted only approach_dz_m drags it toward the robot, off the front edge).
+                    let t4 = self.move_to(t3, Some(1.0), mk((Frame::World, V3::new(end.x, end.y, high.z.max(end.z + up.z)))), pel);
+                    let t5 = self.move_to(t4, None, mk(self.ready(arm)), pel);
+                    match self.phase {
+                        1 => self.set_phase(t, 2, "sweep_left"),
+                        3 => self.set_phase(t, 4, "sweep_right"),
+                        _ => self.set_phase(t, 6, "sweep_right_again"),
+                    }
+                    self.phase_t0 = t5;
+                }
+            }
+            2 => {
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    self.set_phase(t, 3, "second_stroke");
+                }
+            }
+            4 => {
+                // The obstacle slides less far than the palm (it turns and slips along the palm):
+                // one more right stroke from where it is when it stopped short by more than
+                // push_retry_m.
+                self.command = [0.0; 3];
+                if t >= self.phase_t0 {
+                    let ob = find_box(o, "obstacle")?;
+                    let bag = find_box(o, "bag")?;
+                    if ob.pose.p.y > bag.pose.p.y - p.g("push_clear_m") + p.g("push_retry_m") {
+                        self.set_phase(t, 5, "third_stroke");
+                    } else {
+                        self.set_phase(t, 6, "done");
+                    }
+                }
+            }
+            _ => self.command = [0.0; 3],
+        }
+        Ok(())
+    }
+
+    /// Integrates planned − measured palm position (pelvis frame) into [`Self::bias`].
+    fn update_bias(&mut self, t: f64, s: &RobotState, pel: &Pose) -> anyhow::Result<()> {
+        let ki = self.p.g("palm_ki");
+        if ki <= 0.0 {
+            return Ok(());
+        }
+        let m = self.measured_palms(s)?;
+        let lim = self.p.g("palm_bias_max_m");
+        let gripping = self.grip_from.is_some_and(|g| t >= g);
+        if gripping && self.hold_quat.is_none() && self.p.g("grip_orient_weight_m_rad") > 0.0 {
+            let mut hq = [[1.0, 0.0, 0.0, 0.0]; 2];
+            for (a, q) in hq.iter_mut().enumerate() {
+                *q = self.ik[a].end_effector_in_frame(&self.model, &self.qpos)?.1;
+            }
+            self.hold_quat = Some(hq);
+        }
+        for a in 0..2 {
+            let Some(tg) = self.target_at(t, a, Frame::Pelvis, pel) else { continue };
+            let e = tg - m[a];
+            for i in 0..3 {
+                if i == 1 && gripping {
+                    continue;
+                }
+                self.bias[a][i] = (self.bias[a][i] + ki * DT_S * e[i]).clamp(-lim, lim);
+            }
+        }
+        Ok(())
+    }
+
+    /// IK of the palm targets for steps k … k+49 into `out` (action order).
+    fn plan(&mut self, k: u64, t: f64, s: &RobotState, pel: &Pose, out: &mut [f64]) -> anyhow::Result<()> {
+        assert_eq!(out.len(), CHUNK * 14);
+        // Seed: the previous plan's solution for this step where there is one (continuity of the
+        // redundant arm), else the measured joints.
+        self.load_qpos(&s.q_rad[..self.map.len()])?;
+        let seed_from_last = self.last_sol_step.filter(|&l| k >= l && k < l + CHUNK as u64).map(|l| (k - l) as usize);
+        if let Some(j) = seed_from_last {
+            for (i, &r) in self.action_index.iter().enumerate() {
+                let a = self.map.qpos_adr()[r];
+                self.qpos[a] = self.last_sol[j * 14 + i];
+            }
+        } else {
+            // A skill's first plan: seed the arms from the rest pose, not the measured joints, so an
+            // arm the previous skill left in another IK branch (after a stroke far across or out to
+            // the side: its palm then stayed 6–9 cm off every target) comes back to the usual one.
+            for (i, &r) in self.action_index.iter().enumerate() {
+                self.qpos[self.map.qpos_adr()[r]] = self.rest_q[i];
+            }
+        }
+        for j in 0..CHUNK {
+            let tj = t + j as f64 * DT_S;
+            for arm in 0..2 {
+                let Some(target) = self.target_at(tj, arm, Frame::Pelvis, pel).map(|v| v + self.bias[arm]) else {
+                    for i in 0..7 {
+                        out[j * 14 + arm * 7 + i] = self.rest_q[arm * 7 + i];
+                    }
+                    continue;
+                };
+                let mut goal = IkTarget::position([target.x, target.y, target.z]);
+                if let Some(hq) = self.hold_quat {
+                    goal.quat_in_frame_wxyz = Some(hq[arm]);
+                } else if self.p.g("hand_orient_weight_m_rad") > 0.0 {
+                    goal.quat_in_frame_wxyz = Some([1.0, 0.0, 0.0, 0.0]);
+                }
+                let sol = self.ik[arm].solve(&self.model, &self.qpos, &goal);
+                match sol {
+                    Ok(sol) => {
+                        for (i, q) in sol.q_rad.iter().enumerate() {
+                            let r = self.action_index[arm * 7 + i];
+                            let a = self.map.qpos_adr()[r];
+                            self.qpos[a] = *q;
+                            out[j * 14 + arm * 7 + i] = *q;
+                        }
+                    }
+                    Err(_) => {
+                        // Keep the seed (last good) on a failed solve: never a non-finite q_ref.
+                        for i in 0..7 {
+                            let r = self.action_index[arm * 7 + i];
+                            out[j * 14 + arm * 7 + i] = self.qpos[self.map.qpos_adr()[r]];
+                        }
+                    }
+                }
+            }
+        }
+        if out.iter().any(|v| !v.is_finite()) {
+            bail!("skill '{}': non-finite arm q_ref planned", self.name);
+        }
+        self.last_sol.copy_from_slice(out);
+        self.last_sol_step = Some(k);
+        Ok(())
+    }
+
+    /// Report entry.
+    pub fn report(&self) -> serde_json::Value {
+        serde_json::json!({
+            "script": format!("{:?}", self.script).to_lowercase(),
+            "phases": self.phase_log.iter().map(|(t, n)| serde_json::json!([t, n])).collect::<Vec<_>>(),
+            "gains": self.gains.as_ref().map(|(kp, kd)| serde_json::json!({"kp": kp, "kd": kd})),
+        })
+    }
+}

@@ -1,0 +1,147 @@
+//! The skill models in config/skills: the tiny test skill loads and runs; every contract-mismatch
+//! model is refused with a message naming what was expected and found; frames reach the input
+//! tensor with exactly one copy after rendering.
+
+use rt_common::frames::{FramePub, FrameSub};
+use rt_hit::frames::frame_into_chw;
+use rt_hit::skill::OnnxSkill;
+use shared_types::frame::{encoding, FrameHeader};
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..")
+}
+
+fn robot_joints() -> Vec<String> {
+    let r: rt_common::config::RobotConfig = rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).unwrap();
+    r.joints
+}
+
+fn cams() -> Vec<String> {
+    vec!["cam_left".into(), "cam_right".into()]
+}
+
+fn load(model: &str, cameras: &[String], wh: (u32, u32)) -> Result<OnnxSkill, String> {
+    OnnxSkill::load("t", &root().join(model), 1, &robot_joints(), cameras, wh).map_err(|e| e.to_string())
+}
+
+#[test]
+fn the_tiny_skill_loads_and_gives_finite_chunks_within_the_joint_range() {
+    let mut s = load("config/skills/hit_tiny.onnx", &cams(), (320, 240)).expect("tiny skill");
+    assert_eq!(s.contract.chunk, 50);
+    assert_eq!(s.contract.cameras, cams());
+    let mut out = vec![0.0; 50 * s.contract.action_joints.len()];
+    s.set_qpos(&[0.0; 29]);
+    s.run(&mut out).unwrap();
+    assert!(out.iter().all(|v| v.is_finite() && v.abs() < 3.2), "{:?}", &out[..17]);
+}
+
+#[test]
+fn wrong_camera_count_is_refused() {
+    let e = load("config/skills/test/one_camera.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("camera count") && e.contains("expected 1") && e.contains("found 2"), "{e}");
+}
+
+#[test]
+fn wrong_joint_count_is_refused() {
+    let e = load("config/skills/test/wrong_joint_count.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("qpos") || e.contains("joint"), "{e}");
+    eprintln!("{e}");
+}
+
+#[test]
+fn missing_metadata_is_refused_with_how_to_fix() {
+    let e = load("config/skills/test/no_metadata.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("g1rt.contract") && e.contains("scripts/hit/export.py"), "{e}");
+}
+
+#[test]
+fn image_shape_disagreeing_with_the_contract_is_refused() {
+    let e = load("config/skills/test/image_hw_mismatch.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("'image'"), "{e}");
+}
+
+#[test]
+fn cameras_of_another_size_than_the_model_are_refused() {
+    let e = load("config/skills/hit_tiny.onnx", &cams(), (640, 480)).err().expect("refused");
+    assert!(e.contains("image size") && e.contains("320×240") && e.contains("640×480"), "{e}");
+}
+
+/// The mapping of /proc/self/maps that holds `addr`.
+fn mapping_of(addr: usize) -> String {
+    let maps = std::fs::read_to_string("/proc/self/maps").unwrap();
+    for line in maps.lines() {
+        let mut f = line.split_whitespace();
+        let range = f.next().unwrap();
+        let (a, b) = range.split_once('-').unwrap();
+        let (a, b) = (usize::from_str_radix(a, 16).unwrap(), usize::from_str_radix(b, 16).unwrap());
+        if (a..b).contains(&addr) {
+            return line.split_whitespace().nth(5).unwrap_or("[anonymous]").to_string();
+        }
+    }
+    "unmapped".into()
+}
+
+#[test]
+fn frames_reach_the_input_tensor_with_exactly_one_copy() {
+    let run = format!("hit-onecopy-{}", std::process::id());
+    let node = rt_common::ipc::node(&run, "t").unwrap();
+    let name = shared_types::names::camera(&run, 0);
+    let (w, h) = (320u32, 240u32);
+    let n = (w * h * 3) as usize;
+    let mut publ = FramePub::new(&node, &name, n, 1).unwrap();
+    let mut sub = FrameSub::new(&node, &name, 2, n).unwrap();
+    let mut hdr = FrameHeader { camera_id: 0, width_px: w, height_px: h, encoding: encoding::RGB8, stride_bytes: w * 3, data_bytes: n as u32, ..Default::default() };
+    hdr.header.sim_time_ns = 40_000_000;
+    // The "renderer" writes the pixels straight into the shared-memory loan.
+    publ.send_with(hdr, |px| {
+        for (i, b) in px.iter_mut().enumerate() {
+            *b = (i * 7 % 251) as u8;
+        }
+    })
+    .unwrap();
+    let mut skill = load("config/skills/hit_tiny.onnx", &cams(), (w, h)).unwrap();
+    let frame = sub.recv().unwrap().expect("a frame");
+    // 1. The bytes the converter reads are the iceoryx2 sample in /dev/shm, not a copy on the heap.
+    let src = frame.data().as_ptr() as usize;
+    let map = mapping_of(src);
+    assert!(map.starts_with("/dev/shm/"), "frame bytes at {src:#x} are in {map}, not in shared memory");
+    // 2. The converter writes into the ONNX Runtime input tensor's own memory.
+    let slot_ptr = skill.image_slot_mut(0).as_ptr() as usize;
+    let tensor_ptr = skill.image_data().as_ptr() as usize;
+    assert_eq!(slot_ptr, tensor_ptr, "camera slot 0 is the start of the image tensor");
+    frame_into_chw(frame.header(), frame.data(), w, h, skill.image_slot_mut(0)).unwrap();
+    // 3. And the values arrived: tensor = pixels / 255, channel-major.
+    let t = skill.image_data();
+    let plane = (w * h) as usize;
+    for &(x, y, c) in &[(0usize, 0usize, 0usize), (17, 3, 1), (319, 239, 2)] {
+        let byte = ((y * w as usize + x) * 3 + c) * 7 % 251;
+        assert!((t[c * plane + y * w as usize + x] - byte as f32 / 255.0).abs() < 1e-7);
+    }
+    eprintln!("frame bytes in {map} → image tensor at {tensor_ptr:#x}: one copy (the conversion)");
+    drop(frame);
+    drop(sub);
+    drop(publ);
+    drop(node);
+    rt_common::ipc::remove_namespace_if_unused(&run);
+}
+
+/// Arm gains come from any skill's config (a learned skill imitates an expert that ran with them),
+/// mapped to robot joints by name; a half-given pair or a wrong count is refused by name.
+#[test]
+fn arm_gains_map_to_robot_joints_for_any_backend() {
+    let rj = robot_joints();
+    let toml = |extra: &str| -> rt_common::config::SkillConfig { toml::from_str(&format!("name = \"pick\"\nmodel = \"x.onnx\"\n{extra}")).unwrap() };
+    let sc = toml("arm_kp_nm_rad = [100.0, 100.0, 60.0, 100.0, 20.0, 20.0, 20.0]\narm_kd_nm_s_rad = [3.0, 3.0, 2.0, 3.0, 1.0, 1.0, 1.0]");
+    let g = rt_hit::scripted::arm_gains(&sc, &rj).unwrap().unwrap();
+    assert_eq!(g.len(), 14);
+    let ls = rj.iter().position(|j| j == "left_shoulder_pitch_joint").unwrap();
+    let re = rj.iter().position(|j| j == "right_elbow_joint").unwrap();
+    assert_eq!(g[0], (ls, 100.0, 3.0));
+    assert_eq!(g[10], (re, 100.0, 3.0));
+    assert!(rt_hit::scripted::arm_gains(&toml(""), &rj).unwrap().is_none());
+    let e = rt_hit::scripted::arm_gains(&toml("arm_kp_nm_rad = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]"), &rj).unwrap_err().to_string();
+    assert!(e.contains("both"), "{e}");
+    let e = rt_hit::scripted::arm_gains(&toml("arm_kp_nm_rad = [1.0]\narm_kd_nm_s_rad = [1.0]"), &rj).unwrap_err().to_string();
+    assert!(e.contains("arm_kp_nm_rad has 1 values"), "{e}");
+}
