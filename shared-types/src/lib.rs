@@ -14,7 +14,10 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod frame;
+pub mod kinds;
 pub mod names;
+
+pub use kinds::{ControlKind, CtlKind, LogKind, PdStage, ServiceKind, ServiceState, UnknownKind};
 
 /// Fixed joint capacity of every payload (≥ 43: the G1 with two 7-DoF hands).
 pub const MAX_JOINTS: usize = 48;
@@ -201,31 +204,24 @@ pub struct JointTargets {
 }
 payload!(JointTargets, "JointTargets");
 
-/// PD modes reported in [`MotorCommand::mode`] and [`PdStatus::stage`].
+/// [`PdStage`] codes as `u32` constants (the payload fields' values); prefer [`PdStage`].
 pub mod pd_stage {
-    /// Fresh targets, normal PD.
-    pub const RUNNING: u32 = 0;
-    /// Targets stale beyond `hold_ms`: the last good targets hold.
-    pub const HOLD: u32 = 1;
-    /// Targets stale beyond `damp_ms` (or e-stop): kp 0, kd from config.
-    pub const DAMP: u32 = 2;
-    /// Ramping from the held/damping command back to fresh targets.
-    pub const RAMP: u32 = 3;
-    /// Start-up ramp from the measured pose to the first targets.
-    pub const START_RAMP: u32 = 4;
-    /// Waiting for first targets (zero torque).
-    pub const WAITING: u32 = 5;
-    /// Name of a stage.
+    use crate::kinds::PdStage;
+    /// [`PdStage::Running`].
+    pub const RUNNING: u32 = PdStage::Running as u32;
+    /// [`PdStage::Hold`].
+    pub const HOLD: u32 = PdStage::Hold as u32;
+    /// [`PdStage::Damp`].
+    pub const DAMP: u32 = PdStage::Damp as u32;
+    /// [`PdStage::Ramp`].
+    pub const RAMP: u32 = PdStage::Ramp as u32;
+    /// [`PdStage::StartRamp`].
+    pub const START_RAMP: u32 = PdStage::StartRamp as u32;
+    /// [`PdStage::Waiting`].
+    pub const WAITING: u32 = PdStage::Waiting as u32;
+    /// Name of a stage ("unknown" for a value that is none).
     pub fn name(stage: u32) -> &'static str {
-        match stage {
-            RUNNING => "running",
-            HOLD => "hold",
-            DAMP => "damp",
-            RAMP => "ramp",
-            START_RAMP => "start_ramp",
-            WAITING => "waiting",
-            _ => "unknown",
-        }
+        PdStage::try_from(stage).map(PdStage::as_str).unwrap_or("unknown")
     }
 }
 
@@ -264,6 +260,13 @@ pub struct MotorCommand {
     pub targets_wall_ns: u64,
 }
 payload!(MotorCommand, "MotorCommand");
+
+impl MotorCommand {
+    /// The PD stage this command was computed in, typed.
+    pub fn mode(&self) -> Result<PdStage, UnknownKind> {
+        PdStage::try_from(self.mode)
+    }
+}
 
 /// A motion goal for the tracker: root velocity command plus joint and keypoint references.
 #[repr(C)]
@@ -325,6 +328,13 @@ pub struct PdStatus {
 }
 payload!(PdStatus, "PdStatus");
 
+impl PdStatus {
+    /// The stage, typed.
+    pub fn stage(&self) -> Result<PdStage, UnknownKind> {
+        PdStage::try_from(self.stage)
+    }
+}
+
 /// Static description of the loaded robot, published once by the sim with history 1.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -379,39 +389,41 @@ pub fn name_from_bytes(b: &[u8; NAME_BYTES]) -> &str {
     core::str::from_utf8(&b[..end]).unwrap_or("<invalid utf-8>")
 }
 
-/// Lifecycle states a service reports (as in `scripts/ctl status`).
+/// [`ServiceState`] codes as `u32` constants; prefer [`ServiceState`].
 pub mod service_state {
-    /// Process started, loading.
-    pub const STARTING: u32 = 0;
-    /// Loaded, warming (model compiled, waiting for inputs).
-    pub const WARMING: u32 = 1;
-    /// Ready to take part in the control loop.
-    pub const READY: u32 = 2;
-    /// Running.
-    pub const RUNNING: u32 = 3;
-    /// Stopping.
-    pub const STOPPING: u32 = 4;
-    /// Failed.
-    pub const FAILED: u32 = 5;
+    use crate::kinds::ServiceState;
+    /// [`ServiceState::Starting`].
+    pub const STARTING: u32 = ServiceState::Starting as u32;
+    /// [`ServiceState::Warming`].
+    pub const WARMING: u32 = ServiceState::Warming as u32;
+    /// [`ServiceState::Ready`].
+    pub const READY: u32 = ServiceState::Ready as u32;
+    /// [`ServiceState::Running`].
+    pub const RUNNING: u32 = ServiceState::Running as u32;
+    /// [`ServiceState::Stopping`].
+    pub const STOPPING: u32 = ServiceState::Stopping as u32;
+    /// [`ServiceState::Failed`].
+    pub const FAILED: u32 = ServiceState::Failed as u32;
 }
 
-/// Service kinds (ids in [`ServiceStatus`]).
+/// [`ServiceKind`] codes as `u32` constants; prefer [`ServiceKind`].
 pub mod service_kind {
-    /// The simulator.
-    pub const SIM: u32 = 0;
-    /// The PD controller.
-    pub const PD: u32 = 1;
-    /// The tracking policy.
-    pub const TRACKER: u32 = 2;
-    /// The recorder.
-    pub const RECORDER: u32 = 3;
-    /// The skill layer.
-    pub const HIT: u32 = 4;
+    use crate::kinds::ServiceKind;
+    /// [`ServiceKind::Sim`].
+    pub const SIM: u32 = ServiceKind::Sim as u32;
+    /// [`ServiceKind::Pd`].
+    pub const PD: u32 = ServiceKind::Pd as u32;
+    /// [`ServiceKind::Tracker`].
+    pub const TRACKER: u32 = ServiceKind::Tracker as u32;
+    /// [`ServiceKind::Recorder`].
+    pub const RECORDER: u32 = ServiceKind::Recorder as u32;
+    /// [`ServiceKind::Hit`].
+    pub const HIT: u32 = ServiceKind::Hit as u32;
     /// Names by id.
     pub const NAMES: [&str; 5] = ["sim", "pd", "tracker", "recorder", "hit"];
     /// Id by name.
     pub fn from_name(name: &str) -> Option<u32> {
-        NAMES.iter().position(|n| *n == name).map(|i| i as u32)
+        ServiceKind::from_name(name).map(ServiceKind::code)
     }
 }
 
@@ -435,45 +447,57 @@ pub struct ServiceStatus {
 }
 payload!(ServiceStatus, "ServiceStatus");
 
-/// Supervisor → services control messages.
-pub mod control_kind {
-    /// Start stepping (sim) / the loop is about to start.
-    pub const GO: u32 = 1;
-    /// Orderly stop.
-    pub const STOP: u32 = 2;
-    /// PD to damping now (e-stop).
-    pub const DAMP: u32 = 3;
-    /// PD: ramp back from damping.
-    pub const RESUME: u32 = 4;
-    /// Sim: back to the initial state.
-    pub const RESET: u32 = 5;
-    /// Tracker: velocity command `args[0..3]` = vx, vy, yaw rate.
-    pub const SET_COMMAND: u32 = 6;
-    /// PD: follow targets of `epoch` for service `target_kind` from now on.
-    pub const FOLLOW_EPOCH: u32 = 7;
-    /// PD: start a new measurement window (windowed max target gap); `args[0]` = mark id.
-    pub const MARK_WINDOW: u32 = 8;
-    /// HIT: make skill `args[0]` (index in the pipeline's `[hit] skills` list) the active one,
-    /// blending from the current q_ref; `args[1]` = 1 to hold (no skill: q_ref stays where it is).
-    pub const SET_SKILL: u32 = 9;
+impl ServiceStatus {
+    /// The reporting service's kind, typed.
+    pub fn kind(&self) -> Result<ServiceKind, UnknownKind> {
+        ServiceKind::try_from(self.kind)
+    }
+    /// The reported state, typed.
+    pub fn state(&self) -> Result<ServiceState, UnknownKind> {
+        ServiceState::try_from(self.state)
+    }
 }
 
-/// `scripts/ctl` requests.
+/// [`ControlKind`] codes as `u32` constants; prefer [`ControlKind`].
+pub mod control_kind {
+    use crate::kinds::ControlKind;
+    /// [`ControlKind::Go`].
+    pub const GO: u32 = ControlKind::Go as u32;
+    /// [`ControlKind::Stop`].
+    pub const STOP: u32 = ControlKind::Stop as u32;
+    /// [`ControlKind::Damp`].
+    pub const DAMP: u32 = ControlKind::Damp as u32;
+    /// [`ControlKind::Resume`].
+    pub const RESUME: u32 = ControlKind::Resume as u32;
+    /// [`ControlKind::Reset`].
+    pub const RESET: u32 = ControlKind::Reset as u32;
+    /// [`ControlKind::SetCommand`].
+    pub const SET_COMMAND: u32 = ControlKind::SetCommand as u32;
+    /// [`ControlKind::FollowEpoch`].
+    pub const FOLLOW_EPOCH: u32 = ControlKind::FollowEpoch as u32;
+    /// [`ControlKind::MarkWindow`].
+    pub const MARK_WINDOW: u32 = ControlKind::MarkWindow as u32;
+    /// [`ControlKind::SetSkill`].
+    pub const SET_SKILL: u32 = ControlKind::SetSkill as u32;
+}
+
+/// [`CtlKind`] codes as `u32` constants; prefer [`CtlKind`].
 pub mod ctl_kind {
-    /// `status`.
-    pub const STATUS: u32 = 1;
-    /// `swap SERVICE [--set K=V]…` (`text` = newline-separated K=V).
-    pub const SWAP: u32 = 2;
-    /// `cmd VX VY YAW_RATE` (`args[0..3]`).
-    pub const CMD: u32 = 3;
-    /// `damp`.
-    pub const DAMP: u32 = 4;
-    /// `resume`.
-    pub const RESUME: u32 = 5;
-    /// `reset`.
-    pub const RESET: u32 = 6;
-    /// `skill NAME|none` (`service` = the skill name): the skill layer's active skill.
-    pub const SKILL: u32 = 7;
+    use crate::kinds::CtlKind;
+    /// [`CtlKind::Status`].
+    pub const STATUS: u32 = CtlKind::Status as u32;
+    /// [`CtlKind::Swap`].
+    pub const SWAP: u32 = CtlKind::Swap as u32;
+    /// [`CtlKind::Cmd`].
+    pub const CMD: u32 = CtlKind::Cmd as u32;
+    /// [`CtlKind::Damp`].
+    pub const DAMP: u32 = CtlKind::Damp as u32;
+    /// [`CtlKind::Resume`].
+    pub const RESUME: u32 = CtlKind::Resume as u32;
+    /// [`CtlKind::Reset`].
+    pub const RESET: u32 = CtlKind::Reset as u32;
+    /// [`CtlKind::Skill`].
+    pub const SKILL: u32 = CtlKind::Skill as u32;
 }
 
 /// Bytes of text in a [`CtlRequest`].
@@ -502,6 +526,13 @@ pub struct CtlRequest {
     pub text: [u8; CTL_TEXT_BYTES],
 }
 payload!(CtlRequest, "CtlRequest");
+
+impl CtlRequest {
+    /// The request kind, typed.
+    pub fn kind(&self) -> Result<CtlKind, UnknownKind> {
+        CtlKind::try_from(self.kind)
+    }
+}
 
 /// The supervisor's reply: one JSON object.
 #[repr(C)]
@@ -556,6 +587,13 @@ pub struct Control {
 }
 payload!(Control, "Control");
 
+impl Control {
+    /// The control kind, typed.
+    pub fn kind(&self) -> Result<ControlKind, UnknownKind> {
+        ControlKind::try_from(self.kind)
+    }
+}
+
 /// Recorder → sim flow control: the highest state sequence whose samples are all taken.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -567,6 +605,21 @@ pub struct RecorderAck {
     pub taken_through_seq: u64,
 }
 payload!(RecorderAck, "RecorderAck");
+
+/// Top layer → sim flow control in lockstep (`<run>/supervisor/task_ack`): the task layer (planner,
+/// monitor, skill selector) has taken its decisions on every `TASK_TICK` state up to and including
+/// `decided_through_seq`, so the sim may step past them. Its own type, not [`RecorderAck`]: the two
+/// gates mean different things and evolve separately.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.TaskAck.v1")]
+pub struct TaskAck {
+    /// Header.
+    pub header: Header,
+    /// Decisions are taken on every task tick up to and including this state sequence number.
+    pub decided_through_seq: u64,
+}
+payload!(TaskAck, "TaskAck");
 
 /// Bytes of text in a [`LogLine`].
 pub const LOG_TEXT_BYTES: usize = 16 * 1024;
@@ -593,10 +646,15 @@ pub struct LogLine {
 payload!(LogLine, "LogLine");
 
 impl LogLine {
-    /// Kind: human log line.
-    pub const LOG: u32 = 0;
-    /// Kind: event JSON.
-    pub const EVENT: u32 = 1;
+    /// Kind: human log line ([`LogKind::Log`]).
+    pub const LOG: u32 = LogKind::Log as u32;
+    /// Kind: event JSON ([`LogKind::Event`]).
+    pub const EVENT: u32 = LogKind::Event as u32;
+
+    /// The kind, typed.
+    pub fn kind(&self) -> Result<LogKind, UnknownKind> {
+        LogKind::try_from(self.kind)
+    }
 
     /// Sets the text, truncating at a char boundary.
     pub fn set_text(&mut self, s: &str) {

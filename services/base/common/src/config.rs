@@ -424,8 +424,8 @@ pub struct SimConfig {
     pub mjcf: Option<PathBuf>,
     /// Physics timestep, s (overrides the MJCF's `<option timestep>`).
     pub timestep_s: f64,
-    /// Initial joint positions in robot order, rad; default: the MJCF's qpos0 (or its `home` keyframe
-    /// when `init_keyframe` names one).
+    /// Initial joint positions in robot order, rad; default: the robot file's `default_q_rad`, else
+    /// the MJCF's qpos0 (or its `home` keyframe when `init_keyframe` names one).
     #[serde(default)]
     pub init_q_rad: Option<Vec<f64>>,
     /// Initial pelvis height, m; default: the MJCF's.
@@ -751,6 +751,10 @@ pub struct RobotConfig {
     /// Per-joint torque limits that lower the MJCF's, N·m (a value above the MJCF's is an error).
     #[serde(default)]
     pub torque_limits_nm: std::collections::BTreeMap<String, f64>,
+    /// The robot's default joint pose in robot order, rad (one value per `joints` entry): where the
+    /// sim starts unless a pipeline's `sim.init_q_rad` overrides it; absent → the MJCF's qpos0/keyframe.
+    #[serde(default)]
+    pub default_q_rad: Option<Vec<f64>>,
 }
 
 fn default_base() -> String {

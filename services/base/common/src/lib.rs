@@ -7,6 +7,7 @@ pub mod frames;
 pub mod ipc;
 pub mod report;
 pub mod time;
+pub mod topics;
 
 /// Common command line of every service process (the supervisor passes these).
 #[derive(Debug, Clone)]

@@ -209,11 +209,17 @@ impl SimCore {
             let nq = m.ffi().nq as usize;
             init_qpos.copy_from_slice(&m.key_qpos()[kid * nq..(kid + 1) * nq]);
         }
-        if let Some(q) = &p.sim.init_q_rad {
+        // The pipeline's override, else the robot's default pose.
+        let init_q = match (&p.sim.init_q_rad, &robot.default_q_rad) {
+            (Some(q), _) => Some((q, "sim.init_q_rad")),
+            (None, Some(q)) => Some((q, "default_q_rad")),
+            (None, None) => None,
+        };
+        if let Some((q, key)) = init_q {
             if q.len() != nu {
                 return Err(SimError::Config(ConfigError::Invalid {
                     path: p.sim.robot.clone(),
-                    key: "sim.init_q_rad".into(),
+                    key: key.into(),
                     message: format!("has {} values, the robot has {nu} joints", q.len()),
                 }));
             }
