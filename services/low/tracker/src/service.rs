@@ -4,14 +4,15 @@ use crate::stats::LatencyHist;
 use crate::{Policy, PolicySpec, Tracker, TrackerOptions};
 use anyhow::{bail, Context};
 use rt_common::config::{CommandSource, Mode, Pipeline};
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff};
 use rt_common::ServiceArgs;
-use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, JointGains,
-    JointTargets, MotionGoal, Payload, RobotInfo, RobotState, ServiceStatus,
-};
+use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, JointGains, JointTargets, MotionGoal, RobotInfo, RobotState};
+use std::ops::ControlFlow;
 use std::time::Duration;
+
+/// Whether the tick loop goes on (`Break`: END, STOP or a signal; `RunStats::stop_reason` says which).
+type Flow = ControlFlow<()>;
 
 /// Heartbeat period.
 pub const HEARTBEAT_NS: u64 = 500_000_000;
@@ -77,16 +78,260 @@ impl RunStats {
     }
 }
 
-fn status(pubr: &mut Pub<ServiceStatus>, state: u32, counter: u64) {
-    let _ = pubr.send_with(|s| {
-        s.kind = service_kind::TRACKER;
-        s.state = state;
-        s.pid = std::process::id();
-        s.counter = counter;
-    });
+/// The tracker's iceoryx2 ports.
+struct Ports {
+    state: Sub<RobotState>,
+    control: Sub<Control>,
+    goal: Sub<MotionGoal>,
+    /// The skill layer's arm gains (scripted skills with arm_kp/kd; published before each q_ref step).
+    gains: Option<Sub<JointGains>>,
+    targets: Pub<JointTargets>,
+    motion_goal: Pub<MotionGoal>,
 }
 
-/// The process body.
+impl Ports {
+    fn open(node: &ipc::RtNode, run: &str, pipeline: &Pipeline, epoch: u32) -> anyhow::Result<Self> {
+        let with_gains = pipeline.hit.is_some() && !pipeline.tracker.external_joints.is_empty();
+        Ok(Self {
+            state: Sub::new(node, &names::robot_state(run), Qos::STREAM, 16)?,
+            control: Sub::new(node, &names::control(run), Qos::STATUS, 16)?,
+            goal: Sub::new(node, &goal_input(run), Qos::POLICY, 4)?,
+            gains: if with_gains { Some(Sub::new(node, &names::hit_gains(run), Qos::POLICY, 4)?) } else { None },
+            targets: Pub::new(node, &names::joint_targets(run), Qos::POLICY, epoch)?,
+            motion_goal: Pub::new(node, &names::motion_goal(run), Qos::POLICY, epoch)?,
+        })
+    }
+}
+
+/// The start of the 25 Hz skill-layer step that sim time `sim_ns` falls in, ns.
+pub fn hit_step_start_ns(sim_ns: u64) -> u64 {
+    sim_ns / HIT_STEP_NS * HIT_STEP_NS
+}
+
+/// The velocity command a motion goal carries (`tracker.command_source = "skill"`): zero without a goal or
+/// when any component is not finite.
+pub fn skill_command(goal: Option<&MotionGoal>) -> [f64; 3] {
+    goal.map_or([0.0; 3], |g| {
+        let c = [g.vx_m_s, g.vy_m_s, g.yaw_rate_rad_s];
+        if c.iter().all(|v| v.is_finite()) {
+            c
+        } else {
+            [0.0; 3]
+        }
+    })
+}
+
+/// The velocity command of a policy tick at sim time `t_s`: a SET_COMMAND override, else the configured source.
+pub fn command_at(override_cmd: Option<[f64; 3]>, pipeline: &Pipeline, goal: Option<&MotionGoal>, t_s: f64) -> [f64; 3] {
+    override_cmd.unwrap_or_else(|| match pipeline.tracker.command_source {
+        CommandSource::Schedule => pipeline.command.at(t_s),
+        CommandSource::Skill => skill_command(goal),
+    })
+}
+
+/// The tick loop's state: the tracker, its counters and what the control and skill-layer channels said last.
+struct TickLoop<'a> {
+    pipeline: &'a Pipeline,
+    tracker: Tracker,
+    stats: RunStats,
+    heartbeat: Heartbeat,
+    backoff: Backoff,
+    override_cmd: Option<[f64; 3]>,
+    last_goal: Option<MotionGoal>,
+    /// Lockstep with a skill layer driving external joints: wait for each step's q_ref.
+    wait_goal: bool,
+    running: bool,
+}
+
+impl TickLoop<'_> {
+    /// Runs until END, STOP or a signal (`stats.stop_reason`).
+    fn run(&mut self, ports: &mut Ports) -> anyhow::Result<()> {
+        let lockstep = self.pipeline.mode == Mode::Lockstep;
+        let mut next_beat = monotonic_ns() + HEARTBEAT_NS;
+        loop {
+            if rt_common::signals::stop_requested() {
+                self.stats.stop_reason = "signal";
+                return Ok(());
+            }
+            if self.drain_control(ports)?.is_break() {
+                return Ok(());
+            }
+            if let Some(g) = ports.goal.latest()? {
+                self.last_goal = Some(g);
+            }
+            let mut got = false;
+            while let Some(s) = ports.state.recv()? {
+                got = true;
+                if self.on_state(ports, &s)?.is_break() {
+                    return Ok(());
+                }
+            }
+            let now = monotonic_ns();
+            if now >= next_beat {
+                next_beat = now + HEARTBEAT_NS;
+                let state = if self.running { service_state::RUNNING } else { service_state::READY };
+                self.heartbeat.beat(state, self.stats.ticks);
+                ports.targets.refresh();
+            }
+            if got {
+                self.backoff.reset();
+            } else if lockstep {
+                self.backoff.snooze();
+            } else {
+                std::thread::sleep(REALTIME_POLL);
+            }
+        }
+    }
+
+    /// STOP ends the loop; SET_COMMAND overrides the velocity command.
+    fn drain_control(&mut self, ports: &Ports) -> anyhow::Result<Flow> {
+        while let Some(c) = ports.control.recv()? {
+            if c.target_kind != u32::MAX && c.target_kind != service_kind::TRACKER {
+                continue;
+            }
+            match c.kind {
+                control_kind::STOP => {
+                    self.stats.stop_reason = "control_stop";
+                    return Ok(Flow::Break(()));
+                }
+                control_kind::SET_COMMAND => {
+                    self.override_cmd = Some([c.args[0], c.args[1], c.args[2]]);
+                    self.stats.command_overrides += 1;
+                }
+                _ => {}
+            }
+        }
+        Ok(Flow::Continue(()))
+    }
+
+    /// One state: RESET resets the policy, a policy tick is answered, END ends the loop.
+    fn on_state(&mut self, ports: &mut Ports, s: &RobotState) -> anyhow::Result<Flow> {
+        if s.flags & state_flags::RESET != 0 {
+            self.tracker.reset();
+        }
+        if s.flags & state_flags::POLICY_TICK != 0 {
+            if self.policy_tick(ports, s)?.is_break() {
+                return Ok(Flow::Break(()));
+            }
+        }
+        if s.flags & state_flags::END != 0 {
+            self.stats.stop_reason = "end_of_run";
+            return Ok(Flow::Break(()));
+        }
+        Ok(Flow::Continue(()))
+    }
+
+    /// Lockstep with a skill layer: the q_ref for this tick's 25 Hz step first (deterministic runs); the skill
+    /// layer publishes it on the same state. A signal ends the wait (and the loop); 20 s without it is an error.
+    fn wait_for_goal(&mut self, ports: &Ports, sim_ns: u64) -> anyhow::Result<Flow> {
+        let step_ns = hit_step_start_ns(sim_ns);
+        let t0 = std::time::Instant::now();
+        while self.last_goal.map_or(true, |g| g.header.sim_time_ns < step_ns) {
+            if let Some(g) = ports.goal.latest()? {
+                self.last_goal = Some(g);
+                continue;
+            }
+            if rt_common::signals::stop_requested() {
+                return Ok(Flow::Break(()));
+            }
+            if t0.elapsed() > GOAL_WAIT {
+                bail!(
+                    "lockstep: no q_ref from the skill layer (hit) for sim time {:.3} s after {} s: is the hit service running?",
+                    step_ns as f64 * 1e-9,
+                    GOAL_WAIT.as_secs()
+                );
+            }
+            self.backoff.snooze();
+        }
+        Ok(Flow::Continue(()))
+    }
+
+    /// A policy tick: external goal and gains, command, inference, targets and motion goal out, counters.
+    fn policy_tick(&mut self, ports: &mut Ports, s: &RobotState) -> anyhow::Result<Flow> {
+        let t_s = s.header.sim_time_ns as f64 * 1e-9;
+        if self.wait_goal {
+            if self.wait_for_goal(ports, s.header.sim_time_ns)?.is_break() {
+                // The signal ends the loop; its reason is already "signal".
+                return Ok(Flow::Break(()));
+            }
+        }
+        if let Some(g) = self.last_goal.as_ref() {
+            self.tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);
+            self.stats.goal_ticks += 1;
+        }
+        if let Some(gs) = ports.gains.as_ref() {
+            // Sent just before the q_ref of the same step: in lockstep it is here by now.
+            if let Some(g) = gs.latest()? {
+                self.tracker.set_external_gains(&g);
+            }
+        }
+        let cmd = command_at(self.override_cmd, self.pipeline, self.last_goal.as_ref(), t_s);
+        let run_policy = self.pipeline.tracker.run_at_start || s.header.seq != 0;
+        let info = self.tracker.tick(s, cmd, run_policy)?;
+        let tracker = &self.tracker;
+        ports.targets.send_with(|t| {
+            tracker.fill_targets(t);
+            t.header.sim_time_ns = s.header.sim_time_ns;
+            t.header.source_seq = s.header.seq;
+            t.header.source_wall_ns = s.header.wall_time_ns;
+        })?;
+        ports.motion_goal.send_with(|g| {
+            tracker.fill_motion_goal(g);
+            g.header.sim_time_ns = s.header.sim_time_ns;
+            g.header.source_seq = s.header.seq;
+            g.header.source_wall_ns = s.header.wall_time_ns;
+        })?;
+        self.stats.ticks += 1;
+        if info.ran {
+            self.stats.inferences += 1;
+            self.stats.hist.record_ns(info.inference_ns);
+        }
+        if let Some(e) = info.q_ref_err {
+            self.stats.q_ref_err_sum += e;
+            self.stats.q_ref_ticks += 1;
+        }
+        if !self.running {
+            self.running = true;
+            self.heartbeat.beat(service_state::RUNNING, self.stats.ticks);
+        }
+        Ok(Flow::Continue(()))
+    }
+}
+
+/// Waits for the sim's robot description and binds the policy to its joints.
+fn bind_to_robot(node: &ipc::RtNode, run: &str, policy: Policy, tc: &rt_common::config::TrackerConfig) -> anyhow::Result<Tracker> {
+    let info_sub = Sub::<RobotInfo>::new(node, &names::robot_info(run), Qos::LATCHED, 1)?;
+    let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
+    let n_robot = info.n_joints as usize;
+    shared_types::check_joint_count(n_robot).map_err(anyhow::Error::msg)?;
+    let robot_joints: Vec<String> = (0..n_robot).map(|i| info.joint_name(i).to_string()).collect();
+    let opts = TrackerOptions { external_joints: tc.external_joints.clone(), external_obs_nominal: tc.external_obs_nominal };
+    Ok(Tracker::new(policy, &robot_joints, Some(&info.q_init_rad[..n_robot]), &opts)?)
+}
+
+/// Pinning, timer slack and (realtime) SCHED_FIFO — only after loading and warm-up, so a swapped-in or
+/// restarted instance loads at normal priority and cannot delay the running loops. Returns the scheduling.
+fn go_realtime(pipeline: &Pipeline) -> String {
+    let tc = &pipeline.tracker;
+    let realtime = pipeline.mode == Mode::Realtime;
+    if let Some(cpu) = tc.cpu {
+        if realtime {
+            rt_common::time::pin_to_cpu(cpu);
+        }
+    }
+    rt_common::time::set_timer_slack_ns(1);
+    if realtime && tc.sched_fifo {
+        match rt_common::time::try_sched_fifo(tc.priority) {
+            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
+            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
+        }
+    } else {
+        "other".into()
+    }
+}
+
+/// The process body: load and warm up the policy, bind it to the sim's robot, answer policy ticks until END,
+/// STOP or a signal, write the report.
 pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let pipeline = Pipeline::load(&args.pipeline)?;
     let tc = &pipeline.tracker;
@@ -94,207 +339,36 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let spec = PolicySpec::load(&tc.policy)?;
 
     let node = ipc::node(run, "tracker")?;
-    let mut status_pub =
-        Pub::<ServiceStatus>::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?;
-    status(&mut status_pub, service_state::STARTING, 0);
+    let mut heartbeat = Heartbeat::new(&node, run, service_kind::TRACKER, args.epoch)?;
+    heartbeat.beat(service_state::STARTING, 0);
 
     // Model: load, contract, warm-up inference.
     let policy = Policy::load(spec, &tc.policy, tc.model.as_deref())
         .with_context(|| format!("policy {}", tc.policy.display()))?;
-    status(&mut status_pub, service_state::WARMING, 0);
+    heartbeat.beat(service_state::WARMING, 0);
+    let tracker = bind_to_robot(&node, run, policy, tc)?;
+    let mut ports = Ports::open(&node, run, &pipeline, args.epoch)?;
+    let sched = go_realtime(&pipeline);
+    heartbeat.beat(service_state::READY, 0);
 
-    let info_name = names::robot_info(run);
-    let info_sub = Sub::<RobotInfo>::new(&node, &info_name, Qos::LATCHED, 1)?;
-    let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
-    let n_robot = info.n_joints as usize;
-    shared_types::check_joint_count(n_robot).map_err(anyhow::Error::msg)?;
-    let robot_joints: Vec<String> = (0..n_robot)
-        .map(|i| info.joint_name(i).to_string())
-        .collect();
-    let opts = TrackerOptions {
-        external_joints: tc.external_joints.clone(),
-        external_obs_nominal: tc.external_obs_nominal,
+    let mut tl = TickLoop {
+        pipeline: &pipeline,
+        tracker,
+        stats: RunStats { stop_reason: "signal", ..Default::default() },
+        heartbeat,
+        backoff: Backoff::new(),
+        override_cmd: None,
+        last_goal: None,
+        wait_goal: pipeline.mode == Mode::Lockstep && pipeline.hit.is_some() && !tc.external_joints.is_empty(),
+        running: false,
     };
-    let mut tracker = Tracker::new(
-        policy,
-        &robot_joints,
-        Some(&info.q_init_rad[..n_robot]),
-        &opts,
-    )?;
-
-    let state_sub = Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, 16)?;
-    let control_sub = Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, 16)?;
-    let goal_sub = Sub::<MotionGoal>::new(&node, &goal_input(run), Qos::POLICY, 4)?;
-    // The skill layer's arm gains (scripted skills with arm_kp/kd; published before each q_ref step).
-    let gains_sub = if pipeline.hit.is_some() && !tc.external_joints.is_empty() {
-        Some(Sub::<JointGains>::new(&node, &names::hit_gains(run), Qos::POLICY, 4)?)
-    } else {
-        None
-    };
-    let mut targets_pub =
-        Pub::<JointTargets>::new(&node, &names::joint_targets(run), Qos::POLICY, args.epoch)?;
-    let mut goal_pub =
-        Pub::<MotionGoal>::new(&node, &names::motion_goal(run), Qos::POLICY, args.epoch)?;
-
-    if let Some(cpu) = tc.cpu {
-        if pipeline.mode == Mode::Realtime {
-            rt_common::time::pin_to_cpu(cpu);
-        }
-    }
-    rt_common::time::set_timer_slack_ns(1);
-    // Real-time priority only now, after loading and warm-up: a swapped-in or restarted instance
-    // loads at normal priority and cannot delay the running loops.
-    let sched = if pipeline.mode == Mode::Realtime && tc.sched_fifo {
-        match rt_common::time::try_sched_fifo(tc.priority) {
-            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
-            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
-        }
-    } else {
-        "other".into()
-    };
-    status(&mut status_pub, service_state::READY, 0);
-
-    let lockstep = pipeline.mode == Mode::Lockstep;
-    let mut stats = RunStats {
-        stop_reason: "signal",
-        ..Default::default()
-    };
-    let mut backoff = Backoff::new();
-    let mut override_cmd: Option<[f64; 3]> = None;
-    let mut last_goal: Option<MotionGoal> = None;
-    let wait_goal = lockstep && pipeline.hit.is_some() && !tc.external_joints.is_empty();
-    let mut next_beat = monotonic_ns() + HEARTBEAT_NS;
-    let mut running = false;
-    'outer: loop {
-        if rt_common::signals::stop_requested() {
-            stats.stop_reason = "signal";
-            break;
-        }
-        while let Some(c) = control_sub.recv()? {
-            if c.target_kind != u32::MAX && c.target_kind != service_kind::TRACKER {
-                continue;
-            }
-            match c.kind {
-                control_kind::STOP => {
-                    stats.stop_reason = "control_stop";
-                    break 'outer;
-                }
-                control_kind::SET_COMMAND => {
-                    override_cmd = Some([c.args[0], c.args[1], c.args[2]]);
-                    stats.command_overrides += 1;
-                }
-                _ => {}
-            }
-        }
-        if let Some(g) = goal_sub.latest()? {
-            last_goal = Some(g);
-        }
-        let mut got = false;
-        while let Some(s) = state_sub.recv()? {
-            got = true;
-            if s.flags & state_flags::RESET != 0 {
-                tracker.reset();
-            }
-            if s.flags & state_flags::POLICY_TICK != 0 {
-                let t_s = s.header.sim_time_ns as f64 * 1e-9;
-                if wait_goal {
-                    // Lockstep with a skill layer: the q_ref for this tick's 25 Hz step first
-                    // (deterministic runs); the skill layer publishes it on the same state.
-                    let step_ns = s.header.sim_time_ns / HIT_STEP_NS * HIT_STEP_NS;
-                    let t0 = std::time::Instant::now();
-                    while last_goal.map_or(true, |g| g.header.sim_time_ns < step_ns) {
-                        if let Some(g) = goal_sub.latest()? {
-                            last_goal = Some(g);
-                            continue;
-                        }
-                        if rt_common::signals::stop_requested() {
-                            break 'outer;
-                        }
-                        if t0.elapsed() > GOAL_WAIT {
-                            bail!("lockstep: no q_ref from the skill layer (hit) for sim time {:.3} s after {} s: is the hit service running?", step_ns as f64 * 1e-9, GOAL_WAIT.as_secs());
-                        }
-                        backoff.snooze();
-                    }
-                }
-                if let Some(g) = last_goal.as_ref() {
-                    tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);
-                    stats.goal_ticks += 1;
-                }
-                if let Some(gs) = gains_sub.as_ref() {
-                    // Sent just before the q_ref of the same step: in lockstep it is here by now.
-                    if let Some(g) = gs.latest()? {
-                        tracker.set_external_gains(&g);
-                    }
-                }
-                let cmd = override_cmd.unwrap_or_else(|| match tc.command_source {
-                    CommandSource::Schedule => pipeline.command.at(t_s),
-                    CommandSource::Skill => last_goal.map_or([0.0; 3], |g| {
-                        let c = [g.vx_m_s, g.vy_m_s, g.yaw_rate_rad_s];
-                        if c.iter().all(|v| v.is_finite()) { c } else { [0.0; 3] }
-                    }),
-                });
-                let run_policy = tc.run_at_start || s.header.seq != 0;
-                let info = tracker.tick(&s, cmd, run_policy)?;
-                targets_pub.send_with(|t| {
-                    tracker.fill_targets(t);
-                    t.header.sim_time_ns = s.header.sim_time_ns;
-                    t.header.source_seq = s.header.seq;
-                    t.header.source_wall_ns = s.header.wall_time_ns;
-                })?;
-                goal_pub.send_with(|g| {
-                    tracker.fill_motion_goal(g);
-                    g.header.sim_time_ns = s.header.sim_time_ns;
-                    g.header.source_seq = s.header.seq;
-                    g.header.source_wall_ns = s.header.wall_time_ns;
-                })?;
-                stats.ticks += 1;
-                if info.ran {
-                    stats.inferences += 1;
-                    stats.hist.record_ns(info.inference_ns);
-                }
-                if let Some(e) = info.q_ref_err {
-                    stats.q_ref_err_sum += e;
-                    stats.q_ref_ticks += 1;
-                }
-                if !running {
-                    running = true;
-                    status(&mut status_pub, service_state::RUNNING, stats.ticks);
-                }
-            }
-            if s.flags & state_flags::END != 0 {
-                stats.stop_reason = "end_of_run";
-                break 'outer;
-            }
-        }
-        let now = monotonic_ns();
-        if now >= next_beat {
-            next_beat = now + HEARTBEAT_NS;
-            status(
-                &mut status_pub,
-                if running {
-                    service_state::RUNNING
-                } else {
-                    service_state::READY
-                },
-                stats.ticks,
-            );
-            targets_pub.refresh();
-        }
-        if got {
-            backoff.reset();
-        } else if lockstep {
-            backoff.snooze();
-        } else {
-            std::thread::sleep(REALTIME_POLL);
-        }
-    }
+    tl.run(&mut ports)?;
     rt_common::time::sched_other();
-    status(&mut status_pub, service_state::STOPPING, stats.ticks);
-    stats.sched = sched;
-    let report = stats.report(&tracker, pipeline.mode);
+    tl.heartbeat.beat(service_state::STOPPING, tl.stats.ticks);
+    tl.stats.sched = sched;
+    let report = tl.stats.report(&tl.tracker, pipeline.mode);
     rt_common::report::write_report(&args.run_dir, "tracker", args.epoch, &report)
         .with_context(|| format!("writing the report into {}", args.run_dir.display()))?;
-    let _ = RobotState::zeroed;
     Ok(())
 }
 
@@ -316,11 +390,8 @@ pub fn check_spec(argv: &[String]) -> anyhow::Result<serde_json::Value> {
             }
             "--robot-joints" => {
                 let mut v = Vec::new();
-                while let Some(n) = it.peek() {
-                    if n.starts_with("--") {
-                        break;
-                    }
-                    v.extend(it.next().unwrap().split(',').filter(|s| !s.is_empty()).map(String::from));
+                while let Some(n) = it.next_if(|n| !n.starts_with("--")) {
+                    v.extend(n.split(',').filter(|s| !s.is_empty()).map(String::from));
                 }
                 joints = Some(v);
             }

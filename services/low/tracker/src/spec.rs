@@ -367,6 +367,11 @@ fn yes() -> bool {
     true
 }
 
+/// A value error at `key` of the spec file `path`.
+fn invalid(path: &Path, key: impl Into<String>, message: String) -> ConfigError {
+    ConfigError::Invalid { path: path.into(), key: key.into(), message }
+}
+
 impl PolicySpec {
     /// Loads and validates a spec file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -382,216 +387,132 @@ impl PolicySpec {
         Ok(s)
     }
 
-    /// Value checks that need no model.
+    /// Value checks that need no model: joints, gains, tensors, observation, phase (in that order; the first
+    /// problem found is returned, naming the file and the key).
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |key: &str, message: String| ConfigError::Invalid {
-            path: path.into(),
-            key: key.into(),
-            message,
-        };
+        self.validate_joints_and_gains(path)?;
+        self.validate_tensors(path)?;
+        self.validate_observation(path)?;
+        self.validate_phase(path)
+    }
+
+    /// `[joints]` names xor metadata key, default pose as long as the names; `[gains]` list xor metadata key.
+    fn validate_joints_and_gains(&self, path: &Path) -> Result<(), ConfigError> {
         match (&self.joints.names, &self.joints.names_from_metadata) {
-            (Some(_), Some(_)) => {
-                return Err(bad(
-                    "joints",
-                    "give either `names` or `names_from_metadata`, not both".into(),
-                ))
-            }
-            (None, None) => {
-                return Err(bad(
-                    "joints",
-                    "give `names` (policy order) or `names_from_metadata`".into(),
-                ))
-            }
+            (Some(_), Some(_)) => return Err(invalid(path, "joints", "give either `names` or `names_from_metadata`, not both".into())),
+            (None, None) => return Err(invalid(path, "joints", "give `names` (policy order) or `names_from_metadata`".into())),
             (Some(n), None) if n.len() != self.joints.default_q_rad.len() => {
-                return Err(bad(
+                return Err(invalid(
+                    path,
                     "joints.default_q_rad",
-                    format!(
-                        "has {} values, `joints.names` has {}",
-                        self.joints.default_q_rad.len(),
-                        n.len()
-                    ),
+                    format!("has {} values, `joints.names` has {}", self.joints.default_q_rad.len(), n.len()),
                 ))
             }
             _ => {}
         }
         for (k, list, meta) in [
-            (
-                "gains.kp_nm_rad",
-                &self.gains.kp_nm_rad,
-                &self.gains.kp_from_metadata,
-            ),
-            (
-                "gains.kd_nm_s_rad",
-                &self.gains.kd_nm_s_rad,
-                &self.gains.kd_from_metadata,
-            ),
+            ("gains.kp_nm_rad", &self.gains.kp_nm_rad, &self.gains.kp_from_metadata),
+            ("gains.kd_nm_s_rad", &self.gains.kd_nm_s_rad, &self.gains.kd_from_metadata),
         ] {
             if list.is_some() == meta.is_some() {
-                return Err(bad(
-                    k,
-                    "give exactly one of the list or the `*_from_metadata` key".into(),
-                ));
-            }
-        }
-        let n_obs = self
-            .inputs
-            .iter()
-            .filter(|t| t.role == TensorRole::Observation)
-            .count();
-        if n_obs != 1 {
-            return Err(bad(
-                "input",
-                format!("exactly one input must have role \"observation\", found {n_obs}"),
-            ));
-        }
-        let n_act = self
-            .outputs
-            .iter()
-            .filter(|t| t.role == TensorRole::Action)
-            .count();
-        if n_act != 1 {
-            return Err(bad(
-                "output",
-                format!("exactly one output must have role \"action\", found {n_act}"),
-            ));
-        }
-        for (i, t) in self.inputs.iter().enumerate() {
-            match t.role {
-                TensorRole::Observation | TensorRole::MotionTimeStep => {}
-                TensorRole::Recurrent => {
-                    let Some(src) = &t.from_output else {
-                        return Err(bad(
-                            &format!("input[{i}].from_output"),
-                            format!("recurrent input '{}' needs `from_output`", t.name),
-                        ));
-                    };
-                    let Some(o) = self.outputs.iter().find(|o| &o.name == src) else {
-                        return Err(bad(
-                            &format!("input[{i}].from_output"),
-                            format!("no [[output]] named '{src}'"),
-                        ));
-                    };
-                    if o.len() != t.len() {
-                        return Err(bad(
-                            &format!("input[{i}].from_output"),
-                            format!(
-                                "output '{src}' has shape {:?}, input '{}' has shape {:?}",
-                                o.shape, t.name, t.shape
-                            ),
-                        ));
-                    }
-                }
-                r => {
-                    return Err(bad(
-                        &format!("input[{i}].role"),
-                        format!("role {r:?} is an output role"),
-                    ))
-                }
-            }
-        }
-        for (i, t) in self.outputs.iter().enumerate() {
-            if matches!(t.role, TensorRole::Observation | TensorRole::MotionTimeStep) {
-                return Err(bad(
-                    &format!("output[{i}].role"),
-                    format!("role {:?} is an input role", t.role),
-                ));
-            }
-        }
-        if self.observation.history == 0 {
-            return Err(bad("observation.history", "must be ≥ 1".into()));
-        }
-        if self.observation.terms.is_empty() {
-            return Err(bad("observation.term", "no terms".into()));
-        }
-        let mut names: Vec<&str> = self
-            .observation
-            .terms
-            .iter()
-            .map(|t| t.name.as_str())
-            .collect();
-        names.sort();
-        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
-            return Err(bad(
-                "observation.term",
-                format!("term '{}' appears twice", w[0]),
-            ));
-        }
-        let needs_motion = self.outputs.iter().any(|t| {
-            matches!(
-                t.role,
-                TensorRole::MotionJointPos | TensorRole::MotionRefQuatXyzw
-            )
-        }) || self.observation.terms.iter().any(|t| {
-            matches!(
-                t.source(),
-                Some(Source::MotionCommand | Source::MotionRefOriB)
-            )
-        });
-        if needs_motion && self.motion.is_none() {
-            return Err(bad(
-                "motion",
-                "motion terms/outputs need a [motion] table".into(),
-            ));
-        }
-        for (i, t) in self.observation.terms.iter().enumerate() {
-            let Some(src) = t.source() else {
-                return Err(bad(
-                    &format!("observation.term[{i}].source"),
-                    format!(
-                        "term '{}' is not a known source name; give `source` (one of {})",
-                        t.name, SOURCE_NAMES
-                    ),
-                ));
-            };
-            if matches!(src, Source::SinPhase | Source::CosPhase) && self.phase.is_none() {
-                return Err(bad(
-                    &format!("observation.term[{i}]"),
-                    format!("term '{}' needs a [phase] table", t.name),
-                ));
-            }
-            if src == Source::Zeros && t.size.is_none() {
-                return Err(bad(
-                    &format!("observation.term[{i}].size"),
-                    "a zeros term needs `size`".into(),
-                ));
-            }
-        }
-        if let Some(PhaseSpec::SimTime { period_s }) = &self.phase {
-            if !period_s.is_finite() || *period_s <= 0.0 {
-                return Err(bad(
-                    "phase.period_s",
-                    format!("must be > 0, found {period_s}"),
-                ));
-            }
-        }
-        if let Some(PhaseSpec::Holosoma {
-            rate_hz,
-            gait_period_s,
-            start_rad,
-            ..
-        }) = &self.phase
-        {
-            if !rate_hz.is_finite()
-                || *rate_hz <= 0.0
-                || !gait_period_s.is_finite()
-                || *gait_period_s <= 0.0
-                || start_rad.is_empty()
-            {
-                return Err(bad(
-                    "phase",
-                    "rate_hz and gait_period_s must be > 0 and start_rad non-empty".into(),
-                ));
+                return Err(invalid(path, k, "give exactly one of the list or the `*_from_metadata` key".into()));
             }
         }
         Ok(())
     }
 
-    /// The observation input.
-    pub fn obs_input(&self) -> &TensorSpec {
-        self.inputs
-            .iter()
-            .find(|t| t.role == TensorRole::Observation)
-            .expect("validated")
+    /// One observation input, one action output, recurrent inputs fed from a listed output of their shape,
+    /// input roles only on inputs and output roles only on outputs.
+    fn validate_tensors(&self, path: &Path) -> Result<(), ConfigError> {
+        let n_obs = self.inputs.iter().filter(|t| t.role == TensorRole::Observation).count();
+        if n_obs != 1 {
+            return Err(invalid(path, "input", format!("exactly one input must have role \"observation\", found {n_obs}")));
+        }
+        let n_act = self.outputs.iter().filter(|t| t.role == TensorRole::Action).count();
+        if n_act != 1 {
+            return Err(invalid(path, "output", format!("exactly one output must have role \"action\", found {n_act}")));
+        }
+        for (i, t) in self.inputs.iter().enumerate() {
+            match t.role {
+                TensorRole::Observation | TensorRole::MotionTimeStep => {}
+                TensorRole::Recurrent => {
+                    let key = format!("input[{i}].from_output");
+                    let Some(src) = &t.from_output else {
+                        return Err(invalid(path, key, format!("recurrent input '{}' needs `from_output`", t.name)));
+                    };
+                    let Some(o) = self.outputs.iter().find(|o| &o.name == src) else {
+                        return Err(invalid(path, key, format!("no [[output]] named '{src}'")));
+                    };
+                    if o.len() != t.len() {
+                        return Err(invalid(path, key, format!("output '{src}' has shape {:?}, input '{}' has shape {:?}", o.shape, t.name, t.shape)));
+                    }
+                }
+                r => return Err(invalid(path, format!("input[{i}].role"), format!("role {r:?} is an output role"))),
+            }
+        }
+        for (i, t) in self.outputs.iter().enumerate() {
+            if matches!(t.role, TensorRole::Observation | TensorRole::MotionTimeStep) {
+                return Err(invalid(path, format!("output[{i}].role"), format!("role {:?} is an input role", t.role)));
+            }
+        }
+        Ok(())
+    }
+
+    /// History ≥ 1, terms present and unique, a `[motion]` table for motion terms/outputs, known sources, a
+    /// `[phase]` table for phase terms, a size for zeros terms.
+    fn validate_observation(&self, path: &Path) -> Result<(), ConfigError> {
+        if self.observation.history == 0 {
+            return Err(invalid(path, "observation.history", "must be ≥ 1".into()));
+        }
+        if self.observation.terms.is_empty() {
+            return Err(invalid(path, "observation.term", "no terms".into()));
+        }
+        let mut names: Vec<&str> = self.observation.terms.iter().map(|t| t.name.as_str()).collect();
+        names.sort();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(invalid(path, "observation.term", format!("term '{}' appears twice", w[0])));
+        }
+        let needs_motion = self.outputs.iter().any(|t| matches!(t.role, TensorRole::MotionJointPos | TensorRole::MotionRefQuatXyzw))
+            || self.observation.terms.iter().any(|t| matches!(t.source(), Some(Source::MotionCommand | Source::MotionRefOriB)));
+        if needs_motion && self.motion.is_none() {
+            return Err(invalid(path, "motion", "motion terms/outputs need a [motion] table".into()));
+        }
+        for (i, t) in self.observation.terms.iter().enumerate() {
+            let Some(src) = t.source() else {
+                return Err(invalid(
+                    path,
+                    format!("observation.term[{i}].source"),
+                    format!("term '{}' is not a known source name; give `source` (one of {})", t.name, SOURCE_NAMES),
+                ));
+            };
+            if matches!(src, Source::SinPhase | Source::CosPhase) && self.phase.is_none() {
+                return Err(invalid(path, format!("observation.term[{i}]"), format!("term '{}' needs a [phase] table", t.name)));
+            }
+            if src == Source::Zeros && t.size.is_none() {
+                return Err(invalid(path, format!("observation.term[{i}].size"), "a zeros term needs `size`".into()));
+            }
+        }
+        Ok(())
+    }
+
+    /// Phase periods and rates > 0 (finite), start phases present.
+    fn validate_phase(&self, path: &Path) -> Result<(), ConfigError> {
+        match &self.phase {
+            Some(PhaseSpec::SimTime { period_s }) if !period_s.is_finite() || *period_s <= 0.0 => {
+                Err(invalid(path, "phase.period_s", format!("must be > 0, found {period_s}")))
+            }
+            Some(PhaseSpec::Holosoma { rate_hz, gait_period_s, start_rad, .. })
+                if !rate_hz.is_finite() || *rate_hz <= 0.0 || !gait_period_s.is_finite() || *gait_period_s <= 0.0 || start_rad.is_empty() =>
+            {
+                Err(invalid(path, "phase", "rate_hz and gait_period_s must be > 0 and start_rad non-empty".into()))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The observation input (None only for a spec that did not pass [`PolicySpec::validate`]).
+    pub fn obs_input(&self) -> Option<&TensorSpec> {
+        self.inputs.iter().find(|t| t.role == TensorRole::Observation)
     }
 
     /// Terms in observation order.

@@ -1,5 +1,9 @@
 //! The tracker's logic, without processes: a [`Policy`] (spec + model, contract checked, warmed up) bound to a
 //! robot's joints becomes a [`Tracker`], which turns a [`RobotState`] and a velocity command into joint targets.
+//!
+//! Everything the tick needs is resolved once, at load: the observation terms with their offsets and scales,
+//! and the model's tensor indices ([`Tensors`], with the clip outputs present exactly when the spec's motion
+//! reference is a clip). The tick path looks nothing up and cannot fail on what load validated.
 
 use crate::math;
 use crate::model::Model;
@@ -31,13 +35,7 @@ pub struct Policy {
     /// Resolved terms in observation order.
     terms: Vec<Term>,
     frame_len: usize,
-    obs_in: usize,
-    time_step_in: Option<usize>,
-    recurrent: Vec<(usize, usize)>,
-    action_out: usize,
-    motion_pos_out: Option<usize>,
-    motion_vel_out: Option<usize>,
-    motion_quat_out: Option<usize>,
+    io: Tensors,
 }
 
 #[derive(Debug, Clone)]
@@ -49,6 +47,48 @@ struct Term {
     clip: Option<f64>,
     /// Offset in the (single-frame) observation.
     offset: usize,
+}
+
+/// The model's tensor indices the tick uses, resolved (and checked against the spec) at load.
+#[derive(Debug, Clone)]
+struct Tensors {
+    /// The observation input.
+    obs_in: usize,
+    /// The motion clip's time-step input, if the model has one.
+    time_step_in: Option<usize>,
+    /// (recurrent input, the output fed back into it).
+    recurrent: Vec<(usize, usize)>,
+    /// The action output (its length is the number of policy joints).
+    action_out: usize,
+    /// Present exactly when `[motion] reference = "clip"`.
+    clip: Option<ClipOutputs>,
+}
+
+/// The outputs a clip-following policy feeds back each tick (`[motion] reference = "clip"`).
+#[derive(Debug, Clone, Copy)]
+struct ClipOutputs {
+    /// Reference joint positions of the next step.
+    pos_out: usize,
+    /// Reference joint velocities.
+    vel_out: usize,
+    /// Reference body orientation (x, y, z, w).
+    quat_out: usize,
+    /// Last clip time step (holds there).
+    end_step: Option<u32>,
+}
+
+/// A spec error at `key` of the spec file.
+fn invalid(spec_path: &Path, key: &str, message: String) -> TrackerError {
+    TrackerError::Spec(rt_common::config::ConfigError::Invalid { path: spec_path.into(), key: key.into(), message })
+}
+
+/// `len` must be the number of policy joints `n`.
+fn check_len(spec_path: &Path, key: &str, len: usize, n: usize) -> Result<(), TrackerError> {
+    if len != n {
+        Err(invalid(spec_path, key, format!("has {len} values for {n} policy joints")))
+    } else {
+        Ok(())
+    }
 }
 
 fn meta_list<T: serde::de::DeserializeOwned>(
@@ -66,6 +106,175 @@ fn meta_list<T: serde::de::DeserializeOwned>(
     })
 }
 
+/// A list given in the spec, or read from the model's metadata under `meta_key` (`what` names that spec key).
+fn list_or_metadata<T: Clone + serde::de::DeserializeOwned>(
+    model: &Model,
+    spec_path: &Path,
+    list: Option<&T>,
+    meta_key: Option<&str>,
+    what: &str,
+) -> Result<T, TrackerError> {
+    match (list, meta_key) {
+        (Some(v), _) => Ok(v.clone()),
+        (None, Some(k)) => meta_list(model, k, what),
+        (None, None) => Err(invalid(spec_path, what, "give the list or the `*_from_metadata` key".into())),
+    }
+}
+
+/// kp and kd (policy order), from the spec or the model's metadata, one per policy joint.
+fn gains(spec: &PolicySpec, spec_path: &Path, model: &Model, n: usize) -> Result<(Vec<f64>, Vec<f64>), TrackerError> {
+    let g = &spec.gains;
+    let kp: Vec<f64> = list_or_metadata(model, spec_path, g.kp_nm_rad.as_ref(), g.kp_from_metadata.as_deref(), "gains.kp_from_metadata")?;
+    let kd: Vec<f64> = list_or_metadata(model, spec_path, g.kd_nm_s_rad.as_ref(), g.kd_from_metadata.as_deref(), "gains.kd_from_metadata")?;
+    check_len(spec_path, "gains.kp", kp.len(), n)?;
+    check_len(spec_path, "gains.kd", kd.len(), n)?;
+    Ok((kp, kd))
+}
+
+/// The per-joint action scale (`[action] scale`).
+fn action_scale(spec: &PolicySpec, spec_path: &Path, n: usize, kp: &[f64]) -> Result<Vec<f64>, TrackerError> {
+    Ok(match &spec.action.scale {
+        ActionScale::Scalar(s) => vec![*s; n],
+        ActionScale::PerJoint(v) => {
+            check_len(spec_path, "action.scale", v.len(), n)?;
+            v.clone()
+        }
+        ActionScale::EffortOverKp { effort_over_kp, effort_nm } => {
+            check_len(spec_path, "action.scale.effort_nm", effort_nm.len(), n)?;
+            effort_nm.iter().zip(kp).map(|(e, k)| effort_over_kp * e / k).collect()
+        }
+    })
+}
+
+/// The per-joint action offset (`[action] offset`).
+fn action_offset(spec: &PolicySpec, spec_path: &Path, n: usize) -> Result<Vec<f64>, TrackerError> {
+    match &spec.action.offset {
+        Offset::Named(s) if s == "default" => Ok(spec.joints.default_q_rad.clone()),
+        Offset::Named(s) => Err(invalid(spec_path, "action.offset", format!("unknown offset '{s}' (use \"default\" or a list)"))),
+        Offset::PerJoint(v) => {
+            check_len(spec_path, "action.offset", v.len(), n)?;
+            Ok(v.clone())
+        }
+    }
+}
+
+/// The observation terms in observation order, each with its size, scale and offset; and the frame length.
+fn observation_terms(spec: &PolicySpec, spec_path: &Path, n: usize) -> Result<(Vec<Term>, usize), TrackerError> {
+    let n_phase = match &spec.phase {
+        Some(PhaseSpec::SimTime { .. }) => 1,
+        Some(PhaseSpec::Holosoma { start_rad, .. }) => start_rad.len(),
+        None => 0,
+    };
+    let mut terms = Vec::new();
+    let mut off = 0;
+    for (i, t) in spec.ordered_terms().into_iter().enumerate() {
+        let source = t
+            .source()
+            .ok_or_else(|| invalid(spec_path, &format!("observation.term '{}'.source", t.name), format!("is not one of {SOURCE_NAMES}")))?;
+        let natural = match source {
+            Source::BaseAngVel | Source::BaseLinVel | Source::ProjectedGravity | Source::Command => 3,
+            Source::CommandLinVel => 2,
+            Source::CommandAngVel => 1,
+            Source::DofPos | Source::DofVel | Source::Actions => n,
+            Source::SinPhase | Source::CosPhase => n_phase,
+            Source::MotionCommand => 2 * n,
+            Source::MotionRefOriB => 6,
+            Source::Zeros => t.size.unwrap_or(0),
+        };
+        if let Some(s) = t.size {
+            if s != natural {
+                return Err(invalid(
+                    spec_path,
+                    &format!("observation.term '{}'.size", t.name),
+                    format!("is {s}, but source {source:?} gives {natural} values (term #{i} in observation order)"),
+                ));
+            }
+        }
+        let scale = match &t.scale {
+            None => vec![1.0; natural],
+            Some(Scale::Scalar(s)) => vec![*s; natural],
+            Some(Scale::PerElement(v)) if v.len() == natural => v.clone(),
+            Some(Scale::PerElement(v)) => {
+                return Err(invalid(
+                    spec_path,
+                    &format!("observation.term '{}'.scale", t.name),
+                    format!("has {} values, the term has {natural}", v.len()),
+                ))
+            }
+        };
+        terms.push(Term { name: t.name.clone(), source, size: natural, scale, clip: t.clip, offset: off });
+        off += natural;
+    }
+    Ok((terms, off))
+}
+
+/// The terms × history must fill the observation input exactly.
+fn check_obs_size(spec: &PolicySpec, spec_path: &Path, terms: &[Term], frame_len: usize) -> Result<(), TrackerError> {
+    let obs_spec = spec
+        .inputs
+        .iter()
+        .find(|t| t.role == TensorRole::Observation)
+        .ok_or_else(|| invalid(spec_path, "input", "no input has role \"observation\"".into()))?;
+    let want = frame_len * spec.observation.history;
+    if want == obs_spec.len() {
+        return Ok(());
+    }
+    let layout: Vec<String> = terms.iter().map(|t| format!("{}({})", t.name, t.size)).collect();
+    Err(TrackerError::ObsSize {
+        spec: spec_path.display().to_string(),
+        tensor: obs_spec.name.clone(),
+        expected: obs_spec.len(),
+        found: want,
+        layout: format!("{} × history {}", layout.join(" + "), spec.observation.history),
+    })
+}
+
+impl Tensors {
+    /// Indices of the tensors by role; the action output must have `n` values, and a clip reference needs its
+    /// three outputs.
+    fn resolve(spec: &PolicySpec, spec_path: &Path, n: usize) -> Result<Self, TrackerError> {
+        let obs_in = spec
+            .inputs
+            .iter()
+            .position(|t| t.role == TensorRole::Observation)
+            .ok_or_else(|| invalid(spec_path, "input", "no input has role \"observation\"".into()))?;
+        let time_step_in = spec.inputs.iter().position(|t| t.role == TensorRole::MotionTimeStep);
+        let mut recurrent = Vec::new();
+        for (i, t) in spec.inputs.iter().enumerate().filter(|(_, t)| t.role == TensorRole::Recurrent) {
+            let key = format!("input[{i}].from_output");
+            let src = t.from_output.as_deref().ok_or_else(|| invalid(spec_path, &key, format!("recurrent input '{}' needs `from_output`", t.name)))?;
+            let out = spec.outputs.iter().position(|o| o.name == src).ok_or_else(|| invalid(spec_path, &key, format!("no [[output]] named '{src}'")))?;
+            recurrent.push((i, out));
+        }
+        let find_role = |r: TensorRole| spec.outputs.iter().position(|o| o.role == r);
+        let action_out = find_role(TensorRole::Action).ok_or_else(|| invalid(spec_path, "output", "no output has role \"action\"".into()))?;
+        let action = &spec.outputs[action_out];
+        if action.len() != n {
+            return Err(invalid(
+                spec_path,
+                "output.action.shape",
+                format!("action output '{}' has {} values for {n} policy joints", action.name, action.len()),
+            ));
+        }
+        let clip = match &spec.motion {
+            Some(m) if m.reference == Reference::Clip => {
+                match (find_role(TensorRole::MotionJointPos), find_role(TensorRole::MotionJointVel), find_role(TensorRole::MotionRefQuatXyzw)) {
+                    (Some(pos_out), Some(vel_out), Some(quat_out)) => Some(ClipOutputs { pos_out, vel_out, quat_out, end_step: m.end_step }),
+                    _ => {
+                        return Err(invalid(
+                            spec_path,
+                            "motion.reference",
+                            "\"clip\" needs outputs with roles motion_joint_pos, motion_joint_vel, motion_ref_quat_xyzw".into(),
+                        ))
+                    }
+                }
+            }
+            _ => None,
+        };
+        Ok(Self { obs_in, time_step_in, recurrent, action_out, clip })
+    }
+}
+
 impl Policy {
     /// Loads the spec's model (or `model_override`), checks the tensor contract, resolves joints/gains/scales and
     /// the observation layout, and runs one warm-up inference (zeros).
@@ -78,217 +287,35 @@ impl Policy {
             .map(Path::to_path_buf)
             .unwrap_or_else(|| spec.model.clone());
         let mut model = Model::load(&model_path, &spec.inputs, &spec.outputs)?;
-        let sp = spec_path.display().to_string();
-        let inv = |key: &str, message: String| {
-            TrackerError::Spec(rt_common::config::ConfigError::Invalid {
-                path: spec_path.into(),
-                key: key.into(),
-                message,
-            })
-        };
-
-        let joint_names: Vec<String> = match (&spec.joints.names, &spec.joints.names_from_metadata)
-        {
-            (Some(n), _) => n.clone(),
-            (None, Some(k)) => meta_list(&model, k, "joints.names_from_metadata")?,
-            _ => unreachable!("validated"),
-        };
+        let j = &spec.joints;
+        let joint_names: Vec<String> =
+            list_or_metadata(&model, spec_path, j.names.as_ref(), j.names_from_metadata.as_deref(), "joints.names_from_metadata")?;
         let n = joint_names.len();
-        let n_check = |key: &str, len: usize| -> Result<(), TrackerError> {
-            if len != n {
-                Err(inv(key, format!("has {len} values for {n} policy joints")))
-            } else {
-                Ok(())
-            }
-        };
-        n_check("joints.default_q_rad", spec.joints.default_q_rad.len())?;
-        let kp: Vec<f64> = match (&spec.gains.kp_nm_rad, &spec.gains.kp_from_metadata) {
-            (Some(v), _) => v.clone(),
-            (None, Some(k)) => meta_list(&model, k, "gains.kp_from_metadata")?,
-            _ => unreachable!(),
-        };
-        let kd: Vec<f64> = match (&spec.gains.kd_nm_s_rad, &spec.gains.kd_from_metadata) {
-            (Some(v), _) => v.clone(),
-            (None, Some(k)) => meta_list(&model, k, "gains.kd_from_metadata")?,
-            _ => unreachable!(),
-        };
-        n_check("gains.kp", kp.len())?;
-        n_check("gains.kd", kd.len())?;
-        let action_scale = match &spec.action.scale {
-            ActionScale::Scalar(s) => vec![*s; n],
-            ActionScale::PerJoint(v) => {
-                n_check("action.scale", v.len())?;
-                v.clone()
-            }
-            ActionScale::EffortOverKp {
-                effort_over_kp,
-                effort_nm,
-            } => {
-                n_check("action.scale.effort_nm", effort_nm.len())?;
-                effort_nm
-                    .iter()
-                    .zip(&kp)
-                    .map(|(e, k)| effort_over_kp * e / k)
-                    .collect()
-            }
-        };
-        let action_offset = match &spec.action.offset {
-            Offset::Named(s) if s == "default" => spec.joints.default_q_rad.clone(),
-            Offset::Named(s) => {
-                return Err(inv(
-                    "action.offset",
-                    format!("unknown offset '{s}' (use \"default\" or a list)"),
-                ))
-            }
-            Offset::PerJoint(v) => {
-                n_check("action.offset", v.len())?;
-                v.clone()
-            }
-        };
-
-        // Observation terms.
-        let n_phase = match &spec.phase {
-            Some(PhaseSpec::SimTime { .. }) => 1,
-            Some(PhaseSpec::Holosoma { start_rad, .. }) => start_rad.len(),
-            None => 0,
-        };
-        let mut terms = Vec::new();
-        let mut off = 0;
-        for (i, t) in spec.ordered_terms().into_iter().enumerate() {
-            let source = t.source().expect("validated");
-            let natural = match source {
-                Source::BaseAngVel
-                | Source::BaseLinVel
-                | Source::ProjectedGravity
-                | Source::Command => 3,
-                Source::CommandLinVel => 2,
-                Source::CommandAngVel => 1,
-                Source::DofPos | Source::DofVel | Source::Actions => n,
-                Source::SinPhase | Source::CosPhase => n_phase,
-                Source::MotionCommand => 2 * n,
-                Source::MotionRefOriB => 6,
-                Source::Zeros => t.size.unwrap_or(0),
-            };
-            if let Some(s) = t.size {
-                if s != natural {
-                    return Err(inv(&format!("observation.term '{}'.size", t.name), format!("is {s}, but source {source:?} gives {natural} values (term #{i} in observation order)")));
-                }
-            }
-            let scale = match &t.scale {
-                None => vec![1.0; natural],
-                Some(Scale::Scalar(s)) => vec![*s; natural],
-                Some(Scale::PerElement(v)) if v.len() == natural => v.clone(),
-                Some(Scale::PerElement(v)) => {
-                    return Err(inv(
-                        &format!("observation.term '{}'.scale", t.name),
-                        format!("has {} values, the term has {natural}", v.len()),
-                    ))
-                }
-            };
-            terms.push(Term {
-                name: t.name.clone(),
-                source,
-                size: natural,
-                scale,
-                clip: t.clip,
-                offset: off,
-            });
-            off += natural;
-        }
-        let frame_len = off;
-        let obs_spec = spec.obs_input();
-        let want = frame_len * spec.observation.history;
-        if want != obs_spec.len() {
-            let layout: Vec<String> = terms
-                .iter()
-                .map(|t| format!("{}({})", t.name, t.size))
-                .collect();
-            return Err(TrackerError::ObsSize {
-                spec: sp,
-                tensor: obs_spec.name.clone(),
-                expected: obs_spec.len(),
-                found: want,
-                layout: format!(
-                    "{} × history {}",
-                    layout.join(" + "),
-                    spec.observation.history
-                ),
-            });
-        }
-        let obs_in = spec
-            .inputs
-            .iter()
-            .position(|t| t.role == TensorRole::Observation)
-            .expect("validated");
-        let time_step_in = spec
-            .inputs
-            .iter()
-            .position(|t| t.role == TensorRole::MotionTimeStep);
-        let out_idx = |name: &str| {
-            spec.outputs
-                .iter()
-                .position(|o| o.name == name)
-                .expect("validated")
-        };
-        let recurrent = spec
-            .inputs
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| t.role == TensorRole::Recurrent)
-            .map(|(i, t)| (i, out_idx(t.from_output.as_deref().expect("validated"))))
-            .collect();
-        let find_role = |r: TensorRole| spec.outputs.iter().position(|o| o.role == r);
-        let action_out = find_role(TensorRole::Action).expect("validated");
-        if spec.outputs[action_out].len() != n {
-            return Err(inv(
-                "output.action.shape",
-                format!(
-                    "action output '{}' has {} values for {n} policy joints",
-                    spec.outputs[action_out].name,
-                    spec.outputs[action_out].len()
-                ),
-            ));
-        }
-        let motion_pos_out = find_role(TensorRole::MotionJointPos);
-        let motion_vel_out = find_role(TensorRole::MotionJointVel);
-        let motion_quat_out = find_role(TensorRole::MotionRefQuatXyzw);
-        if let Some(m) = &spec.motion {
-            if m.reference == Reference::Clip
-                && (motion_pos_out.is_none()
-                    || motion_vel_out.is_none()
-                    || motion_quat_out.is_none())
-            {
-                return Err(inv("motion.reference", "\"clip\" needs outputs with roles motion_joint_pos, motion_joint_vel, motion_ref_quat_xyzw".into()));
-            }
-        }
+        check_len(spec_path, "joints.default_q_rad", j.default_q_rad.len(), n)?;
+        let (kp, kd) = gains(&spec, spec_path, &model, n)?;
+        let action_scale = action_scale(&spec, spec_path, n, &kp)?;
+        let action_offset = action_offset(&spec, spec_path, n)?;
+        let (terms, frame_len) = observation_terms(&spec, spec_path, n)?;
+        check_obs_size(&spec, spec_path, &terms, frame_len)?;
+        let io = Tensors::resolve(&spec, spec_path, n)?;
         // Warm-up: zeros in every input (the motion time step at its start).
         for i in 0..spec.inputs.len() {
             model.input_mut(i).fill(0.0);
         }
         model.run()?;
         Ok(Self {
+            default_q: spec.joints.default_q_rad.clone(),
             spec,
             spec_path: spec_path.into(),
             model,
             joint_names,
-            default_q: Vec::new(),
             kp,
             kd,
             action_scale,
             action_offset,
             terms,
             frame_len,
-            obs_in,
-            time_step_in,
-            recurrent,
-            action_out,
-            motion_pos_out,
-            motion_vel_out,
-            motion_quat_out,
-        })
-        .map(|mut p| {
-            p.default_q = p.spec.joints.default_q_rad.clone();
-            p
+            io,
         })
     }
 
@@ -446,7 +473,7 @@ impl Tracker {
             frame: vec![0.0; frame_len],
             history: vec![0.0; frame_len * hist],
             hist_head: 0,
-            phase: Vec::new(),
+            phase: Vec::with_capacity(phase_start(&policy.spec.phase).len()),
             standing: false,
             started: false,
             motion_cmd: vec![0.0; 2 * n],
@@ -465,32 +492,26 @@ impl Tracker {
         Ok(t)
     }
 
+
     /// The clip's reference at its start step (clip mode), from one inference with zero observation.
     fn init_motion(&mut self) -> Result<(), TrackerError> {
-        let Some(m) = self.policy.spec.motion.clone() else {
+        let Some(start_step) = self.policy.spec.motion.as_ref().map(|m| m.start_step) else {
             return Ok(());
         };
         let n = self.n;
-        match m.reference {
-            Reference::Clip => {
+        match self.policy.io.clip {
+            Some(c) => {
                 let p = &mut self.policy;
                 for i in 0..p.spec.inputs.len() {
                     p.model.input_mut(i).fill(0.0);
                 }
-                if let Some(ts) = p.time_step_in {
-                    p.model.input_mut(ts).fill(m.start_step as f32);
+                if let Some(ts) = p.io.time_step_in {
+                    p.model.input_mut(ts).fill(start_step as f32);
                 }
                 p.model.run()?;
-                let pos = p.model.output(p.motion_pos_out.expect("checked"));
-                let vel = p.model.output(p.motion_vel_out.expect("checked"));
-                for i in 0..n {
-                    self.motion_cmd0[i] = pos[i] as f64;
-                    self.motion_cmd0[n + i] = vel[i] as f64;
-                }
-                let q = p.model.output(p.motion_quat_out.expect("checked"));
-                self.ref_quat0_wxyz = [q[3] as f64, q[0] as f64, q[1] as f64, q[2] as f64];
+                self.ref_quat0_wxyz = read_clip(&p.model, c, n, &mut self.motion_cmd0);
             }
-            Reference::DefaultPose => {
+            None => {
                 for i in 0..n {
                     self.motion_cmd0[i] = self.policy.default_q[i];
                     self.motion_cmd0[n + i] = 0.0;
@@ -501,19 +522,18 @@ impl Tracker {
     }
 
     /// Back to the start: zero previous action, recurrent state, history, phase, motion clip at its start.
+    /// Allocates nothing (it runs on a RESET state, in the tick loop).
     pub fn reset(&mut self) {
         self.prev_action.fill(0.0);
         self.target.copy_from_slice(&self.policy.action_offset);
         self.history.fill(0.0);
         self.hist_head = 0;
-        for (inp, _) in self.policy.recurrent.clone() {
+        for k in 0..self.policy.io.recurrent.len() {
+            let inp = self.policy.io.recurrent[k].0;
             self.policy.model.input_mut(inp).fill(0.0);
         }
-        self.phase = match &self.policy.spec.phase {
-            Some(PhaseSpec::Holosoma { start_rad, .. }) => start_rad.clone(),
-            Some(PhaseSpec::SimTime { .. }) => vec![0.0],
-            None => Vec::new(),
-        };
+        self.phase.clear();
+        self.phase.extend_from_slice(phase_start(&self.policy.spec.phase));
         self.standing = false;
         self.started = false;
         self.motion_cmd.copy_from_slice(&self.motion_cmd0);
@@ -541,7 +561,7 @@ impl Tracker {
 
     /// The observation fed at the last tick that ran (the model's input buffer).
     pub fn last_obs(&self) -> &[f32] {
-        self.policy.model.input(self.policy.obs_in)
+        self.policy.model.input(self.policy.io.obs_in)
     }
 
     /// The last raw action (after clipping), policy order.
@@ -613,6 +633,10 @@ impl Tracker {
 
     /// One policy tick on state `s` with velocity command `command` (vx, vy, yaw rate). With `run == false` the
     /// targets are the default pose (zero action) and nothing advances (recurrent state, phase, clip).
+    ///
+    /// The steps, in holosoma's / unitree_rl_gym's order: clamp the command, capture the yaw offsets at the first
+    /// tick that runs, advance the phase, build the frame, push it into the history (→ the observation input),
+    /// infer, feed the recurrent state back, map the action to targets, follow the clip. No allocation.
     #[inline]
     pub fn tick(
         &mut self,
@@ -624,33 +648,72 @@ impl Tracker {
             self.target.copy_from_slice(&self.policy.action_offset);
             return Ok(TickInfo::default());
         }
+        let cmd = self.clamped(command);
+        self.command = cmd;
+        if !self.started {
+            self.started = true;
+            self.capture_yaw_offsets(s);
+        }
+        self.advance_phase(s, cmd);
+        self.fill_frame(s, cmd);
+        self.push_history();
+        if let Some(ts) = self.policy.io.time_step_in {
+            let v = self.time_step as f32;
+            self.policy.model.input_mut(ts).fill(v);
+        }
+        // The joint reference this tick follows (for the report and the motion goal).
+        self.q_ref_valid = self.policy.spec.motion.is_some();
+        let q_ref_err = self.q_ref_valid.then(|| self.q_ref_error(s));
+        let t0 = rt_common::time::monotonic_ns();
+        self.policy.model.run()?;
+        let inference_ns = rt_common::time::monotonic_ns() - t0;
+        for k in 0..self.policy.io.recurrent.len() {
+            let (inp, out) = self.policy.io.recurrent[k];
+            self.policy.model.feed_back(out, inp);
+        }
+        self.apply_action();
+        self.follow_clip();
+        Ok(TickInfo {
+            ran: true,
+            inference_ns,
+            q_ref_err,
+        })
+    }
+
+    /// The command clamped to the spec's `[command] clamp`.
+    #[inline]
+    fn clamped(&self, command: [f64; 3]) -> [f64; 3] {
         let mut cmd = command;
         if let Some(c) = self.policy.spec.command.clamp {
             for i in 0..3 {
                 cmd[i] = cmd[i].clamp(-c[i], c[i]);
             }
         }
-        self.command = cmd;
-        let n = self.n;
-        // First tick that runs: capture yaw offsets (holosoma captures them when the policy starts).
-        if !self.started {
-            self.started = true;
-            if let Some(m) = self.policy.spec.motion.clone() {
-                let body = self.body_quat(s);
-                if m.reference == Reference::DefaultPose {
-                    self.ref_quat0_wxyz = body;
-                    self.ref_quat_wxyz = body;
-                }
-                if m.remove_yaw_offset {
-                    self.robot_yaw = math::yaw(body);
-                    self.motion_yaw = math::yaw(self.ref_quat_wxyz);
-                } else {
-                    self.robot_yaw = 0.0;
-                    self.motion_yaw = 0.0;
-                }
-            }
+        cmd
+    }
+
+    /// First tick that runs: capture the yaw offsets (holosoma captures them when the policy starts).
+    fn capture_yaw_offsets(&mut self, s: &RobotState) {
+        let Some((reference, remove_yaw_offset)) = self.policy.spec.motion.as_ref().map(|m| (m.reference, m.remove_yaw_offset)) else {
+            return;
+        };
+        let body = self.body_quat(s);
+        if reference == Reference::DefaultPose {
+            self.ref_quat0_wxyz = body;
+            self.ref_quat_wxyz = body;
         }
-        // Phase (holosoma advances it before building the observation).
+        if remove_yaw_offset {
+            self.robot_yaw = math::yaw(body);
+            self.motion_yaw = math::yaw(self.ref_quat_wxyz);
+        } else {
+            self.robot_yaw = 0.0;
+            self.motion_yaw = 0.0;
+        }
+    }
+
+    /// The gait phase (holosoma advances it before building the observation).
+    #[inline]
+    fn advance_phase(&mut self, s: &RobotState, cmd: [f64; 3]) {
         match &self.policy.spec.phase {
             Some(PhaseSpec::Holosoma {
                 rate_hz,
@@ -679,8 +742,12 @@ impl Tracker {
             }
             None => {}
         }
+    }
+
+    /// This tick's observation frame (every term scaled and clipped) into `self.frame`.
+    #[inline]
+    fn fill_frame(&mut self, s: &RobotState, cmd: [f64; 3]) {
         let two_pi_mul = matches!(self.policy.spec.phase, Some(PhaseSpec::SimTime { .. }));
-        // Frame.
         let ori6 = if self
             .policy
             .terms
@@ -737,66 +804,58 @@ impl Tracker {
                 dst[k] = v as f32;
             }
         }
-        // History → observation input.
+    }
+
+    /// The frame into the history ring, then the history (oldest → newest) into the observation input.
+    #[inline]
+    fn push_history(&mut self) {
+        let p = &mut self.policy;
         let h = p.spec.observation.history;
         let fl = p.frame_len;
-        let layout = p.spec.observation.history_layout;
-        let obs_in = p.obs_in;
-        {
-            let head = self.hist_head;
-            self.history[head * fl..(head + 1) * fl].copy_from_slice(&self.frame);
-            self.hist_head = (head + 1) % h;
-            let obs = self.policy.model.input_mut(obs_in);
-            // Frames oldest → newest: slots hist_head, hist_head+1, … (mod h).
-            match layout {
-                HistoryLayout::PerFrame => {
+        let head = self.hist_head;
+        self.history[head * fl..(head + 1) * fl].copy_from_slice(&self.frame);
+        self.hist_head = (head + 1) % h;
+        let obs = p.model.input_mut(p.io.obs_in);
+        // Frames oldest → newest: slots hist_head, hist_head+1, … (mod h).
+        match p.spec.observation.history_layout {
+            HistoryLayout::PerFrame => {
+                for j in 0..h {
+                    let slot = (self.hist_head + j) % h;
+                    obs[j * fl..(j + 1) * fl]
+                        .copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
+                }
+            }
+            HistoryLayout::PerTerm => {
+                let mut o = 0;
+                for t in &p.terms {
                     for j in 0..h {
                         let slot = (self.hist_head + j) % h;
-                        obs[j * fl..(j + 1) * fl]
-                            .copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
-                    }
-                }
-                HistoryLayout::PerTerm => {
-                    let mut o = 0;
-                    for t in &self.policy.terms {
-                        for j in 0..h {
-                            let slot = (self.hist_head + j) % h;
-                            let src = slot * fl + t.offset;
-                            obs[o..o + t.size].copy_from_slice(&self.history[src..src + t.size]);
-                            o += t.size;
-                        }
+                        let src = slot * fl + t.offset;
+                        obs[o..o + t.size].copy_from_slice(&self.history[src..src + t.size]);
+                        o += t.size;
                     }
                 }
             }
         }
-        if let Some(ts) = self.policy.time_step_in {
-            let v = self.time_step as f32;
-            self.policy.model.input_mut(ts).fill(v);
+    }
+
+    /// Mean |q − q_ref| over the policy joints (the reference this tick follows).
+    #[inline]
+    fn q_ref_error(&self, s: &RobotState) -> f64 {
+        let n = self.n;
+        let mut e = 0.0;
+        for i in 0..n {
+            e += (state_q(s, self.map[i]) - self.motion_cmd[i]).abs();
         }
-        // The joint reference this tick follows (for the report and the motion goal).
-        self.q_ref_valid = self.policy.spec.motion.is_some();
-        let q_ref_err = if self.q_ref_valid {
-            let mut e = 0.0;
-            for i in 0..n {
-                e += (state_q(s, self.map[i]) - self.motion_cmd[i]).abs();
-            }
-            Some(e / n as f64)
-        } else {
-            None
-        };
-        // Inference.
-        let t0 = rt_common::time::monotonic_ns();
-        self.policy.model.run()?;
-        let inference_ns = rt_common::time::monotonic_ns() - t0;
-        // Recurrent state.
-        for k in 0..self.policy.recurrent.len() {
-            let (inp, out) = self.policy.recurrent[k];
-            self.policy.model.feed_back(out, inp);
-        }
-        // Action.
+        e / n as f64
+    }
+
+    /// The action output (clipped) → the previous action and the targets.
+    #[inline]
+    fn apply_action(&mut self) {
         let p = &self.policy;
-        let a = p.model.output(p.action_out);
-        for (i, &ai) in a.iter().enumerate().take(n) {
+        let a = p.model.output(p.io.action_out);
+        for (i, &ai) in a.iter().enumerate().take(self.n) {
             let mut v = ai as f64;
             if let Some(c) = p.spec.action.clip {
                 v = v.clamp(-c, c);
@@ -804,29 +863,21 @@ impl Tracker {
             self.prev_action[i] = v;
             self.target[i] = p.action_offset[i] + p.action_scale[i] * v;
         }
-        // Motion reference feedback (clip mode).
-        if let Some(m) = &p.spec.motion {
-            if m.reference == Reference::Clip {
-                let pos = p.model.output(p.motion_pos_out.expect("checked"));
-                let vel = p.model.output(p.motion_vel_out.expect("checked"));
-                for i in 0..n {
-                    self.motion_cmd[i] = pos[i] as f64;
-                    self.motion_cmd[n + i] = vel[i] as f64;
-                }
-                let q = p.model.output(p.motion_quat_out.expect("checked"));
-                self.ref_quat_wxyz = [q[3] as f64, q[0] as f64, q[1] as f64, q[2] as f64];
-                let next = self.time_step + 1;
-                self.time_step = match m.end_step {
-                    Some(e) if next > e => e,
-                    _ => next,
-                };
-            }
-        }
-        Ok(TickInfo {
-            ran: true,
-            inference_ns,
-            q_ref_err,
-        })
+    }
+
+    /// Clip mode: the model's reference outputs become the next tick's reference; the time step advances (and
+    /// holds at the clip's end step).
+    #[inline]
+    fn follow_clip(&mut self) {
+        let Some(c) = self.policy.io.clip else {
+            return;
+        };
+        self.ref_quat_wxyz = read_clip(&self.policy.model, c, self.n, &mut self.motion_cmd);
+        let next = self.time_step + 1;
+        self.time_step = match c.end_step {
+            Some(e) if next > e => e,
+            _ => next,
+        };
     }
 
     /// Writes the targets of the last tick (robot order) into `out` (header fields other than those set by the
@@ -879,4 +930,27 @@ impl Tracker {
             }
         }
     }
+}
+
+/// The start phases of a phase generator (reset and start).
+fn phase_start(phase: &Option<PhaseSpec>) -> &[f64] {
+    match phase {
+        Some(PhaseSpec::Holosoma { start_rad, .. }) => start_rad,
+        Some(PhaseSpec::SimTime { .. }) => &[0.0],
+        None => &[],
+    }
+}
+
+/// Reads a clip policy's reference outputs: joint positions then velocities into `motion_cmd` (2n values);
+/// returns the reference orientation (w, x, y, z).
+#[inline]
+fn read_clip(model: &Model, c: ClipOutputs, n: usize, motion_cmd: &mut [f64]) -> [f64; 4] {
+    let pos = model.output(c.pos_out);
+    let vel = model.output(c.vel_out);
+    for i in 0..n {
+        motion_cmd[i] = pos[i] as f64;
+        motion_cmd[n + i] = vel[i] as f64;
+    }
+    let q = model.output(c.quat_out);
+    [q[3] as f64, q[0] as f64, q[1] as f64, q[2] as f64]
 }
