@@ -9,11 +9,11 @@
 use crate::record::Recorder;
 use crate::writer::{level, McapFile, RunMetadata};
 use rt_common::config::Pipeline;
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::ServiceArgs;
 use shared_types::{
     control_kind, names, service_kind, service_state, Control, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus, RecorderAck,
-    RobotInfo, RobotState, ServiceStatus,
+    RobotInfo, RobotState,
 };
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -116,244 +116,275 @@ fn io_err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
-/// Runs the recorder until END, STOP or a signal. Returns the report (also written to the run folder).
-pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
-    let sa = &args.service;
-    let pipeline = Pipeline::load(&sa.pipeline).map_err(io_err)?;
-    let run = sa.run_id.as_str();
-    let node = ipc::node(run, "recorder").map_err(io_err)?;
+/// Everything the recorder subscribes to, with the QoS's largest buffers (lossless lockstep).
+struct Inputs {
+    states: Sub<RobotState>,
+    commands: Sub<MotorCommand>,
+    targets: Sub<JointTargets>,
+    goals: Sub<MotionGoal>,
+    hit_q_ref: Sub<MotionGoal>,
+    pd_status: Sub<PdStatus>,
+    logs: Sub<LogLine>,
+    info: Sub<RobotInfo>,
+    control: Sub<Control>,
+    /// Camera frames (pipelines with [cameras]): validated, read straight from shared memory.
+    frames: Vec<rt_common::frames::FrameSub>,
+    /// Object states of the task scene (pipelines with [scene]).
+    objects: Option<Sub<shared_types::ObjectStates>>,
+}
 
-    // Subscribers with the QoS's largest buffer (lossless lockstep).
-    let states = Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?;
-    let commands = Sub::<MotorCommand>::new(&node, &names::motor_command(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?;
-    let targets = Sub::<JointTargets>::new(&node, &names::joint_targets(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?;
-    let goals = Sub::<MotionGoal>::new(&node, &names::motion_goal(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?;
-    let hit_q_ref = Sub::<MotionGoal>::new(&node, &names::hit_q_ref(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?;
-    let pd_status = Sub::<PdStatus>::new(&node, &names::pd_status(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
-    let logs = Sub::<LogLine>::new(&node, &names::supervisor_log(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
-    let info = Sub::<RobotInfo>::new(&node, &names::robot_info(run), Qos::LATCHED, Qos::LATCHED.max_buffer).map_err(io_err)?;
-    let control = Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?;
-    // Camera frames (pipelines with [cameras]): validated, read straight from shared memory.
-    let cams = pipeline.cameras.clone().filter(|c| c.enabled);
-    let mut frame_subs = Vec::new();
-    if let Some(c) = &cams {
-        let limit = (c.width_px * c.height_px * 3) as usize;
-        for id in 0..2u32 {
-            frame_subs.push(rt_common::frames::FrameSub::new(&node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
+impl Inputs {
+    fn open(node: &ipc::RtNode, run: &str, pipeline: &Pipeline) -> anyhow::Result<Self> {
+        let mut frames = Vec::new();
+        if let Some(c) = pipeline.cameras.as_ref().filter(|c| c.enabled) {
+            let limit = (c.width_px * c.height_px * 3) as usize;
+            for id in 0..2u32 {
+                frames.push(rt_common::frames::FrameSub::new(node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
+            }
         }
+        let objects = match &pipeline.scene {
+            Some(_) => Some(Sub::new(node, &names::sim_objects(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?),
+            None => None,
+        };
+        Ok(Self {
+            states: Sub::new(node, &names::robot_state(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?,
+            commands: Sub::new(node, &names::motor_command(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?,
+            targets: Sub::new(node, &names::joint_targets(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?,
+            goals: Sub::new(node, &names::motion_goal(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?,
+            hit_q_ref: Sub::new(node, &names::hit_q_ref(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?,
+            pd_status: Sub::new(node, &names::pd_status(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?,
+            logs: Sub::new(node, &names::supervisor_log(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?,
+            info: Sub::new(node, &names::robot_info(run), Qos::LATCHED, Qos::LATCHED.max_buffer).map_err(io_err)?,
+            control: Sub::new(node, &names::control(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?,
+            frames,
+            objects,
+        })
     }
-    // Object states of the task scene (pipelines with [scene]).
-    let objects = match &pipeline.scene {
-        Some(_) => Some(Sub::<shared_types::ObjectStates>::new(&node, &names::sim_objects(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?),
-        None => None,
-    };
-    let mut ack_pub = Pub::<RecorderAck>::new(&node, &names::recorder_ack(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
-    let mut status_pub = Pub::<ServiceStatus>::new(&node, &names::service_status(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
+}
 
+/// The file's metadata: the run's identity and settings.
+fn run_metadata(args: &RecorderArgs, pipeline: &Pipeline) -> RunMetadata {
+    let sa = &args.service;
     let mut meta = RunMetadata::gather(&sa.pipeline);
-    meta.extra.insert("run_id".into(), run.to_string());
+    meta.extra.insert("run_id".into(), sa.run_id.clone());
     meta.extra.insert("pipeline".into(), pipeline.name.clone());
     meta.extra.insert("mode".into(), pipeline.mode.as_str().into());
     meta.extra.insert("physics_dt_ns".into(), pipeline.physics_dt_ns().to_string());
     meta.extra.insert("recorder_epoch".into(), sa.epoch.to_string());
     meta.extra.insert("started_unix_ns".into(), crate::writer::realtime_ns().to_string());
-    let file = McapFile::create_unclobbered(&args.out, sa.epoch, &meta)?;
+    meta
+}
+
+/// Creates the MCAP file (another name when a live recorder holds the requested one) and the recorder on it.
+fn open_recording(args: &RecorderArgs, pipeline: &Pipeline, inputs: &Inputs) -> anyhow::Result<Recorder> {
+    let meta = run_metadata(args, pipeline);
+    let file = McapFile::create_unclobbered(&args.out, args.service.epoch, &meta)?;
     let out = file.path().to_path_buf();
     let mut rec = Recorder::new(file, pipeline.recorder.clone());
-    if let Some(c) = &cams {
+    if let Some(c) = pipeline.cameras.as_ref().filter(|c| c.enabled) {
         rec.enable_cameras(c.record_rate_hz);
     }
-    if objects.is_some() {
+    if inputs.objects.is_some() {
         rec.file.enable_objects();
     }
     rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", out.display(), meta.git_commit));
     if out != args.out {
         rec.own_log(level::WARNING, &format!("recorder: {} is held by another live recorder; writing {} instead", args.out.display(), out.display()));
     }
+    Ok(rec)
+}
 
-    let pid = std::process::id();
-    let mut state = service_state::READY;
-    let mut send_status = |st: u32, sim_ns: u64, counter: u64| {
-        let _ = status_pub.send_with(|s| {
-            s.header = Header::new(0, sim_ns, 0, 0);
-            s.kind = service_kind::RECORDER;
-            s.state = st;
-            s.pid = pid;
-            s.counter = counter;
-        });
-    };
-    send_status(state, 0, 0);
+/// Drains subscriber `$sub` into the recorder's handler `$on` (receive errors noted in `$pr`); evaluates to
+/// the messages taken.
+macro_rules! drain {
+    ($pr:expr, $rec:expr, $sub:expr, $on:ident) => {{
+        let mut got = 0usize;
+        loop {
+            match $sub.recv() {
+                Ok(Some(v)) => {
+                    $rec.$on(&v);
+                    got += 1;
+                }
+                Ok(None) => break got,
+                Err(e) => $pr.note_err($rec, e),
+            }
+        }
+    }};
+}
 
-    let flush_every = Duration::from_millis(rec.config().flush_ms.max(1));
-    let mut last_flush = Instant::now();
-    let mut last_hb = Instant::now();
-    let mut end_at: Option<Instant> = None;
-    let mut first_state: Option<Instant> = None;
-    let mut last_state: Option<Instant> = None;
-    let mut last_data = Instant::now();
-    let busy_sleep = match pipeline.mode {
-        rt_common::config::Mode::Lockstep => Duration::from_micros(200),
-        rt_common::config::Mode::Realtime => Duration::from_millis(1),
-    };
-    let mut acks = 0u64;
-    let mut last_ack = None;
-    let mut recv_errors = 0u64;
-    let mut note_err = |rec: &mut Recorder, e: ipc::IpcError| {
-        recv_errors += 1;
-        if recv_errors <= 5 {
+/// What one pass took.
+struct Pass {
+    /// Messages taken (states, commands, frames, low-rate topics).
+    got: usize,
+    /// States taken.
+    n_states: usize,
+    /// STOP (control) or a signal arrived.
+    stop: Option<StopReason>,
+}
+
+/// The loop's counters and times.
+#[derive(Default)]
+struct Progress {
+    acks: u64,
+    last_ack: Option<u64>,
+    recv_errors: u64,
+    first_state: Option<Instant>,
+    last_state: Option<Instant>,
+}
+
+impl Progress {
+    /// A receive error: counted; the first five are logged into the recording.
+    fn note_err(&mut self, rec: &mut Recorder, e: ipc::IpcError) {
+        self.recv_errors += 1;
+        if self.recv_errors <= 5 {
             rec.own_log(level::ERROR, &format!("recorder: {e}"));
         }
-    };
+    }
 
-    let reason = loop {
-        let mut got = 0usize;
-        let mut stop: Option<StopReason> = None;
-        if rt_common::signals::stop_requested() {
-            stop = Some(StopReason::Signal);
-        }
+    /// One pass over the inputs: control, robot info, **states, then commands** (the order the ack relies on,
+    /// see [`crate::flow`]), frames, then the low-rate topics. On a stop, every state that is there is taken.
+    fn pass(&mut self, inputs: &mut Inputs, rec: &mut Recorder) -> Pass {
+        let mut stop = rt_common::signals::stop_requested().then_some(StopReason::Signal);
         loop {
-            match control.recv() {
+            match inputs.control.recv() {
                 Ok(Some(c)) => {
                     if c.kind == control_kind::STOP && (c.target_kind == service_kind::RECORDER || c.target_kind == u32::MAX) {
                         stop = Some(StopReason::Control);
                     }
                 }
                 Ok(None) => break,
-                Err(e) => note_err(&mut rec, e),
+                Err(e) => self.note_err(rec, e),
             }
         }
-        loop {
-            match info.recv() {
-                Ok(Some(i)) => rec.on_robot_info(&i),
-                Ok(None) => break,
-                Err(e) => note_err(&mut rec, e),
-            }
-        }
-        // States first, then commands (see crate::flow). On a stop, drain everything that is there.
+        drain!(self, rec, &inputs.info, on_robot_info);
         let budget = if stop.is_some() { usize::MAX } else { STATES_PER_PASS };
         let mut n_states = 0usize;
         while n_states < budget {
-            match states.recv() {
+            match inputs.states.recv() {
                 Ok(Some(s)) => {
                     if !rec.has_names() {
-                        wait_for_info(&info, &mut rec);
+                        wait_for_info(&inputs.info, rec);
                     }
-                    first_state.get_or_insert_with(Instant::now);
+                    self.first_state.get_or_insert_with(Instant::now);
                     rec.on_state(&s);
                     n_states += 1;
                 }
                 Ok(None) => break,
-                Err(e) => note_err(&mut rec, e),
+                Err(e) => self.note_err(rec, e),
             }
         }
-        got += n_states;
         if n_states > 0 {
-            last_state = Some(Instant::now());
+            self.last_state = Some(Instant::now());
         }
-        loop {
-            match commands.recv() {
-                Ok(Some(c)) => {
-                    rec.on_command(&c);
-                    got += 1;
-                }
-                Ok(None) => break,
-                Err(e) => note_err(&mut rec, e),
-            }
-        }
+        let mut got = n_states + drain!(self, rec, &inputs.commands, on_command);
         // Frames drained in every pass: in lockstep the sim keeps the unacked states below what
         // the frame buffer holds, so no frame is ever overwritten before it is taken.
-        for fs in frame_subs.iter_mut() {
+        for fs in inputs.frames.iter_mut() {
             loop {
                 match fs.recv_with(|h, d| rec.on_frame(h, d)) {
                     Ok(Some(())) => got += 1,
                     Ok(None) => break,
                     Err(e) => {
-                        note_err(&mut rec, e);
+                        self.note_err(rec, e);
                         break;
                     }
                 }
             }
         }
         rec.flow.commands_drained();
-        macro_rules! drain {
-            ($sub:expr, $f:ident) => {
-                loop {
-                    match $sub.recv() {
-                        Ok(Some(v)) => {
-                            rec.$f(&v);
-                            got += 1;
-                        }
-                        Ok(None) => break,
-                        Err(e) => note_err(&mut rec, e),
-                    }
-                }
-            };
+        got += drain!(self, rec, &inputs.targets, on_targets);
+        got += drain!(self, rec, &inputs.goals, on_motion_goal);
+        got += drain!(self, rec, &inputs.hit_q_ref, on_hit_q_ref);
+        if let Some(o) = &inputs.objects {
+            got += drain!(self, rec, o, on_objects);
         }
-        drain!(targets, on_targets);
-        drain!(goals, on_motion_goal);
-        drain!(hit_q_ref, on_hit_q_ref);
-        if let Some(o) = &objects {
-            drain!(o, on_objects);
-        }
-        drain!(pd_status, on_pd_status);
-        drain!(logs, on_log_line);
+        got += drain!(self, rec, &inputs.pd_status, on_pd_status);
+        got += drain!(self, rec, &inputs.logs, on_log_line);
+        Pass { got, n_states, stop }
+    }
 
-        // Ack: every ACK_EVERY states while the queue still holds more, at once when caught up.
-        let caught_up = n_states < STATES_PER_PASS;
-        if let Some(a) = rec.flow.take(if caught_up { 0 } else { ACK_EVERY }) {
-            let sim_ns = rec.sim_ns;
-            if ack_pub
-                .send_with(|m| {
-                    m.header = Header::new(0, sim_ns, 0, 0);
-                    m.header.source_seq = a;
-                    m.taken_through_seq = a;
-                })
-                .is_ok()
-            {
-                acks += 1;
-                last_ack = Some(a);
-            }
+    /// Ack: every [`ACK_EVERY`] states while the queue still holds more, at once when caught up.
+    fn ack(&mut self, rec: &mut Recorder, ack_pub: &mut Pub<RecorderAck>, caught_up: bool) {
+        let Some(a) = rec.flow.take(if caught_up { 0 } else { ACK_EVERY }) else { return };
+        let sim_ns = rec.sim_ns;
+        let sent = ack_pub.send_with(|m| {
+            m.header = Header::new(0, sim_ns, 0, 0);
+            m.header.source_seq = a;
+            m.taken_through_seq = a;
+        });
+        if sent.is_ok() {
+            self.acks += 1;
+            self.last_ack = Some(a);
         }
-        if state == service_state::READY && first_state.is_some() {
+    }
+}
+
+/// Runs the recorder until END, STOP or a signal. Returns the report (also written to the run folder).
+pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
+    let sa = &args.service;
+    let pipeline = Pipeline::load(&sa.pipeline).map_err(io_err)?;
+    let run = sa.run_id.as_str();
+    let node = ipc::node(run, "recorder").map_err(io_err)?;
+    let mut inputs = Inputs::open(&node, run, &pipeline)?;
+    let mut ack_pub = Pub::<RecorderAck>::new(&node, &names::recorder_ack(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
+    let mut heartbeat = Heartbeat::new(&node, run, service_kind::RECORDER, sa.epoch).map_err(io_err)?;
+    let mut rec = open_recording(args, &pipeline, &inputs)?;
+    let mut state = service_state::READY;
+    heartbeat.beat(state, 0);
+
+    let flush_every = Duration::from_millis(rec.config().flush_ms.max(1));
+    let busy_sleep = match pipeline.mode {
+        rt_common::config::Mode::Lockstep => Duration::from_micros(200),
+        rt_common::config::Mode::Realtime => Duration::from_millis(1),
+    };
+    let mut last_flush = Instant::now();
+    let mut last_hb = Instant::now();
+    let mut end_at: Option<Instant> = None;
+    let mut last_data = Instant::now();
+    let mut pr = Progress::default();
+    let reason = loop {
+        let pass = pr.pass(&mut inputs, &mut rec);
+        pr.ack(&mut rec, &mut ack_pub, pass.n_states < STATES_PER_PASS);
+        if state == service_state::READY && pr.first_state.is_some() {
             state = service_state::RUNNING;
-            send_status(state, rec.sim_ns, rec.file.messages());
+            heartbeat.beat(state, rec.file.messages());
             last_hb = Instant::now();
         }
-
         let now = Instant::now();
         if now.duration_since(last_flush) >= flush_every {
             rec.file.flush()?;
             last_flush = Instant::now();
         }
         if now.duration_since(last_hb) >= Duration::from_millis(500) {
-            send_status(state, rec.sim_ns, rec.file.messages());
+            heartbeat.beat(state, rec.file.messages());
             last_hb = now;
         }
         if rec.end_seen && end_at.is_none() {
             end_at = Some(now);
         }
-        if let Some(r) = stop {
+        if let Some(r) = pass.stop {
             break r;
         }
-        if let Some(t) = end_at {
-            if got == 0 && now.duration_since(t) >= END_LINGER {
-                break StopReason::End;
-            }
+        if end_at.is_some_and(|t| pass.got == 0 && now.duration_since(t) >= END_LINGER) {
+            break StopReason::End;
         }
-        if got == 0 {
-            // 200 µs while data flows in lockstep (1 ms in realtime: nobody waits for the recorder there); when nothing came for a while (before GO, paused), 2 ms, so an
-            // idle recorder costs little CPU on a 2-core machine. Either is far below what fills half of
-            // the 1024-sample buffer the sim waits on.
-            let quiet = last_data.elapsed();
-            std::thread::sleep(if quiet < IDLE_AFTER { busy_sleep } else { Duration::from_millis(2) });
+        if pass.got == 0 {
+            // 200 µs while data flows in lockstep (1 ms in realtime: nobody waits for the recorder there); when
+            // nothing came for a while (before GO, paused), 2 ms, so an idle recorder costs little CPU on a 2-core
+            // machine. Either is far below what fills half of the buffer the sim waits on.
+            std::thread::sleep(if last_data.elapsed() < IDLE_AFTER { busy_sleep } else { Duration::from_millis(2) });
         } else {
             last_data = Instant::now();
         }
     };
+    rec.counts.frames_rejected = inputs.frames.iter().map(|f| f.stats().rejected_total()).sum();
+    heartbeat.beat(service_state::STOPPING, rec.file.messages());
+    Ok(finish(rec, reason, &pr, sa))
+}
 
-    rec.counts.frames_rejected = frame_subs.iter().map(|f| f.stats().rejected_total()).sum();
-    send_status(service_state::STOPPING, rec.sim_ns, rec.file.messages());
-    let recording_s = match (first_state, last_state) {
+/// Logs the stop, finishes the file and writes the report into the run folder.
+fn finish(mut rec: Recorder, reason: StopReason, pr: &Progress, sa: &ServiceArgs) -> Report {
+    let recording_s = match (pr.first_state, pr.last_state) {
         (Some(a), Some(b)) => b.duration_since(a).as_secs_f64(),
         _ => 0.0,
     };
@@ -380,9 +411,9 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         taken: rec.counts.clone(),
         stop_reason: reason,
         finished,
-        last_ack,
-        acks,
-        receive_errors: recv_errors,
+        last_ack: pr.last_ack,
+        acks: pr.acks,
+        receive_errors: pr.recv_errors,
         recording_s,
         torques_every: cfg.torques_every,
         base_pose_every: cfg.base_pose_every,
@@ -391,7 +422,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     if let Err(e) = rt_common::report::write_report(&sa.run_dir, "recorder", sa.epoch, &report) {
         eprintln!("recorder: cannot write the report into {}: {e}", sa.run_dir.display());
     }
-    Ok(report)
+    report
 }
 
 /// A state came before the robot description: the description was published before it (or is

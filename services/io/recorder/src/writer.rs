@@ -291,8 +291,27 @@ impl JointTopic {
             JointTopic::HitQRef => topics::HIT_Q_REF,
         }
     }
+    /// Index of the topic in [`topics::ALL`] (the message counters), a constant per topic.
     fn count_index(self) -> usize {
-        topics::ALL.iter().position(|t| *t == self.topic()).expect("known topic")
+        match self {
+            JointTopic::Measured => 1,
+            JointTopic::Targets => 2,
+            JointTopic::MotionGoal => 3,
+            JointTopic::Torques => 4,
+            JointTopic::HitQRef => 7,
+        }
+    }
+}
+
+#[cfg(test)]
+mod joint_topic_tests {
+    use super::*;
+
+    #[test]
+    fn count_index_is_the_topics_place_in_all() {
+        for t in [JointTopic::Measured, JointTopic::Targets, JointTopic::MotionGoal, JointTopic::Torques, JointTopic::HitQRef] {
+            assert_eq!(topics::ALL[t.count_index()], t.topic());
+        }
     }
 }
 

@@ -522,11 +522,10 @@ impl Cameras {
         });
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let sh = shared.clone();
-        let run = run_id.to_string();
-        let cc = c.clone();
+        let job = RenderJob { c: c.clone(), mjcf, statics, run_id: run_id.to_string(), epoch, lockstep, nq };
         let thread = std::thread::Builder::new()
             .name("sim-cameras".into())
-            .spawn(move || render_thread(sh, cc, mjcf, statics, run, epoch, lockstep, nq, ready_tx))
+            .spawn(move || render_thread(sh, job, ready_tx))
             .map_err(|e| anyhow::anyhow!("cameras: cannot spawn the render thread: {e}"))?;
         match ready_rx.recv() {
             Ok(Ok(())) => {}
@@ -609,21 +608,30 @@ impl Cameras {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn render_thread(
-    sh: Arc<Shared>,
+/// What the render thread needs from the sim's start-up (moved into the thread).
+struct RenderJob {
     c: CamerasConfig,
     mjcf: PathBuf,
     statics: Vec<crate::scene::StaticPose>,
     run_id: String,
     epoch: u32,
     lockstep: bool,
+    /// Physics model's nq (the render model must match it).
     nq: usize,
-    ready: std::sync::mpsc::SyncSender<Result<(), String>>,
-) -> CameraReport {
+}
+
+/// Frame-time figures of the render loops.
+struct RenderFigures {
+    h_frame: hdrhistogram::Histogram<u64>,
+    h_pair: hdrhistogram::Histogram<u64>,
+}
+
+/// The render thread: set up (reporting success or the reason on `ready`), then render until told to stop.
+fn render_thread(sh: Arc<Shared>, job: RenderJob, ready: std::sync::mpsc::SyncSender<Result<(), String>>) -> CameraReport {
     // Normal priority whatever the spawning thread had (physics runs SCHED_FIFO).
     rt_common::time::sched_other();
     let t0 = monotonic_ns();
+    let c = &job.c;
     let mut rep = CameraReport {
         names: c.names.clone(),
         width_px: c.width_px,
@@ -633,149 +641,154 @@ fn render_thread(
         sched: "other".into(),
         ..Default::default()
     };
-    let node = match rt_common::ipc::node(&run_id, "sim_cameras") {
+    // The node outlives the renderer (its frame publishers are ports of it).
+    let node = match rt_common::ipc::node(&job.run_id, "sim_cameras") {
         Ok(n) => n,
         Err(e) => {
             let _ = ready.send(Err(format!("cameras: {e}")));
             return rep;
         }
     };
-    let (mut r, info, tris) = match Renderer::new(&mjcf, &statics, &c, &run_id, epoch, Some(&node)) {
-        Ok(x) => x,
+    let mut r = match init_renderer(&job, &node, &mut rep, t0) {
+        Ok(r) => r,
         Err(e) => {
-            let _ = ready.send(Err(format!("{e:#}")));
+            let _ = ready.send(Err(e));
             return rep;
         }
     };
-    if r.qpos.len() != nq {
-        let _ = ready.send(Err(format!("cameras: the render model has nq {} but physics has {nq}", r.qpos.len())));
-        return rep;
+    let _ = ready.send(Ok(()));
+    let mut fig = RenderFigures { h_frame: ms_hist(), h_pair: ms_hist() };
+    if job.lockstep {
+        render_lockstep(&sh, &mut r, &mut rep, &mut fig);
+    } else {
+        render_realtime(&sh, &mut r, &mut rep, &mut fig, (1e9 / c.rate_hz).round() as u64);
+    }
+    rep.render_ms_p50 = q_ms(&fig.h_frame, 0.5);
+    rep.render_ms_p99 = q_ms(&fig.h_frame, 0.99);
+    rep.render_ms_max = if fig.h_frame.is_empty() { 0.0 } else { fig.h_frame.max() as f64 * 1e-3 };
+    rep.pair_ms_p50 = q_ms(&fig.h_pair, 0.5);
+    rep.pair_ms_p99 = q_ms(&fig.h_pair, 0.99);
+    rep
+}
+
+/// Builds the renderer (render model, GL context, publishers), checks it against physics, and warms it up
+/// (one frame of each camera: shader compilation, texture upload, outside the figures). `init_s` counts from
+/// `t0_ns`, the thread's start.
+fn init_renderer(job: &RenderJob, node: &rt_common::ipc::RtNode, rep: &mut CameraReport, t0_ns: u64) -> Result<Renderer, String> {
+    let c = &job.c;
+    let (mut r, info, tris) = Renderer::new(&job.mjcf, &job.statics, c, &job.run_id, job.epoch, Some(node)).map_err(|e| format!("{e:#}"))?;
+    if r.qpos.len() != job.nq {
+        return Err(format!("cameras: the render model has nq {} but physics has {}", r.qpos.len(), job.nq));
     }
     rep.render_triangles = tris;
     rep.decimated_meshes = info.decimated;
     rep.full_res_meshes = info.full_res;
     rep.duplicate_geoms_hidden = info.duplicates_hidden;
-    // Warm-up: one frame of each camera (shader compilation, texture upload) outside the figures.
     let _ = r.data.forward();
     for i in 0..2 {
         r.draw(i);
     }
-    rep.init_s = (monotonic_ns() - t0) as f64 * 1e-9;
+    rep.init_s = (monotonic_ns() - t0_ns) as f64 * 1e-9;
     eprintln!(
         "sim: cameras {}×{} px at {} Hz on '{}': {} meshes decimated, {} at full resolution, {} duplicate geoms hidden, {} triangles drawn; ready in {:.2} s",
         c.width_px, c.height_px, c.rate_hz, c.mount_body, info.decimated, info.full_res, info.duplicates_hidden, tris, rep.init_s
     );
-    let _ = ready.send(Ok(()));
+    Ok(r)
+}
 
-    let mut h_frame = ms_hist();
-    let mut h_pair = ms_hist();
+/// Renders and sends both cameras of the state in `r.qpos`; false (and the report's error set, the shared
+/// `failed` flag raised) when a frame failed.
+fn render_pair(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &mut RenderFigures, stamp: (u64, u64, u64)) -> bool {
+    let (sim_ns, state_seq, wall) = stamp;
+    for i in 0..2 {
+        match r.frame(i, sim_ns, state_seq, wall) {
+            Ok(ms) => {
+                let _ = fig.h_frame.record((ms * 1e3).max(1.0) as u64);
+                rep.frames[i] += 1;
+            }
+            Err(e) => {
+                eprintln!("sim: cameras stopped: {e:#}");
+                rep.error = Some(format!("{e:#}"));
+                sh.failed.store(true, Ordering::Release);
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// Lockstep: one frame pair per state the physics thread requests, marked taken as soon as its snapshot is
+/// copied (physics goes on while it renders) and done once sent.
+fn render_lockstep(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &mut RenderFigures) {
+    let mut b = Backoff::new();
+    let mut done = 0u64;
+    let mut first_sim = u64::MAX;
+    let mut last_sim = 0u64;
+    loop {
+        if sh.requested.load(Ordering::Acquire) > done {
+            b = Backoff::new();
+            let Some(stamp) = sh.snap.read(&mut r.qpos) else { continue };
+            sh.taken.store(done + 1, Ordering::Release);
+            r.set_state();
+            let p0 = monotonic_ns();
+            let ok = render_pair(sh, r, rep, fig, stamp);
+            let _ = fig.h_pair.record(((monotonic_ns() - p0) / 1000).max(1));
+            first_sim = first_sim.min(stamp.0);
+            last_sim = last_sim.max(stamp.0);
+            done += 1;
+            sh.done.store(done, Ordering::Release);
+            if !ok {
+                break;
+            }
+        } else if sh.stop.load(Ordering::Acquire) {
+            break;
+        } else {
+            b.snooze();
+        }
+    }
+    let frames = rep.frames[0];
+    rep.rate_hz = if frames > 1 && last_sim > first_sim { (frames - 1) as f64 / ((last_sim - first_sim) as f64 * 1e-9) } else { 0.0 };
+}
+
+/// Realtime: wait for the first state (GO), then render the newest snapshot on absolute deadlines every
+/// `period_ns`; a pair that overruns skips slots (counted as dropped).
+fn render_realtime(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &mut RenderFigures, period_ns: u64) {
+    while sh.snap.writes() == 0 && !sh.stop.load(Ordering::Acquire) {
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     let mut age_sum_ns = 0f64;
     let mut pairs = 0u64;
     let mut first_ns = 0u64;
     let mut last_ns = 0u64;
-    let mut first_sim = u64::MAX;
-    let mut last_sim = 0u64;
-    let period_ns = (1e9 / c.rate_hz).round() as u64;
-    let fail = |rep: &mut CameraReport, e: anyhow::Error| {
-        eprintln!("sim: cameras stopped: {e:#}");
-        rep.error = Some(format!("{e:#}"));
-        sh.failed.store(true, Ordering::Release);
-    };
-    if lockstep {
-        let mut b = Backoff::new();
-        let mut done = 0u64;
-        loop {
-            if sh.requested.load(Ordering::Acquire) > done {
-                b = Backoff::new();
-                let Some((sim_ns, state_seq, wall)) = sh.snap.read(&mut r.qpos) else { continue };
-                sh.taken.store(done + 1, Ordering::Release);
-                r.set_state();
-                let p0 = monotonic_ns();
-                let mut ok = true;
-                for i in 0..2 {
-                    match r.frame(i, sim_ns, state_seq, wall) {
-                        Ok(ms) => {
-                            let _ = h_frame.record((ms * 1e3).max(1.0) as u64);
-                            rep.frames[i] += 1;
-                        }
-                        Err(e) => {
-                            fail(&mut rep, e);
-                            ok = false;
-                            break;
-                        }
-                    }
-                }
-                let _ = h_pair.record(((monotonic_ns() - p0) / 1000).max(1));
-                first_sim = first_sim.min(sim_ns);
-                last_sim = last_sim.max(sim_ns);
-                done += 1;
-                sh.done.store(done, Ordering::Release);
-                if !ok {
-                    break;
-                }
-            } else if sh.stop.load(Ordering::Acquire) {
-                break;
-            } else {
-                b.snooze();
-            }
+    let mut clock = Periodic::new(period_ns, monotonic_ns());
+    while !sh.stop.load(Ordering::Acquire) {
+        let (now, _) = clock.wait();
+        if sh.stop.load(Ordering::Acquire) {
+            break;
         }
-        let frames = rep.frames[0];
-        rep.rate_hz = if frames > 1 && last_sim > first_sim { (frames - 1) as f64 / ((last_sim - first_sim) as f64 * 1e-9) } else { 0.0 };
-    } else {
-        // Realtime: wait for the first state (GO), then render on absolute deadlines.
-        while sh.snap.writes() == 0 && !sh.stop.load(Ordering::Acquire) {
-            std::thread::sleep(std::time::Duration::from_millis(1));
+        let Some(stamp) = sh.snap.read(&mut r.qpos) else { continue };
+        r.set_state();
+        let p0 = monotonic_ns();
+        if !render_pair(sh, r, rep, fig, stamp) {
+            break;
         }
-        let mut clock = Periodic::new(period_ns, monotonic_ns());
-        while !sh.stop.load(Ordering::Acquire) {
-            let (now, _) = clock.wait();
-            if sh.stop.load(Ordering::Acquire) {
-                break;
-            }
-            let Some((sim_ns, state_seq, wall)) = sh.snap.read(&mut r.qpos) else { continue };
-            r.set_state();
-            let p0 = monotonic_ns();
-            let mut ok = true;
-            for i in 0..2 {
-                match r.frame(i, sim_ns, state_seq, wall) {
-                    Ok(ms) => {
-                        let _ = h_frame.record((ms * 1e3).max(1.0) as u64);
-                        rep.frames[i] += 1;
-                    }
-                    Err(e) => {
-                        fail(&mut rep, e);
-                        ok = false;
-                        break;
-                    }
-                }
-            }
-            if !ok {
-                break;
-            }
-            let end = monotonic_ns();
-            let _ = h_pair.record(((end - p0) / 1000).max(1));
-            age_sum_ns += end.saturating_sub(wall) as f64;
-            pairs += 1;
-            if first_ns == 0 {
-                first_ns = now;
-            }
-            last_ns = now;
-            if end > clock.next_ns {
-                rep.frames_late += 1;
-            }
+        let end = monotonic_ns();
+        let _ = fig.h_pair.record(((end - p0) / 1000).max(1));
+        age_sum_ns += end.saturating_sub(stamp.2) as f64;
+        pairs += 1;
+        if first_ns == 0 {
+            first_ns = now;
         }
-        let frames = rep.frames[0];
-        rep.rate_hz = if frames > 1 && last_ns > first_ns { (frames - 1) as f64 / ((last_ns - first_ns) as f64 * 1e-9) } else { 0.0 };
-        let slots = if last_ns > first_ns { (last_ns - first_ns) / period_ns + 1 } else { frames };
-        rep.frames_dropped = slots.saturating_sub(frames);
-        rep.state_age_ms_mean = if pairs > 0 { age_sum_ns / pairs as f64 * 1e-6 } else { 0.0 };
+        last_ns = now;
+        if end > clock.next_ns {
+            rep.frames_late += 1;
+        }
     }
-    rep.render_ms_p50 = q_ms(&h_frame, 0.5);
-    rep.render_ms_p99 = q_ms(&h_frame, 0.99);
-    rep.render_ms_max = if h_frame.is_empty() { 0.0 } else { h_frame.max() as f64 * 1e-3 };
-    rep.pair_ms_p50 = q_ms(&h_pair, 0.5);
-    rep.pair_ms_p99 = q_ms(&h_pair, 0.99);
-    rep
+    let frames = rep.frames[0];
+    rep.rate_hz = if frames > 1 && last_ns > first_ns { (frames - 1) as f64 / ((last_ns - first_ns) as f64 * 1e-9) } else { 0.0 };
+    let slots = if last_ns > first_ns { (last_ns - first_ns) / period_ns + 1 } else { frames };
+    rep.frames_dropped = slots.saturating_sub(frames);
+    rep.state_age_ms_mean = if pairs > 0 { age_sum_ns / pairs as f64 * 1e-6 } else { 0.0 };
 }
 
 #[cfg(test)]

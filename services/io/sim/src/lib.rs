@@ -8,6 +8,7 @@
 //! not of the step before.
 
 pub mod camera;
+pub mod gates;
 pub mod meshes;
 pub mod run;
 pub mod scene;

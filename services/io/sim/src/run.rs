@@ -1,15 +1,16 @@
-//! The sim process: lockstep and realtime loops over iceoryx2.
+//! The sim process: lockstep and realtime loops over iceoryx2. What a lockstep step waits for (recorder,
+//! supervisor, PD) is one state machine, [`crate::gates`]; this module wires its peers to iceoryx2.
 
 use crate::camera::{CameraReport, Cameras};
+use crate::gates::{Gate, LockstepGates, Needs, Peers, Verdict};
 use crate::SimCore;
+use iceoryx2::prelude::ZeroCopySend;
 use rt_common::config::{Mode, Pipeline};
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, IpcError, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
-use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, ServiceStatus,
-};
+use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState};
 
 /// What the sim reports at exit (merged into the run summary by the supervisor).
 #[derive(Debug, Default, Clone, Serialize)]
@@ -135,14 +136,38 @@ impl LatencyMeter {
     }
 }
 
+/// A payload that acks "everything through sequence number n" (a lockstep gate's release).
+pub trait AckedThrough {
+    /// The sequence number acked through.
+    fn acked_through(&self) -> u64;
+}
+
+impl AckedThrough for RecorderAck {
+    fn acked_through(&self) -> u64 {
+        self.taken_through_seq
+    }
+}
+
+/// The payload of the supervisor's acks on `<run>/supervisor/task_ack` (decisions taken through a state).
+pub type SupervisorAck = RecorderAck;
+
+/// Drains `sub`: the highest "acked through" received, if any.
+fn drain_acks<T: AckedThrough + Payload + ZeroCopySend + core::fmt::Debug>(sub: &Sub<T>) -> Result<Option<u64>, IpcError> {
+    let mut max: Option<u64> = None;
+    while let Some(a) = sub.recv()? {
+        max = Some(max.map_or(a.acked_through(), |m| m.max(a.acked_through())));
+    }
+    Ok(max)
+}
+
 struct Ports {
     state: Pub<RobotState>,
-    status: Pub<ServiceStatus>,
+    heartbeat: Heartbeat,
     cmd: Sub<MotorCommand>,
     control: Sub<Control>,
     ack: Sub<RecorderAck>,
-    /// Supervisor → sim: task-layer decisions taken through this state (lockstep gate).
-    task_ack: Sub<RecorderAck>,
+    /// Supervisor → sim: decisions taken through this state (lockstep gate).
+    supervisor_ack: Sub<SupervisorAck>,
     info: Pub<shared_types::RobotInfo>,
     /// A STOP stamped with a sim time (`args[0]` s > 0, the task layer's in lockstep): the run ends at
     /// the first step at or after it, whenever the message was read — so runs repeat exactly.
@@ -170,15 +195,6 @@ fn recorder_max_lag(decimation: u32) -> u64 {
     let per_step = Qos::STREAM.max_buffer as u64 / 2;
     let policy = Qos::POLICY.max_buffer as u64 / 2 * decimation.max(1) as u64;
     per_step.min(policy)
-}
-
-fn status(p: &mut Pub<ServiceStatus>, state: u32, counter: u64) {
-    let mut s = ServiceStatus::zeroed();
-    s.kind = service_kind::SIM;
-    s.state = state;
-    s.pid = std::process::id();
-    s.counter = counter;
-    let _ = p.send(&s);
 }
 
 /// Writes checkpoints of the physics state off the real-time thread, so a restarted sim (after a
@@ -248,11 +264,11 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     let mut ports = Ports {
         info: Pub::new(&node, &names::robot_info(run), Qos::LATCHED, args.epoch)?,
         state: Pub::new(&node, &names::robot_state(run), Qos::STREAM, args.epoch)?,
-        status: Pub::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?,
+        heartbeat: Heartbeat::new(&node, run, service_kind::SIM, args.epoch)?,
         cmd: Sub::new(&node, &names::motor_command(run), Qos::STREAM, 64)?,
         control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
         ack: Sub::new(&node, &names::recorder_ack(run), Qos::STATUS, 16)?,
-        task_ack: Sub::new(&node, &names::task_ack(run), Qos::STATUS, 16)?,
+        supervisor_ack: Sub::new(&node, &names::task_ack(run), Qos::STATUS, 16)?,
         stop_at_ns: None,
         deferred: [None; 4],
     };
@@ -262,7 +278,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         // Object states on <run>/sim/objects at policy (and task) ticks.
         s.open_publisher(&node, run, args.epoch)?;
     }
-    status(&mut ports.status, service_state::READY, 0);
+    ports.heartbeat.beat(service_state::READY, 0);
     eprintln!(
         "sim: {} joints, dt {} s, mode {}; waiting for GO",
         core.n_joints(),
@@ -285,12 +301,12 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         }
         if monotonic_ns() - last_beat > 500_000_000 {
             ports.info.refresh();
-            status(&mut ports.status, service_state::READY, 0);
+            ports.heartbeat.beat(service_state::READY, 0);
             last_beat = monotonic_ns();
         }
         std::thread::sleep(std::time::Duration::from_micros(200));
     }
-    status(&mut ports.status, service_state::RUNNING, 0);
+    ports.heartbeat.beat(service_state::RUNNING, 0);
     let mut r = match p.mode {
         Mode::Lockstep => lockstep(&p, &mut core, &mut ports, cams.as_mut()),
         Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path), cams.as_ref()),
@@ -325,27 +341,6 @@ fn task_tick_steps(p: &Pipeline) -> Option<u64> {
     let t = p.task.as_ref()?;
     let rate_hz = t.monitor_rate_hz.unwrap_or(1.0);
     Some(((1.0 / (rate_hz * p.sim.timestep_s)).round() as u64).max(1))
-}
-
-/// Lockstep task gate: on a TASK_TICK state, wait until the supervisor has taken its decisions on it
-/// (planner call, monitor check, skill switch) — so the same seed gives the same run whatever the
-/// backends' latency. No supervisor publishing acks (a sim run on its own): no wait.
-fn wait_task_ack(ports: &mut Ports, state_seq: u64, acked: &mut Option<u64>, stopped: &mut bool) -> anyhow::Result<u64> {
-    let w0 = monotonic_ns();
-    let mut b = Backoff::new();
-    loop {
-        while let Some(a) = ports.task_ack.recv()? {
-            *acked = Some(acked.map_or(a.taken_through_seq, |x: u64| x.max(a.taken_through_seq)));
-        }
-        if acked.is_some_and(|a| a >= state_seq) || ports.task_ack.publishers() == 0 {
-            break;
-        }
-        if signals::stop_requested() || b_check_control(ports, stopped)? {
-            break;
-        }
-        b.snooze();
-    }
-    Ok(monotonic_ns() - w0)
 }
 
 struct Track {
@@ -427,23 +422,97 @@ fn timed_step(core: &mut SimCore, phys_ns: &mut u64) -> u64 {
     now
 }
 
+/// The PD's side of a lockstep step: the torque taken for it, the newest PD epoch, pipeline latency.
+struct PdInput {
+    tau: [f64; shared_types::MAX_JOINTS],
+    /// During a PD swap two instances publish: commands of older epochs are ignored.
+    epoch: u32,
+    meter: LatencyMeter,
+}
+
+/// The gates' peers over iceoryx2 (see [`crate::gates`] for what each gate does with them).
+struct LockstepPeers<'a> {
+    ports: &'a mut Ports,
+    pd: &'a mut PdInput,
+}
+
+impl Peers for LockstepPeers<'_> {
+    fn acked_through(&mut self, gate: Gate) -> anyhow::Result<Option<u64>> {
+        Ok(match gate {
+            Gate::Recorder => drain_acks(&self.ports.ack)?,
+            Gate::Supervisor => drain_acks(&self.ports.supervisor_ack)?,
+            Gate::Pd => None,
+        })
+    }
+
+    fn present(&self, gate: Gate) -> bool {
+        match gate {
+            Gate::Recorder => self.ports.ack.publishers() > 0,
+            Gate::Supervisor => self.ports.supervisor_ack.publishers() > 0,
+            Gate::Pd => true,
+        }
+    }
+
+    fn take_command(&mut self, n: u64) -> anyhow::Result<bool> {
+        let mut got = false;
+        while let Some(c) = self.ports.cmd.recv()? {
+            if c.header.epoch < self.pd.epoch {
+                continue;
+            }
+            self.pd.epoch = c.header.epoch;
+            if c.header.source_seq == n {
+                self.pd.tau[..c.n_joints as usize].copy_from_slice(&c.tau_nm[..c.n_joints as usize]);
+                got = true;
+                self.pd.meter.applied(&c, monotonic_ns());
+            }
+        }
+        Ok(got)
+    }
+
+    fn signal(&self) -> bool {
+        signals::stop_requested()
+    }
+
+    fn stop_now(&mut self) -> anyhow::Result<bool> {
+        check_control_while_waiting(self.ports)
+    }
+}
+
+/// Polls the gates of step `n` until it may be taken (false) or the run stops (true); snoozes while a gate
+/// holds (a fresh backoff for each gate, as each wait starts from spinning).
+fn wait_gates(gates: &mut LockstepGates, peers: &mut LockstepPeers, n: u64) -> anyhow::Result<bool> {
+    let mut held = None;
+    let mut b = Backoff::new();
+    loop {
+        match gates.poll(peers, monotonic_ns())? {
+            Verdict::Step => return Ok(false),
+            Verdict::Stop => return Ok(true),
+            Verdict::Stalled(_) => {
+                eprintln!("sim: lockstep step {n}: no PD command for 5 s (is the PD running?); still waiting");
+                b.snooze();
+            }
+            Verdict::Wait(g) => {
+                if held != Some(g) {
+                    held = Some(g);
+                    b = Backoff::new();
+                }
+                b.snooze();
+            }
+        }
+    }
+}
+
 fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Cameras>) -> anyhow::Result<SimReport> {
     let total = (p.duration_s / core.dt_s).round() as u64;
     let mut t = new_track(p, core);
     let mut st = RobotState::zeroed();
     let mut n: u64 = 0;
     let mut seq: u64 = 0;
-    let mut acked: Option<u64> = None;
     // With cameras, the recorder's frame backlog must also stay within the frame buffer.
     let max_lag = recorder_max_lag(p.tracker.decimation).min(cams.as_ref().map_or(u64::MAX, |c| c.max_recorder_lag_states));
-    let mut meter = LatencyMeter::new();
-    let mut pd_epoch = 0u32;
-    let mut tau = [0.0f64; shared_types::MAX_JOINTS];
+    let mut gates = LockstepGates::new(max_lag);
+    let mut pd = PdInput { tau: [0.0; shared_types::MAX_JOINTS], epoch: 0, meter: LatencyMeter::new() };
     let mut reset_flag = 0u32;
-    let mut wait_pd_ns = 0u64;
-    let mut wait_rec_ns = 0u64;
-    let mut wait_task_ns = 0u64;
-    let mut task_acked: Option<u64> = None;
     let mut phys_ns = 0u64;
     let mut stopped = false;
     while t.r.steps < total {
@@ -472,71 +541,14 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
             // Frames at k / rate_hz of sim time, of exactly this state.
             c.lockstep_state(core, state_seq);
         }
-
-        // Lossless recording: keep the recorder's backlog under half its buffer.
-        let recorder_alive = ports.ack.publishers() > 0;
-        if recorder_alive {
-            let w0 = monotonic_ns();
-            let mut b = Backoff::new();
-            loop {
-                while let Some(a) = ports.ack.recv()? {
-                    acked = Some(acked.map_or(a.taken_through_seq, |x: u64| x.max(a.taken_through_seq)));
-                }
-                let lag = state_seq + 1 - acked.map_or(0, |a| a + 1);
-                if lag <= max_lag || ports.ack.publishers() == 0 {
-                    break;
-                }
-                if signals::stop_requested() {
-                    break;
-                }
-                b.snooze();
-            }
-            wait_rec_ns += monotonic_ns() - w0;
+        // Recorder backlog, the supervisor's decisions, the PD's command: see crate::gates.
+        gates.arm(state_seq, Needs::for_state(flags));
+        if wait_gates(&mut gates, &mut LockstepPeers { ports, pd: &mut pd }, n)? {
+            stopped = true;
+            break;
         }
-        if flags & state_flags::TASK_TICK != 0 {
-            wait_task_ns += wait_task_ack(ports, state_seq, &mut task_acked, &mut stopped)?;
-            if stopped {
-                break;
-            }
-        }
-
         if flags & state_flags::PD_TICK != 0 {
-            let w0 = monotonic_ns();
-            let mut b = Backoff::new();
-            let mut got = false;
-            let mut warned = false;
-            while !got {
-                while let Some(c) = ports.cmd.recv()? {
-                    if c.header.epoch < pd_epoch {
-                        continue;
-                    }
-                    pd_epoch = c.header.epoch;
-                    if c.header.source_seq == state_seq {
-                        tau[..c.n_joints as usize].copy_from_slice(&c.tau_nm[..c.n_joints as usize]);
-                        got = true;
-                        meter.applied(&c, monotonic_ns());
-                    }
-                }
-                if !got {
-                    if signals::stop_requested() {
-                        stopped = true;
-                        break;
-                    }
-                    if !warned && monotonic_ns() - w0 > 5_000_000_000 {
-                        eprintln!("sim: lockstep step {n}: no PD command for 5 s (is the PD running?); still waiting");
-                        warned = true;
-                    }
-                    if b_check_control(ports, &mut stopped)? {
-                        break;
-                    }
-                    b.snooze();
-                }
-            }
-            wait_pd_ns += monotonic_ns() - w0;
-            if stopped {
-                break;
-            }
-            core.apply_torques(&tau);
+            core.apply_torques(&pd.tau);
         }
         let now = timed_step(core, &mut phys_ns);
         n += 1;
@@ -552,27 +564,26 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     ports.state.send(&st)?;
     t.r.sim_time_s = core.time_s();
     t.r.nonfinite_torques = core.nonfinite_torques;
-    t.r.wait_pd_s = wait_pd_ns as f64 * 1e-9;
-    t.r.pipeline_latency = meter.report();
-    t.r.wait_recorder_s = wait_rec_ns as f64 * 1e-9;
-    t.r.wait_task_s = wait_task_ns as f64 * 1e-9;
+    t.r.wait_pd_s = gates.waited_ns(Gate::Pd) as f64 * 1e-9;
+    t.r.pipeline_latency = pd.meter.report();
+    t.r.wait_recorder_s = gates.waited_ns(Gate::Recorder) as f64 * 1e-9;
+    t.r.wait_task_s = gates.waited_ns(Gate::Supervisor) as f64 * 1e-9;
     t.r.physics_s = phys_ns as f64 * 1e-9;
     rt_common::time::sched_other();
     t.r.stopped_early = stopped;
-    status(&mut ports.status, service_state::STOPPING, t.r.steps);
+    ports.heartbeat.beat(service_state::STOPPING, t.r.steps);
     Ok(t.r)
 }
 
-/// Checks the control channel for STOP while waiting (rarely: every call is cheap).
-fn b_check_control(ports: &mut Ports, stopped: &mut bool) -> anyhow::Result<bool> {
-    // Only STOP matters while waiting; other messages are handled at the next step.
+/// Reads one control message while a gate holds: true on a STOP that ends the run now (a STOP stamped with a
+/// sim time is remembered instead); other messages are deferred to the next step's control check.
+fn check_control_while_waiting(ports: &mut Ports) -> anyhow::Result<bool> {
     if ports.control.publishers() == 0 {
         return Ok(false);
     }
     if let Some(c) = ports.control.recv()? {
         if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::SIM) {
             if ports.stop_now(&c) {
-                *stopped = true;
                 return Ok(true);
             }
         } else if let Some(slot) = ports.deferred.iter_mut().find(|d| d.is_none()) {
@@ -682,7 +693,7 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
             ports.info.refresh();
         }
         if now - last_beat > 500_000_000 {
-            status(&mut ports.status, service_state::RUNNING, t.r.steps);
+            ports.heartbeat.beat(service_state::RUNNING, t.r.steps);
             last_beat = now;
         }
     }
@@ -695,6 +706,6 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     t.r.nonfinite_torques = core.nonfinite_torques;
     t.r.physics_s = phys_ns as f64 * 1e-9;
     t.r.stopped_early = stopped;
-    status(&mut ports.status, service_state::STOPPING, t.r.steps);
+    ports.heartbeat.beat(service_state::STOPPING, t.r.steps);
     Ok(t.r)
 }

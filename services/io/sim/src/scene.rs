@@ -463,9 +463,10 @@ impl Scene {
         self.fill(d, source_seq, sim_time_ns);
         self.msg.header.wall_time_ns = wall_ns;
         self.msg.header.source_wall_ns = wall_ns;
-        let (p, msg) = (self.publisher.as_mut().expect("checked"), &*self.msg);
-        p.send(msg)?;
-        self.published += 1;
+        if let Some(p) = self.publisher.as_mut() {
+            p.send(&self.msg)?;
+            self.published += 1;
+        }
         Ok(())
     }
 

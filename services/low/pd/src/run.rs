@@ -3,13 +3,13 @@
 use crate::controller::{Limits, PdController, Timing, Transition};
 use hdrhistogram::Histogram;
 use rt_common::config::{Mode, Pipeline};
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
 use shared_types::{
     control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus, RobotInfo,
-    RobotState, ServiceStatus,
+    RobotState,
 };
 
 /// What the PD reports at exit.
@@ -59,20 +59,11 @@ struct Ports {
     control: Sub<Control>,
     cmd: Pub<MotorCommand>,
     pd_status: Pub<PdStatus>,
-    status: Pub<ServiceStatus>,
+    heartbeat: Heartbeat,
     window_mark: u64,
     /// Realtime: longest tick and latest wake-up since the window mark, ns.
     win_tick_ns: u64,
     win_late_ns: u64,
-}
-
-fn heartbeat(p: &mut Pub<ServiceStatus>, state: u32, ticks: u64) {
-    let mut s = ServiceStatus::zeroed();
-    s.kind = service_kind::PD;
-    s.state = state;
-    s.pid = std::process::id();
-    s.counter = ticks;
-    let _ = p.send(&s);
 }
 
 fn publish_status(ports: &mut Ports, pd: &PdController, now_ns: u64, misses: u64, sim_ns: u64, epoch: u32) {
@@ -105,7 +96,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
         control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
         cmd: Pub::new(&node, &names::motor_command(run), Qos::STREAM, args.epoch)?,
         pd_status: Pub::new(&node, &names::pd_status(run), Qos::STATUS, args.epoch)?,
-        status: Pub::new(&node, &names::service_status(run), Qos::STATUS, args.epoch)?,
+        heartbeat: Heartbeat::new(&node, run, service_kind::PD, args.epoch)?,
         state: Sub::new(&node, &names::robot_state(run), Qos::STREAM, 64)?,
         window_mark: 0,
         win_tick_ns: 0,
@@ -120,7 +111,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
     if p.mode == Mode::Lockstep {
         while ports.targets.recv()?.is_some() {}
     }
-    heartbeat(&mut ports.status, service_state::READY, 0);
+    ports.heartbeat.beat(service_state::READY, 0);
     let period_ns = info.physics_dt_ns * p.pd.decimation as u64;
     let report = match p.mode {
         Mode::Lockstep => lockstep(&p, &mut pd, &mut ports),
@@ -180,7 +171,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
     let mut b = Backoff::new();
     let mut targets_for: u64 = u64::MAX; // source_seq of the newest accepted targets
     let mut used = shared_types::Header::default(); // header of the targets in use
-    heartbeat(&mut ports.status, service_state::RUNNING, 0);
+    ports.heartbeat.beat(service_state::RUNNING, 0);
     'outer: loop {
         let Some(s) = ports.state.recv()? else {
             if signals::stop_requested() {
@@ -193,7 +184,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
             }
             let now = monotonic_ns();
             if now - beat > 500_000_000 {
-                heartbeat(&mut ports.status, service_state::RUNNING, pd.ticks);
+                ports.heartbeat.beat(service_state::RUNNING, pd.ticks);
                 beat = now;
             }
             b.snooze();
@@ -280,7 +271,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
     let mut last_stage = pd.stage();
     let mut clock = Periodic::new(period_ns, monotonic_ns() + period_ns);
     let mut beat = monotonic_ns();
-    heartbeat(&mut ports.status, service_state::RUNNING, 0);
+    ports.heartbeat.beat(service_state::RUNNING, 0);
     let mut ended = false;
     let mut exit_damping_sent = false;
     loop {
@@ -339,7 +330,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             publish_status(ports, pd, now, clock.misses, s.header.sim_time_ns, filt.newest);
         }
         if now - beat > 500_000_000 {
-            heartbeat(&mut ports.status, service_state::RUNNING, pd.ticks);
+            ports.heartbeat.beat(service_state::RUNNING, pd.ticks);
             beat = now;
         }
     }

@@ -415,3 +415,64 @@ pub fn check_spec(argv: &[String]) -> anyhow::Result<serde_json::Value> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::Payload;
+
+    fn pipeline(command_source: &str) -> Pipeline {
+        let text = format!(
+            r#"name = "t"
+mode = "lockstep"
+duration_s = 1.0
+[sim]
+robot = "config/robots/g1_12dof.toml"
+timestep_s = 0.002
+[pd]
+[tracker]
+policy = "config/policies/unitree_rlgym_g1_walk.toml"
+decimation = 10
+command_source = "{command_source}"
+[command]
+schedule = [[0.0, 0.1, 0.0, 0.0], [2.0, 0.5, -0.2, 0.3]]
+"#
+        );
+        rt_common::config::parse_toml(std::path::Path::new("t.toml"), &text).unwrap()
+    }
+
+    fn goal(v: [f64; 3]) -> MotionGoal {
+        let mut g = MotionGoal::zeroed();
+        (g.vx_m_s, g.vy_m_s, g.yaw_rate_rad_s) = (v[0], v[1], v[2]);
+        g
+    }
+
+    #[test]
+    fn hit_step_start_rounds_down_to_the_25hz_step() {
+        assert_eq!(hit_step_start_ns(0), 0);
+        assert_eq!(hit_step_start_ns(39_999_999), 0);
+        assert_eq!(hit_step_start_ns(40_000_000), 40_000_000);
+        assert_eq!(hit_step_start_ns(1_234_000_000), 1_200_000_000);
+    }
+
+    #[test]
+    fn skill_command_is_zero_without_a_goal_or_with_a_non_finite_component() {
+        assert_eq!(skill_command(None), [0.0; 3]);
+        assert_eq!(skill_command(Some(&goal([0.4, -0.1, 0.2]))), [0.4, -0.1, 0.2]);
+        assert_eq!(skill_command(Some(&goal([0.4, f64::NAN, 0.2]))), [0.0; 3]);
+        assert_eq!(skill_command(Some(&goal([f64::INFINITY, 0.0, 0.0]))), [0.0; 3]);
+    }
+
+    #[test]
+    fn command_is_the_override_else_the_schedule_or_the_skill() {
+        let sched = pipeline("schedule");
+        let g = goal([0.7, 0.0, 0.0]);
+        assert_eq!(command_at(None, &sched, Some(&g), 1.0), [0.1, 0.0, 0.0]);
+        assert_eq!(command_at(None, &sched, Some(&g), 2.5), [0.5, -0.2, 0.3]);
+        assert_eq!(command_at(Some([0.0, 0.3, 0.0]), &sched, Some(&g), 2.5), [0.0, 0.3, 0.0]);
+        let skill = pipeline("skill");
+        assert_eq!(command_at(None, &skill, Some(&g), 2.5), [0.7, 0.0, 0.0]);
+        assert_eq!(command_at(None, &skill, None, 2.5), [0.0; 3]);
+        assert_eq!(command_at(Some([0.2, 0.0, 0.0]), &skill, Some(&g), 2.5), [0.2, 0.0, 0.0]);
+    }
+}

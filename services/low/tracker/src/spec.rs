@@ -537,3 +537,143 @@ impl TermSpec {
         serde_json::from_value::<Source>(serde_json::Value::String(self.name.clone())).ok()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SPEC: &str = r#"
+name = "t"
+model = "m.onnx"
+[joints]
+names = ["a", "b"]
+default_q_rad = [0.1, -0.1]
+[gains]
+kp_nm_rad = [10.0, 10.0]
+kd_nm_s_rad = [1.0, 1.0]
+[[input]]
+name = "obs"
+shape = [1, 6]
+role = "observation"
+[[input]]
+name = "h_in"
+shape = [1, 4]
+role = "recurrent"
+from_output = "h_out"
+[[output]]
+name = "actions"
+shape = [1, 2]
+role = "action"
+[[output]]
+name = "h_out"
+shape = [1, 4]
+role = "recurrent"
+[observation]
+order = "explicit"
+[[observation.term]]
+name = "dof_pos"
+[[observation.term]]
+name = "sin_phase"
+[[observation.term]]
+name = "cos_phase"
+[[observation.term]]
+name = "pad"
+source = "zeros"
+size = 2
+[action]
+scale = 0.25
+[phase]
+kind = "sim_time"
+period_s = 0.8
+"#;
+
+    fn spec() -> PolicySpec {
+        PolicySpec::parse(Path::new("t.toml"), SPEC).unwrap()
+    }
+
+    /// The key of the error `validate` gives.
+    fn key_of(s: &PolicySpec) -> String {
+        match s.validate(Path::new("t.toml")).unwrap_err() {
+            ConfigError::Invalid { key, path, .. } => {
+                assert_eq!(path, Path::new("t.toml"));
+                key
+            }
+            e => panic!("not a value error: {e}"),
+        }
+    }
+
+    #[test]
+    fn a_consistent_spec_validates() {
+        let s = spec();
+        assert!(s.validate(Path::new("t.toml")).is_ok());
+        assert_eq!(s.obs_input().map(|t| t.len()), Some(6));
+        assert_eq!(s.ordered_terms().len(), 4);
+    }
+
+    #[test]
+    fn joints_and_gains_are_a_list_xor_a_metadata_key() {
+        let mut s = spec();
+        s.joints.names_from_metadata = Some("dof_names".into());
+        assert_eq!(key_of(&s), "joints");
+        let mut s = spec();
+        s.joints.default_q_rad.push(0.0);
+        assert_eq!(key_of(&s), "joints.default_q_rad");
+        let mut s = spec();
+        s.gains.kd_nm_s_rad = None;
+        assert_eq!(key_of(&s), "gains.kd_nm_s_rad");
+    }
+
+    #[test]
+    fn tensors_need_one_observation_one_action_and_a_fed_back_output() {
+        let mut s = spec();
+        s.inputs[1].from_output = Some("nope".into());
+        assert_eq!(key_of(&s), "input[1].from_output");
+        let mut s = spec();
+        s.outputs[1].shape = vec![1, 5];
+        assert_eq!(key_of(&s), "input[1].from_output");
+        let mut s = spec();
+        s.outputs[0].role = TensorRole::Recurrent;
+        assert_eq!(key_of(&s), "output");
+        let mut s = spec();
+        s.outputs[1].role = TensorRole::Observation;
+        assert_eq!(key_of(&s), "output[1].role");
+        let mut s = spec();
+        s.inputs[1].role = TensorRole::Action;
+        assert_eq!(key_of(&s), "input[1].role");
+    }
+
+    #[test]
+    fn observation_terms_are_checked_in_order() {
+        let mut s = spec();
+        s.observation.history = 0;
+        assert_eq!(key_of(&s), "observation.history");
+        let mut s = spec();
+        s.observation.terms[1].name = "dof_pos".into();
+        assert_eq!(key_of(&s), "observation.term");
+        let mut s = spec();
+        s.observation.terms[3].size = None;
+        assert_eq!(key_of(&s), "observation.term[3].size");
+        let mut s = spec();
+        s.phase = None;
+        assert_eq!(key_of(&s), "observation.term[1]");
+        let mut s = spec();
+        s.observation.terms[0].name = "dof_position".into();
+        assert_eq!(key_of(&s), "observation.term[0].source");
+        let mut s = spec();
+        s.observation.terms[0].source = Some(Source::MotionCommand);
+        assert_eq!(key_of(&s), "motion");
+    }
+
+    #[test]
+    fn phase_periods_must_be_positive() {
+        let mut s = spec();
+        s.phase = Some(PhaseSpec::SimTime { period_s: 0.0 });
+        assert_eq!(key_of(&s), "phase.period_s");
+        s.phase = Some(PhaseSpec::SimTime { period_s: f64::NAN });
+        assert_eq!(key_of(&s), "phase.period_s");
+        s.phase = Some(PhaseSpec::Holosoma { rate_hz: 50.0, gait_period_s: 1.0, start_rad: vec![], stand_threshold: 0.01 });
+        assert_eq!(key_of(&s), "phase");
+        s.phase = Some(PhaseSpec::Holosoma { rate_hz: 50.0, gait_period_s: 1.0, start_rad: vec![0.0, 3.1], stand_threshold: 0.01 });
+        assert!(s.validate(Path::new("t.toml")).is_ok());
+    }
+}
