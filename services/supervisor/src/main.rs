@@ -121,6 +121,10 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     };
     let mut summary = result?;
     summary["ipc_leftover_files"] = serde_json::json!(rt_supervisor::cleanup::files_of_run(&spec.run_id).len().max(leftovers));
-    std::fs::write(run_dir.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
+    let summary_file = run_dir.join("summary.json");
+    std::fs::write(&summary_file, serde_json::to_vec_pretty(&summary)?)?;
+    // One human line on stderr; the JSON stays the last stdout line.
+    let shown = summary_file.strip_prefix(&root).unwrap_or(&summary_file);
+    eprintln!("{}", rt_supervisor::summary::headline(&summary, &shown.display().to_string()));
     Ok(summary)
 }

@@ -48,7 +48,7 @@ pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Optio
     if let Some(m) = mode {
         apply_set(&mut value, &format!("mode=\"{}\"", m.as_str()))?;
     }
-    crate::task::resolve_rate(&mut value, root)?;
+    crate::top::resolve(&mut value, root)?;
     resolve_skills_backend(&mut value, root)?;
     let label = if sets.is_empty() { path.display().to_string() } else { format!("{} (with --set {})", path.display(), sets.join(" ")) };
     let pipeline: Pipeline = from_value(Path::new(&label), value.clone()).map_err(|e| e.to_string())?;

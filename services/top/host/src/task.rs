@@ -3,7 +3,8 @@
 //! the skill layer (SET_SKILL to `hit`); the monitor checks at `monitor_rate_hz` on frames sampled
 //! evenly from the last `window_s` of the camera stream whether the step is done; `failed` verdicts and
 //! step timeouts replan from the current image (bounded). Every plan, prompt, reply, verdict (with its
-//! latency), step start/end and replan is an event on `/supervisor/events`.
+//! latency), step start/end and replan is an event on `/supervisor/events` (sent to the supervisor's
+//! log over [`TaskThreads::rx`]).
 //!
 //! Two threads, each with its own iceoryx2 node: the frame grabber keeps a ring of the last frames of
 //! one camera (so a slow VLM reply loses no frames), the task thread runs planner, monitor and selector.
@@ -31,18 +32,29 @@ use std::sync::{Arc, Mutex};
 
 /// Everything the task layer needs, resolved and checked before any process starts.
 pub struct TaskSetup {
+    /// The pipeline's `[task]`.
     pub cfg: TaskConfig,
+    /// `task.vlm_config` with the pipeline's overrides applied.
     pub vlm: VlmConfig,
+    /// The skill library the planner plans over.
     pub library: Arc<Library>,
+    /// Scene facts for the oracle planner (`task.facts`).
     pub facts: Option<Facts>,
+    /// Planner backend name (`openai` | `gemini` | `oracle`).
     pub planner_backend: String,
+    /// Monitor backend name (`openai` | `gemini` | `oracle`).
     pub monitor_backend: String,
+    /// Privileged ground-truth checks per skill.
     pub checks: SkillChecks,
+    /// The selector's confirmations, step timeout and replanning limits.
     pub selector: SelectorConfig,
+    /// Monitor checks per second (of sim time in lockstep, of wall time in realtime).
     pub rate_hz: f64,
     /// `[hit] skills` names in order (SET_SKILL sends the index); empty without a skill layer.
     pub hit_skills: Vec<String>,
+    /// The pipeline renders head cameras (the monitor gets frames).
     pub cameras: bool,
+    /// Lockstep (the task gate) or realtime.
     pub mode: Mode,
 }
 
@@ -159,8 +171,11 @@ pub enum TaskMsg {
 
 /// An RGB8 frame copied out of shared memory.
 pub struct RgbFrame {
+    /// Width, pixels.
     pub width_px: u32,
+    /// Height, pixels.
     pub height_px: u32,
+    /// Rows of `width_px` × 3 bytes, no padding.
     pub rgb: Vec<u8>,
 }
 
@@ -168,6 +183,7 @@ type Ring = Arc<Mutex<FrameRing<Arc<RgbFrame>>>>;
 
 /// The two threads of the task layer.
 pub struct TaskThreads {
+    /// What the task thread says (events, human lines), for the supervisor's log.
     pub rx: Receiver<TaskMsg>,
     stop: Arc<AtomicBool>,
     resend: Arc<AtomicBool>,
@@ -277,6 +293,7 @@ fn grab_frames(run: &str, camera: u32, ring: Ring, newest: Arc<AtomicU64>, stop:
 enum Phase {
     /// Before `start_after_s`.
     Waiting,
+    /// Planning, running steps, checking them.
     Running,
     /// Task over at this sim time.
     Done(f64),
@@ -798,5 +815,53 @@ fn world_of(o: &shared_types::ObjectStates) -> World {
                 (a.to_string(), b.to_string(), o.contact_force_n[i])
             })
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn root() -> std::path::PathBuf {
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../..")
+    }
+
+    #[test]
+    fn resolve_rate_fills_the_monitor_rate_from_the_vlm_config_only_when_missing() {
+        let vlm = VlmConfig::load(&root().join("config/vlm.toml")).expect("config/vlm.toml");
+        let mut v: toml::Value = toml::from_str("[task]\nsentence = \"x\"\n").expect("toml");
+        resolve_rate(&mut v, &root()).expect("resolves");
+        assert_eq!(v["task"]["monitor_rate_hz"].as_float(), Some(vlm.monitor.rate_hz));
+        let mut v: toml::Value = toml::from_str("[task]\nmonitor_rate_hz = 4.0\n").expect("toml");
+        resolve_rate(&mut v, &root()).expect("resolves");
+        assert_eq!(v["task"]["monitor_rate_hz"].as_float(), Some(4.0));
+        let mut v: toml::Value = toml::from_str("name = \"walk\"\n").expect("toml");
+        resolve_rate(&mut v, &root()).expect("no [task]: nothing to do");
+        assert!(v.get("task").is_none());
+        let mut v: toml::Value = toml::from_str("[task]\nvlm_config = \"no/such/vlm.toml\"\n").expect("toml");
+        let e = resolve_rate(&mut v, &root()).expect_err("a missing VLM config is an error");
+        assert!(e.contains("no/such/vlm.toml"), "{e}");
+    }
+
+    #[test]
+    fn world_of_copies_the_used_bodies_and_pairs_only() {
+        let mut o = shared_types::ObjectStates::zeroed();
+        o.header.sim_time_ns = 2_500_000_000;
+        o.n_objects = 2;
+        o.names[0] = shared_types::object_name_to_bytes("bag").expect("fits");
+        o.names[1] = shared_types::object_name_to_bytes("table_b").expect("fits");
+        o.names[2] = shared_types::object_name_to_bytes("unused").expect("fits");
+        o.pos_in_world_m[1] = [0.5, -1.0, 0.75];
+        o.half_extents_m[0] = [0.1, 0.05, 0.02];
+        o.n_pairs = 1;
+        o.pair_names[0] = [shared_types::object_name_to_bytes("bag").expect("fits"), shared_types::object_name_to_bytes("table_b").expect("fits")];
+        o.contact_force_n[0] = 12.5;
+        let w = world_of(&o);
+        assert_eq!(w.sim_time_s, 2.5);
+        assert_eq!(w.bodies.len(), 2);
+        assert_eq!((w.bodies[0].name.as_str(), w.bodies[1].name.as_str()), ("bag", "table_b"));
+        assert_eq!(w.bodies[1].pos_in_world_m, [0.5, -1.0, 0.75]);
+        assert_eq!(w.bodies[0].half_extents_m, [0.1, 0.05, 0.02]);
+        assert_eq!(w.contacts, vec![("bag".to_string(), "table_b".to_string(), 12.5)]);
     }
 }
