@@ -3,48 +3,23 @@
 
 use crate::spec::TensorSpec;
 use crate::TrackerError;
-use ort::session::Session;
-use ort::value::{Tensor, TensorElementType};
+use rt_onnx::ort::session::Session;
+use rt_onnx::ort::value::{Tensor, TensorElementType};
+use rt_onnx::{OnnxError, SessionConfig};
 use std::collections::HashMap;
 use std::path::Path;
-use std::sync::{Mutex, OnceLock};
 
-static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
-static ENV_INIT: Mutex<()> = Mutex::new(());
+/// Loads ONNX Runtime from `ORT_DYLIB_PATH` once per process (`rt_onnx::init_runtime`).
+pub fn init_runtime() -> Result<&'static rt_onnx::ort::environment::Environment, TrackerError> {
+    rt_onnx::init_runtime().map_err(|e| TrackerError::Runtime(e.to_string()))
+}
 
-/// Loads ONNX Runtime from `ORT_DYLIB_PATH` once per process.
-pub fn init_runtime() -> Result<&'static ort::environment::Environment, TrackerError> {
-    if let Some(e) = ENV.get() {
-        return Ok(e);
+/// `rt_onnx`'s error as the tracker's: a session step names the model, the rest is the runtime.
+fn onnx_error(model: &str, e: OnnxError) -> TrackerError {
+    match e {
+        OnnxError::Session { .. } => TrackerError::Model { model: model.to_string(), message: e.to_string() },
+        e => TrackerError::Runtime(e.to_string()),
     }
-    let _g = ENV_INIT.lock().unwrap_or_else(|p| p.into_inner());
-    if let Some(e) = ENV.get() {
-        return Ok(e);
-    }
-    let hint = "run scripts/setup, then `source scripts/env.sh` (it sets ORT_DYLIB_PATH to build/lib/libonnxruntime.so.1.31.1)";
-    let path = std::env::var_os("ORT_DYLIB_PATH")
-        .ok_or_else(|| TrackerError::Runtime(format!("ORT_DYLIB_PATH is not set; {hint}")))?;
-    let path = std::path::PathBuf::from(path);
-    if !path.exists() {
-        return Err(TrackerError::Runtime(format!(
-            "ONNX Runtime library {} (ORT_DYLIB_PATH) does not exist; {hint}",
-            path.display()
-        )));
-    }
-    let env = ort::init_from(&path)
-        .map_err(|e| {
-            TrackerError::Runtime(format!(
-                "cannot load ONNX Runtime from {}: {e}; {hint}",
-                path.display()
-            ))
-        })?
-        .with_name("rt-tracker")
-        .build()
-        .map_err(|e| {
-            TrackerError::Runtime(format!("cannot create the ONNX Runtime environment: {e}"))
-        })?;
-    let _ = ENV.set(env);
-    Ok(ENV.get().expect("just set"))
 }
 
 /// A loaded model with its input tensors and output buffers.
@@ -73,7 +48,7 @@ impl Model {
         spec_inputs: &[TensorSpec],
         spec_outputs: &[TensorSpec],
     ) -> Result<Self, TrackerError> {
-        let env = init_runtime()?;
+        init_runtime()?;
         let p = path.display().to_string();
         if !path.exists() {
             return Err(TrackerError::Model {
@@ -85,34 +60,20 @@ impl Model {
             model: p.clone(),
             message: m,
         };
-        let session = Session::builder(env)
-            .map_err(|e| merr(format!("session builder: {e}")))?
-            .with_intra_threads(1)
-            .map_err(|e| merr(format!("intra threads: {e}")))?
-            .with_inter_threads(1)
-            .map_err(|e| merr(format!("inter threads: {e}")))?
-            .commit_from_file(path)
-            .map_err(|e| merr(format!("cannot load: {e}")))?;
+        // Single-threaded (intra/inter op 1): the tracker shares a small machine.
+        let session = rt_onnx::build_session(path, SessionConfig { intra_threads: 1, inter_threads: 1 })
+            .map_err(|e| onnx_error(&p, e))?;
 
-        let describe = |outlets: &[ort::value::Outlet]| -> String {
-            outlets
+        let describe = |outlets: &[rt_onnx::ort::value::Outlet]| -> String {
+            rt_onnx::outlet_shapes(outlets)
                 .iter()
-                .map(|o| {
-                    format!(
-                        "{} {:?}",
-                        o.name(),
-                        o.dtype()
-                            .tensor_shape()
-                            .map(|s| s.to_vec())
-                            .unwrap_or_default()
-                    )
-                })
+                .map(|(name, shape)| format!("{name} {shape:?}"))
                 .collect::<Vec<_>>()
                 .join(", ")
         };
         let check = |kind: &str,
                      spec: &TensorSpec,
-                     outlets: &[ort::value::Outlet]|
+                     outlets: &[rt_onnx::ort::value::Outlet]|
          -> Result<usize, TrackerError> {
             let Some(i) = outlets.iter().position(|o| o.name() == spec.name) else {
                 return Err(TrackerError::Contract {
@@ -172,16 +133,7 @@ impl Model {
                 .map_err(|e| merr(format!("tensor: {e}")))?;
             inputs.push(t);
         }
-        let mut metadata = HashMap::new();
-        if let Ok(md) = session.metadata() {
-            if let Ok(keys) = md.custom_keys() {
-                for k in keys {
-                    if let Some(v) = md.custom(&k) {
-                        metadata.insert(k, v);
-                    }
-                }
-            }
-        }
+        let metadata = rt_onnx::read_metadata(&session);
         Ok(Self {
             session,
             path: p,

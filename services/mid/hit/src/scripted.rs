@@ -1,5 +1,8 @@
-//! Scripted expert skills (`backend = "scripted"`): `push`, `pick`, `place` on the sim's privileged
-//! object poses (`<run>/sim/objects`). Each one is a small phase machine that, at every 25 Hz step,
+//! Scripted expert skills (`backend = "scripted"`): `push`, `pick`, `place`. They read the sim's
+//! **privileged** state — the tracked objects' true poses and box sizes on `<run>/sim/objects` and the
+//! robot's true base pose in `RobotState` — which a real robot does not have: they are demonstrators
+//! and stand-ins for learned skills, not deployable controllers. Each one is a small phase machine
+//! (a phase enum per script) that, at every 25 Hz step,
 //! (a) gives a locomotion command (vx, vy, yaw rate; zero while the arms work) and (b) when the
 //! executor asks for a chunk, plans the palm targets of the next 50 steps and turns them into arm
 //! q_ref with rt-kinematics' damped-least-squares IK (targets in the pelvis frame, the robot's
@@ -14,15 +17,24 @@
 //! radius `palm_radius_m` (0.05 m) around the palm point 8 cm along x of `*_wrist_yaw_link`, so a
 //! palm touching a face sits `palm_radius_m` off it; a squeeze of `squeeze_m` puts the target that
 //! far inside the bag, and the arm PD turns the error into the normal force.
+//!
+//! Parameters are typed per script ([`params`]): a key the script does not take is refused when the
+//! pipeline is loaded. What one skill leaves to the next (pick's grip for place) is a [`Handover`]
+//! value: [`crate::skill::Skill::handover`] after each step, given to the next skill's
+//! [`crate::skill::Skill::activate`] by the skill layer, which owns it.
 
+pub mod params;
+
+use crate::skill::Skill;
 use anyhow::{bail, Context};
+use params::{Common, PickParams, PlaceParams, PushParams, Walk};
 use rt_common::config::SkillConfig;
 use rt_kinematics::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rt_kinematics::{ArmIk, ArmSide, IkConfig, IkTarget, JointMap, Model};
 use shared_types::{ObjectStates, RobotState};
-use std::collections::BTreeMap;
 
-type V3 = Vector3<f64>;
+/// A position, m (frame in the name of the variable holding it).
+pub type V3 = Vector3<f64>;
 
 /// The arm joints every scripted skill drives (the action joints), left arm then right arm.
 pub fn arm_joint_names() -> Vec<String> {
@@ -35,17 +47,17 @@ pub fn arm_joint_names() -> Vec<String> {
     v
 }
 
-/// What the skill that ran last hands over to the next one (skills of one rt-hit share it): its palm
-/// correction and, while it grips, its planned palm targets (pelvis frame, without the correction),
-/// so place carries the bag pick holds without re-gripping (same squeeze, same offsets).
-#[derive(Debug, Clone, Copy)]
-struct Handover {
-    bias: [V3; 2],
-    /// Planned palm targets at the last step, pelvis frame; Some only while gripping.
-    grip_targets: Option<[V3; 2]>,
+/// What a scripted skill hands over to the next one after its last step: its palm correction and,
+/// while it grips, its planned palm targets (pelvis frame, without the correction), so place carries
+/// the bag pick holds without re-gripping (same squeeze, same offsets). The skill layer keeps the
+/// newest one and gives it to the next skill it activates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Handover {
+    /// Palm offset correction per arm (left, right), pelvis frame, m.
+    pub bias_in_pelvis_m: [V3; 2],
+    /// Planned palm targets (left, right) at the last step, pelvis frame, m; Some only while gripping.
+    pub grip_targets_in_pelvis_m: Option<[V3; 2]>,
 }
-
-static HANDOVER: std::sync::Mutex<Option<Handover>> = std::sync::Mutex::new(None);
 
 /// Steps per chunk (as HIT's).
 pub const CHUNK: usize = 50;
@@ -72,94 +84,104 @@ impl Script {
             _ => None,
         }
     }
-}
 
-/// Every parameter (name, default, meaning); a skill's `params` may override any of them.
-pub const PARAMS: &[(&str, f64, &str)] = &[
-    ("palm_radius_m", 0.05, "hand capsule radius: palm point to the touched face"),
-    ("hand_speed_m_s", 0.15, "palm speed of free moves (a move takes at least min_move_s)"),
-    ("min_move_s", 1.5, "shortest free move"),
-    ("ready_x_m", 0.18, "ready pose of the palms, pelvis frame: forward"),
-    ("ready_y_m", 0.20, "ready pose: |lateral| (narrow: the palms pass beside a pushed-aside obstacle)"),
-    ("palm_ki", 1.5, "integral gain (1/s) of the palm offset correction: the IK target is the planned palm target plus the integrated error planned − measured (FK of the measured q), which takes out gravity sag and arm-PD offsets"),
-    ("palm_bias_max_m", 0.08, "largest offset correction per axis"),
-    ("hand_orient_weight_m_rad", 0.0, "IK weight of a fixed hand orientation target (m per rad; 0: position only) before the grip: the hand (wrist_yaw_link) aligned with the pelvis frame"),
-    ("grip_orient_weight_m_rad", 0.0, "IK weight (m per rad; 0: off, the default: it made the bag tilt more) of holding each hand's orientation at the moment the grip closes, from then on: the bag turns with the hands through the palms' torsional friction, so hands that keep their orientation while lifting and carrying keep the bag level"),
-    ("ready_z_m", 0.20, "ready pose: up (above the pelvis; table A's top is ~0.02 m above it): high enough to pass over the obstacle and the bag while the gait sways"),
-    ("walk_filter_s", 0.5, "time constant of the low-pass pelvis position the walking command uses (the gait sways it ±5–10 cm)"),
-    ("walk_gain", 1.5, "position gain of the walking command, 1/s"),
-    ("walk_yaw_gain", 1.5, "heading gain, 1/s"),
-    ("walk_max_vx_m_s", 0.15, "|vx| limit (the policy's trained range is 1.0)"),
-    ("walk_max_vy_m_s", 0.1, "|vy| limit"),
-    ("walk_max_yaw_rad_s", 0.3, "|yaw rate| limit"),
-    ("walk_min_speed_m_s", 0.06, "smallest commanded speed while not yet in tolerance (the policy stands below 0.01)"),
-    ("walk_tol_m", 0.03, "stance reached: position error"),
-    ("walk_tol_rad", 0.08, "stance reached: heading error"),
-    ("walk_timeout_s", 10.0, "give up walking after this and go on from where the robot is"),
-    ("settle_s", 0.6, "standing still after walking before the arms start"),
-    // pick
-    ("standoff_m", 0.34, "pick: pelvis → bag centre along the bag's x (with the bag at x 0.52 the pelvis stands 0.06 m behind table A's front edge: a sideways step there can stall against the edge until walk_timeout_s; 0.37 walked freely but the bag, held farther out, fell in place's turn)"),
-    ("grasp_dx_m", 0.0, "pick: palm offset from the bag centre along the bag's x"),
-    ("grasp_dz_m", 0.01, "pick: palm offset from the bag centre, up"),
-    ("open_m", 0.03, "pick/place: gap between palm and face when open"),
-    ("approach_dz_m", 0.08, "pick/push: palms come down from this far above their grasp point"),
-    ("squeeze_m", 0.05, "pick: palm target this far inside each side face"),
-    ("squeeze_s", 1.0, "pick: closing time"),
-    ("grip_settle_s", 0.5, "pick: wait after closing before lifting"),
-    ("lift_m", 0.10, "pick: lift height"),
-    ("lift_s", 1.5, "pick: lifting time"),
-    // push
-    ("push1_palm_y_m", 0.0, "push: the left palm's first stroke ends here (pelvis y; at −0.05 the left arm's IK switched branch and the arm stayed 9 cm off its targets through the next skills)"),
-    ("push2_palm_min_y_m", -0.36, "push: the right palm's strokes end at pelvis y ≥ this (its reach to the side)"),
-    ("push_clear_m", 0.42, "push: the right palm's stroke ends with the obstacle's centre this far to the bag's right (world y): clear of the right forearm when pick reaches for the bag"),
-    ("push_dx_m", 0.0, "push: palm this far behind the obstacle's centre (world +x): > 0 pushes it a little away from table A's front edge"),
-    ("push_sweep_dx_m", 0.0, "push: each stroke also moves this far along world +x (> 0: away from table A's front edge, which the obstacle starts 2 cm from)"),
-    ("push_gap_m", 0.03, "push: gap between palm and obstacle before the sweep"),
-    ("push_dz_m", 0.0, "push: palm height relative to the obstacle centre"),
-    ("push_speed_m_s", 0.12, "push: sweep speed"),
-    ("push_retry_m", 0.04, "push: one more right stroke when the obstacle ends farther than this short of push_clear_m"),
-    // place
-    ("carry_dx_m", -0.04, "place: palms this far toward the body (pelvis x) from pick's grip before turning"),
-    ("carry_raise_m", 0.03, "place: and this far up"),
-    ("carry_squeeze_m", 0.0, "place: and this far further inward each (more squeeze while carried)"),
-    ("carry_s", 1.5, "place: time of that move"),
-    ("turn_rad", 2.356, "place: turn left in place by this much (table B stands behind the robot's left, facing it after the turn)"),
-    ("place_inset_m", 0.04, "place: the bag's footprint this far in from every edge of table B's top"),
-    ("place_reach_m", 0.12, "place: the arms move the bag at most this far (horizontally) to get it over table B"),
-    ("reach_s", 1.5, "place: time of that move"),
-    ("place_clear_m", 0.015, "place: bag bottom this far above table B's top when released"),
-    ("lower_s", 1.5, "place: lowering time"),
-    ("release_open_m", 0.06, "place: gap between palm and bag face after opening (wider than pick's open_m: the bag may stand turned against the palms)"),
-    ("release_s", 1.0, "place: opening time"),
-    ("retract_x_m", 0.10, "place: palms retract to the ready pose but this far forward (pelvis x)"),
-    ("retract_s", 1.5, "place: retract time"),
-];
-
-fn param_help() -> String {
-    PARAMS.iter().map(|(n, d, _)| format!("{n} ({d})")).collect::<Vec<_>>().join(", ")
-}
-
-/// Parameter values by name (defaults overridden by the skill's `params`).
-#[derive(Debug, Clone)]
-pub struct Params(BTreeMap<&'static str, f64>);
-
-impl Params {
-    /// Defaults overridden by `over`; refuses unknown names and non-finite values.
-    pub fn new(skill: &str, over: &BTreeMap<String, f64>) -> anyhow::Result<Self> {
-        let mut m: BTreeMap<&'static str, f64> = PARAMS.iter().map(|(n, d, _)| (*n, *d)).collect();
-        for (k, v) in over {
-            let Some((n, _, _)) = PARAMS.iter().find(|(n, _, _)| n == k) else {
-                bail!("skill '{skill}': unknown scripted parameter '{k}' (known: {})", param_help());
-            };
-            if !v.is_finite() {
-                bail!("skill '{skill}': parameter '{k}' = {v} is not finite");
-            }
-            m.insert(n, *v);
+    /// The name in the pipeline (`script = "…"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Push => "push",
+            Self::Pick => "pick",
+            Self::Place => "place",
         }
-        Ok(Self(m))
     }
-    fn g(&self, k: &str) -> f64 {
-        *self.0.get(k).unwrap_or_else(|| panic!("parameter {k} not in PARAMS"))
+}
+
+/// Push's phases. A stroke is planned when its `BeforeStroke` wait ends; `AfterStroke` waits for it to end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PushPhase {
+    /// Not stepped yet since activation.
+    Start,
+    /// Waiting until `until_s` to plan `stroke`.
+    BeforeStroke { stroke: Stroke, until_s: f64 },
+    /// `stroke` (left or right) runs until `until_s`.
+    AfterStroke { stroke: Stroke, until_s: f64 },
+    /// Done (or nothing left to push): hold.
+    Hold,
+}
+
+/// Push's strokes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stroke {
+    /// The left palm sweeps the obstacle to the pelvis midline.
+    Left,
+    /// The right palm sweeps it on until it is clear of the bag.
+    Right,
+    /// One more right stroke when it stopped short.
+    RightAgain,
+}
+
+/// Pick's phases.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PickPhase {
+    /// Not stepped yet since activation.
+    Start,
+    /// Palms rising to the ready pose until `until_s`, then walking to `stance`.
+    Raise { until_s: f64, stance: Stance },
+    /// Walking to `stance` since `since_s`.
+    Walk { since_s: f64, stance: Stance },
+    /// Standing still since `since_s` before reaching for the bag.
+    Settle { since_s: f64 },
+    /// Reach, squeeze and lift planned: hold.
+    Hold,
+}
+
+/// Place's phases.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PlacePhase {
+    /// Not stepped yet since activation.
+    Start,
+    /// Moving the held bag to the carry pose until `until_s`.
+    CarryPose { until_s: f64 },
+    /// Turning in place toward `stance`'s heading since `since_s`.
+    Turn { since_s: f64, stance: Stance },
+    /// Standing still since `since_s` before lowering.
+    Settle { since_s: f64 },
+    /// Lower, release and retract planned: hold.
+    Hold,
+}
+
+/// A script with its typed parameters and its phase.
+#[derive(Debug, Clone, Copy)]
+enum Machine {
+    Push(PushParams, PushPhase),
+    Pick(PickParams, PickPhase),
+    Place(PlaceParams, PlacePhase),
+}
+
+impl Machine {
+    fn new(skill: &str, script: Script, over: &std::collections::BTreeMap<String, f64>) -> Result<Self, params::ParamsError> {
+        let name = script.name();
+        Ok(match script {
+            Script::Push => Self::Push(params::parse(skill, name, over)?, PushPhase::Start),
+            Script::Pick => Self::Pick(params::parse(skill, name, over)?, PickPhase::Start),
+            Script::Place => Self::Place(params::parse(skill, name, over)?, PlacePhase::Start),
+        })
+    }
+
+    fn common(&self) -> Common {
+        match self {
+            Self::Push(p, _) => p.into(),
+            Self::Pick(p, _) => p.into(),
+            Self::Place(p, _) => p.into(),
+        }
+    }
+
+    /// The same parameters, back at the start.
+    fn restarted(self) -> Self {
+        match self {
+            Self::Push(p, _) => Self::Push(p, PushPhase::Start),
+            Self::Pick(p, _) => Self::Pick(p, PickPhase::Start),
+            Self::Place(p, _) => Self::Place(p, PlacePhase::Start),
+        }
     }
 }
 
@@ -262,7 +284,7 @@ fn place_shift(table: &BoxObj, bag: &BoxObj, inset_m: f64, max_m: f64) -> V3 {
 }
 
 /// The walking target: pelvis position (world xy) and heading.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Stance {
     x: f64,
     y: f64,
@@ -278,7 +300,10 @@ pub struct ScriptedSkill {
     pub name: String,
     /// Script.
     pub script: Script,
-    p: Params,
+    /// Its parameters and phase.
+    machine: Machine,
+    /// The parameters the shared planning code reads.
+    common: Common,
     model: Model,
     map: JointMap,
     ik: [ArmIk; 2],
@@ -291,15 +316,13 @@ pub struct ScriptedSkill {
     rest_q: Vec<f64>,
     // Run state.
     t_start: Option<f64>,
-    phase: u32,
-    phase_t0: f64,
+    /// Walking: since when the stance has been within tolerance.
     in_tol_since: Option<f64>,
     segs: Vec<Seg>,
-    stance: Option<Stance>,
-    /// Pick/place: the bag when the grasp was planned.
-    bag0: Option<BoxObj>,
-    /// Place: the heading and position the robot started from.
-    start_pelvis: Option<Pose>,
+    /// What the skill before handed over (given at activation).
+    incoming: Option<Handover>,
+    /// What this skill hands over, as of its last step.
+    outgoing: Option<Handover>,
     /// The last chunk's IK solutions (action order) and its first step (seeds for the next).
     last_sol: Vec<f64>,
     last_sol_step: Option<u64>,
@@ -360,10 +383,11 @@ impl ScriptedSkill {
         if sc.model.is_some() {
             bail!("skill '{}': a scripted skill takes no model", sc.name);
         }
-        let p = Params::new(&sc.name, &sc.params)?;
+        let machine = Machine::new(&sc.name, script, &sc.params)?;
+        let common = machine.common();
         let model = Model::from_mjcf(robot_mjcf).with_context(|| format!("skill '{}': kinematics of {}", sc.name, robot_mjcf.display()))?;
         let map = JointMap::new(&model, robot_joints).with_context(|| format!("skill '{}': robot joints in {}", sc.name, robot_mjcf.display()))?;
-        let ow = p.g("hand_orient_weight_m_rad").max(p.g("grip_orient_weight_m_rad")).max(0.0);
+        let ow = common.hand_orient_weight_m_rad.max(common.grip_orient_weight_m_rad).max(0.0);
         let cfg = IkConfig { damping: 0.03, max_iterations: 40, max_step_rad: 0.15, tolerance_m: 5e-4, tolerance_rad: 0.02, orientation_weight_m_per_rad: ow.max(1e-9), ..IkConfig::default() };
         let ik = [ArmIk::g1(&model, ArmSide::Left, "pelvis", cfg)?, ArmIk::g1(&model, ArmSide::Right, "pelvis", cfg)?];
         let names = arm_joint_names();
@@ -378,7 +402,8 @@ impl ScriptedSkill {
         Ok(Self {
             name: sc.name.clone(),
             script,
-            p,
+            machine,
+            common,
             model,
             map,
             ik,
@@ -387,13 +412,10 @@ impl ScriptedSkill {
             qpos,
             rest_q,
             t_start: None,
-            phase: 0,
-            phase_t0: 0.0,
             in_tol_since: None,
             segs: Vec::new(),
-            stance: None,
-            bag0: None,
-            start_pelvis: None,
+            incoming: None,
+            outgoing: None,
             last_sol: vec![0.0; CHUNK * 14],
             last_sol_step: None,
             command: [0.0; 3],
@@ -406,16 +428,14 @@ impl ScriptedSkill {
         })
     }
 
-    /// Starts over (the skill was switched to).
-    pub fn activate(&mut self) {
+    /// Starts over (the skill was switched to), with what the skill before it handed over.
+    pub fn activate(&mut self, handover: Option<Handover>) {
         self.t_start = None;
-        self.phase = 0;
-        self.phase_t0 = 0.0;
+        self.machine = self.machine.restarted();
         self.in_tol_since = None;
         self.segs.clear();
-        self.stance = None;
-        self.bag0 = None;
-        self.start_pelvis = None;
+        self.incoming = handover;
+        self.outgoing = None;
         self.last_sol_step = None;
         self.command = [0.0; 3];
         self.bias = [V3::zeros(); 2];
@@ -424,9 +444,8 @@ impl ScriptedSkill {
         self.pel_f = None;
     }
 
-    fn set_phase(&mut self, t: f64, phase: u32, name: &'static str) {
-        self.phase = phase;
-        self.phase_t0 = t;
+    /// Logs entering a phase at `t` (the phase itself is the script's enum).
+    fn set_phase(&mut self, t: f64, name: &'static str) {
         self.in_tol_since = None;
         self.phase_log.push((t, name));
     }
@@ -448,7 +467,7 @@ impl ScriptedSkill {
     fn move_to(&mut self, t0: f64, dur: Option<f64>, to: [(Frame, V3); 2], pel: &Pose) -> f64 {
         let from = [0, 1].map(|a| self.target_at(t0, a, to[a].0, pel).unwrap_or(to[a].1));
         let dist = (0..2).map(|a| (to[a].1 - from[a]).norm()).fold(0.0, f64::max);
-        let dur = dur.unwrap_or_else(|| (dist / self.p.g("hand_speed_m_s")).max(self.p.g("min_move_s")));
+        let dur = dur.unwrap_or_else(|| (dist / self.common.hand_speed_m_s).max(self.common.min_move_s));
         // Later segments are replaced (a plan is made from t0 on).
         self.segs.retain(|s| s.t0 < t0);
         self.segs.push(Seg { t0, dur, arms: [0, 1].map(|a| ArmPath { frame: to[a].0, from: from[a], to: to[a].1 }) });
@@ -474,31 +493,31 @@ impl ScriptedSkill {
     }
 
     fn ready(&self, arm: usize) -> (Frame, V3) {
-        let y = if arm == 0 { 1.0 } else { -1.0 } * self.p.g("ready_y_m");
-        (Frame::Pelvis, V3::new(self.p.g("ready_x_m"), y, self.p.g("ready_z_m")))
+        let c = &self.common;
+        let y = if arm == 0 { 1.0 } else { -1.0 } * c.ready_y_m;
+        (Frame::Pelvis, V3::new(c.ready_x_m, y, c.ready_z_m))
     }
 
     /// Walking command toward `st` from pelvis pose `pel`; returns (command, within tolerance).
-    fn walk_command(&self, st: &Stance, pel: &Pose) -> ([f64; 3], bool) {
-        let p = &self.p;
+    fn walk_command(&self, st: &Stance, pel: &Pose, w: &Walk) -> ([f64; 3], bool) {
         let (pf, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
         let ew = if st.yaw_only { V3::zeros() } else { V3::new(st.x - pf.x, st.y - pf.y, 0.0) };
         let eb = rz(yaw).transpose() * ew;
         let eyaw = wrap(st.yaw - yaw);
-        let ok = ew.norm() < p.g("walk_tol_m") && eyaw.abs() < p.g("walk_tol_rad");
+        let ok = ew.norm() < w.walk_tol_m && eyaw.abs() < w.walk_tol_rad;
         if ok {
             return ([0.0; 3], true);
         }
-        let mut v = [p.g("walk_gain") * eb.x, p.g("walk_gain") * eb.y, p.g("walk_yaw_gain") * eyaw];
-        let lim = [p.g("walk_max_vx_m_s"), p.g("walk_max_vy_m_s"), p.g("walk_max_yaw_rad_s")];
+        let mut v = [w.walk_gain * eb.x, w.walk_gain * eb.y, w.walk_yaw_gain * eyaw];
+        let lim = [w.walk_max_vx_m_s, w.walk_max_vy_m_s, w.walk_max_yaw_rad_s];
         // Below the policy's standing threshold it stops stepping: keep a minimal speed until in tolerance.
         let lin = (v[0] * v[0] + v[1] * v[1]).sqrt();
-        let min = p.g("walk_min_speed_m_s");
-        if ew.norm() >= p.g("walk_tol_m") && lin < min && lin > 1e-9 {
+        let min = w.walk_min_speed_m_s;
+        if ew.norm() >= w.walk_tol_m && lin < min && lin > 1e-9 {
             v[0] *= min / lin;
             v[1] *= min / lin;
         }
-        if eyaw.abs() >= p.g("walk_tol_rad") && v[2].abs() < 0.1 {
+        if eyaw.abs() >= w.walk_tol_rad && v[2].abs() < 0.1 {
             v[2] = 0.1 * v[2].signum();
         }
         for i in 0..3 {
@@ -507,15 +526,10 @@ impl ScriptedSkill {
         (v, false)
     }
 
-    /// Walking phase bookkeeping: command toward the stance; true once in tolerance for 0.3 s (or timed out).
-    fn walk(&mut self, t: f64, pel: &Pose) -> bool {
-        self.walk_for(t, pel, self.p.g("walk_timeout_s"))
-    }
-
-    /// [`Self::walk`] with its own timeout, s.
-    fn walk_for(&mut self, t: f64, pel: &Pose, timeout_s: f64) -> bool {
-        let st = self.stance.expect("stance set");
-        let (cmd, ok) = self.walk_command(&st, pel);
+    /// Walks toward `st` (walking since `since_s`): sets the command; true once in tolerance for
+    /// 0.3 s, or after `timeout_s`.
+    fn walk_for(&mut self, t: f64, pel: &Pose, st: &Stance, since_s: f64, w: &Walk, timeout_s: f64) -> bool {
+        let (cmd, ok) = self.walk_command(st, pel, w);
         self.command = cmd;
         if ok {
             let since = *self.in_tol_since.get_or_insert(t);
@@ -526,7 +540,7 @@ impl ScriptedSkill {
         } else {
             self.in_tol_since = None;
         }
-        if t - self.phase_t0 > timeout_s {
+        if t - since_s > timeout_s {
             self.command = [0.0; 3];
             return true;
         }
@@ -538,7 +552,7 @@ impl ScriptedSkill {
     pub fn step(&mut self, k: u64, s: &RobotState, o: &ObjectStates, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
         let t = k as f64 * DT_S;
         let pel = Pose::from_wxyz(s.base_pos_in_world_m, s.base_quat_wxyz_in_world);
-        let a = (DT_S / self.p.g("walk_filter_s").max(DT_S)).min(1.0);
+        let a = (DT_S / self.common.walk_filter_s.max(DT_S)).min(1.0);
         self.pel_f = Some(match self.pel_f {
             None => (pel.p, pel.yaw()),
             Some((p, y)) => (p + (pel.p - p) * a, y + wrap(pel.yaw() - y) * a),
@@ -549,14 +563,14 @@ impl ScriptedSkill {
             // Start from where the palms are.
             self.segs.clear();
             self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: m[a], to: m[a] }) });
-            self.start_pelvis = Some(pel);
-            self.set_phase(t, 0, "start");
+            self.set_phase(t, "start");
         }
-        match self.script {
-            Script::Pick => self.pick(t, &pel, o)?,
-            Script::Place => self.place(t, &pel, o)?,
-            Script::Push => self.push(t, &pel, o)?,
-        }
+        let machine = self.machine;
+        self.machine = match machine {
+            Machine::Pick(p, phase) => Machine::Pick(p, self.pick(t, &pel, o, &p, phase)?),
+            Machine::Place(p, phase) => Machine::Place(p, self.place(t, &pel, o, &p, phase)?),
+            Machine::Push(p, phase) => Machine::Push(p, self.push(t, &pel, o, &p, phase)?),
+        };
         self.update_bias(t, s, &pel)?;
         let gripping = self.grip_from.is_some_and(|g| t >= g);
         let grip_targets = if gripping {
@@ -567,300 +581,358 @@ impl ScriptedSkill {
         } else {
             None
         };
-        *HANDOVER.lock().unwrap_or_else(|e| e.into_inner()) = Some(Handover { bias: self.bias, grip_targets });
+        self.outgoing = Some(Handover { bias_in_pelvis_m: self.bias, grip_targets_in_pelvis_m: grip_targets });
         if let Some(out) = chunk {
             self.plan(k, t, s, &pel, out)?;
         }
         if self.debug && k % 5 == 0 {
-            if let Ok(ob) = find_box(o, "obstacle") {
-                eprintln!("scripted {} t {t:.2} obstacle ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3}", self.name, ob.pose.p.x, ob.pose.p.y, ob.pose.p.z, ob.pose.yaw(), ob.pose.r[(2, 2)].clamp(-1.0, 1.0).acos());
-            }
-            if let Ok(b) = find_box(o, "bag") {
-                let f: Vec<String> = (0..o.n_pairs as usize).map(|i| format!("{:.1}", o.contact_force_n[i])).collect();
-                eprintln!("scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}", self.name, b.pose.p.x, b.pose.p.y, b.pose.p.z, b.pose.yaw(), b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(), f.join(", "), self.bias[0].as_slice(), self.bias[1].as_slice());
-            }
-            let palms = self.measured_palms(s)?;
-            let tg = [0, 1].map(|a| self.target_at(t, a, Frame::Pelvis, &pel).unwrap_or_default());
-            eprintln!(
-                "scripted {} t {t:.2} phase {} pelvis ({:.3}, {:.3}, {:.3}) yaw {:.3} cmd ({:.2}, {:.2}, {:.2}) palmL {:.3?} tgtL {:.3?} palmR {:.3?} tgtR {:.3?}",
-                self.name, self.phase, pel.p.x, pel.p.y, pel.p.z, pel.yaw(), self.command[0], self.command[1], self.command[2],
-                palms[0].as_slice(), tg[0].as_slice(), palms[1].as_slice(), tg[1].as_slice()
-            );
+            self.debug_lines(t, s, o, &pel)?;
         }
         Ok(self.command)
     }
 
-    fn pick(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
-        let p = self.p.clone();
-        match self.phase {
-            0 => {
+    /// `G1RT_SKILL_DEBUG=1`: obstacle, bag (with contact forces and palm offsets), phase, pelvis,
+    /// command, palms and their targets on stderr (every 0.2 s; not a real-time path).
+    fn debug_lines(&mut self, t: f64, s: &RobotState, o: &ObjectStates, pel: &Pose) -> anyhow::Result<()> {
+        if let Ok(ob) = find_box(o, "obstacle") {
+            eprintln!("scripted {} t {t:.2} obstacle ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3}", self.name, ob.pose.p.x, ob.pose.p.y, ob.pose.p.z, ob.pose.yaw(), ob.pose.r[(2, 2)].clamp(-1.0, 1.0).acos());
+        }
+        if let Ok(b) = find_box(o, "bag") {
+            let f: Vec<String> = (0..o.n_pairs as usize).map(|i| format!("{:.1}", o.contact_force_n[i])).collect();
+            eprintln!("scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}", self.name, b.pose.p.x, b.pose.p.y, b.pose.p.z, b.pose.yaw(), b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(), f.join(", "), self.bias[0].as_slice(), self.bias[1].as_slice());
+        }
+        let palms = self.measured_palms(s)?;
+        let tg = [0, 1].map(|a| self.target_at(t, a, Frame::Pelvis, pel).unwrap_or_default());
+        let phase = self.phase_log.last().map_or("", |p| p.1);
+        eprintln!(
+            "scripted {} t {t:.2} phase {phase} pelvis ({:.3}, {:.3}, {:.3}) yaw {:.3} cmd ({:.2}, {:.2}, {:.2}) palmL {:.3?} tgtL {:.3?} palmR {:.3?} tgtR {:.3?}",
+            self.name, pel.p.x, pel.p.y, pel.p.z, pel.yaw(), self.command[0], self.command[1], self.command[2],
+            palms[0].as_slice(), tg[0].as_slice(), palms[1].as_slice(), tg[1].as_slice()
+        );
+        Ok(())
+    }
+
+    /// Palm target of `arm` at `t` in `frame`: a started skill always has one (its first segment is
+    /// laid at its first step).
+    fn started_target(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> V3 {
+        self.target_at(t, arm, frame, pel).expect("a started skill has a segment (laid at its first step)")
+    }
+
+    fn pick(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PickParams, phase: PickPhase) -> anyhow::Result<PickPhase> {
+        Ok(match phase {
+            PickPhase::Start => {
                 let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
                 let bag = find_box(o, "bag")?;
                 let byaw = bag.pose.yaw();
-                let d = rz(byaw) * V3::new(p.g("standoff_m"), 0.0, 0.0);
-                self.stance = Some(Stance { x: bag.pose.p.x - d.x, y: bag.pose.p.y - d.y, yaw: byaw, yaw_only: false });
-                self.phase_t0 = end; // raise, then walk
-                self.set_phase(t, 1, "raise");
-                self.phase_t0 = end;
+                let d = rz(byaw) * V3::new(p.standoff_m, 0.0, 0.0);
+                let stance = Stance { x: bag.pose.p.x - d.x, y: bag.pose.p.y - d.y, yaw: byaw, yaw_only: false };
+                // Raise, then walk.
+                self.set_phase(t, "raise");
+                PickPhase::Raise { until_s: end, stance }
             }
-            1 => {
-                if t >= self.phase_t0 {
-                    self.set_phase(t, 2, "walk");
+            PickPhase::Raise { until_s, stance } => {
+                if t >= until_s {
+                    self.set_phase(t, "walk");
+                    PickPhase::Walk { since_s: t, stance }
+                } else {
+                    phase
                 }
             }
-            2 => {
-                if self.walk(t, pel) {
-                    self.set_phase(t, 3, "settle");
+            PickPhase::Walk { since_s, stance } => {
+                if self.walk_for(t, pel, &stance, since_s, &Walk::from(p), p.walk_timeout_s) {
+                    self.set_phase(t, "settle");
+                    PickPhase::Settle { since_s: t }
+                } else {
+                    phase
                 }
             }
-            3 => {
+            PickPhase::Settle { since_s } => {
                 self.command = [0.0; 3];
-                if t - self.phase_t0 >= p.g("settle_s") {
-                    let bag = find_box(o, "bag")?;
-                    self.bag0 = Some(bag);
-                    let r = p.g("palm_radius_m");
-                    let side = |w: f64, dz: f64| -> [(Frame, V3); 2] {
-                        [1.0, -1.0].map(|sg| (Frame::World, bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r + w), p.g("grasp_dz_m") + dz))))
-                    };
-                    let open = p.g("open_m");
-                    let t1 = self.move_to(t, None, side(open, p.g("approach_dz_m")), pel);
-                    let t2 = self.move_to(t1, Some(0.8), side(open, 0.0), pel);
-                    self.grip_from = Some(t2);
-                    let t3 = self.move_to(t2, Some(p.g("squeeze_s")), side(-p.g("squeeze_m"), 0.0), pel);
-                    let t4 = t3 + p.g("grip_settle_s");
-                    let lifted = side(-p.g("squeeze_m"), 0.0).map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.g("lift_m"))));
-                    self.move_to(t4, Some(p.g("lift_s")), lifted, pel);
-                    self.set_phase(t, 4, "reach_squeeze_lift");
+                if t - since_s < p.settle_s {
+                    return Ok(phase);
                 }
+                let bag = find_box(o, "bag")?;
+                let r = p.palm_radius_m;
+                let side = |w: f64, dz: f64| -> [(Frame, V3); 2] {
+                    [1.0, -1.0].map(|sg| (Frame::World, bag.pose.to_world(&V3::new(p.grasp_dx_m, sg * (bag.half.y + r + w), p.grasp_dz_m + dz))))
+                };
+                let open = p.open_m;
+                let t1 = self.move_to(t, None, side(open, p.approach_dz_m), pel);
+                let t2 = self.move_to(t1, Some(0.8), side(open, 0.0), pel);
+                self.grip_from = Some(t2);
+                let t3 = self.move_to(t2, Some(p.squeeze_s), side(-p.squeeze_m, 0.0), pel);
+                let t4 = t3 + p.grip_settle_s;
+                let lifted = side(-p.squeeze_m, 0.0).map(|(f, v)| (f, v + V3::new(0.0, 0.0, p.lift_m)));
+                self.move_to(t4, Some(p.lift_s), lifted, pel);
+                self.set_phase(t, "reach_squeeze_lift");
+                PickPhase::Hold
             }
-            _ => self.command = [0.0; 3],
-        }
-        Ok(())
+            PickPhase::Hold => {
+                self.command = [0.0; 3];
+                phase
+            }
+        })
     }
 
-    fn place(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
-        let p = self.p.clone();
-        match self.phase {
-            0 => {
-                let bag = find_box(o, "bag")?;
-                self.bag0 = Some(bag);
-                self.segs.clear();
-                let ho = *HANDOVER.lock().unwrap_or_else(|e| e.into_inner());
-                let grip: [V3; 2] = match ho.and_then(|h| h.grip_targets.map(|g| (h, g))) {
-                    // Carry on with the gripping skill's (pick's) palm targets and correction: the
-                    // squeeze stays as it was.
-                    Some((h, g)) => {
-                        self.bias = h.bias;
-                        g
-                    }
-                    // Nobody gripped: grip the bag where it is now, carried with the body.
-                    None => {
-                        let r = p.g("palm_radius_m");
-                        if let Some(h) = ho {
-                            self.bias = h.bias;
-                        }
-                        [1.0, -1.0].map(|sg| pel.to_local(&bag.pose.to_world(&V3::new(p.g("grasp_dx_m"), sg * (bag.half.y + r - p.g("squeeze_m")), p.g("grasp_dz_m")))))
-                    }
-                };
-                self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: grip[a], to: grip[a] }) });
-                self.grip_from = Some(t);
-                // Carry pose: up (clear of table A while turning), closer to the body, a little
-                // more squeeze (the bag creeps down the palms while carried).
-                let sq = p.g("carry_squeeze_m");
-                let carry = [0, 1].map(|a| {
-                    let sg = if a == 0 { 1.0 } else { -1.0 };
-                    (Frame::Pelvis, grip[a] + V3::new(p.g("carry_dx_m"), -sg * sq, p.g("carry_raise_m")))
-                });
-                let end = self.move_to(t, Some(p.g("carry_s")), carry, pel);
-                self.phase_t0 = end;
-                self.set_phase(t, 1, "carry_pose");
-                self.phase_t0 = end;
+    fn place(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PlaceParams, phase: PlacePhase) -> anyhow::Result<PlacePhase> {
+        Ok(match phase {
+            PlacePhase::Start => {
+                let until_s = self.place_start(t, pel, o, p)?;
+                self.set_phase(t, "carry_pose");
+                PlacePhase::CarryPose { until_s }
             }
-            1 => {
+            PlacePhase::CarryPose { until_s } => {
                 self.command = [0.0; 3];
-                if t >= self.phase_t0 {
+                if t >= until_s {
                     // Turn in place (the bag passes over table A).
                     let (_, yaw) = self.pel_f.unwrap_or((pel.p, pel.yaw()));
-                    self.stance = Some(Stance { x: 0.0, y: 0.0, yaw: yaw + p.g("turn_rad"), yaw_only: true });
-                    self.set_phase(t, 2, "turn");
+                    let stance = Stance { x: 0.0, y: 0.0, yaw: yaw + p.turn_rad, yaw_only: true };
+                    self.set_phase(t, "turn");
+                    PlacePhase::Turn { since_s: t, stance }
+                } else {
+                    phase
                 }
             }
-            2 => {
+            PlacePhase::Turn { since_s, stance } => {
                 // The turn's own timeout: the nominal turning time plus walk_timeout_s.
-                let turn_s = p.g("turn_rad").abs() / p.g("walk_max_yaw_rad_s").max(1e-3);
-                if self.walk_for(t, pel, turn_s + p.g("walk_timeout_s")) {
+                let turn_s = p.turn_rad.abs() / p.walk_max_yaw_rad_s.max(1e-3);
+                if self.walk_for(t, pel, &stance, since_s, &Walk::from(p), turn_s + p.walk_timeout_s) {
                     self.command = [0.0; 3];
-                    self.set_phase(t, 5, "settle");
+                    self.set_phase(t, "settle");
+                    PlacePhase::Settle { since_s: t }
+                } else {
+                    phase
                 }
             }
-            5 => {
+            PlacePhase::Settle { since_s } => {
                 self.command = [0.0; 3];
-                if t - self.phase_t0 >= p.g("settle_s") {
-                    let tb = find_box(o, "table_b")?;
-                    let bag = find_box(o, "bag")?;
-                    let top = tb.pose.p.z + tb.half.z;
-                    let dz = (top + bag.half.z + p.g("place_clear_m")) - bag.pose.p.z;
-                    // The least horizontal move of the bag that puts its whole footprint on table B,
-                    // place_inset_m in from every edge (no bag left hanging over an edge), at most
-                    // place_reach_m: the arms make it, the feet stay.
-                    let shift = place_shift(&tb, &bag, p.g("place_inset_m"), p.g("place_reach_m"));
-                    // Hands fixed in the world from here on.
-                    let now = [0, 1].map(|a| self.target_at(t, a, Frame::World, pel).expect("segments"));
-                    let over = now.map(|v| (Frame::World, v + shift));
-                    let t0 = self.move_to(t, Some(p.g("reach_s")), over, pel);
-                    let lowered = over.map(|(f, v)| (f, v + V3::new(0.0, 0.0, dz)));
-                    let t1 = self.move_to(t0, Some(p.g("lower_s")), lowered, pel);
-                    // Open along the pelvis' lateral axis (the squeeze direction): left palm to +y.
-                    let lat = pel.r * V3::new(0.0, 1.0, 0.0);
-                    let w = p.g("release_open_m") + p.g("squeeze_m") + p.g("carry_squeeze_m");
-                    let opened = [0, 1].map(|a| {
-                        let sg = if a == 0 { 1.0 } else { -1.0 };
-                        (Frame::World, lowered[a].1 + lat * (sg * w))
-                    });
-                    let t2 = self.move_to(t1, Some(p.g("release_s")), opened, pel);
-                    // Up until the palms clear the placed bag's top, then back: a palm that goes
-                    // back beside a bag turned against the body catches its corner and drags it.
-                    let bag_top = top + 2.0 * bag.half.z;
-                    let up = opened.map(|(f, v)| (f, V3::new(v.x, v.y, (v.z + p.g("approach_dz_m")).max(bag_top + p.g("palm_radius_m") + 0.03))));
-                    let t3 = self.move_to(t2, Some(1.0), up, pel);
-                    // Retract closer to the body than the ready pose (the placed bag's near face is
-                    // ~0.2 m ahead of the pelvis).
-                    // … at the lifted height at least (the ready height is below the bag's top
-                    // here: a palm sinking to it on the way back caught the bag's near edge).
-                    let back = [0, 1].map(|a| {
-                        let (f, mut v) = self.ready(a);
-                        v.x = p.g("retract_x_m");
-                        v.z = v.z.max(up[a].1.z - pel.p.z);
-                        (f, v)
-                    });
-                    self.move_to(t3, Some(p.g("retract_s")), back, pel);
-                    self.set_phase(t, 6, "lower_release_retract");
+                if t - since_s < p.settle_s {
+                    return Ok(phase);
                 }
+                self.place_release(t, pel, o, p)?;
+                self.set_phase(t, "lower_release_retract");
+                PlacePhase::Hold
             }
-            _ => self.command = [0.0; 3],
-        }
+            PlacePhase::Hold => {
+                self.command = [0.0; 3];
+                phase
+            }
+        })
+    }
+
+    /// Place's first step: takes over the grip it was handed (or grips the bag where it is) and plans
+    /// the carry pose; returns when that move ends.
+    fn place_start(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PlaceParams) -> anyhow::Result<f64> {
+        let bag = find_box(o, "bag")?;
+        self.segs.clear();
+        let ho = self.incoming;
+        let grip: [V3; 2] = match ho.and_then(|h| h.grip_targets_in_pelvis_m.map(|g| (h, g))) {
+            // Carry on with the gripping skill's (pick's) palm targets and correction: the
+            // squeeze stays as it was.
+            Some((h, g)) => {
+                self.bias = h.bias_in_pelvis_m;
+                g
+            }
+            // Nobody gripped: grip the bag where it is now, carried with the body.
+            None => {
+                let r = p.palm_radius_m;
+                if let Some(h) = ho {
+                    self.bias = h.bias_in_pelvis_m;
+                }
+                [1.0, -1.0].map(|sg| pel.to_local(&bag.pose.to_world(&V3::new(p.grasp_dx_m, sg * (bag.half.y + r - p.squeeze_m), p.grasp_dz_m))))
+            }
+        };
+        self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: grip[a], to: grip[a] }) });
+        self.grip_from = Some(t);
+        // Carry pose: up (clear of table A while turning), closer to the body, a little
+        // more squeeze (the bag creeps down the palms while carried).
+        let sq = p.carry_squeeze_m;
+        let carry = [0, 1].map(|a| {
+            let sg = if a == 0 { 1.0 } else { -1.0 };
+            (Frame::Pelvis, grip[a] + V3::new(p.carry_dx_m, -sg * sq, p.carry_raise_m))
+        });
+        Ok(self.move_to(t, Some(p.carry_s), carry, pel))
+    }
+
+    /// Place after the turn: moves the bag over table B, lowers it, opens, lifts the palms clear and
+    /// retracts.
+    fn place_release(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PlaceParams) -> anyhow::Result<()> {
+        let tb = find_box(o, "table_b")?;
+        let bag = find_box(o, "bag")?;
+        let top = tb.pose.p.z + tb.half.z;
+        let dz = (top + bag.half.z + p.place_clear_m) - bag.pose.p.z;
+        // The least horizontal move of the bag that puts its whole footprint on table B,
+        // place_inset_m in from every edge (no bag left hanging over an edge), at most
+        // place_reach_m: the arms make it, the feet stay.
+        let shift = place_shift(&tb, &bag, p.place_inset_m, p.place_reach_m);
+        // Hands fixed in the world from here on.
+        let now = [0, 1].map(|a| self.started_target(t, a, Frame::World, pel));
+        let over = now.map(|v| (Frame::World, v + shift));
+        let t0 = self.move_to(t, Some(p.reach_s), over, pel);
+        let lowered = over.map(|(f, v)| (f, v + V3::new(0.0, 0.0, dz)));
+        let t1 = self.move_to(t0, Some(p.lower_s), lowered, pel);
+        // Open along the pelvis' lateral axis (the squeeze direction): left palm to +y.
+        let lat = pel.r * V3::new(0.0, 1.0, 0.0);
+        let w = p.release_open_m + p.squeeze_m + p.carry_squeeze_m;
+        let opened = [0, 1].map(|a| {
+            let sg = if a == 0 { 1.0 } else { -1.0 };
+            (Frame::World, lowered[a].1 + lat * (sg * w))
+        });
+        let t2 = self.move_to(t1, Some(p.release_s), opened, pel);
+        // Up until the palms clear the placed bag's top, then back: a palm that goes
+        // back beside a bag turned against the body catches its corner and drags it.
+        let bag_top = top + 2.0 * bag.half.z;
+        let up = opened.map(|(f, v)| (f, V3::new(v.x, v.y, (v.z + p.approach_dz_m).max(bag_top + p.palm_radius_m + 0.03))));
+        let t3 = self.move_to(t2, Some(1.0), up, pel);
+        // Retract closer to the body than the ready pose (the placed bag's near face is
+        // ~0.2 m ahead of the pelvis).
+        // … at the lifted height at least (the ready height is below the bag's top
+        // here: a palm sinking to it on the way back caught the bag's near edge).
+        let back = [0, 1].map(|a| {
+            let (f, mut v) = self.ready(a);
+            v.x = p.retract_x_m;
+            v.z = v.z.max(up[a].1.z - pel.p.z);
+            (f, v)
+        });
+        self.move_to(t3, Some(p.retract_s), back, pel);
         Ok(())
     }
 
-    fn push(&mut self, t: f64, pel: &Pose, o: &ObjectStates) -> anyhow::Result<()> {
-        let p = self.p.clone();
+    fn push(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PushParams, phase: PushPhase) -> anyhow::Result<PushPhase> {
         // Two strokes toward −y (to the robot's right, away from table B), the robot standing where
         // it is: the left palm sweeps the obstacle from the +y side to just past the pelvis'
         // midline (as far as the left arm reaches in front of the body), then the right palm,
         // coming down on the obstacle's new +y side, sweeps it on until it is push_clear_m to the
         // bag's right (out of the right forearm's way when pick reaches for the bag).
-        match self.phase {
-            0 => {
+        Ok(match phase {
+            PushPhase::Start => {
                 // Both palms up first (from below table A's top, past its front edge), so neither
                 // rises into the obstacle later.
                 let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
-                self.set_phase(t, 1, "raise");
-                self.phase_t0 = end + p.g("settle_s");
+                self.set_phase(t, "raise");
+                PushPhase::BeforeStroke { stroke: Stroke::Left, until_s: end + p.settle_s }
             }
-            1 | 3 | 5 => {
+            PushPhase::BeforeStroke { stroke, until_s } => {
                 self.command = [0.0; 3];
-                if t >= self.phase_t0 {
-                    let first = self.phase == 1;
-                    let arm = if first { 0 } else { 1 };
-                    let other = 1 - arm;
-                    let ob = find_box(o, "obstacle")?;
-                    let bag = find_box(o, "bag")?;
-                    let r = p.g("palm_radius_m");
-                    // Extent of the (yawed) box along world y.
-                    let rr = &ob.pose.r;
-                    let ext_y = rr[(1, 0)].abs() * ob.half.x + rr[(1, 1)].abs() * ob.half.y + rr[(1, 2)].abs() * ob.half.z;
-                    // Off table A (knocked down): nothing left to push; the monitor reports it.
-                    let ta = find_box(o, "table_a")?;
-                    if ob.pose.p.z < ta.pose.p.z {
-                        let end = self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
-                        self.set_phase(t, 6, "obstacle_off_table");
-                        self.phase_t0 = end;
-                        return Ok(());
-                    }
-                    let start = ob.pose.p + V3::new(p.g("push_dx_m"), ext_y + r + p.g("push_gap_m"), p.g("push_dz_m"));
-                    // Where the obstacle's centre should end: stroke 1 as far as the left palm
-                    // reaches, stroke 2 push_clear_m right of the bag; never back toward +y.
-                    let goal_y = if first {
-                        // The palm's end at pelvis y push1_palm_y_m where the palm is (ahead of a
-                        // pelvis that has yawed, not on its x axis).
-                        let s_loc = pel.to_local(&start);
-                        pel.to_world(&V3::new(s_loc.x, p.g("push1_palm_y_m"), s_loc.z)).y - ext_y - r
-                    } else {
-                        bag.pose.p.y - p.g("push_clear_m")
-                    }
-                    .min(ob.pose.p.y);
-                    let mut end = V3::new(start.x + p.g("push_sweep_dx_m"), goal_y + ext_y + r, start.z);
-                    if !first {
-                        // The right arm's reach to its side: farther out its IK switched branch and
-                        // the palm stayed off its targets through pick.
-                        let mut e = pel.to_local(&end);
-                        if e.y < p.g("push2_palm_min_y_m") {
-                            e.y = p.g("push2_palm_min_y_m");
-                            end = pel.to_world(&e);
-                        }
-                    }
-                    let hold = (Frame::Pelvis, self.target_at(t, other, Frame::Pelvis, pel).expect("segments"));
-                    let mk = |v: (Frame, V3)| {
-                        let mut a = [hold, hold];
-                        a[arm] = v;
-                        a
-                    };
-                    let up = V3::new(0.0, 0.0, p.g("approach_dz_m"));
-                    // Come down beside the obstacle from above its top (palm clear of it).
-                    let top = ob.pose.p.z + rr[(2, 0)].abs() * ob.half.x + rr[(2, 1)].abs() * ob.half.y + rr[(2, 2)].abs() * ob.half.z;
-                    let high = V3::new(start.x, start.y, (start.z + p.g("approach_dz_m")).max(top + r + 0.05));
-                    let t1 = self.move_to(t, None, mk((Frame::World, high)), pel);
-                    let t2 = self.move_to(t1, Some(0.8), mk((Frame::World, start)), pel);
-                    let dur = ((start.y - end.y).abs() / p.g("push_speed_m_s").max(1e-3)).max(1.0);
-                    let t3 = self.move_to(t2, Some(dur), mk((Frame::World, end)), pel);
-                    // Up clear of the obstacle's top before the palm goes back over it (a palm
-                    // lifted only approach_dz_m drags it toward the robot, off the front edge).
-                    let t4 = self.move_to(t3, Some(1.0), mk((Frame::World, V3::new(end.x, end.y, high.z.max(end.z + up.z)))), pel);
-                    let t5 = self.move_to(t4, None, mk(self.ready(arm)), pel);
-                    match self.phase {
-                        1 => self.set_phase(t, 2, "sweep_left"),
-                        3 => self.set_phase(t, 4, "sweep_right"),
-                        _ => self.set_phase(t, 6, "sweep_right_again"),
-                    }
-                    self.phase_t0 = t5;
+                if t < until_s {
+                    return Ok(phase);
                 }
+                self.push_stroke(t, pel, o, p, stroke)?
             }
-            2 => {
+            PushPhase::AfterStroke { stroke, until_s } => {
                 self.command = [0.0; 3];
-                if t >= self.phase_t0 {
-                    self.set_phase(t, 3, "second_stroke");
+                if t < until_s {
+                    return Ok(phase);
                 }
-            }
-            4 => {
+                if stroke == Stroke::Left {
+                    self.set_phase(t, "second_stroke");
+                    return Ok(PushPhase::BeforeStroke { stroke: Stroke::Right, until_s: t });
+                }
                 // The obstacle slides less far than the palm (it turns and slips along the palm):
                 // one more right stroke from where it is when it stopped short by more than
                 // push_retry_m.
-                self.command = [0.0; 3];
-                if t >= self.phase_t0 {
-                    let ob = find_box(o, "obstacle")?;
-                    let bag = find_box(o, "bag")?;
-                    if ob.pose.p.y > bag.pose.p.y - p.g("push_clear_m") + p.g("push_retry_m") {
-                        self.set_phase(t, 5, "third_stroke");
-                    } else {
-                        self.set_phase(t, 6, "done");
-                    }
+                let ob = find_box(o, "obstacle")?;
+                let bag = find_box(o, "bag")?;
+                if ob.pose.p.y > bag.pose.p.y - p.push_clear_m + p.push_retry_m {
+                    self.set_phase(t, "third_stroke");
+                    PushPhase::BeforeStroke { stroke: Stroke::RightAgain, until_s: t }
+                } else {
+                    self.set_phase(t, "done");
+                    PushPhase::Hold
                 }
             }
-            _ => self.command = [0.0; 3],
+            PushPhase::Hold => {
+                self.command = [0.0; 3];
+                phase
+            }
+        })
+    }
+
+    /// Plans one push stroke (left: to the pelvis midline; right: until the obstacle is clear of the
+    /// bag) and returns the phase that waits for it; an obstacle already off table A ends the script.
+    fn push_stroke(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PushParams, stroke: Stroke) -> anyhow::Result<PushPhase> {
+        let first = stroke == Stroke::Left;
+        let arm = if first { 0 } else { 1 };
+        let other = 1 - arm;
+        let ob = find_box(o, "obstacle")?;
+        let bag = find_box(o, "bag")?;
+        let r = p.palm_radius_m;
+        // Extent of the (yawed) box along world y.
+        let rr = &ob.pose.r;
+        let ext_y = rr[(1, 0)].abs() * ob.half.x + rr[(1, 1)].abs() * ob.half.y + rr[(1, 2)].abs() * ob.half.z;
+        // Off table A (knocked down): nothing left to push; the monitor reports it.
+        let ta = find_box(o, "table_a")?;
+        if ob.pose.p.z < ta.pose.p.z {
+            self.move_to(t, None, [self.ready(0), self.ready(1)], pel);
+            self.set_phase(t, "obstacle_off_table");
+            return Ok(PushPhase::Hold);
         }
-        Ok(())
+        let start = ob.pose.p + V3::new(p.push_dx_m, ext_y + r + p.push_gap_m, p.push_dz_m);
+        // Where the obstacle's centre should end: stroke 1 as far as the left palm
+        // reaches, stroke 2 push_clear_m right of the bag; never back toward +y.
+        let goal_y = if first {
+            // The palm's end at pelvis y push1_palm_y_m where the palm is (ahead of a
+            // pelvis that has yawed, not on its x axis).
+            let s_loc = pel.to_local(&start);
+            pel.to_world(&V3::new(s_loc.x, p.push1_palm_y_m, s_loc.z)).y - ext_y - r
+        } else {
+            bag.pose.p.y - p.push_clear_m
+        }
+        .min(ob.pose.p.y);
+        let mut end = V3::new(start.x + p.push_sweep_dx_m, goal_y + ext_y + r, start.z);
+        if !first {
+            // The right arm's reach to its side: farther out its IK switched branch and
+            // the palm stayed off its targets through pick.
+            let mut e = pel.to_local(&end);
+            if e.y < p.push2_palm_min_y_m {
+                e.y = p.push2_palm_min_y_m;
+                end = pel.to_world(&e);
+            }
+        }
+        let hold = (Frame::Pelvis, self.started_target(t, other, Frame::Pelvis, pel));
+        let mk = |v: (Frame, V3)| {
+            let mut a = [hold, hold];
+            a[arm] = v;
+            a
+        };
+        let up = V3::new(0.0, 0.0, p.approach_dz_m);
+        // Come down beside the obstacle from above its top (palm clear of it).
+        let top = ob.pose.p.z + rr[(2, 0)].abs() * ob.half.x + rr[(2, 1)].abs() * ob.half.y + rr[(2, 2)].abs() * ob.half.z;
+        let high = V3::new(start.x, start.y, (start.z + p.approach_dz_m).max(top + r + 0.05));
+        let t1 = self.move_to(t, None, mk((Frame::World, high)), pel);
+        let t2 = self.move_to(t1, Some(0.8), mk((Frame::World, start)), pel);
+        let dur = ((start.y - end.y).abs() / p.push_speed_m_s.max(1e-3)).max(1.0);
+        let t3 = self.move_to(t2, Some(dur), mk((Frame::World, end)), pel);
+        // Up clear of the obstacle's top before the palm goes back over it (a palm
+        // lifted only approach_dz_m drags it toward the robot, off the front edge).
+        let t4 = self.move_to(t3, Some(1.0), mk((Frame::World, V3::new(end.x, end.y, high.z.max(end.z + up.z)))), pel);
+        let t5 = self.move_to(t4, None, mk(self.ready(arm)), pel);
+        Ok(match stroke {
+            Stroke::Left => {
+                self.set_phase(t, "sweep_left");
+                PushPhase::AfterStroke { stroke, until_s: t5 }
+            }
+            Stroke::Right => {
+                self.set_phase(t, "sweep_right");
+                PushPhase::AfterStroke { stroke, until_s: t5 }
+            }
+            Stroke::RightAgain => {
+                self.set_phase(t, "sweep_right_again");
+                PushPhase::Hold
+            }
+        })
     }
 
     /// Integrates planned − measured palm position (pelvis frame) into [`Self::bias`].
     fn update_bias(&mut self, t: f64, s: &RobotState, pel: &Pose) -> anyhow::Result<()> {
-        let ki = self.p.g("palm_ki");
+        let ki = self.common.palm_ki;
         if ki <= 0.0 {
             return Ok(());
         }
         let m = self.measured_palms(s)?;
-        let lim = self.p.g("palm_bias_max_m");
+        let lim = self.common.palm_bias_max_m;
         let gripping = self.grip_from.is_some_and(|g| t >= g);
-        if gripping && self.hold_quat.is_none() && self.p.g("grip_orient_weight_m_rad") > 0.0 {
+        if gripping && self.hold_quat.is_none() && self.common.grip_orient_weight_m_rad > 0.0 {
             let mut hq = [[1.0, 0.0, 0.0, 0.0]; 2];
             for (a, q) in hq.iter_mut().enumerate() {
                 *q = self.ik[a].end_effector_in_frame(&self.model, &self.qpos)?.1;
@@ -912,7 +984,7 @@ impl ScriptedSkill {
                 let mut goal = IkTarget::position([target.x, target.y, target.z]);
                 if let Some(hq) = self.hold_quat {
                     goal.quat_in_frame_wxyz = Some(hq[arm]);
-                } else if self.p.g("hand_orient_weight_m_rad") > 0.0 {
+                } else if self.common.hand_orient_weight_m_rad > 0.0 {
                     goal.quat_in_frame_wxyz = Some([1.0, 0.0, 0.0, 0.0]);
                 }
                 let sol = self.ik[arm].solve(&self.model, &self.qpos, &goal);
@@ -946,9 +1018,42 @@ impl ScriptedSkill {
     /// Report entry.
     pub fn report(&self) -> serde_json::Value {
         serde_json::json!({
-            "script": format!("{:?}", self.script).to_lowercase(),
+            "script": self.script.name(),
             "phases": self.phase_log.iter().map(|(t, n)| serde_json::json!([t, n])).collect::<Vec<_>>(),
             "gains": self.gains.as_ref().map(|(kp, kd)| serde_json::json!({"kp": kp, "kd": kd})),
         })
+    }
+}
+
+impl Skill for ScriptedSkill {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The phase machine and the locomotion command advance at every output step.
+    fn steps_every_tick(&self) -> bool {
+        true
+    }
+
+    /// Privileged: the sim's true object poses.
+    fn needs_objects(&self) -> bool {
+        true
+    }
+
+    fn activate(&mut self, handover: Option<Handover>) {
+        ScriptedSkill::activate(self, handover);
+    }
+
+    fn step(&mut self, k: u64, state: &RobotState, objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+        let o = objects.with_context(|| format!("scripted skill '{}': no ObjectStates (the sim's [scene] tracked bodies)", self.name))?;
+        ScriptedSkill::step(self, k, state, o, chunk)
+    }
+
+    fn handover(&self) -> Option<Handover> {
+        self.outgoing
+    }
+
+    fn report(&self) -> Option<serde_json::Value> {
+        Some(ScriptedSkill::report(self))
     }
 }

@@ -1,12 +1,71 @@
-//! One skill policy: an ONNX model under its [`Contract`], with preallocated input tensors written in
-//! place (qpos normalised, images converted straight from the frames) and the chunk de-normalised
-//! into the caller's buffer.
+//! What the skill layer runs: the [`Skill`] trait (one step of a skill at a 25 Hz output step) and
+//! its ONNX implementation, [`OnnxSkill`] — a HIT model under its [`Contract`], with preallocated
+//! input tensors written in place (qpos normalised, images converted straight from the frames) and
+//! the chunk de-normalised into the caller's buffer. The scripted experts
+//! ([`crate::scripted::ScriptedSkill`]) are the other implementation.
 
 use crate::contract::{Contract, ContractError};
-use ort::session::Session;
-use ort::value::{Tensor, TensorElementType};
-use std::collections::HashMap;
+use crate::scripted::Handover;
+use rt_onnx::ort::session::Session;
+use rt_onnx::ort::value::{Tensor, TensorElementType};
+use rt_onnx::SessionConfig;
+use shared_types::{ObjectStates, RobotState};
 use std::path::Path;
+
+/// The camera input of a skill: where [`crate::frames::frame_into_chw`] writes each contract camera's
+/// frame (slot `i` is `data[i·3·H·W .. (i+1)·3·H·W]`).
+pub struct CameraImage<'a> {
+    /// Image width the contract expects, px.
+    pub width_px: u32,
+    /// Image height the contract expects, px.
+    pub height_px: u32,
+    /// The whole image tensor (slots × 3 × H × W f32).
+    pub data: &'a mut [f32],
+}
+
+impl CameraImage<'_> {
+    /// The tensor slot of contract camera `slot` (3 × H × W f32).
+    pub fn slot_mut(&mut self, slot: usize) -> &mut [f32] {
+        let n = 3 * (self.width_px * self.height_px) as usize;
+        &mut self.data[slot * n..(slot + 1) * n]
+    }
+}
+
+/// One skill as the skill layer's step function sees it ([`crate::layer`]). A host calls
+/// [`Skill::activate`] when the skill is made active, then [`Skill::step`] at the output steps it is
+/// queried at: every step for a skill whose [`Skill::steps_every_tick`] is true (lockstep), else only
+/// when the chunk executor wants a chunk.
+pub trait Skill: Send {
+    /// Name from the pipeline.
+    fn name(&self) -> &str;
+    /// Whether the skill advances at every output step (a scripted phase machine and its locomotion
+    /// command), not only when a chunk is wanted. Lockstep steps it every step; realtime at its queries.
+    fn steps_every_tick(&self) -> bool {
+        false
+    }
+    /// Whether [`Skill::step`] needs the sim's privileged object poses (`<run>/sim/objects`).
+    fn needs_objects(&self) -> bool {
+        false
+    }
+    /// The image tensor camera frames go into (skills that look through the cameras).
+    fn camera_image(&mut self) -> Option<CameraImage<'_>> {
+        None
+    }
+    /// Made active: starts over, taking what the skill before it handed over.
+    fn activate(&mut self, _handover: Option<Handover>) {}
+    /// One output step `k` on `state` (and `objects`, when [`Skill::needs_objects`]); with `chunk`
+    /// (`chunk × action_dim`, step-major, rad) also computes the chunk for steps k … k+chunk−1.
+    /// Returns the locomotion command (vx m/s, vy m/s, yaw rate rad/s).
+    fn step(&mut self, k: u64, state: &RobotState, objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]>;
+    /// What this skill hands to the next one, as of its last step (None before its first step).
+    fn handover(&self) -> Option<Handover> {
+        None
+    }
+    /// Its entry in the report's `inputs.scripted` (None: no entry).
+    fn report(&self) -> Option<serde_json::Value> {
+        None
+    }
+}
 
 /// Why a skill could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -39,10 +98,6 @@ pub struct OnnxSkill {
     pub action_index: Vec<usize>,
 }
 
-fn shapes(outlets: &[ort::value::Outlet]) -> Vec<(String, Vec<i64>)> {
-    outlets.iter().map(|o| (o.name().to_string(), o.dtype().tensor_shape().map(|s| s.to_vec()).unwrap_or_default())).collect()
-}
-
 impl OnnxSkill {
     /// Loads `path`, reads and checks its contract against the tensors, the robot's joints and the
     /// pipeline's cameras (`camera_names` in id order, frame size).
@@ -52,25 +107,11 @@ impl OnnxSkill {
         if !path.exists() {
             return Err(merr("file not found (the committed test skill is config/skills/hit_tiny.onnx; paper-size models come from scripts/hit/export.py)".into()));
         }
-        let env = rt_tracker::model::init_runtime().map_err(|e| merr(e.to_string()))?;
-        let session = Session::builder(env)
-            .map_err(|e| merr(format!("session builder: {e}")))?
-            .with_intra_threads(intra_threads.max(1))
-            .map_err(|e| merr(format!("intra threads: {e}")))?
-            .with_inter_threads(1)
-            .map_err(|e| merr(format!("inter threads: {e}")))?
-            .commit_from_file(path)
-            .map_err(|e| merr(format!("cannot load: {e}")))?;
-        let mut md = HashMap::new();
-        if let Ok(m) = session.metadata() {
-            for k in m.custom_keys().unwrap_or_default() {
-                if let Some(v) = m.custom(&k) {
-                    md.insert(k, v);
-                }
-            }
-        }
+        rt_onnx::init_runtime().map_err(|e| merr(format!("ONNX Runtime: {e}")))?;
+        let session = rt_onnx::build_session(path, SessionConfig { intra_threads, inter_threads: 1 }).map_err(|e| merr(e.to_string()))?;
+        let md = rt_onnx::read_metadata(&session);
         let contract = Contract::from_metadata(&model, &md)?;
-        contract.check_tensors(&shapes(session.inputs()), &shapes(session.outputs()))?;
+        contract.check_tensors(&rt_onnx::outlet_shapes(session.inputs()), &rt_onnx::outlet_shapes(session.outputs()))?;
         for o in session.inputs().iter().chain(session.outputs()) {
             if o.dtype().tensor_type() != Some(TensorElementType::Float32) {
                 return Err(merr(format!("tensor '{}' is {:?}, the contract needs f32", o.name(), o.dtype().tensor_type())));
@@ -118,7 +159,7 @@ impl OnnxSkill {
         let model = self.contract.model.clone();
         let outs = self
             .session
-            .run(ort::inputs!["qpos" => &self.qpos, "image" => &self.image])
+            .run(rt_onnx::ort::inputs!["qpos" => &self.qpos, "image" => &self.image])
             .map_err(|e| SkillError::Model { model: model.clone(), message: format!("inference failed: {e}") })?;
         let v = outs.get("actions").ok_or_else(|| SkillError::Model { model: model.clone(), message: "no output 'actions'".into() })?;
         let (_, a) = v.try_extract_tensor::<f32>().map_err(|e| SkillError::Model { model: model.clone(), message: format!("output 'actions': {e}") })?;
@@ -132,5 +173,25 @@ impl OnnxSkill {
             *o = *v as f64 * c.action_std[j] + c.action_mean[j];
         }
         Ok(())
+    }
+}
+
+impl Skill for OnnxSkill {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn camera_image(&mut self) -> Option<CameraImage<'_>> {
+        let (width_px, height_px) = (self.contract.width_px, self.contract.height_px);
+        Some(CameraImage { width_px, height_px, data: self.image.extract_tensor_mut().1 })
+    }
+
+    /// qpos from `state` (the frames are already in the image tensor), then the model, when a chunk is wanted.
+    fn step(&mut self, _k: u64, state: &RobotState, _objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+        if let Some(out) = chunk {
+            self.set_qpos(&state.q_rad);
+            self.run(out)?;
+        }
+        Ok([0.0; 3])
     }
 }

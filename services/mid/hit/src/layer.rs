@@ -1,0 +1,659 @@
+//! The skill layer's step function: one output step (25 Hz) of [`Layer::step`], the same in lockstep
+//! and in realtime. It applies the skill switches that are due (`[hit] sequence`, SET_SKILL stamped
+//! with a sim time), takes the chunks that arrived, asks the active skill for a chunk when the chunk
+//! executor wants one, plays the executor's output for the step and publishes it (q_ref, dq_ref = the
+//! slope to the next step, the locomotion command, the active skill's arm gains).
+//!
+//! Where chunks come from is a [`ChunkSource`]: the lockstep driver answers a query inline (the skill
+//! runs at the step it was queried, on the inputs due at that step), the realtime driver hands it to
+//! the inference thread and gets the chunk some steps later. Both run the skills through a
+//! [`SkillHost`] (activation, the handover between scripted skills) behind the [`Skill`] trait.
+//! Everything here is plain code: no I/O, no allocation per step, a [`Clock`] for the latency figures.
+
+use crate::executor::{ExecConfig, Executor, Source};
+use crate::scripted::Handover;
+use crate::skill::{CameraImage, Skill};
+use hdrhistogram::Histogram;
+use shared_types::{control_kind, service_kind, Control, MotionGoal, ObjectStates, RobotState, MAX_JOINTS};
+
+/// Output step, ns (25 Hz).
+pub const STEP_NS: u64 = 40_000_000;
+
+/// Wall time for the latency figures of the report.
+pub trait Clock {
+    /// Monotonic now, ns.
+    fn now_ns(&self) -> u64;
+}
+
+/// `CLOCK_MONOTONIC`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MonotonicClock;
+
+impl Clock for MonotonicClock {
+    fn now_ns(&self) -> u64 {
+        rt_common::time::monotonic_ns()
+    }
+}
+
+/// A request to the active skill: a step (and, with `chunk`, a chunk) at the current output step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Query {
+    /// Skill index in the pipeline's `[hit] skills`.
+    pub skill: usize,
+    /// Switch count when the skill was made active: a skill whose last query had another one starts
+    /// over ([`Skill::activate`]).
+    pub activation: u64,
+    /// Whether a chunk is wanted (false: a skill that steps every tick, stepped between chunks).
+    pub chunk: bool,
+}
+
+/// A chunk the inference thread computed (realtime).
+#[derive(Debug)]
+pub struct Done {
+    /// Skill it was queried for.
+    pub skill: usize,
+    /// Output step of the state it was computed from.
+    pub query_step: u64,
+    /// The chunk (`chunk × action_dim`, step-major, rad); back to the pool with [`ChunkSource::recycle`].
+    pub buf: Vec<f64>,
+    /// How long the skill took, ns.
+    pub inference_ns: u64,
+    /// Why there is no chunk.
+    pub error: Option<String>,
+    /// Locomotion command of the skill (zero for HIT).
+    pub command: [f64; 3],
+}
+
+/// A chunk answered inline.
+#[derive(Debug)]
+pub struct InlineChunk<'a> {
+    /// The chunk (`chunk × action_dim`, step-major, rad), queried at the current step.
+    pub data: &'a [f64],
+    /// How long the skill took, ns.
+    pub inference_ns: u64,
+}
+
+/// What became of a [`Query`].
+#[derive(Debug)]
+pub enum Answer<'a> {
+    /// Handed to the inference thread: the chunk arrives later through [`ChunkSource::arrived`].
+    Sent,
+    /// Not taken now (the inference thread still has the last one).
+    Refused,
+    /// Answered at once: the skill's command and, for a chunk query, the chunk.
+    Inline {
+        /// Locomotion command (vx m/s, vy m/s, yaw rate rad/s).
+        command: [f64; 3],
+        /// The chunk, when one was asked for.
+        chunk: Option<InlineChunk<'a>>,
+    },
+    /// A stop was requested while the source waited for the inputs of the step.
+    Stopped,
+}
+
+/// Where chunks come from (see the module docs).
+pub trait ChunkSource {
+    /// Whether queries are answered inline (lockstep): a chunk is then taken at the step it was
+    /// queried, the executor plans with no inference latency, and a skill that steps every tick is
+    /// stepped at every step.
+    fn inline(&self) -> bool;
+    /// Whether a query can be made now (realtime: the inference thread has its first inputs).
+    fn ready(&self) -> bool {
+        true
+    }
+    /// Asks the skill of `q` for a step (and a chunk).
+    fn query(&mut self, q: Query) -> anyhow::Result<Answer<'_>>;
+    /// A chunk that arrived since the last call, oldest first (realtime).
+    fn arrived(&mut self) -> Option<Done> {
+        None
+    }
+    /// Gives the buffer of an arrived chunk back.
+    fn recycle(&mut self, _buf: Vec<f64>) {}
+}
+
+/// Where each step's output goes.
+pub trait Outputs {
+    /// Publishes step `step`: the active skill's arm gains first (the tracker reads them once the
+    /// q_ref of the step is in), then `q_ref` and `q_ref_next` (action order, rad) with `command`.
+    fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()>;
+}
+
+/// Writes one q_ref step into a (zeroed) `MotionGoal`: q_ref and dq_ref = (q_ref_next − q_ref) / 40 ms
+/// for the masked action joints (robot index `action_index[i]`), and the locomotion command.
+pub fn fill_q_ref(g: &mut MotionGoal, step: u64, n_robot: usize, action_index: &[usize], mask: &[bool], q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) {
+    g.header.sim_time_ns = step * STEP_NS;
+    g.n_joints = n_robot as u32;
+    g.vx_m_s = command[0];
+    g.vy_m_s = command[1];
+    g.yaw_rate_rad_s = command[2];
+    for (i, &r) in action_index.iter().enumerate() {
+        if mask[i] && r < MAX_JOINTS {
+            g.q_ref_rad[r] = q_ref[i];
+            g.dq_ref_rad_s[r] = (q_ref_next[i] - q_ref[i]) / (STEP_NS as f64 * 1e-9);
+            g.q_ref_mask[r] = 1;
+        }
+    }
+}
+
+/// The skills, as whoever runs them holds them (the lockstep driver, or the inference thread):
+/// each skill's activation and the newest [`Handover`], which the host owns and gives to the next
+/// skill it activates.
+pub struct SkillHost {
+    skills: Vec<Box<dyn Skill>>,
+    activation: Vec<Option<u64>>,
+    handover: Option<Handover>,
+}
+
+impl SkillHost {
+    /// Hosts `skills` (pipeline order).
+    pub fn new(skills: Vec<Box<dyn Skill>>) -> Self {
+        let n = skills.len();
+        Self { skills, activation: vec![None; n], handover: None }
+    }
+
+    /// Skill `i`.
+    pub fn skill_mut(&mut self, i: usize) -> &mut dyn Skill {
+        self.skills[i].as_mut()
+    }
+
+    /// The first skill that takes camera images (its tensor receives frames while nobody queries).
+    pub fn first_with_cameras(&mut self) -> Option<usize> {
+        (0..self.skills.len()).find(|&i| self.skills[i].camera_image().is_some())
+    }
+
+    /// The newest handover (what the last scripted step left).
+    pub fn handover(&self) -> Option<Handover> {
+        self.handover
+    }
+
+    /// Steps skill `q.skill` at the step of `state` (activating it first when `q.activation` is new
+    /// to it: it starts over with the newest handover), chunk into `chunk` when given; keeps what
+    /// it hands over. Returns its locomotion command.
+    pub fn answer(&mut self, q: &Query, state: &RobotState, objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+        let skill = self.skills[q.skill].as_mut();
+        if self.activation[q.skill] != Some(q.activation) {
+            self.activation[q.skill] = Some(q.activation);
+            skill.activate(self.handover);
+        }
+        let k = state.header.sim_time_ns / STEP_NS;
+        let r = skill.step(k, state, objects, chunk);
+        if let Some(h) = skill.handover() {
+            self.handover = Some(h);
+        }
+        r
+    }
+
+    /// `{name: report}` of the skills that report (the scripted ones).
+    pub fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        self.skills.iter().filter_map(|s| s.report().map(|r| (s.name().to_string(), r))).collect()
+    }
+}
+
+/// Sim time of the newest frame due at or before `sim_ns` at `rate_hz` (lockstep renders frames at
+/// k / rate of sim time, each before the state of its step).
+pub fn cams_due_ns(sim_ns: u64, rate_hz: f64) -> u64 {
+    let period = (1e9 / rate_hz).round() as u64;
+    sim_ns / period * period
+}
+
+/// The inputs of a lockstep step, waited for (iceoryx2 in [`crate::inputs::LockstepInputs`]).
+pub trait StepInputs {
+    /// The objects the sim published for state `seq`; None: a stop was requested while waiting.
+    fn objects_for(&mut self, seq: u64) -> anyhow::Result<Option<ObjectStates>>;
+    /// Converts every camera's frame due at `due_ns` into `image`; false: a stop was requested.
+    fn frames_due(&mut self, image: CameraImage<'_>, due_ns: u64) -> anyhow::Result<bool>;
+}
+
+/// Lockstep's [`ChunkSource`]: answers each query at once, on the state of the step
+/// ([`InlineSource::set_state`]), the objects published for it and the frames due at it.
+pub struct InlineSource<I: StepInputs> {
+    /// The skills.
+    pub host: SkillHost,
+    /// Where the step's inputs come from.
+    pub inputs: I,
+    state: RobotState,
+    buf: Vec<f64>,
+    cams_rate_hz: f64,
+    clock: Box<dyn Clock>,
+}
+
+impl<I: StepInputs> InlineSource<I> {
+    /// Skills of `host` answering with chunks of `chunk_values` values, frames at `cams_rate_hz`.
+    pub fn new(host: SkillHost, inputs: I, chunk_values: usize, cams_rate_hz: f64, clock: Box<dyn Clock>) -> Self {
+        use shared_types::Payload;
+        Self { host, inputs, state: RobotState::zeroed(), buf: vec![0.0; chunk_values], cams_rate_hz, clock }
+    }
+
+    /// The state of the step about to be stepped.
+    pub fn set_state(&mut self, s: &RobotState) {
+        self.state = *s;
+    }
+}
+
+impl<I: StepInputs> ChunkSource for InlineSource<I> {
+    fn inline(&self) -> bool {
+        true
+    }
+
+    fn query(&mut self, q: Query) -> anyhow::Result<Answer<'_>> {
+        let objects = if self.host.skill_mut(q.skill).needs_objects() {
+            match self.inputs.objects_for(self.state.header.seq)? {
+                Some(o) => Some(o),
+                None => return Ok(Answer::Stopped),
+            }
+        } else {
+            None
+        };
+        if q.chunk {
+            if let Some(image) = self.host.skill_mut(q.skill).camera_image() {
+                // The frame due at this step (the sim publishes frames before the state of their step).
+                let due_ns = cams_due_ns(self.state.header.sim_time_ns, self.cams_rate_hz);
+                if !self.inputs.frames_due(image, due_ns)? {
+                    return Ok(Answer::Stopped);
+                }
+            }
+        }
+        let t0 = self.clock.now_ns();
+        let chunk = if q.chunk { Some(&mut self.buf[..]) } else { None };
+        let command = self.host.answer(&q, &self.state, objects.as_ref(), chunk)?;
+        let inference_ns = self.clock.now_ns().saturating_sub(t0);
+        Ok(Answer::Inline { command, chunk: q.chunk.then_some(InlineChunk { data: &self.buf, inference_ns }) })
+    }
+}
+
+/// `[hit] sequence` resolved: (sim time ns, SET_SKILL control), in time order.
+pub fn sequence_controls(sequence: &[(f64, String)], names: &[String]) -> anyhow::Result<Vec<(u64, Control)>> {
+    use anyhow::{bail, Context};
+    use shared_types::Payload;
+    let mut v = Vec::new();
+    for (t, n) in sequence {
+        if !t.is_finite() || *t < 0.0 {
+            bail!("[hit] sequence: time {t} must be ≥ 0");
+        }
+        let mut c = Control::zeroed();
+        c.kind = control_kind::SET_SKILL;
+        c.target_kind = service_kind::HIT;
+        if n == "none" {
+            c.args[1] = 1.0;
+        } else {
+            c.args[0] = names.iter().position(|s| s == n).with_context(|| format!("[hit] sequence: '{n}' is not one of the skills {names:?} (or \"none\")"))? as f64;
+        }
+        v.push(((t * 1e9).round() as u64, c));
+    }
+    v.sort_by_key(|(t, _)| *t);
+    Ok(v)
+}
+
+/// The report's figures.
+pub struct Stats {
+    gap_hist: Histogram<u64>,
+    infer_hist: Histogram<u64>,
+    /// Steps published.
+    pub steps: u64,
+    /// Chunks taken.
+    pub chunks: u64,
+    /// Steps the executor ran out of chunks.
+    pub starved_steps: u64,
+    /// Steps holding (no chunk yet).
+    pub hold_steps: u64,
+    /// Skill switches.
+    pub switches: u64,
+    switch_to_first_chunk_ms: Vec<f64>,
+    /// Largest |Δq_ref| between consecutive steps, rad.
+    pub max_step_jump_rad: f64,
+    /// Supervisor's SET_SKILL stamp → first q_ref published with the switch applied, ms.
+    switch_to_output_ms: Vec<f64>,
+    /// Largest |Δq_ref| from a switch until the new skill has faded in, rad.
+    pub switch_max_step_jump_rad: f64,
+    /// Pending: stamp of the SET_SKILL not yet reflected in an output.
+    switch_sent_ns: Option<u64>,
+    /// Steps of the switch window left after the first new chunk (None: not in a window).
+    switch_window: SwitchWindow,
+    switch_blend_steps: u64,
+    /// Chunks that came back with an error.
+    pub inference_errors: u64,
+    last_error: Option<String>,
+}
+
+/// Where the switch window (the fade of a new skill, measured for `switch_max_step_jump_rad`) is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SwitchWindow {
+    /// No switch being measured.
+    Closed,
+    /// A switch happened; its first chunk has not arrived.
+    AwaitingChunk,
+    /// Steps left until the fade is over.
+    Left(u64),
+}
+
+impl Stats {
+    fn new() -> Self {
+        let hist = || Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("constant bounds 1 ns … 100 s, 3 digits are valid");
+        Self {
+            gap_hist: hist(),
+            infer_hist: hist(),
+            steps: 0,
+            chunks: 0,
+            starved_steps: 0,
+            hold_steps: 0,
+            switches: 0,
+            switch_to_first_chunk_ms: Vec::new(),
+            max_step_jump_rad: 0.0,
+            switch_to_output_ms: Vec::new(),
+            switch_max_step_jump_rad: 0.0,
+            switch_sent_ns: None,
+            switch_window: SwitchWindow::Closed,
+            switch_blend_steps: 0,
+            inference_errors: 0,
+            last_error: None,
+        }
+    }
+
+    /// One step's jump |Δq_ref| (after the first step).
+    fn jump(&mut self, j: f64) {
+        self.max_step_jump_rad = self.max_step_jump_rad.max(j);
+        if self.switch_window != SwitchWindow::Closed {
+            self.switch_max_step_jump_rad = self.switch_max_step_jump_rad.max(j);
+        }
+        if let SwitchWindow::Left(n) = self.switch_window {
+            self.switch_window = if n <= 1 { SwitchWindow::Closed } else { SwitchWindow::Left(n - 1) };
+        }
+    }
+}
+
+fn q_ms(h: &Histogram<u64>, q: f64) -> Option<f64> {
+    if h.is_empty() {
+        None
+    } else {
+        Some(h.value_at_quantile(q) as f64 * 1e-6)
+    }
+}
+
+fn max_ms(h: &Histogram<u64>) -> Option<f64> {
+    if h.is_empty() {
+        None
+    } else {
+        Some(h.max() as f64 * 1e-6)
+    }
+}
+
+/// What the layer is set up with.
+pub struct LayerConfig {
+    /// Chunk executor settings.
+    pub exec: ExecConfig,
+    /// The hold pose until the first chunk (action order, rad).
+    pub hold: Vec<f64>,
+    /// Skill names (pipeline order).
+    pub names: Vec<String>,
+    /// Per skill: whether it steps every tick ([`Skill::steps_every_tick`]).
+    pub steps_every_tick: Vec<bool>,
+    /// The active skill at the start.
+    pub active: Option<usize>,
+    /// `[hit] sequence` ([`sequence_controls`]).
+    pub sequence: Vec<(u64, Control)>,
+}
+
+/// Why [`Layer::step`] did not publish.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stepped {
+    /// The step was published.
+    Published,
+    /// A stop was requested while waiting for the step's inputs.
+    Stopped,
+}
+
+/// The skill layer's state between steps (see the module docs).
+pub struct Layer {
+    exec: Executor,
+    stats: Stats,
+    names: Vec<String>,
+    steps_every_tick: Vec<bool>,
+    active: Option<usize>,
+    last_step: Option<u64>,
+    /// Wall time of the last switch whose first chunk has not been taken.
+    switch_at_ns: Option<u64>,
+    /// A SET_SKILL stamped with a sim time (lockstep), and the sim time it applies after, ns.
+    pending_switch: Option<(Control, u64)>,
+    sequence: Vec<(u64, Control)>,
+    seq_next: usize,
+    /// Switch count the command and activations were last reset at.
+    seen_switches: u64,
+    command: [f64; 3],
+    /// Expected inference latency, steps (realtime: from the last chunk).
+    latency_steps: u64,
+    /// A query is with the inference thread.
+    busy: bool,
+    out: Vec<f64>,
+    next: Vec<f64>,
+    prev_out: Vec<f64>,
+    have_prev: bool,
+    last_pub_ns: u64,
+    clock: Box<dyn Clock>,
+}
+
+impl Layer {
+    /// A layer holding `cfg.hold` until the first chunk.
+    pub fn new(cfg: LayerConfig, clock: Box<dyn Clock>) -> Self {
+        let dim = cfg.exec.dim;
+        Self {
+            exec: Executor::new(cfg.exec, &cfg.hold),
+            stats: Stats::new(),
+            names: cfg.names,
+            steps_every_tick: cfg.steps_every_tick,
+            active: cfg.active,
+            last_step: None,
+            switch_at_ns: None,
+            pending_switch: None,
+            sequence: cfg.sequence,
+            seq_next: 0,
+            seen_switches: 0,
+            command: [0.0; 3],
+            latency_steps: 1,
+            busy: false,
+            out: vec![0.0; dim],
+            next: vec![0.0; dim],
+            prev_out: vec![0.0; dim],
+            have_prev: false,
+            last_pub_ns: 0,
+            clock,
+        }
+    }
+
+    /// The active skill.
+    pub fn active(&self) -> Option<usize> {
+        self.active
+    }
+
+    /// The last step published.
+    pub fn last_step(&self) -> Option<u64> {
+        self.last_step
+    }
+
+    /// The figures so far.
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// The last q_ref published (action order, rad).
+    pub fn q_ref(&self) -> &[f64] {
+        &self.out
+    }
+
+    /// The locomotion command of the last step.
+    pub fn command(&self) -> [f64; 3] {
+        self.command
+    }
+
+    /// The sim was reset: the next state's step counts as new whatever its time.
+    pub fn reset(&mut self) {
+        self.last_step = None;
+    }
+
+    /// One control message: STOP for hit or all (returns true), SET_SKILL (applies at the next step;
+    /// with `defer_stamped`, one stamped with a sim time `args[2]` s > 0 — the task layer's, in
+    /// lockstep — waits for the first step after that time, so its switches are deterministic).
+    pub fn control(&mut self, c: &Control, defer_stamped: bool) -> bool {
+        if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
+            return true;
+        }
+        if c.kind == control_kind::SET_SKILL && c.target_kind == service_kind::HIT {
+            if defer_stamped && c.args[2] > 0.0 {
+                self.pending_switch = Some((*c, (c.args[2] * 1e9).round() as u64));
+                return false;
+            }
+            let k = self.last_step.map_or(0, |k| k + 1);
+            self.apply_switch(c, k);
+        }
+        false
+    }
+
+    fn apply_switch(&mut self, c: &Control, step: u64) {
+        let now = self.clock.now_ns();
+        let st = &mut self.stats;
+        st.switches += 1;
+        st.switch_sent_ns = Some(if c.header.wall_time_ns > 0 { c.header.wall_time_ns } else { now });
+        st.switch_window = SwitchWindow::AwaitingChunk;
+        st.switch_blend_steps = self.exec.config().switch_blend_steps as u64;
+        self.exec.switch_skill(step);
+        let i = c.args[0];
+        self.active = if c.args[1] == 0.0 && i >= 0.0 && (i as usize) < self.names.len() { Some(i as usize) } else { None };
+        self.switch_at_ns = Some(self.clock.now_ns());
+    }
+
+    /// The switches due at the step of the newest state, `sim_step`: a stamped one whose time has
+    /// passed, then `[hit] sequence` entries at or before it.
+    fn due_switches(&mut self, sim_step: u64, k: u64) {
+        if let Some((c, after_ns)) = self.pending_switch {
+            if sim_step * STEP_NS > after_ns {
+                self.pending_switch = None;
+                self.apply_switch(&c, k);
+            }
+        }
+        while let Some(&(t_ns, c)) = self.sequence.get(self.seq_next) {
+            if sim_step * STEP_NS < t_ns {
+                break;
+            }
+            self.apply_switch(&c, k);
+            self.seq_next += 1;
+        }
+    }
+
+    /// A chunk of the active skill taken at output step `now_step`.
+    fn take_chunk(&mut self, query_step: u64, chunk: &[f64], now_step: u64, inference_ns: u64) {
+        self.exec.push(query_step, chunk, now_step);
+        let _ = self.stats.infer_hist.record(inference_ns.max(1));
+        self.stats.chunks += 1;
+        if let Some(t) = self.switch_at_ns.take() {
+            self.stats.switch_to_first_chunk_ms.push(self.clock.now_ns().saturating_sub(t) as f64 * 1e-6);
+            self.stats.switch_window = SwitchWindow::Left(self.stats.switch_blend_steps + 1);
+        }
+    }
+
+    /// A chunk from the inference thread: taken when it is the active skill's (a chunk of a skill no
+    /// longer active is dropped), counted when it failed.
+    fn arrived(&mut self, d: &Done) {
+        self.busy = false;
+        if let Some(e) = &d.error {
+            self.stats.inference_errors += 1;
+            self.stats.last_error = Some(e.clone());
+        } else if Some(d.skill) == self.active {
+            self.command = d.command;
+            let now_step = self.last_step.map_or(d.query_step, |k| k + 1).max(d.query_step);
+            self.take_chunk(d.query_step, &d.buf, now_step, d.inference_ns);
+            self.latency_steps = d.inference_ns.div_ceil(STEP_NS);
+        }
+    }
+
+    /// Output step `k` (the step of the newest state is `sim_step`, when one arrived): due
+    /// switches, arrived chunks, a query when the executor wants a chunk (or the active skill steps
+    /// every tick and the source answers inline), then the step's output to `out`.
+    pub fn step(&mut self, k: u64, sim_step: Option<u64>, src: &mut dyn ChunkSource, out: &mut dyn Outputs) -> anyhow::Result<Stepped> {
+        if let Some(ks) = sim_step {
+            self.due_switches(ks, k);
+        }
+        if self.stats.switches != self.seen_switches {
+            self.seen_switches = self.stats.switches;
+            self.command = [0.0; 3];
+        }
+        while let Some(d) = src.arrived() {
+            self.arrived(&d);
+            src.recycle(d.buf);
+        }
+        if let Some(a) = self.active {
+            let inline = src.inline();
+            let want = self.exec.wants_query(k, if inline { 0 } else { self.latency_steps });
+            if (want && !self.busy && src.ready()) || (inline && self.steps_every_tick[a]) {
+                let q = Query { skill: a, activation: self.seen_switches, chunk: want };
+                match src.query(q)? {
+                    Answer::Sent => self.busy = true,
+                    Answer::Refused => {}
+                    Answer::Stopped => return Ok(Stepped::Stopped),
+                    Answer::Inline { command, chunk } => {
+                        self.command = command;
+                        if let Some(c) = chunk {
+                            self.take_chunk(k, c.data, k, c.inference_ns);
+                        }
+                    }
+                }
+            }
+        }
+        if self.active.is_none() {
+            self.command = [0.0; 3];
+        }
+        self.emit(k, out)?;
+        Ok(Stepped::Published)
+    }
+
+    /// Plays step `k` and publishes it.
+    fn emit(&mut self, k: u64, out: &mut dyn Outputs) -> anyhow::Result<()> {
+        match self.exec.output(k, &mut self.out) {
+            Source::Hold => self.stats.hold_steps += 1,
+            Source::Starved => self.stats.starved_steps += 1,
+            Source::Chunk { .. } => {}
+        }
+        self.exec.eval(k + 1, &mut self.next);
+        if self.have_prev {
+            let j = self.prev_out.iter().zip(&self.out).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            self.stats.jump(j);
+        }
+        self.prev_out.copy_from_slice(&self.out);
+        self.have_prev = true;
+        self.stats.steps += 1;
+        out.publish(k, self.active, &self.out, &self.next, self.command)?;
+        let now = self.clock.now_ns();
+        if let Some(t) = self.stats.switch_sent_ns.take() {
+            self.stats.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
+        }
+        if self.last_pub_ns > 0 {
+            let _ = self.stats.gap_hist.record(now.saturating_sub(self.last_pub_ns).max(1));
+        }
+        self.last_pub_ns = now;
+        self.last_step = Some(k);
+        Ok(())
+    }
+
+    /// The report's skill-layer figures.
+    pub fn report(&self) -> serde_json::Value {
+        let st = &self.stats;
+        serde_json::json!({
+            "active": self.active.map(|a| self.names[a].clone()),
+            "steps": st.steps,
+            "chunks": st.chunks,
+            "hold_steps": st.hold_steps,
+            "starved_steps": st.starved_steps,
+            "switches": st.switches,
+            "switch_to_first_chunk_ms": st.switch_to_first_chunk_ms,
+            "switch_to_output_ms": st.switch_to_output_ms,
+            "switch_max_step_jump_rad": st.switch_max_step_jump_rad,
+            "inference_ms_p50": q_ms(&st.infer_hist, 0.5),
+            "inference_ms_p99": q_ms(&st.infer_hist, 0.99),
+            "inference_ms_max": max_ms(&st.infer_hist),
+            "inference_errors": st.inference_errors,
+            "last_inference_error": st.last_error,
+            "q_ref_gap_ms_p50": q_ms(&st.gap_hist, 0.5),
+            "q_ref_gap_ms_p99": q_ms(&st.gap_hist, 0.99),
+            "q_ref_gap_ms_max": max_ms(&st.gap_hist),
+            "max_step_jump_rad": st.max_step_jump_rad,
+        })
+    }
+}
