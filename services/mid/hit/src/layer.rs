@@ -657,3 +657,546 @@ impl Layer {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::executor::ChunkMode;
+    use shared_types::Payload;
+    use std::cell::{Cell, RefCell};
+    use std::collections::VecDeque;
+    use std::rc::Rc;
+    use std::sync::{Arc, Mutex};
+
+    const L: usize = 50;
+    const D: usize = 2;
+
+    /// A clock the test moves; every read advances it by `tick_ns` (so each measured span is known).
+    #[derive(Clone)]
+    struct FakeClock {
+        now: Rc<Cell<u64>>,
+        tick_ns: u64,
+    }
+
+    impl Clock for FakeClock {
+        fn now_ns(&self) -> u64 {
+            let t = self.now.get() + self.tick_ns;
+            self.now.set(t);
+            t
+        }
+    }
+
+    fn clock(tick_ns: u64) -> FakeClock {
+        FakeClock { now: Rc::new(Cell::new(1_000_000_000)), tick_ns }
+    }
+
+    /// What a fake skill saw.
+    #[derive(Debug, Default)]
+    struct Log {
+        /// (step, chunk wanted) of every step.
+        steps: Vec<(u64, bool)>,
+        /// Handover given at each activation.
+        activations: Vec<Option<Handover>>,
+    }
+
+    /// A skill whose chunk queried at step q is `value(q + i, j) + offset(q)` (consecutive chunks
+    /// disagree where the offset changes), with a fixed command and, once stepped, a handover marking it.
+    struct FakeSkill {
+        name: String,
+        offset: Box<dyn Fn(u64) -> f64 + Send>,
+        every_tick: bool,
+        command: [f64; 3],
+        mark: f64,
+        stepped: bool,
+        log: Arc<Mutex<Log>>,
+    }
+
+    fn value(step: u64, j: usize) -> f64 {
+        0.01 * step as f64 + 0.5 * j as f64
+    }
+
+    fn chunk_of(q: u64, offset: f64, out: &mut [f64]) {
+        for i in 0..L {
+            for j in 0..D {
+                out[i * D + j] = value(q + i as u64, j) + offset;
+            }
+        }
+    }
+
+    impl Skill for FakeSkill {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn steps_every_tick(&self) -> bool {
+            self.every_tick
+        }
+        fn activate(&mut self, handover: Option<Handover>) {
+            self.stepped = false;
+            self.log.lock().expect("log").activations.push(handover);
+        }
+        fn step(&mut self, k: u64, _state: &RobotState, _objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+            self.log.lock().expect("log").steps.push((k, chunk.is_some()));
+            if let Some(out) = chunk {
+                chunk_of(k, (self.offset)(k), out);
+            }
+            self.stepped = true;
+            Ok(self.command)
+        }
+        fn handover(&self) -> Option<Handover> {
+            let m = crate::scripted::V3::new(self.mark, 0.0, 0.0);
+            self.stepped.then_some(Handover { bias_in_pelvis_m: [m, m], grip_targets_in_pelvis_m: None })
+        }
+    }
+
+    /// A fake whose chunk queried at q is offset by `per_step · q`.
+    fn fake(name: &str, per_step: f64, every_tick: bool, command: [f64; 3], mark: f64) -> (Box<dyn Skill>, Arc<Mutex<Log>>) {
+        fake_with(name, Box::new(move |q| per_step * q as f64), every_tick, command, mark)
+    }
+
+    fn fake_with(name: &str, offset: Box<dyn Fn(u64) -> f64 + Send>, every_tick: bool, command: [f64; 3], mark: f64) -> (Box<dyn Skill>, Arc<Mutex<Log>>) {
+        let log = Arc::new(Mutex::new(Log::default()));
+        (Box::new(FakeSkill { name: name.into(), offset, every_tick, command, mark, stepped: false, log: log.clone() }), log)
+    }
+
+    /// Objects and frames always there (or a stop, when `stop` is set).
+    #[derive(Default)]
+    struct FakeInputs {
+        objects_asked: Vec<u64>,
+        frames_asked: Vec<u64>,
+        stop: bool,
+    }
+
+    impl StepInputs for FakeInputs {
+        fn objects_for(&mut self, seq: u64) -> anyhow::Result<Option<ObjectStates>> {
+            self.objects_asked.push(seq);
+            Ok((!self.stop).then(ObjectStates::zeroed))
+        }
+        fn frames_due(&mut self, _image: CameraImage<'_>, due_ns: u64) -> anyhow::Result<bool> {
+            self.frames_asked.push(due_ns);
+            Ok(!self.stop)
+        }
+    }
+
+    /// Every published step: (step, active, q_ref, q_ref_next, command) and the MotionGoal it makes.
+    #[derive(Default)]
+    struct Recorder {
+        steps: Vec<(u64, Option<usize>, Vec<f64>, Vec<f64>, [f64; 3])>,
+        goals: Vec<MotionGoal>,
+    }
+
+    impl Outputs for Recorder {
+        fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()> {
+            let mut g = MotionGoal::zeroed();
+            // Action joints 0, 1 are robot joints 15, 22; joint 1 masked off.
+            fill_q_ref(&mut g, step, 29, &[15, 22], &[true, false], q_ref, q_ref_next, command);
+            self.goals.push(g);
+            self.steps.push((step, active, q_ref.to_vec(), q_ref_next.to_vec(), command));
+            Ok(())
+        }
+    }
+
+    fn config(mode: ChunkMode, names: &[&str], every: &[bool], active: Option<usize>, sequence: Vec<(u64, Control)>) -> LayerConfig {
+        LayerConfig {
+            exec: ExecConfig { mode, chunk_len: L, dim: D, ensemble_k: 0.01, blend_steps: 10, switch_blend_steps: 10 },
+            hold: vec![-1.0, -2.0],
+            names: names.iter().map(|s| s.to_string()).collect(),
+            steps_every_tick: every.to_vec(),
+            active,
+            sequence,
+        }
+    }
+
+    /// Lockstep: the layer with an inline source over `skills`.
+    fn lockstep(cfg: LayerConfig, skills: Vec<Box<dyn Skill>>, c: &FakeClock) -> (Layer, InlineSource<FakeInputs>) {
+        let layer = Layer::new(cfg, Box::new(c.clone()));
+        let src = InlineSource::new(SkillHost::new(skills), FakeInputs::default(), L * D, 25.0, Box::new(c.clone()));
+        (layer, src)
+    }
+
+    /// Runs lockstep steps `steps` (state k at sim time k × 40 ms).
+    fn run_lockstep(layer: &mut Layer, src: &mut InlineSource<FakeInputs>, out: &mut Recorder, steps: std::ops::Range<u64>) {
+        for k in steps {
+            let mut s = RobotState::zeroed();
+            s.header.sim_time_ns = k * STEP_NS;
+            s.header.seq = k * 8;
+            src.set_state(&s);
+            assert_eq!(layer.step(k, Some(k), src, out).expect("step"), Stepped::Published);
+        }
+    }
+
+    fn set_skill(skill: Option<usize>, at_sim_s: f64) -> Control {
+        let mut c = Control::zeroed();
+        c.kind = control_kind::SET_SKILL;
+        c.target_kind = service_kind::HIT;
+        match skill {
+            Some(i) => c.args[0] = i as f64,
+            None => c.args[1] = 1.0,
+        }
+        c.args[2] = at_sim_s;
+        c
+    }
+
+    #[test]
+    fn lockstep_plays_one_chunk_entry_per_25hz_step_with_dq_ref_the_slope_to_the_next() {
+        let c = clock(1000);
+        let (s, log) = fake("a", 0.0, false, [0.0; 3], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a"], &[false], Some(0), vec![]), vec![s], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..10);
+        // The first chunk is computed at step 0: no hold step.
+        assert_eq!(layer.stats().hold_steps, 0);
+        assert_eq!(log.lock().expect("log").steps, vec![(0, true)]);
+        for (k, (step, active, q, next, _)) in out.steps.iter().enumerate() {
+            let k = k as u64;
+            assert_eq!((*step, *active), (k, Some(0)));
+            assert_eq!(q, &vec![value(k, 0), value(k, 1)]);
+            assert_eq!(next, &vec![value(k + 1, 0), value(k + 1, 1)]);
+            let g = &out.goals[k as usize];
+            assert_eq!(g.header.sim_time_ns, k * 40_000_000);
+            assert_eq!((g.q_ref_rad[15], g.q_ref_mask[15]), (value(k, 0), 1));
+            // dq_ref = (q_ref(k+1) − q_ref(k)) / 0.04 s = 0.01 / 0.04 rad/s.
+            assert!((g.dq_ref_rad_s[15] - 0.25).abs() < 1e-9, "{}", g.dq_ref_rad_s[15]);
+            assert_eq!((g.q_ref_mask[22], g.q_ref_rad[22], g.dq_ref_rad_s[22]), (0, 0.0, 0.0), "masked-off joint");
+        }
+        // Inference time measured on the fake clock: two reads 1 µs apart around the skill.
+        assert_eq!(layer.report()["inference_ms_p50"], serde_json::json!(0.001));
+    }
+
+    #[test]
+    fn open_loop_queries_once_per_chunk_and_plays_each_chunk_to_its_end() {
+        let c = clock(1000);
+        let (s, log) = fake("a", 1.0, false, [0.0; 3], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a"], &[false], Some(0), vec![]), vec![s], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..120);
+        // Latency 0 inline: a chunk covering 0..49 asks for the next at 49 (in hand when it ends).
+        assert_eq!(log.lock().expect("log").steps, vec![(0, true), (49, true), (98, true)]);
+        assert_eq!(layer.stats().chunks, 3);
+        // Step 49 still plays the first chunk (offset 0), step 50 the second (offset 49) from its entry for 50.
+        assert_eq!(out.steps[49].2[0], value(49, 0));
+        assert_eq!(out.steps[50].2[0], value(50, 0) + 49.0);
+        assert!(layer.stats().max_step_jump_rad > 48.0, "the positional reset at the boundary");
+    }
+
+    #[test]
+    fn temporal_ensemble_queries_every_step_and_averages_oldest_heaviest() {
+        let c = clock(1000);
+        let (s, log) = fake("a", 1.0, false, [0.0; 3], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::TemporalEnsemble, &["a"], &[false], Some(0), vec![]), vec![s], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..3);
+        assert_eq!(log.lock().expect("log").steps.len(), 3);
+        // Step 2: chunks of 0, 1, 2 (offsets 0, 1, 2), weights exp(−0.01·i), i = 0 the oldest.
+        let w: Vec<f64> = (0..3).map(|i| (-0.01 * i as f64).exp()).collect();
+        let expect = value(2, 0) + (w[1] + 2.0 * w[2]) / w.iter().sum::<f64>();
+        assert!((out.steps[2].2[0] - expect).abs() < 1e-12, "{} vs {expect}", out.steps[2].2[0]);
+    }
+
+    #[test]
+    fn blend_takes_each_new_chunk_at_once_and_fades_the_disagreement_out() {
+        let c = clock(1000);
+        // Chunks that agree: blend plays them exactly, one per step.
+        let (s, _) = fake("a", 0.0, false, [0.0; 3], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::Blend, &["a"], &[false], Some(0), vec![]), vec![s], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..20);
+        assert_eq!(layer.stats().chunks, 20, "a chunk per step");
+        assert!(out.steps.iter().enumerate().all(|(k, st)| (st.2[0] - value(k as u64, 0)).abs() < 1e-12));
+        // Chunks 1 rad apart every other step: without a fade (blend_steps 1) q_ref jumps by ~1 rad,
+        // with blend_steps 10 by far less (the new chunk starts from the blended output).
+        let jump = |blend_steps: u32| {
+            let (s, _) = fake_with("a", Box::new(|q| (q % 2) as f64), false, [0.0; 3], 0.0);
+            let mut cfg = config(ChunkMode::Blend, &["a"], &[false], Some(0), vec![]);
+            cfg.exec.blend_steps = blend_steps;
+            let (mut layer, mut src) = lockstep(cfg, vec![s], &c);
+            run_lockstep(&mut layer, &mut src, &mut Recorder::default(), 0..60);
+            layer.stats().max_step_jump_rad
+        };
+        let (hard, faded) = (jump(1), jump(10));
+        assert!(hard > 0.99, "{hard}");
+        assert!(faded < hard / 5.0, "{faded} vs {hard}");
+    }
+
+    #[test]
+    fn a_switch_holds_the_q_ref_then_fades_into_the_new_skill_with_the_handover() {
+        let c = clock(1000);
+        let (a, log_a) = fake("a", 0.0, false, [0.0; 3], 7.0);
+        // b's chunks are offset by 0.1 per query step: 1 rad at step 10, a step without the fade.
+        let (b, log_b) = fake("b", 0.1, false, [0.0; 3], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a", "b"], &[false, false], Some(0), vec![]), vec![a, b], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..10);
+        let held = out.steps[9].2.clone();
+        assert!(!layer.control(&set_skill(Some(1), 0.0), true), "a switch is not a stop");
+        assert_eq!(layer.active(), Some(1));
+        run_lockstep(&mut layer, &mut src, &mut out, 10..30);
+        // b is activated once, with what a handed over; a was activated once at the start.
+        let la = log_a.lock().expect("log");
+        let lb = log_b.lock().expect("log");
+        assert_eq!(la.activations, vec![None]);
+        assert_eq!(lb.activations.len(), 1);
+        let h = lb.activations[0].expect("a's handover");
+        assert_eq!(h.bias_in_pelvis_m[0].x, 7.0);
+        // b's first chunk (queried at 10) starts from the held q_ref and fades over 10 steps.
+        assert_eq!(lb.steps[0], (10, true));
+        assert!(out.steps[10].2.iter().zip(&held).all(|(a, b)| (a - b).abs() < 1e-12), "the first step after the switch is the held q_ref");
+        for k in 10..21u64 {
+            let w = 1.0 - (k - 10) as f64 / 10.0;
+            let expect = value(k, 0) + 1.0 + w * (held[0] - value(10, 0) - 1.0);
+            assert!((out.steps[k as usize].2[0] - expect).abs() < 1e-12, "step {k}");
+        }
+        let st = layer.stats();
+        assert_eq!((st.switches, st.chunks), (1, 2));
+        // Fake clock: switch → first chunk of b = the reads in between (1 µs each).
+        let r = layer.report();
+        assert_eq!(r["active"], "b");
+        assert!(r["switch_to_first_chunk_ms"][0].as_f64().expect("measured") > 0.0);
+    }
+
+    #[test]
+    fn a_sequence_entry_switches_at_the_first_step_at_or_after_its_time() {
+        let c = clock(1000);
+        let (a, _) = fake("a", 0.0, false, [0.0; 3], 0.0);
+        let (b, log_b) = fake("b", 0.0, false, [0.0; 3], 0.0);
+        let names: Vec<String> = vec!["a".into(), "b".into()];
+        let seq = sequence_controls(&[(1.0, "b".into()), (2.02, "none".into())], &names).expect("sequence");
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a", "b"], &[false, false], Some(0), seq), vec![a, b], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..60);
+        assert_eq!(out.steps[24].1, Some(0));
+        assert_eq!(out.steps[25].1, Some(1), "1.0 s = step 25");
+        assert_eq!(log_b.lock().expect("log").steps[0], (25, true));
+        // 2.02 s lies between steps 50 (2.00 s) and 51 (2.04 s): none from step 51 on, holding.
+        assert_eq!(out.steps[50].1, Some(1));
+        assert_eq!((out.steps[51].1, out.steps[51].2.clone()), (None, out.steps[50].2.clone()));
+        assert_eq!(layer.stats().switches, 2);
+        let e = sequence_controls(&[(1.0, "c".into())], &names).err().expect("refused").to_string();
+        assert!(e.contains("'c'") && e.contains("[\"a\", \"b\"]"), "{e}");
+    }
+
+    #[test]
+    fn a_stamped_switch_waits_in_lockstep_for_the_first_step_after_its_sim_time_and_applies_at_once_otherwise() {
+        let c = clock(1000);
+        let (a, _) = fake("a", 0.0, false, [0.0; 3], 0.0);
+        let (b, _) = fake("b", 0.0, false, [0.0; 3], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a", "b"], &[false, false], Some(0), vec![]), vec![a, b], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..3);
+        layer.control(&set_skill(Some(1), 0.5), true);
+        assert_eq!(layer.active(), Some(0), "deferred");
+        run_lockstep(&mut layer, &mut src, &mut out, 3..14);
+        // Step 12 is 0.48 s, step 13 0.52 s > 0.5 s.
+        assert_eq!((out.steps[12].1, out.steps[13].1), (Some(0), Some(1)));
+        // Without deferral (realtime) the same control applies at the next step.
+        layer.control(&set_skill(Some(0), 99.0), false);
+        assert_eq!(layer.active(), Some(0));
+    }
+
+    #[test]
+    fn stop_for_hit_or_for_all_stops_and_a_stop_for_another_service_does_not() {
+        let c = clock(1000);
+        let (a, _) = fake("a", 0.0, false, [0.0; 3], 0.0);
+        let (mut layer, _) = lockstep(config(ChunkMode::OpenLoop, &["a"], &[false], Some(0), vec![]), vec![a], &c);
+        let mut stop = Control::zeroed();
+        stop.kind = control_kind::STOP;
+        for (target, stops) in [(service_kind::HIT, true), (u32::MAX, true), (service_kind::PD, false)] {
+            stop.target_kind = target;
+            assert_eq!(layer.control(&stop, true), stops, "target {target}");
+        }
+        // SET_SKILL for another service is not ours.
+        let mut other = set_skill(None, 0.0);
+        other.target_kind = service_kind::PD;
+        layer.control(&other, false);
+        assert_eq!((layer.active(), layer.stats().switches), (Some(0), 0));
+    }
+
+    #[test]
+    fn none_holds_the_q_ref_queries_nothing_and_zeroes_the_command() {
+        let c = clock(1000);
+        let (a, log) = fake("a", 0.0, true, [0.3, 0.1, -0.2], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a"], &[true], Some(0), vec![]), vec![a], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..5);
+        assert_eq!(out.steps[4].4, [0.3, 0.1, -0.2]);
+        layer.control(&set_skill(None, 0.0), true);
+        run_lockstep(&mut layer, &mut src, &mut out, 5..10);
+        assert_eq!(log.lock().expect("log").steps.len(), 5, "no step of any skill after none");
+        for k in 5..10 {
+            assert_eq!((out.steps[k].1, out.steps[k].4, out.steps[k].2.clone()), (None, [0.0; 3], out.steps[4].2.clone()));
+        }
+    }
+
+    #[test]
+    fn a_skill_stepping_every_tick_is_stepped_between_chunks_inline_and_its_command_is_published() {
+        let c = clock(1000);
+        let (a, log) = fake("a", 0.0, true, [0.1, 0.0, 0.05], 0.0);
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["a"], &[true], Some(0), vec![]), vec![a], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..60);
+        let steps = log.lock().expect("log").steps.clone();
+        assert_eq!(steps.len(), 60);
+        assert_eq!(steps.iter().filter(|s| s.1).map(|s| s.0).collect::<Vec<_>>(), vec![0, 49]);
+        assert_eq!(layer.stats().chunks, 2, "a chunk only where the executor wants one");
+        assert!(out.steps.iter().all(|s| s.4 == [0.1, 0.0, 0.05]));
+        assert!(out.goals.iter().all(|g| (g.vx_m_s, g.vy_m_s, g.yaw_rate_rad_s) == (0.1, 0.0, 0.05)));
+        // It needs no objects: none were waited for.
+        assert!(src.inputs.objects_asked.is_empty());
+    }
+
+    #[test]
+    fn a_stop_while_waiting_for_the_steps_inputs_publishes_nothing() {
+        let c = clock(1000);
+        struct Cams(Vec<f32>);
+        impl Skill for Cams {
+            fn name(&self) -> &str {
+                "cams"
+            }
+            fn camera_image(&mut self) -> Option<CameraImage<'_>> {
+                Some(CameraImage { width_px: 1, height_px: 1, data: &mut self.0 })
+            }
+            fn step(&mut self, _k: u64, _s: &RobotState, _o: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+                if let Some(c) = chunk {
+                    c.iter_mut().for_each(|x| *x = 0.0);
+                }
+                Ok([0.0; 3])
+            }
+        }
+        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["cams"], &[false], Some(0), vec![]), vec![Box::new(Cams(vec![0.0; 6]))], &c);
+        let mut out = Recorder::default();
+        let mut s = RobotState::zeroed();
+        s.header.sim_time_ns = 3 * STEP_NS + 1_000_000;
+        src.set_state(&s);
+        src.inputs.stop = true;
+        assert_eq!(layer.step(3, Some(3), &mut src, &mut out).expect("step"), Stepped::Stopped);
+        assert!(out.steps.is_empty());
+        // It waited for the frame due at that step (25 Hz: the one at 0.12 s).
+        assert_eq!(src.inputs.frames_asked, vec![120_000_000]);
+        src.inputs.stop = false;
+        assert_eq!(layer.step(3, Some(3), &mut src, &mut out).expect("step"), Stepped::Published);
+        assert_eq!(out.steps.len(), 1);
+    }
+
+    /// Realtime's source, faked: a query is computed `latency` steps after it was sent.
+    struct Async {
+        ready: bool,
+        latency: u64,
+        pending: VecDeque<(Query, u64)>,
+        arrived: VecDeque<Done>,
+        sent: Vec<u64>,
+        now: Rc<RefCell<u64>>,
+        fail_next: bool,
+    }
+
+    impl Async {
+        fn advance(&mut self, k: u64) {
+            while let Some(&(q, at)) = self.pending.front() {
+                if k < at + self.latency {
+                    break;
+                }
+                self.pending.pop_front();
+                let mut buf = vec![0.0; L * D];
+                chunk_of(at, at as f64, &mut buf);
+                let error = std::mem::take(&mut self.fail_next).then(|| "inference failed".to_string());
+                self.arrived.push_back(Done { skill: q.skill, query_step: at, buf, inference_ns: self.latency * STEP_NS, error, command: [0.0; 3] });
+            }
+        }
+    }
+
+    impl ChunkSource for Async {
+        fn inline(&self) -> bool {
+            false
+        }
+        fn ready(&self) -> bool {
+            self.ready
+        }
+        fn query(&mut self, q: Query) -> anyhow::Result<Answer<'_>> {
+            if !self.pending.is_empty() {
+                return Ok(Answer::Refused);
+            }
+            let k = *self.now.borrow();
+            self.sent.push(k);
+            self.pending.push_back((q, k));
+            Ok(Answer::Sent)
+        }
+        fn arrived(&mut self) -> Option<Done> {
+            self.arrived.pop_front()
+        }
+    }
+
+    fn realtime(mode: ChunkMode, latency: u64) -> (Layer, Async, Recorder) {
+        let c = clock(1000);
+        let layer = Layer::new(config(mode, &["a", "b"], &[false, false], Some(0), vec![]), Box::new(c));
+        let src = Async { ready: true, latency, pending: VecDeque::new(), arrived: VecDeque::new(), sent: vec![], now: Rc::new(RefCell::new(0)), fail_next: false };
+        (layer, src, Recorder::default())
+    }
+
+    fn run_realtime(layer: &mut Layer, src: &mut Async, out: &mut Recorder, steps: std::ops::Range<u64>) {
+        for k in steps {
+            *src.now.borrow_mut() = k;
+            src.advance(k);
+            layer.step(k, Some(k), src, out).expect("step");
+        }
+    }
+
+    #[test]
+    fn realtime_a_late_chunk_is_played_aligned_in_time_and_its_latency_schedules_the_next_query() {
+        let (mut layer, mut src, mut out) = realtime(ChunkMode::OpenLoop, 3);
+        run_realtime(&mut layer, &mut src, &mut out, 0..60);
+        // Held until the chunk queried at 0 arrives at 3; step 3 plays its entry for step 3.
+        assert_eq!(layer.stats().hold_steps, 3);
+        assert_eq!(out.steps[2].2, vec![-1.0, -2.0]);
+        assert_eq!(out.steps[3].2[0], value(3, 0));
+        // Latency 3 steps: the next query at 46 (46 + 3 + 1 ≥ 50), in hand at 49, played from 50.
+        assert_eq!(src.sent, vec![0, 46]);
+        assert_eq!(out.steps[49].2[0], value(49, 0));
+        assert_eq!(out.steps[50].2[0], value(50, 0) + 46.0);
+        assert_eq!(layer.report()["inference_ms_p50"].as_f64().map(|v| (v - 120.0).abs() < 0.1), Some(true));
+    }
+
+    #[test]
+    fn realtime_queries_only_once_the_inference_thread_has_inputs_and_never_while_one_is_out() {
+        let (mut layer, mut src, mut out) = realtime(ChunkMode::TemporalEnsemble, 4);
+        src.ready = false;
+        run_realtime(&mut layer, &mut src, &mut out, 0..5);
+        assert!(src.sent.is_empty());
+        assert_eq!(layer.stats().hold_steps, 5);
+        src.ready = true;
+        run_realtime(&mut layer, &mut src, &mut out, 5..20);
+        // Temporal ensemble asks as often as inference allows: one out at a time, 4 steps each.
+        assert_eq!(src.sent, vec![5, 9, 13, 17]);
+    }
+
+    #[test]
+    fn realtime_a_failed_chunk_is_counted_and_a_chunk_of_a_skill_no_longer_active_is_dropped() {
+        let (mut layer, mut src, mut out) = realtime(ChunkMode::OpenLoop, 2);
+        src.fail_next = true;
+        run_realtime(&mut layer, &mut src, &mut out, 0..3);
+        assert_eq!((layer.stats().inference_errors, layer.stats().chunks), (1, 0));
+        assert_eq!(layer.report()["last_inference_error"], "inference failed");
+        // A query for a is out (sent at 2); switching to b before it arrives drops it.
+        layer.control(&set_skill(Some(1), 0.0), false);
+        run_realtime(&mut layer, &mut src, &mut out, 3..5);
+        assert_eq!(layer.stats().chunks, 0, "a's chunk dropped");
+        run_realtime(&mut layer, &mut src, &mut out, 5..10);
+        assert_eq!(layer.stats().chunks, 1, "b's first chunk taken");
+    }
+
+    #[test]
+    fn the_host_activates_once_per_switch_and_hands_the_newest_handover_to_the_next_skill() {
+        let (a, log_a) = fake("a", 0.0, true, [0.0; 3], 1.0);
+        let (b, log_b) = fake("b", 0.0, true, [0.0; 3], 2.0);
+        let mut host = SkillHost::new(vec![a, b]);
+        let s = RobotState::zeroed();
+        for _ in 0..3 {
+            host.answer(&Query { skill: 0, activation: 0, chunk: false }, &s, None, None).expect("a");
+        }
+        assert_eq!(log_a.lock().expect("log").activations, vec![None]);
+        assert_eq!(host.handover().map(|h| h.bias_in_pelvis_m[0].x), Some(1.0));
+        host.answer(&Query { skill: 1, activation: 1, chunk: false }, &s, None, None).expect("b");
+        assert_eq!(log_b.lock().expect("log").activations[0].map(|h| h.bias_in_pelvis_m[0].x), Some(1.0));
+        assert_eq!(host.handover().map(|h| h.bias_in_pelvis_m[0].x), Some(2.0));
+        // Back to a under a new activation: it starts over with b's handover.
+        host.answer(&Query { skill: 0, activation: 2, chunk: false }, &s, None, None).expect("a again");
+        assert_eq!(log_a.lock().expect("log").activations[1].map(|h| h.bias_in_pelvis_m[0].x), Some(2.0));
+    }
+}

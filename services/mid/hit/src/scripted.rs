@@ -1057,3 +1057,136 @@ impl Skill for ScriptedSkill {
         Some(ScriptedSkill::report(self))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::{object_name_to_bytes, Payload};
+    use std::path::{Path, PathBuf};
+
+    fn root() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..")
+    }
+
+    /// skills-g1's start pose (robot order).
+    const Q_INIT: [f64; 29] = [
+        -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, 0.0, 0.0, 0.0, 0.2, 0.2, 0.0, 0.6, 0.0, 0.0, 0.0, 0.2, -0.2, 0.0, 0.6, 0.0, 0.0,
+        0.0,
+    ];
+
+    fn skill(script: &str, params: &str) -> ScriptedSkill {
+        let rc: rt_common::config::RobotConfig = rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).expect("robot config");
+        let sc: SkillConfig = toml::from_str(&format!("name = \"{script}\"\nbackend = \"scripted\"\nscript = \"{script}\"\nparams = {{ {params} }}")).expect("skill config");
+        ScriptedSkill::new(&sc, &root().join(&rc.mjcf), &rc.joints, &Q_INIT).unwrap_or_else(|e| panic!("{e:#}"))
+    }
+
+    /// The robot standing at the origin facing +x in its start pose.
+    fn state() -> RobotState {
+        let mut s = RobotState::zeroed();
+        s.n_joints = 29;
+        s.q_rad[..29].copy_from_slice(&Q_INIT);
+        s.base_pos_in_world_m = [0.0, 0.0, 0.76];
+        s.base_quat_wxyz_in_world = [1.0, 0.0, 0.0, 0.0];
+        s
+    }
+
+    /// Table A with the bag on it 0.52 m ahead; table B behind; the obstacle aside.
+    fn objects() -> ObjectStates {
+        let mut o = ObjectStates::zeroed();
+        for (i, (name, pos, half)) in [
+            ("bag", [0.52, 0.0, 0.85], [0.08, 0.10, 0.07]),
+            ("table_a", [0.55, 0.0, 0.76], [0.25, 0.40, 0.02]),
+            ("table_b", [-0.6, 0.6, 0.76], [0.30, 0.25, 0.02]),
+            ("obstacle", [0.52, -0.45, 0.83], [0.05, 0.05, 0.05]),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            o.names[i] = object_name_to_bytes(name).expect("short name");
+            o.pos_in_world_m[i] = pos;
+            o.quat_wxyz[i] = [1.0, 0.0, 0.0, 0.0];
+            o.half_extents_m[i] = half;
+        }
+        o.n_objects = 4;
+        o
+    }
+
+    #[test]
+    fn a_misspelled_parameter_fails_when_the_skill_is_built_naming_key_and_skill() {
+        let rc: rt_common::config::RobotConfig = rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).expect("robot config");
+        let sc: SkillConfig = toml::from_str("name = \"grab\"\nbackend = \"scripted\"\nscript = \"pick\"\nparams = { standof_m = 0.3 }").expect("skill config");
+        let e = ScriptedSkill::new(&sc, &root().join(&rc.mjcf), &rc.joints, &Q_INIT).err().expect("refused");
+        let m = format!("{e:#}");
+        assert!(m.contains("'grab'") && m.contains("standof_m") && m.contains("standoff_m"), "{m}");
+    }
+
+    /// Pick steps (no chunks: phase machine and palm correction only) until it grips; what it hands
+    /// over then carries its planned palm targets and its palm offsets.
+    fn pick_until_gripping(pick: &mut ScriptedSkill, s: &RobotState, o: &ObjectStates) -> (u64, Handover) {
+        for k in 0..400u64 {
+            pick.step(k, s, o, None).unwrap_or_else(|e| panic!("step {k}: {e:#}"));
+            let h = Skill::handover(pick).expect("a handover after every step");
+            if h.grip_targets_in_pelvis_m.is_some() {
+                return (k, h);
+            }
+        }
+        panic!("pick did not grip in 16 s: phases {:?}", pick.phase_log);
+    }
+
+    #[test]
+    fn the_handover_carries_picks_palm_targets_and_offsets_to_place() {
+        let (s, o) = (state(), objects());
+        // A short walk timeout: the fake robot never moves, so pick gives up walking and grips from here.
+        let mut pick = skill("pick", "walk_timeout_s = 0.2");
+        pick.activate(None);
+        let (k, h) = pick_until_gripping(&mut pick, &s, &o);
+        let t = k as f64 * DT_S;
+        let pel = Pose::from_wxyz(s.base_pos_in_world_m, s.base_quat_wxyz_in_world);
+        let grip = h.grip_targets_in_pelvis_m.expect("gripping");
+        for a in 0..2 {
+            assert_eq!(Some(grip[a]), pick.target_at(t, a, Frame::Pelvis, &pel), "arm {a}: pick's planned target at its last step");
+        }
+        assert_eq!(h.bias_in_pelvis_m, pick.bias);
+        assert!(h.bias_in_pelvis_m.iter().any(|b| b.norm() > 1e-6), "the palm correction has integrated something: {:?}", h.bias_in_pelvis_m);
+        // Palms beside the bag's side faces (bag half width 0.10 + palm radius 0.05), left at +y.
+        assert!(grip[0].y > 0.10 && grip[1].y < -0.10, "{grip:?}");
+        // Place starts from exactly those targets with pick's offsets (palm_ki 0: no correction of its own yet).
+        let mut place = skill("place", "palm_ki = 0.0");
+        Skill::activate(&mut place, Some(h));
+        place.step(k + 1, &s, &o, None).unwrap_or_else(|e| panic!("{e:#}"));
+        assert_eq!(place.bias, h.bias_in_pelvis_m);
+        for a in 0..2 {
+            assert_eq!(place.segs[0].arms[a].from, grip[a], "arm {a}: the carry move starts at pick's grip");
+            assert_eq!(place.segs[0].arms[a].frame, Frame::Pelvis);
+        }
+        assert_eq!(place.phase_log.iter().map(|p| p.1).collect::<Vec<_>>(), ["start", "carry_pose"]);
+    }
+
+    #[test]
+    fn without_a_grip_handed_over_place_grips_the_bag_where_it_is() {
+        let (s, o) = (state(), objects());
+        let mut place = skill("place", "palm_ki = 0.0");
+        let bias = [V3::new(0.01, 0.0, -0.02), V3::new(0.0, 0.01, 0.0)];
+        Skill::activate(&mut place, Some(Handover { bias_in_pelvis_m: bias, grip_targets_in_pelvis_m: None }));
+        place.step(0, &s, &o, None).unwrap_or_else(|e| panic!("{e:#}"));
+        assert_eq!(place.bias, bias, "the offsets still carry over");
+        // Bag centre (0.52, 0, 0.85) − pelvis (0, 0, 0.76); palms squeeze_m (0.05) inside the faces at ±0.10 + 0.05.
+        let left = place.segs[0].arms[0].from;
+        assert!((left - V3::new(0.52, 0.10, 0.10)).norm() < 1e-12, "{left:?}");
+    }
+
+    #[test]
+    fn activation_starts_the_phase_machine_over() {
+        let (s, o) = (state(), objects());
+        let mut push = skill("push", "");
+        for k in 0..3 {
+            push.step(k, &s, &o, None).unwrap_or_else(|e| panic!("{e:#}"));
+        }
+        assert!(matches!(push.machine, Machine::Push(_, PushPhase::BeforeStroke { stroke: Stroke::Left, .. })), "{:?}", push.machine);
+        push.activate(None);
+        assert!(matches!(push.machine, Machine::Push(_, PushPhase::Start)));
+        assert!(Skill::handover(&push).is_none(), "nothing handed over before its first step");
+        push.step(10, &s, &o, None).unwrap_or_else(|e| panic!("{e:#}"));
+        assert_eq!(push.phase_log.iter().map(|p| p.1).collect::<Vec<_>>(), ["start", "raise", "start", "raise"]);
+    }
+}

@@ -397,7 +397,7 @@ mod tests {
     /// Every key of the former single table (54), each read by the scripts that use it.
     #[test]
     fn the_scripts_take_exactly_the_keys_they_read() {
-        let keys = |k: &[(&str, f64)]| k.iter().map(|(n, _)| *n).collect::<std::collections::BTreeSet<_>>();
+        let keys = |k: &[(&'static str, f64)]| k.iter().map(|(n, _)| *n).collect::<std::collections::BTreeSet<_>>();
         let (push, pick, place) = (keys(PushParams::KEYS), keys(PickParams::KEYS), keys(PlaceParams::KEYS));
         assert_eq!((push.len(), pick.len(), place.len()), (22, 31, 39));
         let all: std::collections::BTreeSet<_> = push.iter().chain(&pick).chain(&place).collect();
