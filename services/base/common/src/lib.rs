@@ -2,6 +2,8 @@
 //! service setup with one QoS table, absolute-deadline timing, waiting strategies, and the small
 //! JSON reports each service leaves in the run folder for the supervisor's summary.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod frames;
 pub mod ipc;

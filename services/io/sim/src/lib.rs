@@ -7,6 +7,8 @@
 //! before it, and the published state's sensors and body poses are those of the state itself,
 //! not of the step before.
 
+#![warn(missing_docs)]
+
 pub mod camera;
 pub mod gates;
 pub mod meshes;

@@ -10,7 +10,7 @@ use rt_common::ipc::{self, Heartbeat, IpcError, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
-use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState};
+use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, TaskAck};
 
 /// What the sim reports at exit (merged into the run summary by the supervisor).
 #[derive(Debug, Default, Clone, Serialize)]
@@ -148,8 +148,14 @@ impl AckedThrough for RecorderAck {
     }
 }
 
+impl AckedThrough for TaskAck {
+    fn acked_through(&self) -> u64 {
+        self.decided_through_seq
+    }
+}
+
 /// The payload of the supervisor's acks on `<run>/supervisor/task_ack` (decisions taken through a state).
-pub type SupervisorAck = RecorderAck;
+pub type SupervisorAck = TaskAck;
 
 /// Drains `sub`: the highest "acked through" received, if any.
 fn drain_acks<T: AckedThrough + Payload + ZeroCopySend + core::fmt::Debug>(sub: &Sub<T>) -> Result<Option<u64>, IpcError> {
@@ -268,7 +274,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         cmd: Sub::new(&node, &names::motor_command(run), Qos::STREAM, 64)?,
         control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
         ack: Sub::new(&node, &names::recorder_ack(run), Qos::STATUS, 16)?,
-        supervisor_ack: Sub::new(&node, &names::task_ack(run), Qos::STATUS, 16)?,
+        supervisor_ack: rt_common::topics::TASK_ACK.subscriber(&node, run, 16)?,
         stop_at_ns: None,
         deferred: [None; 4],
     };

@@ -16,6 +16,8 @@
 //! Conventions: quaternions are `[w, x, y, z]` (MuJoCo's), rotation matrices row-major `[f64; 9]`, body 0 is
 //! the world, `qpos` is laid out exactly as MuJoCo's (free joint: position then quaternion, 7 values; ball: 4;
 //! hinge and slide: 1), joints and bodies in MuJoCo's order (bodies depth-first in document order).
+
+#![warn(missing_docs)]
 mod error;
 pub mod ik;
 pub mod jacobian;

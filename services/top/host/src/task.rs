@@ -24,7 +24,7 @@ use rt_vlm::selector::{failure_layer, Action, Selector, SelectorConfig};
 use rt_vlm::skills::Literal;
 use rt_vlm::{ask_verdict, make_backend, FrameRing, Jpeg, Library, OracleBackend, Planner, VlmBackend, VlmConfig};
 use serde_json::{json, Value};
-use shared_types::{control_kind, names, service_kind, state_flags, Control, Payload, RecorderAck, RobotState};
+use shared_types::{control_kind, names, service_kind, state_flags, Control, Payload, RobotState, TaskAck};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -313,7 +313,7 @@ struct Task {
     _node: ipc::RtNode,
     state_sub: Sub<RobotState>,
     objects_sub: Sub<shared_types::ObjectStates>,
-    ack: Pub<RecorderAck>,
+    ack: Pub<TaskAck>,
     control: Pub<Control>,
     world: Option<World>,
     world_checked: bool,
@@ -349,7 +349,7 @@ impl Task {
         let node = ipc::node(run, "supervisor-task")?;
         let state_sub = Sub::new(&node, &names::robot_state(run), Qos::STREAM, Qos::STREAM.max_buffer)?;
         let objects_sub = Sub::new(&node, &names::sim_objects(run), Qos::POLICY, Qos::POLICY.max_buffer)?;
-        let ack = Pub::new(&node, &names::task_ack(run), Qos::STATUS, 1)?;
+        let ack = rt_common::topics::TASK_ACK.publisher(&node, run, 1)?;
         let control = Pub::new(&node, &names::control(run), Qos::STATUS, 1)?;
         let planner = Planner::new(planner_be, s.library.clone(), s.vlm.planner.max_attempts);
         Ok(Task {
@@ -446,10 +446,10 @@ impl Task {
                     self.tick(t_ns as f64 * 1e-9);
                     // Before the ack: the sim then stops at the same step in every run.
                     self.maybe_stop(t_ns as f64 * 1e-9);
-                    let mut a = RecorderAck::zeroed();
+                    let mut a = TaskAck::zeroed();
                     a.header.seq = st.header.seq;
                     a.header.sim_time_ns = t_ns;
-                    a.taken_through_seq = st.header.seq;
+                    a.decided_through_seq = st.header.seq;
                     let _ = self.ack.send(&a);
                     progressed = true;
                 }

@@ -3,6 +3,8 @@
 //! step's question → completed / in_progress / failed), over OpenAI-compatible, Gemini and oracle
 //! backends. The supervisor hosts the loop; `scripts/vlm` runs each piece on its own.
 
+#![warn(missing_docs)]
+
 pub mod backend;
 pub mod bench;
 pub mod checks;
