@@ -118,19 +118,32 @@ pub trait Outputs {
     fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()>;
 }
 
-/// Writes one q_ref step into a (zeroed) `MotionGoal`: q_ref and dq_ref = (q_ref_next − q_ref) / 40 ms
-/// for the masked action joints (robot index `action_index[i]`), and the locomotion command.
-pub fn fill_q_ref(g: &mut MotionGoal, step: u64, n_robot: usize, action_index: &[usize], mask: &[bool], q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) {
-    g.header.sim_time_ns = step * STEP_NS;
-    g.n_joints = n_robot as u32;
-    g.vx_m_s = command[0];
-    g.vy_m_s = command[1];
-    g.yaw_rate_rad_s = command[2];
-    for (i, &r) in action_index.iter().enumerate() {
-        if mask[i] && r < MAX_JOINTS {
-            g.q_ref_rad[r] = q_ref[i];
-            g.dq_ref_rad_s[r] = (q_ref_next[i] - q_ref[i]) / (STEP_NS as f64 * 1e-9);
-            g.q_ref_mask[r] = 1;
+/// How the action joints map onto the robot's.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ActionJoints {
+    /// Robot joints.
+    pub n_robot: usize,
+    /// Robot index of each action joint.
+    pub action_index: Vec<usize>,
+    /// Action joints driven (a HIT model may mask the waist off).
+    pub mask: Vec<bool>,
+}
+
+impl ActionJoints {
+    /// Writes one q_ref step into a (zeroed) `MotionGoal`: q_ref and dq_ref = (q_ref_next − q_ref) /
+    /// 40 ms for the driven action joints (robot order), and the locomotion command.
+    pub fn fill_q_ref(&self, g: &mut MotionGoal, step: u64, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) {
+        g.header.sim_time_ns = step * STEP_NS;
+        g.n_joints = self.n_robot as u32;
+        g.vx_m_s = command[0];
+        g.vy_m_s = command[1];
+        g.yaw_rate_rad_s = command[2];
+        for (i, &r) in self.action_index.iter().enumerate() {
+            if self.mask[i] && r < MAX_JOINTS {
+                g.q_ref_rad[r] = q_ref[i];
+                g.dq_ref_rad_s[r] = (q_ref_next[i] - q_ref[i]) / (STEP_NS as f64 * 1e-9);
+                g.q_ref_mask[r] = 1;
+            }
         }
     }
 }
@@ -788,7 +801,7 @@ mod tests {
         fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()> {
             let mut g = MotionGoal::zeroed();
             // Action joints 0, 1 are robot joints 15, 22; joint 1 masked off.
-            fill_q_ref(&mut g, step, 29, &[15, 22], &[true, false], q_ref, q_ref_next, command);
+            ActionJoints { n_robot: 29, action_index: vec![15, 22], mask: vec![true, false] }.fill_q_ref(&mut g, step, q_ref, q_ref_next, command);
             self.goals.push(g);
             self.steps.push((step, active, q_ref.to_vec(), q_ref_next.to_vec(), command));
             Ok(())

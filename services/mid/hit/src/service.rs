@@ -11,7 +11,7 @@
 
 use crate::executor::ExecConfig;
 use crate::inputs::{Inputs, LockstepInputs};
-use crate::layer::{fill_q_ref, Answer, ChunkSource, Done, InlineSource, Layer, LayerConfig, MonotonicClock, Outputs, Query, SkillHost, Stepped};
+use crate::layer::{ActionJoints, Answer, ChunkSource, Done, InlineSource, Layer, LayerConfig, MonotonicClock, Outputs, Query, SkillHost, Stepped};
 use crate::scripted::ScriptedSkill;
 use crate::skill::{OnnxSkill, Skill};
 use anyhow::{bail, Context};
@@ -150,11 +150,7 @@ pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String],
 struct QrefOutputs {
     qref: Pub<MotionGoal>,
     gains: Pub<JointGains>,
-    n_robot: usize,
-    /// Robot index of each action joint.
-    action_index: Vec<usize>,
-    /// Action joints driven (a HIT model may mask the waist off).
-    mask: Vec<bool>,
+    joints: ActionJoints,
     /// Per skill: the arm gains it asks for while active, (robot index, kp, kd).
     skill_gains: Vec<Option<Vec<(usize, f64, f64)>>>,
 }
@@ -162,7 +158,7 @@ struct QrefOutputs {
 impl Outputs for QrefOutputs {
     fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()> {
         let gains = active.and_then(|a| self.skill_gains[a].as_ref());
-        let n_robot = self.n_robot;
+        let n_robot = self.joints.n_robot;
         self.gains.send_with(|g| {
             g.header.sim_time_ns = step * STEP_NS;
             g.n_joints = n_robot as u32;
@@ -177,8 +173,8 @@ impl Outputs for QrefOutputs {
                 }
             }
         })?;
-        let (ai, mask) = (&self.action_index, &self.mask);
-        self.qref.send_with(|g| fill_q_ref(g, step, n_robot, ai, mask, q_ref, q_ref_next, command))?;
+        let joints = &self.joints;
+        self.qref.send_with(|g| joints.fill_q_ref(g, step, q_ref, q_ref_next, command))?;
         Ok(())
     }
 }
@@ -268,9 +264,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
         outputs: QrefOutputs {
             qref: Pub::<MotionGoal>::new(&node, &names::hit_q_ref(run), Qos::POLICY, args.epoch)?,
             gains: Pub::<JointGains>::new(&node, &names::hit_gains(run), Qos::POLICY, args.epoch)?,
-            n_robot,
-            action_index: action_index.clone(),
-            mask,
+            joints: ActionJoints { n_robot, action_index: action_index.clone(), mask },
             skill_gains,
         },
     };
