@@ -22,7 +22,7 @@ fn robot_joints(root: &Path) -> anyhow::Result<Vec<String>> {
 /// One inference row: p50/p99 over `runs` (after 2 warm-up runs).
 pub fn inference_row(root: &Path, w: u32, h: u32, runs: usize) -> Value {
     let path = paper_model(root, w, h);
-    let na = |why: String| json!({"width": w, "height": h, "p50_ms": 0.0, "p99_ms": 0.0, "note": format!("not available: {why}")});
+    let na = |why: String| json!({"width": w, "height": h, "p50_ms": null, "p99_ms": null, "note": format!("not available: {why}")});
     if !path.exists() {
         return na(format!(
             "{} missing: it needs PyTorch (`scripts/hit/setup`, then `.venv-hit/bin/python scripts/hit/export.py --paper-size --image-hw {h} {w} --out {}`)",
@@ -66,16 +66,27 @@ pub fn q_ref_gap(root: &Path, duration_s: u32, log: &Path) -> Value {
     let command = format!("scripts/start {}", args.join(" "));
     eprintln!("rt-bench: hit: {command} (log: {})…", log.display());
     let err = std::fs::File::create(log).map(Stdio::from).unwrap_or_else(|_| Stdio::null());
+    let steal = crate::steal::Interval::start();
     let out = Command::new(root.join("scripts/start")).args(args).current_dir(root).stdin(Stdio::null()).stderr(err).output();
+    let steal_pct = steal.pct();
     let summary: Option<Value> = out.ok().and_then(|o| String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| l.starts_with('{')).and_then(|l| serde_json::from_str(l).ok()));
     let Some(s) = summary else {
-        return json!({"p99": 0.0, "max": 0.0, "note": format!("not available: `{command}` gave no summary (see {})", log.display())});
+        return json!({"p99": null, "max": null, "note": format!("not available: `{command}` gave no summary (see {})", log.display())});
     };
+    gap_from_summary(&s, &model, &command, steal_pct)
+}
+
+/// The q_ref gap figures of a hit-g1 summary (a figure it lacks is null, never 0).
+pub fn gap_from_summary(s: &Value, model: &str, command: &str, steal_pct: Option<f64>) -> Value {
     let h = &s["hit"];
-    let g = |k: &str| h[k].as_f64().unwrap_or(0.0);
-    json!({"p99": g("q_ref_gap_ms_p99"), "max": g("q_ref_gap_ms_max"), "p50": g("q_ref_gap_ms_p50"),
+    let g = |k: &str| h[k].as_f64();
+    let v = json!({"p99": g("q_ref_gap_ms_p99"), "max": g("q_ref_gap_ms_max"), "p50": g("q_ref_gap_ms_p50"),
            "inference_ms_p50": g("inference_ms_p50"), "inference_ms_p99": g("inference_ms_p99"), "steps": h["steps"], "chunks": h["chunks"],
-           "starved_steps": h["starved_steps"], "fell": s["fell"], "pd_deadline_misses": s["pd_deadline_misses"], "model": model, "command": command})
+           "starved_steps": h["starved_steps"], "fell": s["fell"], "pd_deadline_misses": s["pd_deadline_misses"], "model": model, "command": command,
+           "steal_pct": steal_pct});
+    eprintln!("rt-bench: hit: q_ref gap p50 {} / p99 {} / max {} ms with inference p50 {} ms; steal {} %", v["p50"], v["p99"], v["max"], v["inference_ms_p50"],
+        steal_pct.map_or("?".into(), |p| format!("{p:.1}")));
+    v
 }
 
 /// Boundary jump per mode (inference 3 steps = 120 ms; 3000 steps; seed 7).
@@ -92,4 +103,21 @@ pub fn hit_section(root: &Path, quick: bool, log_dir: &Path) -> Value {
     let inference = vec![inference_row(root, 640, 480, runs), inference_row(root, 320, 240, runs)];
     let gap = q_ref_gap(root, if quick { 8 } else { 20 }, &log_dir.join("hit_q_ref_gap.log"));
     json!({"inference": inference, "q_ref_gap_ms": gap, "boundary_jump_rad": boundary_jumps()})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn figures_a_run_lacks_are_null() {
+        let s = json!({"hit": {"q_ref_gap_ms_p99": 41.5, "q_ref_gap_ms_p50": 40.0, "steps": 200}, "fell": false});
+        let v = gap_from_summary(&s, "m.onnx", "scripts/start hit-g1", Some(1.5));
+        assert_eq!(v["p99"], 41.5);
+        assert_eq!(v["steal_pct"], 1.5);
+        assert!(v["max"].is_null() && v["inference_ms_p50"].is_null(), "{v}");
+        let r = inference_row(Path::new("/nonexistent-root"), 640, 480, 1);
+        assert!(r["p50_ms"].is_null() && r["p99_ms"].is_null(), "{r}");
+        assert!(r["note"].as_str().unwrap().contains("not available"), "{r}");
+    }
 }

@@ -10,3 +10,4 @@ pub mod orchestrate;
 pub mod pd_loop;
 pub mod plot;
 pub mod report;
+pub mod steal;

@@ -161,8 +161,9 @@ pub fn ipc_section(exe: &Path, plan: &IpcPlan) -> (Vec<Value>, Value) {
                 }
                 Err(e) => {
                     eprintln!("rt-bench: ipc {} {} failed: {e:#}", t.name(), p.name());
-                    rows.push(json!({"transport": t.name(), "payload": p.name(), "bytes": p.bytes(), "samples": 0,
-                        "p50_ns": 0, "p90_ns": 0, "p99_ns": 0, "p999_ns": 0, "max_ns": 0, "error": format!("{e:#}")}));
+                    // Not measured: null figures, and why.
+                    rows.push(json!({"transport": t.name(), "payload": p.name(), "bytes": p.bytes(), "samples": null,
+                        "p50_ns": null, "p90_ns": null, "p99_ns": null, "p999_ns": null, "max_ns": null, "error": format!("{e:#}")}));
                 }
             }
         }
@@ -185,14 +186,15 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
                 let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu, true);
                 match row {
                     Ok(r) => {
-                        rows.push(json!({"timing": r.timing, "sched": r.sched, "load": r.load, "skipped": r.skipped, "samples": r.samples,
-                            "p50_ns": r.p50_ns, "p99_ns": r.p99_ns, "max_ns": r.max_ns, "missed": r.missed}));
-                        quant.insert(format!("{tm}/{sc}/{ld}"), json!({"drift_ns": r.drift_ns, "note": r.note, "quantiles": r.quantiles}));
+                        rows.push(pd_row_json(&r));
+                        let drift = if r.skipped { Value::Null } else { json!(r.drift_ns) };
+                        quant.insert(format!("{tm}/{sc}/{ld}"), json!({"drift_ns": drift, "note": r.note, "quantiles": r.quantiles}));
                     }
                     Err(e) => {
                         eprintln!("rt-bench: pd_loop row failed: {e:#}");
-                        rows.push(json!({"timing": tm, "sched": sc, "load": ld, "skipped": true, "samples": 0,
-                            "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "missed": 0, "error": format!("{e:#}")}));
+                        // Not measured: null figures, and why.
+                        rows.push(json!({"timing": tm, "sched": sc, "load": ld, "skipped": true, "samples": null,
+                            "p50_ns": null, "p99_ns": null, "max_ns": null, "missed": null, "error": format!("{e:#}")}));
                     }
                 }
             }
@@ -203,13 +205,27 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
     // this VM's haltpoll cpuidle halt the vCPU between ticks.
     eprintln!("rt-bench: pd_loop absolute fifo load=none without /dev/cpu_dma_latency = 0 ({seconds} s, comparison)…");
     let extra = match pd_row(exe, true, true, false, seconds, warmup_s, pd_cpu, load_cpu, false) {
-        Ok(r) => json!({"p50_ns": r.p50_ns, "p99_ns": r.p99_ns, "max_ns": r.max_ns, "missed": r.missed, "samples": r.samples, "skipped": r.skipped, "note": r.note, "quantiles": r.quantiles}),
-        Err(e) => json!({"error": format!("{e:#}")}),
+        Ok(r) => {
+            let mut v = pd_row_json(&r);
+            v["note"] = json!(r.note);
+            v["quantiles"] = json!(r.quantiles);
+            v
+        }
+        Err(e) => json!({"skipped": true, "samples": null, "p50_ns": null, "p99_ns": null, "max_ns": null, "missed": null, "error": format!("{e:#}")}),
     };
     quant.insert("dma_latency_zero".into(), extra);
     (rows, Value::Object(quant))
 }
 
+/// One `pd_loop` row of latest.json: a row that could not run (SCHED_FIFO not permitted) keeps
+/// `"skipped": true` with null figures: nothing was measured.
+pub fn pd_row_json(r: &Row) -> Value {
+    let m = |v: u64| if r.skipped { Value::Null } else { json!(v) };
+    json!({"timing": r.timing, "sched": r.sched, "load": r.load, "skipped": r.skipped, "samples": m(r.samples),
+        "p50_ns": m(r.p50_ns), "p99_ns": m(r.p99_ns), "max_ns": m(r.max_ns), "missed": m(r.missed)})
+}
+
+// Each argument is one axis of the row (timing, scheduling, load, length, CPUs, PM QoS): a struct would only rename them.
 #[allow(clippy::too_many_arguments)]
 fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warmup_s: f64, cpu: Option<usize>, load_cpu: Option<usize>, dma0: bool) -> Result<Row> {
     let mut loader = if load {
@@ -241,15 +257,17 @@ fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warm
 /// The `pipeline` section: `scripts/start walk-g1 --realtime --duration D`, then the summary's
 /// `pipeline_latency` {samples, p50_ns, p99_ns, max_ns}.
 pub fn pipeline_section(root: &Path, duration_s: u32, log: &Path) -> Value {
-    let na = |why: String| json!({"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": format!("not available: {why}")});
+    let na = |why: String| not_measured(&format!("not available: {why}"));
     eprintln!("rt-bench: pipeline: scripts/start walk-g1 --realtime --duration {duration_s} (log: {})…", log.display());
     let err = std::fs::File::create(log).map(Stdio::from).unwrap_or_else(|_| Stdio::null());
+    let steal = crate::steal::Interval::start();
     let out = Command::new(root.join("scripts/start"))
         .args(["walk-g1", "--realtime", "--duration", &duration_s.to_string()])
         .current_dir(root)
         .stdin(Stdio::null())
         .stderr(err)
         .output();
+    let steal_pct = steal.pct();
     let out = match out {
         Ok(o) => o,
         Err(e) => return na(format!("cannot run scripts/start: {e}")),
@@ -262,23 +280,34 @@ pub fn pipeline_section(root: &Path, duration_s: u32, log: &Path) -> Value {
         Ok(v) => v,
         Err(e) => return na(format!("summary is not JSON ({e})")),
     };
-    pipeline_from_summary(&summary, out.status.success())
+    let mut v = pipeline_from_summary(&summary, out.status.success());
+    v["steal_pct"] = json!(steal_pct);
+    v
 }
 
-/// Reads `pipeline_latency` out of a supervisor summary.
+/// The `pipeline` section when nothing was measured: null figures and why.
+pub fn not_measured(note: &str) -> Value {
+    json!({"samples": null, "p50_ns": null, "p99_ns": null, "max_ns": null, "note": note})
+}
+
+/// Reads `pipeline_latency` out of a supervisor summary (a figure it lacks is null).
 pub fn pipeline_from_summary(summary: &Value, ok: bool) -> Value {
     let pl = summary.get("pipeline_latency");
     match pl {
         Some(Value::Object(m)) if m.get("samples").and_then(Value::as_u64).unwrap_or(0) > 0 => {
-            let g = |k: &str| m.get(k).and_then(|v| v.as_u64().or_else(|| v.as_f64().map(|f| f.round() as u64))).unwrap_or(0);
+            let g = |k: &str| m.get(k).and_then(|v| v.as_u64().or_else(|| v.as_f64().map(|f| f.round() as u64)));
             let mut v = json!({"samples": g("samples"), "p50_ns": g("p50_ns"), "p99_ns": g("p99_ns"), "max_ns": g("max_ns")});
             if !ok {
                 v["note"] = json!("scripts/start exited non-zero");
             }
             v
         }
-        Some(Value::Object(_)) => json!({"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": "not available: the summary's pipeline_latency has no samples"}),
-        _ => json!({"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": "not available: the supervisor summary has no \"pipeline_latency\" key yet"}),
+        Some(Value::Object(_)) => {
+            let mut v = not_measured("not available: the summary's pipeline_latency has no samples");
+            v["samples"] = json!(0);
+            v
+        }
+        _ => not_measured("not available: the supervisor summary has no \"pipeline_latency\" key"),
     }
 }
 
@@ -303,22 +332,30 @@ pub fn camera_section(root: &Path, duration_s: u32, log_dir: &Path) -> (Vec<Valu
         let log = log_dir.join(format!("camera_{w}x{h}.log"));
         eprintln!("rt-bench: camera: {command} (log: {})…", log.display());
         let err = std::fs::File::create(&log).map(Stdio::from).unwrap_or_else(|_| Stdio::null());
+        let steal = crate::steal::Interval::start();
         let out = Command::new(root.join("scripts/start")).args(&args).current_dir(root).stdin(Stdio::null()).stderr(err).output();
+        let steal_pct = steal.pct();
         let summary: Option<Value> = out
             .as_ref()
             .ok()
             .and_then(|o| String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| !l.trim().is_empty()).and_then(|l| serde_json::from_str(l).ok()));
-        let (row, d) = camera_row(w, h, summary.as_ref(), &command);
+        let (row, mut d) = camera_row(w, h, summary.as_ref(), &command);
+        d["steal_pct"] = json!(steal_pct);
+        eprintln!(
+            "rt-bench: camera {w}×{h}: {} Hz per camera (target {}), render p50 {} ms / p99 {} ms, {} slots dropped, PD misses {}, sim step misses {}; steal {} %",
+            row["rate_hz"], d["rate_hz_target"], row["render_ms_p50"], row["render_ms_p99"], d["frames_dropped"], d["pd_deadline_misses"],
+            d["sim_step_deadline_misses"], steal_pct.map_or("?".into(), |p| format!("{p:.1}"))
+        );
         rows.push(row);
         det.push(d);
     }
     (rows, Value::Array(det))
 }
 
-/// One `camera` row from a summary (zeros and a note when the run gave no camera figures).
+/// One `camera` row from a summary (null figures and a note when the run gave no camera figures).
 pub fn camera_row(w: u32, h: u32, summary: Option<&Value>, command: &str) -> (Value, Value) {
     let c = summary.and_then(|s| s.get("cameras")).filter(|c| c.is_object());
-    let f = |k: &str| c.and_then(|c| c.get(k)).and_then(Value::as_f64).unwrap_or(0.0);
+    let f = |k: &str| c.and_then(|c| c.get(k)).and_then(Value::as_f64);
     let mut row = json!({"width": w, "height": h, "cameras": 2, "rate_hz": f("rate_hz"), "render_ms_p50": f("render_ms_p50"), "render_ms_p99": f("render_ms_p99")});
     if c.is_none() {
         row["note"] = json!(format!("not available: no camera figures in the summary (see the log of `{command}`)"));
@@ -350,9 +387,38 @@ mod tests {
         assert_eq!(r["render_ms_p99"], 17.0);
         assert!(r.get("note").is_none());
         assert_eq!(d["pd_deadline_misses"], 0);
-        let (r, _) = camera_row(640, 480, None, "x");
-        assert_eq!(r["rate_hz"], 0.0);
+        let (r, d) = camera_row(640, 480, None, "x");
+        // Not measured: null, never 0.
+        for k in ["rate_hz", "render_ms_p50", "render_ms_p99"] {
+            assert!(r[k].is_null(), "{k}: {r}");
+        }
+        assert!(d["frames_dropped"].is_null() && d["pd_deadline_misses"].is_null(), "{d}");
         assert!(r["note"].as_str().unwrap().contains("not available"));
+    }
+
+    #[test]
+    fn rows_that_could_not_run_report_null() {
+        let r = Row {
+            timing: "absolute".into(),
+            sched: "fifo".into(),
+            load: "none".into(),
+            skipped: true,
+            samples: 0,
+            p50_ns: 0,
+            p99_ns: 0,
+            max_ns: 0,
+            missed: 0,
+            drift_ns: 0,
+            quantiles: Vec::new(),
+            note: "SCHED_FIFO not permitted".into(),
+        };
+        let v = pd_row_json(&r);
+        assert_eq!(v["skipped"], true);
+        for k in ["samples", "p50_ns", "p99_ns", "max_ns", "missed"] {
+            assert!(v[k].is_null(), "{k}: {v}");
+        }
+        let v = pd_row_json(&Row { skipped: false, samples: 99, p50_ns: 3, p99_ns: 9, max_ns: 12, ..r });
+        assert_eq!((v["samples"].as_u64(), v["p50_ns"].as_u64(), v["missed"].as_u64()), (Some(99), Some(3), Some(0)));
     }
 
     #[test]
@@ -363,9 +429,13 @@ mod tests {
         assert_eq!(v["p99_ns"], 9_000_000);
         assert!(v.get("note").is_none());
         let v = pipeline_from_summary(&json!({"pipeline": "walk-g1"}), true);
-        assert_eq!(v["samples"], 0);
+        assert!(v["samples"].is_null() && v["p50_ns"].is_null() && v["p99_ns"].is_null() && v["max_ns"].is_null(), "{v}");
         assert!(v["note"].as_str().unwrap().contains("not available"));
         let v = pipeline_from_summary(&json!({"pipeline_latency": null}), true);
+        assert!(v["samples"].is_null() && v["p99_ns"].is_null(), "{v}");
+        // Ran, measured no sample: a count of 0, percentiles null.
+        let v = pipeline_from_summary(&json!({"pipeline_latency": {"samples": 0, "p50_ns": 0}}), true);
         assert_eq!(v["samples"], 0);
+        assert!(v["p50_ns"].is_null(), "{v}");
     }
 }

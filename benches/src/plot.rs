@@ -17,17 +17,19 @@ const COLORS: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
+/// The system TTF fonts tried, in order, for the plots' text.
+pub const FONT_CANDIDATES: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+
 /// Registers a system TTF font for text (plotters' ab_glyph backend has none built in).
 pub fn font() -> bool {
     static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *OK.get_or_init(|| {
-        let candidates = [
-            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-            "/usr/share/fonts/TTF/DejaVuSans.ttf",
-            "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-            "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-        ];
-        for c in candidates {
+        for c in FONT_CANDIDATES {
             if let Ok(b) = std::fs::read(c) {
                 let b: &'static [u8] = Box::leak(b.into_boxed_slice());
                 if plotters::style::register_font("sans-serif", FontStyle::Normal, b).is_ok() {
@@ -93,13 +95,34 @@ fn chart(path: &Path, title: &str, y_desc: &str, lines: &[(String, Vec<[f64; 2]>
     Ok(true)
 }
 
-/// Writes the PNGs for what `details` holds; returns their file names (relative to `out`).
-pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Vec<String> {
-    let mut written = Vec::new();
+/// What [`write_plots`] drew, and what it could not draw and why.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Plots {
+    /// PNG file names written (relative to the output folder).
+    pub written: Vec<String>,
+    /// One line per plot (or set of plots) not drawn, with the reason.
+    pub not_drawn: Vec<String>,
+}
+
+/// Why no plot can be drawn without a font.
+pub fn no_font_reason() -> String {
+    format!("no PNG plots drawn: no TTF font to label them with (looked for {}; `apt-get install fonts-dejavu-core` brings DejaVuSans)", FONT_CANDIDATES.join(", "))
+}
+
+/// Writes the PNGs for what `details` holds; says which it wrote and which it could not (printed too).
+pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Plots {
+    let mut plots = Plots::default();
     if !font() {
-        eprintln!("rt-bench: no TTF font found (e.g. DejaVuSans): PNG plots skipped");
-        return written;
+        let why = no_font_reason();
+        eprintln!("rt-bench: {why}");
+        plots.not_drawn.push(why);
+        return plots;
     }
+    let fail = |name: &str, e: &dyn std::fmt::Display| {
+        let why = format!("{name} not drawn: {e}");
+        eprintln!("rt-bench: {why}");
+        why
+    };
     let cases = &details["ipc"]["cases"];
     for p in ["joint_targets", "frame_pair"] {
         let bytes = doc["ipc"].as_array().and_then(|r| r.iter().find(|r| r["payload"] == p)).map(|r| r["bytes"].to_string()).unwrap_or_default();
@@ -112,9 +135,9 @@ pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Vec<String> {
             .collect();
         let name = format!("ipc_{p}.png");
         match chart(&out.join(&name), &format!("One-way latency, {p} ({bytes} B)"), "latency (µs)", &lines) {
-            Ok(true) => written.push(name),
-            Ok(false) => {}
-            Err(e) => eprintln!("rt-bench: plot {name}: {e}"),
+            Ok(true) => plots.written.push(name),
+            Ok(false) => plots.not_drawn.push(format!("{name} not drawn: no {p} latency quantiles in details.json (the ipc section did not run or measured nothing)")),
+            Err(e) => plots.not_drawn.push(fail(&name, &e)),
         }
     }
     if let Some(rows) = details["pd_loop"]["rows"].as_object() {
@@ -125,12 +148,12 @@ pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Vec<String> {
             .collect();
         let name = "pd_loop.png".to_string();
         match chart(&out.join(&name), "PD loop period error at 200 Hz (timing sched load)", "|actual − nominal period| (µs)", &lines) {
-            Ok(true) => written.push(name),
-            Ok(false) => {}
-            Err(e) => eprintln!("rt-bench: plot {name}: {e}"),
+            Ok(true) => plots.written.push(name),
+            Ok(false) => plots.not_drawn.push(format!("{name} not drawn: no pd_loop row measured a period error")),
+            Err(e) => plots.not_drawn.push(fail(&name, &e)),
         }
     }
-    written
+    plots
 }
 
 #[cfg(test)]

@@ -35,13 +35,13 @@ pub struct RunArgs {
     pub pin: bool,
 }
 
-/// The document before any section ran.
+/// The document before any section ran (nothing measured yet: null, not 0).
 pub fn skeleton() -> Value {
     json!({
-        "machine": {"cpus": 0, "kernel": "", "git": ""},
+        "machine": {"cpus": null, "kernel": null, "git": null},
         "ipc": [],
         "pd_loop": [],
-        "pipeline": {"samples": 0, "p50_ns": 0, "p99_ns": 0, "max_ns": 0, "note": "not run yet"},
+        "pipeline": orchestrate::not_measured("not run yet"),
         "camera": [],
         "hit": null,
         "monitor": [],
@@ -154,7 +154,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             }
             "monitor" => {
                 let n = if a.quick { 20 } else { 100 };
-                let rows = rt_vlm::bench::monitor_rows(n);
+                let rows = null_without_samples(rt_vlm::bench::monitor_rows(n), &["p50_ms", "p95_ms"]);
                 details["monitor"] = json!({"mode": mode, "samples_per_backend": n, "what": "verdict decision latency: oracle in-process (no frames); openai/gemini = JPEG-encoding 12 frames of 320×240 + the request to a local fixture server over loopback (rt-vlm fixture-server replies)"});
                 new.insert("monitor".into(), rows);
             }
@@ -188,8 +188,29 @@ pub fn run(a: &RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// `rows` with `keys` set to null in every row that has no samples: a percentile of nothing is not 0.
+pub fn null_without_samples(mut rows: Value, keys: &[&str]) -> Value {
+    for r in rows.as_array_mut().into_iter().flatten() {
+        if r["samples"].as_u64() == Some(0) {
+            for k in keys {
+                r[*k] = Value::Null;
+            }
+        }
+    }
+    rows
+}
+
+/// A table cell: "–" for a figure that was not measured (null or absent).
+fn cell(v: &Value) -> String {
+    if v.is_null() {
+        "–".into()
+    } else {
+        v.to_string()
+    }
+}
+
 fn us(ns: &Value) -> String {
-    let v = ns.as_f64().unwrap_or(0.0) / 1000.0;
+    let Some(v) = ns.as_f64().map(|v| v / 1000.0) else { return "–".into() };
     if v < 10.0 {
         format!("{v:.2}")
     } else if v < 1000.0 {
@@ -265,7 +286,7 @@ pub fn acceptance(doc: &Value) -> Vec<Check> {
 }
 
 /// `latest.md`.
-pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
+pub fn markdown(doc: &Value, details: &Value, plots: &plot::Plots) -> String {
     let m = &doc["machine"];
     let mut s = String::new();
     s.push_str("# Bench results\n\n");
@@ -296,6 +317,17 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
     }
     s.push('\n');
 
+    md_ipc(&mut s, doc, details);
+    md_pd_loop(&mut s, doc, details);
+    md_pipeline(&mut s, doc, details);
+    md_cameras(&mut s, doc, details);
+    md_hit_monitor(&mut s, doc);
+    md_plots(&mut s, plots);
+    s
+}
+
+/// latest.md: the IPC table.
+fn md_ipc(s: &mut String, doc: &Value, details: &Value) {
     let ipc = &details["ipc"];
     s.push_str("## IPC one-way latency (µs)\n\n");
     s.push_str(&format!(
@@ -314,7 +346,7 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
             r["payload"].as_str().unwrap_or(""),
             r["bytes"],
             rate,
-            r["samples"],
+            cell(&r["samples"]),
             us(&r["p50_ns"]),
             us(&r["p90_ns"]),
             us(&r["p99_ns"]),
@@ -325,6 +357,10 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
     }
     s.push('\n');
 
+}
+
+/// latest.md: the pd_loop table.
+fn md_pd_loop(s: &mut String, doc: &Value, details: &Value) {
     let pd = &details["pd_loop"];
     s.push_str("## PD loop period error at 200 Hz (µs)\n\n");
     s.push_str(&format!(
@@ -342,17 +378,21 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
             r["sched"].as_str().unwrap_or(""),
             r["load"].as_str().unwrap_or(""),
             r["skipped"],
-            r["samples"],
+            cell(&r["samples"]),
             us(&r["p50_ns"]),
             us(&r["p99_ns"]),
             us(&r["max_ns"]),
-            r["missed"],
+            cell(&r["missed"]),
             drift,
             r.get("error").and_then(Value::as_str).map(|e| format!(" error: {e}")).unwrap_or_default()
         ));
     }
     s.push('\n');
 
+}
+
+/// latest.md: the pipeline latency.
+fn md_pipeline(s: &mut String, doc: &Value, details: &Value) {
     let p = &doc["pipeline"];
     s.push_str("## Pipeline latency\n\n");
     s.push_str(&format!(
@@ -360,25 +400,37 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
         details["pipeline"]["command"].as_str().unwrap_or("scripts/start walk-g1 --realtime")
     ));
     s.push_str("| samples | p50 ms | p99 ms | max ms |\n|---:|---:|---:|---:|\n");
-    let ms = |v: &Value| format!("{:.2}", v.as_f64().unwrap_or(0.0) / 1e6);
-    s.push_str(&format!("| {} | {} | {} | {} |\n\n", p["samples"], ms(&p["p50_ns"]), ms(&p["p99_ns"]), ms(&p["max_ns"])));
+    let ms = |v: &Value| v.as_f64().map(|x| format!("{:.2}", x / 1e6)).unwrap_or_else(|| "–".into());
+    s.push_str(&format!("| {} | {} | {} | {} |\n\n", cell(&p["samples"]), ms(&p["p50_ns"]), ms(&p["p99_ns"]), ms(&p["max_ns"])));
+    if let Some(st) = p["steal_pct"].as_f64() {
+        s.push_str(&format!("Hypervisor steal during the run: {st:.1} % of the machine's CPU time.\n\n"));
+    }
     if let Some(n) = p.get("note").and_then(Value::as_str) {
         s.push_str(&format!("Note: {n}.\n\n"));
     }
 
+}
+
+/// latest.md: the camera table.
+fn md_cameras(s: &mut String, doc: &Value, details: &Value) {
     s.push_str("## Cameras\n\n`scripts/start walk-g1-cameras --realtime --duration D --set cameras.width_px=W --set cameras.height_px=H`: walk-g1 in realtime plus two head cameras rendered offscreen (EGL; Mesa llvmpipe on this CPU) by the sim's render thread. rate_hz is per camera (both rendering); render ms is one camera frame (scene update, draw, read-back into the shared-memory loan, send).\n\n");
-    s.push_str("| size | cameras | rate Hz (per camera) | target Hz | render p50 ms | render p99 ms | dropped slots | PD deadline misses |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("| size | cameras | rate Hz (per camera) | target Hz | render p50 ms | render p99 ms | dropped slots | PD deadline misses | sim step misses | steal % |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     let runs = details["camera"]["runs"].as_array().cloned().unwrap_or_default();
     for r in doc["camera"].as_array().cloned().unwrap_or_default() {
         let d = runs.iter().find(|d| d["width"] == r["width"] && d["height"] == r["height"]).cloned().unwrap_or(Value::Null);
         let f1 = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "–".into());
         s.push_str(&format!(
-            "| {}×{} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r["width"], r["height"], r["cameras"], f1(&r["rate_hz"]), f1(&d["rate_hz_target"]), f1(&r["render_ms_p50"]), f1(&r["render_ms_p99"]),
-            d["frames_dropped"].as_f64().map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into()), d["pd_deadline_misses"]
+            d["frames_dropped"].as_f64().map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into()), cell(&d["pd_deadline_misses"]),
+            cell(&d["sim_step_deadline_misses"]), f1(&d["steal_pct"])
         ));
     }
     s.push('\n');
+}
+
+/// latest.md: the HIT and monitor sections.
+fn md_hit_monitor(s: &mut String, doc: &Value) {
     let h = &doc["hit"];
     if h.is_object() {
         let f2 = |v: &Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into());
@@ -394,16 +446,22 @@ pub fn markdown(doc: &Value, details: &Value, plots: &[String]) -> String {
     s.push_str("## Monitor decision latency\n\nVerdict latency (`rt_vlm::bench::monitor_rows`): `oracle` in-process from simulator predicates; `openai`/`gemini` = JPEG-encoding 12 frames of 320×240 plus one request to a local server replaying the real wire formats over loopback (no model behind it: this is the runtime's own cost, not a VLM's).\n\n| backend | p50 ms | p95 ms | samples |\n|---|---:|---:|---:|\n");
     for r in doc["monitor"].as_array().cloned().unwrap_or_default() {
         let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
-        s.push_str(&format!("| {} | {} | {} | {} |\n", r["backend"].as_str().unwrap_or(""), f3(&r["p50_ms"]), f3(&r["p95_ms"]), r["samples"]));
+        s.push_str(&format!("| {} | {} | {} | {} |\n", r["backend"].as_str().unwrap_or(""), f3(&r["p50_ms"]), f3(&r["p95_ms"]), cell(&r["samples"])));
     }
     s.push('\n');
-    if !plots.is_empty() {
+}
+
+/// latest.md: the plots, and those not drawn with why.
+fn md_plots(s: &mut String, plots: &plot::Plots) {
+    if !plots.written.is_empty() || !plots.not_drawn.is_empty() {
         s.push_str("## Plots\n\n");
-        for p in plots {
+        for p in &plots.written {
             s.push_str(&format!("![{p}]({p})\n"));
         }
+        for why in &plots.not_drawn {
+            s.push_str(&format!("- {why}\n"));
+        }
     }
-    s
 }
 
 #[cfg(test)]

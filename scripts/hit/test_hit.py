@@ -1,6 +1,8 @@
-"""Tests of the Python side of the HIT skill layer. Run under .venv-hit only (not in CI: torch is not there):
+"""Tests of the Python side of the HIT skill layer. All of them run under .venv-hit:
 
   .venv-hit/bin/python -m pytest scripts/hit/test_hit.py -q
+
+scripts/test (and so CI) runs those that need no torch with the main .venv (-m "not torch and not recording").
 
 The torch-vs-ONNX-Runtime check uses the repo's main venv (.venv, ONNX Runtime 1.31.1) when it exists.
 Set G1RT_HIT_MCAP=FILE to also read a real recording (e.g. one made by scripts/start --record).
@@ -131,6 +133,7 @@ def test_statistics(rec):
     np.testing.assert_allclose(st["action_std"], np.maximum(np.nanstd(a, axis=0), 1e-2), atol=1e-9)
 
 
+@pytest.mark.recording
 @pytest.mark.skipif(not os.environ.get("G1RT_HIT_MCAP"), reason="set G1RT_HIT_MCAP to a recording")
 def test_reader_real_recording():
     ep = D.read_episode(os.environ["G1RT_HIT_MCAP"], STATE, ACT, CAMS, image_hw=(240, 320), allow_missing_cameras=True)
@@ -139,9 +142,20 @@ def test_reader_real_recording():
 
 # --- model, export, contract ---------------------------------------------------------------------------------
 
-torch = pytest.importorskip("torch")
+# The tests below need .venv-hit (PyTorch, onnx: scripts/hit/setup). Each is marked `torch`: scripts/test,
+# which runs these files with the main .venv (no torch), leaves them out (-m "not torch"); run anywhere else
+# without torch, each is skipped with this reason. The tests above need no torch.
+try:
+    import torch
+except ModuleNotFoundError:
+    torch = None
 
 
+def needs_torch(f):
+    return pytest.mark.torch(pytest.mark.skipif(torch is None, reason="needs .venv-hit (PyTorch, onnx: scripts/hit/setup)")(f))
+
+
+@needs_torch
 def test_model_shapes_and_losses():
     from hit import HIT, HITConfig
 
@@ -158,6 +172,7 @@ def test_model_shapes_and_losses():
     out["loss"].backward()
 
 
+@needs_torch
 def test_paper_config_defaults():
     from hit import HITConfig
 
@@ -171,6 +186,7 @@ def _verify_python() -> str:
     return default_verify_python()
 
 
+@needs_torch
 def test_export_round_trip(tmp_path):
     import onnx
 
@@ -206,6 +222,7 @@ def test_export_round_trip(tmp_path):
     assert cm["g1rt.skill"] == "pick" and json.loads(cm["g1rt.action_joints"]) == ACT
 
 
+@needs_torch
 def test_export_matches_onnxruntime_here(tmp_path):
     """torch vs onnxruntime in this venv too, on several random inputs."""
     import onnxruntime as ort
@@ -228,6 +245,7 @@ def test_export_matches_onnxruntime_here(tmp_path):
         assert np.abs(got - ref).max() < 1e-4
 
 
+@needs_torch
 def test_train_tiny_on_synthetic_and_export(tmp_path):
     import train
 
@@ -247,6 +265,7 @@ def test_train_tiny_on_synthetic_and_export(tmp_path):
     assert json.loads(md["g1rt.qpos_std"]) == pytest.approx(ck["stats"]["qpos_std"])
 
 
+@needs_torch
 def test_contract_mismatch_set(tmp_path):
     import make_test_models
 
@@ -268,13 +287,13 @@ def test_contract_mismatch_set(tmp_path):
     assert json.loads(md["g1rt.cameras"]) == ["cam_left"]
 
 
+@needs_torch
 def test_committed_models_are_current():
     """config/skills/hit_tiny.onnx and config/skills/test/* exist, fit their budgets, and say what made them."""
     import onnx
 
     tiny = C.ROOT / "config/skills/hit_tiny.onnx"
-    if not tiny.exists():
-        pytest.skip("config/skills/hit_tiny.onnx not made yet")
+    assert tiny.exists(), "config/skills/hit_tiny.onnx missing: scripts/hit/make_test_models.py makes it"
     assert tiny.stat().st_size < 5_000_000
     md = {p.key: p.value for p in onnx.load(str(tiny)).metadata_props}
     assert json.loads(md["g1rt.cameras"]) == CAMS and json.loads(md["g1rt.image_hw"]) == [240, 320]

@@ -1,7 +1,9 @@
 """Tests of per-skill HIT training from task demonstrations (dataset cropping by /supervisor/events,
-train.py --skill, train_skills.py). Run under .venv-hit, like test_hit.py:
+train.py --skill, train_skills.py). All of them run under .venv-hit, like test_hit.py:
 
   .venv-hit/bin/python -m pytest scripts/hit/test_skills.py -q
+
+scripts/test (and so CI) runs those that need no torch with the main .venv (-m "not torch and not recording").
 
 Set G1RT_HIT_DEMOS=DIR to also crop real task recordings (scripts/eval task-g1 --record-demos DIR), any ground truth.
 """
@@ -128,6 +130,7 @@ def test_crop_errors_are_named(tmp_path, demo):
         D.read_skill_episodes([], "pick", **KW)
 
 
+@pytest.mark.recording
 @pytest.mark.skipif(not os.environ.get("G1RT_HIT_DEMOS"), reason="set G1RT_HIT_DEMOS to a folder of task recordings")
 def test_crop_real_demos():
     files = sorted(Path(os.environ["G1RT_HIT_DEMOS"]).glob("*.mcap"))
@@ -144,9 +147,20 @@ def test_crop_real_demos():
             assert (ep.times >= lo - 1e-9).all() and (ep.times < hi).all()
 
 
-torch = pytest.importorskip("torch")
+# The tests below need .venv-hit (PyTorch, onnx: scripts/hit/setup). Each is marked `torch`: scripts/test,
+# which runs these files with the main .venv (no torch), leaves them out (-m "not torch"); run anywhere else
+# without torch, each is skipped with this reason. The tests above need no torch.
+try:
+    import torch
+except ModuleNotFoundError:
+    torch = None
 
 
+def needs_torch(f):
+    return pytest.mark.torch(pytest.mark.skipif(torch is None, reason="needs .venv-hit (PyTorch, onnx: scripts/hit/setup)")(f))
+
+
+@needs_torch
 def test_train_skill_crops(tmp_path, demo):
     import train
 
@@ -162,6 +176,7 @@ def test_train_skill_crops(tmp_path, demo):
         train.main(["--tiny", "--data", str(tmp_path / "nope"), "--skill", "pick", "--out", str(tmp_path / "r3")])
 
 
+@needs_torch
 def test_train_skills_exports_models_the_pipeline_accepts(tmp_path):
     import onnx
 
@@ -207,6 +222,7 @@ def test_train_skills_exports_models_the_pipeline_accepts(tmp_path):
     assert probs["push"] == ["g1rt.skill = 'pick', expected 'push'"]
 
 
+@needs_torch
 def test_train_skills_missing_skill(tmp_path):
     import train_skills as TS
 

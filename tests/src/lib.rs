@@ -10,6 +10,13 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize().expect("repo root")
 }
 
+/// Asserts that what `scripts/setup` links is there (holosoma's robot files, `build/assets/holosoma_g1`):
+/// a test that needs it fails with what to do, instead of passing without having run.
+pub fn assert_setup_done() {
+    let p = root().join("build/assets/holosoma_g1");
+    assert!(p.exists(), "{} missing: run scripts/setup (it links holosoma's robot files there)", p.display());
+}
+
 /// A scratch path unique to this test process.
 pub fn tmp(name: &str) -> PathBuf {
     let dir = root().join("target/e2e").join(format!("{}", std::process::id()));
@@ -75,4 +82,99 @@ pub fn mcap_info(mcap: &Path) -> Value {
     let out = Command::new(root().join("target/release/rt-mcap")).arg("info").arg(mcap).output().expect("rt-mcap");
     assert!(out.status.success(), "rt-mcap info: {}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// CPU time the hypervisor gave to other guests (the `steal` column of `/proc/stat`) over an interval of
+/// a test: the part of a wall-clock figure that this VM could not have met. Timing bounds of the
+/// realtime tests add it, and their failure messages print it.
+#[derive(Debug, Clone, Copy)]
+pub struct Steal {
+    t0: std::time::Instant,
+    ticks0: [u64; 2],
+}
+
+/// What [`Steal::stop`] measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StealReport {
+    /// Wall time of the interval, s.
+    pub wall_s: f64,
+    /// CPU time stolen in the interval, summed over every CPU, s: a single thread lost at most this much.
+    pub steal_s: f64,
+    /// CPUs of this machine.
+    pub cpus: usize,
+}
+
+/// `[steal, all]` ticks of the `cpu` line of `/proc/stat` text (user nice system idle iowait irq
+/// softirq steal; guest time is already inside user).
+pub fn steal_ticks(stat: &str) -> Option<[u64; 2]> {
+    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
+    let v: Vec<u64> = line.split_whitespace().skip(1).take(8).map(|x| x.parse().ok()).collect::<Option<_>>()?;
+    (v.len() == 8).then(|| [v[7], v.iter().sum()])
+}
+
+fn read_steal_ticks() -> [u64; 2] {
+    let stat = std::fs::read_to_string("/proc/stat").expect("read /proc/stat");
+    steal_ticks(&stat).expect("/proc/stat has a `cpu` line with 8 columns")
+}
+
+impl Steal {
+    /// Starts an interval now.
+    pub fn start() -> Self {
+        Self { t0: std::time::Instant::now(), ticks0: read_steal_ticks() }
+    }
+
+    /// The steal time from [`Steal::start`] to now (the interval goes on: call again for a longer one).
+    pub fn stop(&self) -> StealReport {
+        let t = read_steal_ticks();
+        let wall_s = self.t0.elapsed().as_secs_f64();
+        let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        StealReport::from_ticks(self.ticks0, t, wall_s, cpus)
+    }
+}
+
+impl StealReport {
+    /// From two `[steal, all]` readings `wall_s` apart: all ticks = CPUs × wall × USER_HZ, so the stolen
+    /// share of them times CPUs × wall is the steal time, whatever USER_HZ is.
+    pub fn from_ticks(before: [u64; 2], after: [u64; 2], wall_s: f64, cpus: usize) -> Self {
+        let (steal, all) = (after[0].saturating_sub(before[0]), after[1].saturating_sub(before[1]));
+        let steal_s = if all == 0 { 0.0 } else { steal as f64 / all as f64 * cpus as f64 * wall_s };
+        Self { wall_s, steal_s, cpus }
+    }
+
+    /// Stolen share of the machine's CPU time, %.
+    pub fn pct(&self) -> f64 {
+        if self.wall_s > 0.0 {
+            100.0 * self.steal_s / (self.wall_s * self.cpus as f64)
+        } else {
+            0.0
+        }
+    }
+}
+
+impl std::fmt::Display for StealReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "hypervisor steal {:.3} s over {:.2} s wall on {} CPUs ({:.1} %)", self.steal_s, self.wall_s, self.cpus, self.pct())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steal_ticks_reads_the_cpu_line() {
+        let stat = "cpu  380124 8038 22021 181111 1765 0 198 2286 7 0\ncpu0 1 2 3 4 5 6 7 8 0 0\n";
+        assert_eq!(steal_ticks(stat), Some([2286, 380124 + 8038 + 22021 + 181111 + 1765 + 198 + 2286]));
+        assert_eq!(steal_ticks("cpu0 1 2 3\n"), None);
+        assert_eq!(steal_ticks("cpu  1 2 3\n"), None);
+    }
+
+    #[test]
+    fn steal_seconds_scale_with_cpus_and_wall() {
+        // 2 CPUs, 10 s, 2000 ticks in all (USER_HZ 100), 500 of them stolen: a quarter of 20 CPU-seconds.
+        let r = StealReport::from_ticks([100, 10_000], [600, 12_000], 10.0, 2);
+        assert!((r.steal_s - 5.0).abs() < 1e-12, "{r}");
+        assert!((r.pct() - 25.0).abs() < 1e-12, "{r}");
+        assert_eq!(StealReport::from_ticks([5, 5], [5, 5], 1.0, 2).steal_s, 0.0);
+    }
 }

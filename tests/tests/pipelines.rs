@@ -80,21 +80,32 @@ fn dance_g1_tracks_the_clip() {
     assert!(e <= 0.1, "q_ref_err_mean_rad {e}");
 }
 
+/// Absolute deadlines keep wall-clock pace: never ahead of the wall clock (the mechanism, exact), and behind
+/// it by at most 2 % plus what the hypervisor stole in the run (a stalled step loop skips ahead instead of
+/// bursting, so a stolen CPU loses sim time it never makes up).
 #[test]
 fn walk_g1_realtime_keeps_wall_clock_pace() {
+    let steal = Steal::start();
     let s = start(&["walk-g1", "--realtime", "--duration", "20"]);
+    let steal = steal.stop();
     assert_eq!(s["fell"], false, "{s}");
     let sim = s["sim_time_s"].as_f64().unwrap();
     let wall = s["wall_time_s"].as_f64().unwrap();
     let ratio = sim / wall;
     eprintln!(
-        "realtime: sim/wall {ratio:.4}, misses {}, period err p50 {} us p99 {} us",
-        s["pd_deadline_misses"], s["pd_period_err_p50_us"], s["pd_period_err_p99_us"]
+        "realtime: sim/wall {ratio:.4}, misses {}, period err p50 {} us p99 {} us, PD ticks {}; {steal}",
+        s["pd_deadline_misses"], s["pd_period_err_p50_us"], s["pd_period_err_p99_us"], s["pd_ticks"]
     );
-    assert!((ratio - 1.0).abs() <= 0.02, "sim/wall = {ratio}");
+    assert!((sim - 20.0).abs() < 1e-6, "the run reached its duration: {sim} s");
+    // From the first to the last of 4000 steps of 5 ms: at least 3999 periods of wall time.
+    assert!(ratio <= 1.001, "sim ran ahead of the wall clock: sim/wall = {ratio}");
+    let behind_bound_s = 0.02 * wall + steal.steal_s;
+    assert!(wall - sim <= behind_bound_s, "sim/wall = {ratio}: {:.3} s behind, bound {behind_bound_s:.3} s ({steal})", wall - sim);
     assert!(s["pd_deadline_misses"].is_u64());
     assert!(s["pd_period_err_p50_us"].as_f64().is_some() && s["pd_period_err_p99_us"].as_f64().is_some());
-    assert!(s["pd_ticks"].as_u64().unwrap() >= 3900, "pd ticks {}", s["pd_ticks"]);
+    // 200 Hz for 20 s; a stolen CPU costs the PD the ticks it skips (200 per stolen second).
+    let ticks_bound = 3900.0 - 200.0 * steal.steal_s;
+    assert!(s["pd_ticks"].as_f64().unwrap() >= ticks_bound, "pd ticks {} < {ticks_bound:.0} ({steal})", s["pd_ticks"]);
 }
 
 #[test]

@@ -18,10 +18,7 @@ fn dist(a: [f64; 4], b: [f64; 4]) -> f64 {
 
 #[test]
 fn scene_g1_stands_with_seeded_objects_at_rest_and_records_them() {
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return;
-    }
+    assert_setup_done();
     let mcap = tmp("scene-g1.mcap");
     let s = start(&["scene-g1", "--duration", "5", "--set", "scene.seed=5", "--record", mcap.to_str().unwrap()]);
     assert_eq!(s["fell"], false, "{s}");

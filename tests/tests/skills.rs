@@ -30,10 +30,7 @@ fn pick(seed: u32) -> Value {
 
 #[test]
 fn scripted_pick_lifts_the_bag_with_both_palms() {
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return;
-    }
+    assert_setup_done();
     let mut ok = 0;
     for seed in [0, 5] {
         let s = pick(seed);
@@ -72,10 +69,7 @@ fn pick_place(seed: u32) -> Value {
 
 #[test]
 fn scripted_place_puts_the_picked_bag_on_table_b() {
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return;
-    }
+    assert_setup_done();
     for seed in [0, 5] {
         let s = pick_place(seed);
         assert_eq!(s["fell"], false, "seed {seed}: {s}");
@@ -102,10 +96,7 @@ fn scripted_place_puts_the_picked_bag_on_table_b() {
 /// Push alone from the scene's start (obstacle in front of the bag), 18 s of sim time.
 #[test]
 fn scripted_push_moves_the_obstacle_out_of_the_bags_way_on_table_a() {
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return;
-    }
+    assert_setup_done();
     for seed in [0, 11] {
         let s = start(&["skills-g1", "--duration", "28", "--set", &format!("scene.seed={seed}"), "--set", "hit.active=push"]);
         assert_eq!(s["fell"], false, "seed {seed}: {s}");
@@ -128,10 +119,7 @@ fn scripted_push_moves_the_obstacle_out_of_the_bags_way_on_table_a() {
 /// agreeing with the ground truth.
 #[test]
 fn oracle_task_pushes_picks_and_places_through_all_layers() {
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return;
-    }
+    assert_setup_done();
     for seed in [100, 101, 102] {
         let s = start(&["task-g1", "--lockstep", "--set", &format!("scene.seed={seed}"), "--set", "cameras.enabled=false"]);
         let t = &s["task"];

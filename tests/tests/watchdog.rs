@@ -46,7 +46,11 @@ fn tracker_kill_walks_the_pd_through_hold_damp_and_back() {
     }
     let pid = tracker_pid.expect("tracker pid in the supervisor's log");
     std::thread::sleep(std::time::Duration::from_secs(3));
+    let steal = Steal::start();
     assert_eq!(unsafe_kill(pid), 0, "kill -9 {pid}");
+    // The interval in which the PD enters hold (50 ms) and damping (200 ms) after the kill.
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    let steal = steal.stop();
     let out = child.wait_with_output().unwrap();
     let log = drain.join().unwrap();
     assert!(out.status.success(), "{log}");
@@ -61,9 +65,13 @@ fn tracker_kill_walks_the_pd_through_hold_damp_and_back() {
     let entry = |name: &str| tr.iter().find(|t| t["stage"] == name).unwrap_or_else(|| panic!("no {name} stage in {stages:?}"));
     let hold_age = entry("hold")["target_age_ns"].as_f64().unwrap() * 1e-6;
     let damp_age = entry("damp")["target_age_ns"].as_f64().unwrap() * 1e-6;
-    eprintln!("hold entered at target age {hold_age:.2} ms (limit 50), damp at {damp_age:.2} ms (limit 200), PD period {period_ms} ms");
-    assert!(hold_age > 50.0 && hold_age <= 50.0 + 2.0 * period_ms, "hold at {hold_age} ms");
-    assert!(damp_age > 200.0 && damp_age <= 200.0 + 2.0 * period_ms, "damp at {damp_age} ms");
+    eprintln!("hold entered at target age {hold_age:.2} ms (limit 50), damp at {damp_age:.2} ms (limit 200), PD period {period_ms} ms; {steal}");
+    // Never before the limit (the mechanism, exact); after it within two PD periods, plus what the
+    // hypervisor stole around the kill (a stolen CPU wakes the PD's next tick that much later).
+    let late_ms = 2.0 * period_ms + steal.steal_s * 1e3;
+    assert!(hold_age > 50.0 && hold_age <= 50.0 + late_ms, "hold at {hold_age} ms (bound 50 + {late_ms:.1} ms; {steal})");
+    assert!(damp_age > 200.0 && damp_age <= 200.0 + late_ms, "damp at {damp_age} ms (bound 200 + {late_ms:.1} ms; {steal})");
+    assert!(stages.iter().position(|s| *s == "hold") < stages.iter().position(|s| *s == "damp"), "hold before damp: {stages:?}");
     // Back to fresh targets after the restart: a ramp, then running.
     let after_damp: Vec<&str> = stages.iter().skip_while(|s| **s != "damp").copied().collect();
     assert!(after_damp.windows(2).any(|w| w == ["ramp", "running"]), "no ramp back: {stages:?}");

@@ -27,10 +27,7 @@ fn rlgym_robot_loads_with_mjcf_torque_limits() {
 
 #[test]
 fn holosoma_robot_uses_actuatorfrcrange_not_ctrlrange() {
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return;
-    }
+    assert!(root().join("build/assets/holosoma_g1").exists(), "build/assets/holosoma_g1 missing: run scripts/setup");
     let p = pipeline("walk-g1");
     let core = SimCore::from_pipeline(&p).unwrap();
     assert_eq!(core.n_joints(), 29);

@@ -10,13 +10,10 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../..")
 }
 
-fn pipeline() -> Option<Pipeline> {
+fn pipeline() -> Pipeline {
     std::env::set_current_dir(root()).unwrap();
-    if !root().join("build/assets/holosoma_g1").exists() {
-        eprintln!("skipped: run scripts/setup");
-        return None;
-    }
-    Some(Pipeline::load(Path::new("config/pipelines/scene-g1.toml")).unwrap())
+    assert!(root().join("build/assets/holosoma_g1").exists(), "build/assets/holosoma_g1 missing: run scripts/setup");
+    Pipeline::load(Path::new("config/pipelines/scene-g1.toml")).unwrap()
 }
 
 fn with_seed(p: &Pipeline, seed: u64) -> Pipeline {
@@ -57,7 +54,7 @@ fn hold(core: &mut SimCore, q0: &[f64]) {
 
 #[test]
 fn composed_model_keeps_the_robot_first_and_adds_the_scene() {
-    let Some(p) = pipeline() else { return };
+    let p = pipeline();
     let core = SimCore::from_pipeline(&p).unwrap();
     let robot = SimCore::from_pipeline(&Pipeline { scene: None, ..p.clone() }).unwrap();
     let (nq, nq_robot) = (core.data.qpos().len(), robot.data.qpos().len());
@@ -81,7 +78,7 @@ fn composed_model_keeps_the_robot_first_and_adds_the_scene() {
 
 #[test]
 fn same_seed_same_poses_different_seeds_differ_all_within_the_ranges() {
-    let Some(p) = pipeline() else { return };
+    let p = pipeline();
     let nom = nominal(&p);
     let a = SimCore::from_pipeline(&with_seed(&p, 7)).unwrap().scene.unwrap().initial;
     let b = SimCore::from_pipeline(&with_seed(&p, 7)).unwrap().scene.unwrap().initial;
@@ -114,7 +111,7 @@ fn same_seed_same_poses_different_seeds_differ_all_within_the_ranges() {
 
 #[test]
 fn objects_rest_on_their_tables_and_the_bag_weighs_m_g() {
-    let Some(p) = pipeline() else { return };
+    let p = pipeline();
     let mut core = SimCore::from_pipeline(&with_seed(&p, 3)).unwrap();
     let q0: Vec<f64> = core.robot_info().q_init_rad[..core.n_joints()].to_vec();
     let start: Vec<[f64; 4]> = ["bag", "obstacle"].iter().map(|n| pose(&core, n)).collect();
@@ -161,7 +158,7 @@ fn objects_rest_on_their_tables_and_the_bag_weighs_m_g() {
 
 #[test]
 fn reset_and_checkpoint_restore_the_seeded_scene() {
-    let Some(p) = pipeline() else { return };
+    let p = pipeline();
     let p = with_seed(&p, 11);
     let mut core = SimCore::from_pipeline(&p).unwrap();
     let init = core.scene.as_ref().unwrap().initial.clone();
@@ -200,7 +197,7 @@ fn reset_and_checkpoint_restore_the_seeded_scene() {
 
 #[test]
 fn unknown_body_names_are_an_error_naming_them() {
-    let Some(p) = pipeline() else { return };
+    let p = pipeline();
     let mut q = p.clone();
     let sc = q.scene.as_mut().unwrap();
     sc.tracked_bodies.push("bag_typo".into());
@@ -237,15 +234,9 @@ fn mean_rgb(img: &[u8], w: usize, x0: usize, y0: usize, x1: usize, y1: usize) ->
 
 #[test]
 fn camera_frames_show_table_a_and_the_bag() {
-    let Some(p) = pipeline() else { return };
-    let (with, _, _) = match rt_sim::camera::snapshot(&p, None, 1) {
-        Ok(x) => x,
-        Err(e) if format!("{e:#}").contains("EGL not available") => {
-            eprintln!("skipped: {e:#}");
-            return;
-        }
-        Err(e) => panic!("{e:#}"),
-    };
+    let p = pipeline();
+    // scripts/setup installs EGL and Mesa (libegl1 libegl-mesa0 libgl1-mesa-dri): without them this fails with the reason.
+    let (with, _, _) = rt_sim::camera::snapshot(&p, None, 1).unwrap_or_else(|e| panic!("{e:#}"));
     let (without, _, _) = rt_sim::camera::snapshot(&Pipeline { scene: None, ..p.clone() }, None, 1).unwrap();
     let w = p.cameras.as_ref().unwrap().width_px as usize;
     // Left camera, 320×240: the upper middle (rows 40–120, columns 100–220) is the bag and table
