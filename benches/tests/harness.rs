@@ -64,11 +64,15 @@ fn ipc_and_pd_loop_json_is_complete_and_sane() {
                 let r = rows.iter().find(|r| r["timing"] == timing && r["sched"] == sched && r["load"] == load).unwrap_or_else(|| panic!("{timing} {sched} {load} missing"));
                 assert!(r.get("error").is_none(), "{r}");
                 let skipped = r["skipped"].as_bool().unwrap();
-                u(r, "missed");
                 if skipped {
                     assert_eq!(sched, "fifo", "only SCHED_FIFO rows may be skipped");
+                    // Nothing measured: null figures, never 0.
+                    for k in ["samples", "p50_ns", "p99_ns", "max_ns", "missed"] {
+                        assert!(r[k].is_null(), "skipped row with {k} = {}: {r}", r[k]);
+                    }
                     continue;
                 }
+                u(r, "missed");
                 // 0.5 s at 200 Hz: 100 ticks, the first after warm-up has no period yet.
                 assert!((95..=101).contains(&u(r, "samples")), "{r}");
                 assert!(u(r, "p50_ns") <= u(r, "p99_ns") && u(r, "p99_ns") <= u(r, "max_ns"), "{r}");

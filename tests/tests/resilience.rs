@@ -254,6 +254,10 @@ fn sim_continued_from_its_checkpoint(mcap: &std::path::Path, run_dir: &std::path
         rewind_s / dt_s
     );
     assert!(t_resume > 1.0, "the restarted sim started over at t = {t_resume} s");
+    // The supervisor's view of the kill instant (sim time of the PD's last status when it saw the sim exit).
+    assert_eq!(exited.len(), 1, "{exited:?}");
+    let t_exit = exited[0]["sim_time_s"].as_f64().unwrap();
+    assert!(t_resume >= t_exit - 2.0 * period_s - 1e-9, "resumed at {t_resume} s, the sim was killed at t = {t_exit} s");
     assert!((0.0..=2.0 * period_s + 1e-9).contains(&rewind_s), "rewound {rewind_s} s: more than two checkpoint periods ({period_s} s)");
     let steps = (t_resume / dt_s).round();
     assert!((t_resume / dt_s - steps).abs() < 1e-6 && steps as u64 % 20 == 0, "resumed at {t_resume} s: not a checkpoint step (every 20 × {dt_s} s)");
