@@ -105,7 +105,7 @@ fn realtime_physics_never_waits_for_the_renderer() {
     let frames: Vec<u64> = c["frames"].as_array().unwrap().iter().map(|f| f.as_u64().unwrap()).collect();
     assert_eq!(frames.len(), 2, "{c}");
     assert!(frames[0] > 0 && frames[0].abs_diff(frames[1]) <= 1, "left and right render the same slots: {frames:?}");
-    assert!(c["decimated_meshes"].as_u64().unwrap() > 0, "{c}");
+    assert!(sim["cameras"]["decimated_meshes"].as_u64().unwrap() > 0, "{}", sim["cameras"]);
     assert!(c["render_ms_p50"].as_f64().unwrap() > 0.0);
     assert!(c["state_age_ms_mean"].as_f64().unwrap() > 0.0, "frames render states handed over by the physics thread: {c}");
     // Deadline misses are counted (figures), not bounded here: the bench reports them beside the rate.
