@@ -356,7 +356,6 @@ fn md_ipc(s: &mut String, doc: &Value, details: &Value) {
         ));
     }
     s.push('\n');
-
 }
 
 /// latest.md: the pd_loop table.
@@ -388,7 +387,6 @@ fn md_pd_loop(s: &mut String, doc: &Value, details: &Value) {
         ));
     }
     s.push('\n');
-
 }
 
 /// latest.md: the pipeline latency.
@@ -408,7 +406,6 @@ fn md_pipeline(s: &mut String, doc: &Value, details: &Value) {
     if let Some(n) = p.get("note").and_then(Value::as_str) {
         s.push_str(&format!("Note: {n}.\n\n"));
     }
-
 }
 
 /// latest.md: the camera table.
@@ -481,6 +478,22 @@ mod tests {
         for k in SECTIONS {
             assert!(doc.get(k).is_some(), "{k}");
         }
+    }
+
+    #[test]
+    fn markdown_shows_what_was_not_measured_and_why() {
+        let mut doc = skeleton();
+        doc["ipc"] = json!([{"transport": "uds", "payload": "frame_pair", "bytes": 1_843_200, "samples": null, "p50_ns": null, "p90_ns": null,
+            "p99_ns": null, "p999_ns": null, "max_ns": null, "error": "subscriber never got ready"}]);
+        doc["monitor"] = null_without_samples(json!([{"backend": "oracle", "p50_ms": 0.0, "p95_ms": 0.0, "samples": 0}]), &["p50_ms", "p95_ms"]);
+        assert!(doc["monitor"][0]["p50_ms"].is_null() && doc["monitor"][0]["p95_ms"].is_null(), "{}", doc["monitor"]);
+        let plots = plot::Plots { written: Vec::new(), not_drawn: vec![plot::no_font_reason()] };
+        let md = markdown(&doc, &json!({}), &plots);
+        assert!(md.contains("| uds | frame_pair | 1843200 |  | – | – | – | – | – | – | error: subscriber never got ready"), "{md}");
+        assert!(md.contains("| – | – | – | – |\n\nNote: not run yet."), "pipeline: {md}");
+        assert!(md.contains("| oracle | – | – | 0 |"), "monitor: {md}");
+        assert!(md.contains("- no PNG plots drawn: no TTF font") && md.contains("fonts-dejavu-core"), "{md}");
+        assert!(!md.contains("0.00"), "a figure that was not measured printed as 0: {md}");
     }
 
     #[test]
