@@ -36,7 +36,10 @@ impl Trial {
         let attempts = t["steps"]
             .as_array()
             .map(|steps| {
-                steps.iter().map(|st| (st["skill"].as_str().unwrap_or("?").to_string(), st["ground_truth"].as_str() == Some("completed"))).collect()
+                steps
+                    .iter()
+                    .map(|st| (st["skill"].as_str().unwrap_or("?").to_string(), st["ground_truth"].as_str() == Some("completed")))
+                    .collect()
             })
             .unwrap_or_default();
         Ok(Trial {
@@ -115,14 +118,26 @@ pub fn markdown(r: &Value) -> String {
             s.push_str(&format!("| {k} | {} | {} | {:.1} % |\n", v["success"], v["trials"], v["rate"].as_f64().unwrap_or(0.0) * 100.0));
         }
     }
-    s.push_str(&format!("| **task** | {} | {} | {:.1} % |\n\n", r["task"]["success"], r["trials"], r["task"]["rate"].as_f64().unwrap_or(0.0) * 100.0));
+    s.push_str(&format!(
+        "| **task** | {} | {} | {:.1} % |\n\n",
+        r["task"]["success"],
+        r["trials"],
+        r["task"]["rate"].as_f64().unwrap_or(0.0) * 100.0
+    ));
     s.push_str(&format!(
         "Failures by layer: skill {}, monitor {}, planner {}. Falls: {}. Wall time {:.0} s.\n\n",
-        r["failures"]["skill"], r["failures"]["monitor"], r["failures"]["planner"], r["falls"], r["wall_time_s"].as_f64().unwrap_or(0.0)
+        r["failures"]["skill"],
+        r["failures"]["monitor"],
+        r["failures"]["planner"],
+        r["falls"],
+        r["wall_time_s"].as_f64().unwrap_or(0.0)
     ));
     s.push_str("Per-skill rows count every attempt of the skill (a step the selector started), success = ground truth `completed` when the step ended.\n");
     if let Some(sets) = r["sets"].as_array().filter(|a| !a.is_empty()) {
-        s.push_str(&format!("\nSettings: {}\n", sets.iter().filter_map(|v| v.as_str()).map(|v| format!("`--set {v}`")).collect::<Vec<_>>().join(" ")));
+        s.push_str(&format!(
+            "\nSettings: {}\n",
+            sets.iter().filter_map(|v| v.as_str()).map(|v| format!("`--set {v}`")).collect::<Vec<_>>().join(" ")
+        ));
     }
     s
 }
@@ -130,7 +145,10 @@ pub fn markdown(r: &Value) -> String {
 /// A bar chart of the skill and task rates.
 pub fn chart(path: &Path, r: &Value) -> Result<()> {
     use plotters::prelude::*;
-    let mut bars: Vec<(String, f64)> = r["skills"].as_object().map(|m| m.iter().map(|(k, v)| (k.clone(), v["rate"].as_f64().unwrap_or(0.0))).collect()).unwrap_or_default();
+    let mut bars: Vec<(String, f64)> = r["skills"]
+        .as_object()
+        .map(|m| m.iter().map(|(k, v)| (k.clone(), v["rate"].as_f64().unwrap_or(0.0))).collect())
+        .unwrap_or_default();
     bars.push(("task".into(), r["task"]["rate"].as_f64().unwrap_or(0.0)));
     let root = BitMapBackend::new(path, (640, 420)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -139,7 +157,10 @@ pub fn chart(path: &Path, r: &Value) -> Result<()> {
         .margin(16)
         .x_label_area_size(if text { 36 } else { 0 })
         .y_label_area_size(if text { 48 } else { 0 })
-        .caption(if text { format!("{} — {} trials", r["pipeline"].as_str().unwrap_or(""), r["trials"]) } else { String::new() }, ("sans-serif", 20))
+        .caption(
+            if text { format!("{} — {} trials", r["pipeline"].as_str().unwrap_or(""), r["trials"]) } else { String::new() },
+            ("sans-serif", 20),
+        )
         .build_cartesian_2d((0..bars.len() - 1).into_segmented(), 0.0f64..1.0)?;
     if text {
         let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
@@ -213,7 +234,11 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
                 let err = String::from_utf8_lossy(&out.stderr);
                 let tail: Vec<&str> = err.lines().rev().take(6).collect();
                 bar.abandon();
-                bail!("trial {i} (seed {seed}): scripts/start {} failed:\n{}", a.pipeline, tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
+                bail!(
+                    "trial {i} (seed {seed}): scripts/start {} failed:\n{}",
+                    a.pipeline,
+                    tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+                );
             }
         };
         if let Some(d) = &demo {
@@ -264,9 +289,16 @@ mod tests {
     #[test]
     fn aggregates_rates_and_layers() {
         let ts = vec![
-            Trial::from_summary(0, 5, &summary(true, None, &[("push", "completed"), ("pick", "completed"), ("place", "completed")]), 1.0).unwrap(),
+            Trial::from_summary(0, 5, &summary(true, None, &[("push", "completed"), ("pick", "completed"), ("place", "completed")]), 1.0)
+                .unwrap(),
             Trial::from_summary(1, 6, &summary(false, Some("skill"), &[("push", "completed"), ("pick", "in_progress")]), 1.0).unwrap(),
-            Trial::from_summary(2, 7, &summary(false, Some("monitor"), &[("push", "completed"), ("pick", "in_progress"), ("place", "failed")]), 1.0).unwrap(),
+            Trial::from_summary(
+                2,
+                7,
+                &summary(false, Some("monitor"), &[("push", "completed"), ("pick", "in_progress"), ("place", "failed")]),
+                1.0,
+            )
+            .unwrap(),
             Trial::from_summary(3, 8, &summary(false, None, &[]), 1.0).unwrap(),
         ];
         let r = aggregate("task-g1", 5, &ts, 4.0, &[]);

@@ -69,7 +69,9 @@ pub fn q_ref_gap(root: &Path, duration_s: u32, log: &Path) -> Value {
     let steal = crate::steal::Interval::start();
     let out = Command::new(root.join("scripts/start")).args(args).current_dir(root).stdin(Stdio::null()).stderr(err).output();
     let steal_pct = steal.pct();
-    let summary: Option<Value> = out.ok().and_then(|o| String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| l.starts_with('{')).and_then(|l| serde_json::from_str(l).ok()));
+    let summary: Option<Value> = out.ok().and_then(|o| {
+        String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| l.starts_with('{')).and_then(|l| serde_json::from_str(l).ok())
+    });
     let Some(s) = summary else {
         return json!({"p99": null, "max": null, "note": format!("not available: `{command}` gave no summary (see {})", log.display())});
     };
@@ -84,8 +86,14 @@ pub fn gap_from_summary(s: &Value, model: &str, command: &str, steal_pct: Option
            "inference_ms_p50": g("inference_ms_p50"), "inference_ms_p99": g("inference_ms_p99"), "steps": h["steps"], "chunks": h["chunks"],
            "starved_steps": h["starved_steps"], "fell": s["fell"], "pd_deadline_misses": s["pd_deadline_misses"], "model": model, "command": command,
            "steal_pct": steal_pct});
-    eprintln!("rt-bench: hit: q_ref gap p50 {} / p99 {} / max {} ms with inference p50 {} ms; steal {} %", v["p50"], v["p99"], v["max"], v["inference_ms_p50"],
-        steal_pct.map_or("?".into(), |p| format!("{p:.1}")));
+    eprintln!(
+        "rt-bench: hit: q_ref gap p50 {} / p99 {} / max {} ms with inference p50 {} ms; steal {} %",
+        v["p50"],
+        v["p99"],
+        v["max"],
+        v["inference_ms_p50"],
+        steal_pct.map_or("?".into(), |p| format!("{p:.1}"))
+    );
     v
 }
 

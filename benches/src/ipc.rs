@@ -58,7 +58,10 @@ impl Transport {
     }
     /// From its name.
     pub fn parse(s: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| anyhow!("unknown transport '{s}' (iceoryx2 iceoryx2_event uds tcp crossbeam)"))
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == s)
+            .ok_or_else(|| anyhow!("unknown transport '{s}' (iceoryx2 iceoryx2_event uds tcp crossbeam)"))
     }
 }
 
@@ -211,7 +214,11 @@ fn prepare_thread(cpu: Option<usize>) {
 
 /// Collects `warmup + samples` latencies from `next` (Some(latency) per message); `idle` runs when
 /// nothing was there (spin, or block on a listener).
-fn collect(c: &Case, mut next: impl FnMut() -> Result<Option<u64>>, mut idle: impl FnMut() -> Result<()>) -> Result<hdrhistogram::Histogram<u64>> {
+fn collect(
+    c: &Case,
+    mut next: impl FnMut() -> Result<Option<u64>>,
+    mut idle: impl FnMut() -> Result<()>,
+) -> Result<hdrhistogram::Histogram<u64>> {
     let mut h = hist::new_hist();
     let total = c.warmup + c.samples;
     let mut got = 0u64;
@@ -231,7 +238,12 @@ fn collect(c: &Case, mut next: impl FnMut() -> Result<Option<u64>>, mut idle: im
                 idle()?;
                 polls = polls.wrapping_add(1);
                 if polls % 1024 == 0 && monotonic_ns() - last > STALL_NS {
-                    bail!("{} {}: no message for {} s after {got} of {total}", c.transport.name(), c.payload.name(), STALL_NS / 1_000_000_000);
+                    bail!(
+                        "{} {}: no message for {} s after {got} of {total}",
+                        c.transport.name(),
+                        c.payload.name(),
+                        STALL_NS / 1_000_000_000
+                    );
                 }
             }
         }
@@ -264,7 +276,11 @@ pub fn run_sub(c: &Case, ready: impl FnOnce(u16)) -> Result<IpcResult> {
         Transport::Iceoryx2 | Transport::Iceoryx2Event => {
             let node = rt_common::ipc::node(&c.run_id, "bench_sub").map_err(|e| anyhow!("{e}"))?;
             let listener = if c.transport == Transport::Iceoryx2Event {
-                let ev = node.service_builder(&service_name(c, "/event")?).event().open_or_create().map_err(|e| anyhow!("event service: {e:?}"))?;
+                let ev = node
+                    .service_builder(&service_name(c, "/event")?)
+                    .event()
+                    .open_or_create()
+                    .map_err(|e| anyhow!("event service: {e:?}"))?;
                 Some(ev.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?)
             } else {
                 None
@@ -406,7 +422,12 @@ pub fn run_pub(c: &Case) -> Result<()> {
         Transport::Iceoryx2 | Transport::Iceoryx2Event => {
             let node = rt_common::ipc::node(&c.run_id, "bench_pub").map_err(|e| anyhow!("{e}"))?;
             let ev = if c.transport == Transport::Iceoryx2Event {
-                Some(node.service_builder(&service_name(c, "/event")?).event().open_or_create().map_err(|e| anyhow!("event service: {e:?}"))?)
+                Some(
+                    node.service_builder(&service_name(c, "/event")?)
+                        .event()
+                        .open_or_create()
+                        .map_err(|e| anyhow!("event service: {e:?}"))?,
+                )
             } else {
                 None
             };

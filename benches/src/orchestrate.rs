@@ -95,7 +95,8 @@ pub fn ipc_case(exe: &Path, t: Transport, p: Payload, samples: u64, warmup: u64,
             .args(["--cpu", &opt(cpu), "--peer-cpu", &opt(peer)]);
         c
     };
-    let mut sub = common("ipc-sub", sub_cpu, pub_cpu).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().context("spawn subscriber")?;
+    let mut sub =
+        common("ipc-sub", sub_cpu, pub_cpu).stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().context("spawn subscriber")?;
     let rx = lines(&mut sub);
     let budget = Duration::from_secs_f64((samples + warmup) as f64 / rate_hz + 30.0);
     let outcome = (|| -> Result<(IpcResult, Option<Child>)> {
@@ -104,7 +105,14 @@ pub fn ipc_case(exe: &Path, t: Transport, p: Payload, samples: u64, warmup: u64,
         let publisher = if t == Transport::Crossbeam {
             None
         } else {
-            Some(common("ipc-pub", pub_cpu, sub_cpu).args(["--port", &port]).stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().context("spawn publisher")?)
+            Some(
+                common("ipc-pub", pub_cpu, sub_cpu)
+                    .args(["--port", &port])
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::inherit())
+                    .spawn()
+                    .context("spawn publisher")?,
+            )
         };
         let line = loop {
             match rx.recv_timeout(budget) {
@@ -157,7 +165,10 @@ pub fn ipc_section(exe: &Path, plan: &IpcPlan) -> (Vec<Value>, Value) {
                     let s = r.summary;
                     rows.push(json!({"transport": r.transport, "payload": r.payload, "bytes": r.bytes, "samples": s.samples,
                         "p50_ns": s.p50_ns, "p90_ns": s.p90_ns, "p99_ns": s.p99_ns, "p999_ns": s.p999_ns, "max_ns": s.max_ns}));
-                    quant.insert(format!("{}/{}", t.name(), p.name()), json!({"rate_hz": r.rate_hz, "warmup": r.warmup, "cpus": r.cpus, "quantiles": r.quantiles}));
+                    quant.insert(
+                        format!("{}/{}", t.name(), p.name()),
+                        json!({"rate_hz": r.rate_hz, "warmup": r.warmup, "cpus": r.cpus, "quantiles": r.quantiles}),
+                    );
                 }
                 Err(e) => {
                     eprintln!("rt-bench: ipc {} {} failed: {e:#}", t.name(), p.name());
@@ -180,7 +191,11 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
     for absolute in [true, false] {
         for fifo in [true, false] {
             for load in [false, true] {
-                let (tm, sc, ld) = (if absolute { "absolute" } else { "relative" }, if fifo { "fifo" } else { "other" }, if load { "cpu" } else { "none" });
+                let (tm, sc, ld) = (
+                    if absolute { "absolute" } else { "relative" },
+                    if fifo { "fifo" } else { "other" },
+                    if load { "cpu" } else { "none" },
+                );
                 eprintln!("rt-bench: pd_loop {tm} {sc} load={ld} ({seconds} s)…");
                 // As the PD service runs (pd.cpu_dma_latency_zero defaults to true).
                 let row = pd_row(exe, absolute, fifo, load, seconds, warmup_s, pd_cpu, load_cpu, true);
@@ -211,7 +226,9 @@ pub fn pd_section(exe: &Path, seconds: f64, warmup_s: f64) -> (Vec<Value>, Value
             v["quantiles"] = json!(r.quantiles);
             v
         }
-        Err(e) => json!({"skipped": true, "samples": null, "p50_ns": null, "p99_ns": null, "max_ns": null, "missed": null, "error": format!("{e:#}")}),
+        Err(e) => {
+            json!({"skipped": true, "samples": null, "p50_ns": null, "p99_ns": null, "max_ns": null, "missed": null, "error": format!("{e:#}")})
+        }
     };
     quant.insert("dma_latency_zero".into(), extra);
     (rows, Value::Object(quant))
@@ -227,7 +244,17 @@ pub fn pd_row_json(r: &Row) -> Value {
 
 // Each argument is one axis of the row (timing, scheduling, load, length, CPUs, PM QoS): a struct would only rename them.
 #[allow(clippy::too_many_arguments)]
-fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warmup_s: f64, cpu: Option<usize>, load_cpu: Option<usize>, dma0: bool) -> Result<Row> {
+fn pd_row(
+    exe: &Path,
+    absolute: bool,
+    fifo: bool,
+    load: bool,
+    seconds: f64,
+    warmup_s: f64,
+    cpu: Option<usize>,
+    load_cpu: Option<usize>,
+    dma0: bool,
+) -> Result<Row> {
     let mut loader = if load {
         Some(Command::new(exe).args(["load", "--cpu", &opt(load_cpu)]).stdout(Stdio::null()).spawn().context("spawn load generator")?)
     } else {
@@ -238,7 +265,16 @@ fn pd_row(exe: &Path, absolute: bool, fifo: bool, load: bool, seconds: f64, warm
     }
     let out = Command::new(exe)
         .args(["pd-row", "--timing", if absolute { "absolute" } else { "relative" }, "--sched", if fifo { "fifo" } else { "other" }])
-        .args(["--load", if load { "cpu" } else { "none" }, "--seconds", &seconds.to_string(), "--warmup-s", &warmup_s.to_string(), "--cpu", &opt(cpu)])
+        .args([
+            "--load",
+            if load { "cpu" } else { "none" },
+            "--seconds",
+            &seconds.to_string(),
+            "--warmup-s",
+            &warmup_s.to_string(),
+            "--cpu",
+            &opt(cpu),
+        ])
         .args(if dma0 { &["--dma-latency-zero"][..] } else { &[][..] })
         .stderr(Stdio::inherit())
         .output();
@@ -335,10 +371,9 @@ pub fn camera_section(root: &Path, duration_s: u32, log_dir: &Path) -> (Vec<Valu
         let steal = crate::steal::Interval::start();
         let out = Command::new(root.join("scripts/start")).args(&args).current_dir(root).stdin(Stdio::null()).stderr(err).output();
         let steal_pct = steal.pct();
-        let summary: Option<Value> = out
-            .as_ref()
-            .ok()
-            .and_then(|o| String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| !l.trim().is_empty()).and_then(|l| serde_json::from_str(l).ok()));
+        let summary: Option<Value> = out.as_ref().ok().and_then(|o| {
+            String::from_utf8_lossy(&o.stdout).lines().rev().find(|l| !l.trim().is_empty()).and_then(|l| serde_json::from_str(l).ok())
+        });
         let (row, mut d) = camera_row(w, h, summary.as_ref(), &command);
         d["steal_pct"] = json!(steal_pct);
         eprintln!(

@@ -106,7 +106,10 @@ pub struct Plots {
 
 /// Why no plot can be drawn without a font.
 pub fn no_font_reason() -> String {
-    format!("no PNG plots drawn: no TTF font to label them with (looked for {}; `apt-get install fonts-dejavu-core` brings DejaVuSans)", FONT_CANDIDATES.join(", "))
+    format!(
+        "no PNG plots drawn: no TTF font to label them with (looked for {}; `apt-get install fonts-dejavu-core` brings DejaVuSans)",
+        FONT_CANDIDATES.join(", ")
+    )
 }
 
 /// Writes the PNGs for what `details` holds; says which it wrote and which it could not (printed too).
@@ -125,7 +128,8 @@ pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Plots {
     };
     let cases = &details["ipc"]["cases"];
     for p in ["joint_targets", "frame_pair"] {
-        let bytes = doc["ipc"].as_array().and_then(|r| r.iter().find(|r| r["payload"] == p)).map(|r| r["bytes"].to_string()).unwrap_or_default();
+        let bytes =
+            doc["ipc"].as_array().and_then(|r| r.iter().find(|r| r["payload"] == p)).map(|r| r["bytes"].to_string()).unwrap_or_default();
         let lines: Vec<(String, Vec<[f64; 2]>)> = ["iceoryx2", "iceoryx2_event", "uds", "tcp", "crossbeam"]
             .iter()
             .filter_map(|t| {
@@ -136,7 +140,9 @@ pub fn write_plots(out: &Path, doc: &Value, details: &Value) -> Plots {
         let name = format!("ipc_{p}.png");
         match chart(&out.join(&name), &format!("One-way latency, {p} ({bytes} B)"), "latency (µs)", &lines) {
             Ok(true) => plots.written.push(name),
-            Ok(false) => plots.not_drawn.push(format!("{name} not drawn: no {p} latency quantiles in details.json (the ipc section did not run or measured nothing)")),
+            Ok(false) => plots.not_drawn.push(format!(
+                "{name} not drawn: no {p} latency quantiles in details.json (the ipc section did not run or measured nothing)"
+            )),
             Err(e) => plots.not_drawn.push(fail(&name, &e)),
         }
     }

@@ -144,7 +144,8 @@ pub fn run(a: &RunArgs) -> Result<()> {
                 let d = if a.quick { 10 } else { 30 };
                 let v = orchestrate::pipeline_section(&a.root, d, &a.out.join("pipeline.log"));
                 new.insert("pipeline".into(), v);
-                details["pipeline"] = json!({"mode": mode, "duration_s": d, "command": format!("scripts/start walk-g1 --realtime --duration {d}")});
+                details["pipeline"] =
+                    json!({"mode": mode, "duration_s": d, "command": format!("scripts/start walk-g1 --realtime --duration {d}")});
             }
             "camera" => {
                 let d = if a.quick { 10 } else { 15 };
@@ -245,7 +246,9 @@ pub fn acceptance(doc: &Value) -> Vec<Check> {
             figure: format!("{:.2} µs / {:.2} µs = {:.2}×", fp / 1e3, jt / 1e3, fp / jt),
             pass: Some(fp <= 3.0 * jt),
         }),
-        _ => out.push(Check { what: "iceoryx2 frame_pair p50 ≤ 3 × joint_targets p50".into(), figure: "not measured".into(), pass: None }),
+        _ => {
+            out.push(Check { what: "iceoryx2 frame_pair p50 ≤ 3 × joint_targets p50".into(), figure: "not measured".into(), pass: None })
+        }
     }
     for s in ["uds", "tcp"] {
         match (f(s, "frame_pair", "p50_ns"), f("iceoryx2", "frame_pair", "p50_ns")) {
@@ -254,7 +257,11 @@ pub fn acceptance(doc: &Value) -> Vec<Check> {
                 figure: format!("{:.1} µs / {:.2} µs = {:.0}×", x / 1e3, i / 1e3, x / i),
                 pass: Some(x >= 20.0 * i),
             }),
-            _ => out.push(Check { what: format!("{s} frame_pair p50 ≥ 20 × iceoryx2 frame_pair p50"), figure: "not measured".into(), pass: None }),
+            _ => out.push(Check {
+                what: format!("{s} frame_pair p50 ≥ 20 × iceoryx2 frame_pair p50"),
+                figure: "not measured".into(),
+                pass: None,
+            }),
         }
     }
     match (f("iceoryx2", "joint_targets", "p99_ns"), f("uds", "joint_targets", "p99_ns")) {
@@ -263,24 +270,38 @@ pub fn acceptance(doc: &Value) -> Vec<Check> {
             figure: format!("{:.2} µs vs {:.2} µs ({:.1}× lower)", i / 1e3, u / 1e3, u / i),
             pass: Some(i < u),
         }),
-        _ => out.push(Check { what: "iceoryx2 joint_targets p99 < uds joint_targets p99".into(), figure: "not measured".into(), pass: None }),
+        _ => {
+            out.push(Check { what: "iceoryx2 joint_targets p99 < uds joint_targets p99".into(), figure: "not measured".into(), pass: None })
+        }
     }
     let pd = |timing: &str| {
         doc["pd_loop"].as_array().and_then(|rows| {
-            rows.iter().find(|r| r["timing"] == timing && r["sched"] == "fifo" && r["load"] == "none" && r["skipped"] == false && r["samples"].as_u64().unwrap_or(0) > 0)
+            rows.iter().find(|r| {
+                r["timing"] == timing
+                    && r["sched"] == "fifo"
+                    && r["load"] == "none"
+                    && r["skipped"] == false
+                    && r["samples"].as_u64().unwrap_or(0) > 0
+            })
         })
     };
     match pd("absolute") {
         Some(r) => {
             let p99 = r["p99_ns"].as_f64().unwrap_or(0.0);
-            let rel = pd("relative").map(|x| format!("; relative sleep beside it: p99 {} µs, p50 {} µs", us(&x["p99_ns"]), us(&x["p50_ns"]))).unwrap_or_default();
+            let rel = pd("relative")
+                .map(|x| format!("; relative sleep beside it: p99 {} µs, p50 {} µs", us(&x["p99_ns"]), us(&x["p50_ns"])))
+                .unwrap_or_default();
             out.push(Check {
                 what: "PD loop absolute, no load, SCHED_FIFO: period error p99 ≤ 200 µs".into(),
                 figure: format!("p99 {} µs, p50 {} µs{rel}", us(&r["p99_ns"]), us(&r["p50_ns"])),
                 pass: Some(p99 <= 200_000.0),
             });
         }
-        None => out.push(Check { what: "PD loop absolute, no load, SCHED_FIFO: period error p99 ≤ 200 µs".into(), figure: "not measured (row skipped or not run)".into(), pass: None }),
+        None => out.push(Check {
+            what: "PD loop absolute, no load, SCHED_FIFO: period error p99 ≤ 200 µs".into(),
+            figure: "not measured (row skipped or not run)".into(),
+            pass: None,
+        }),
     }
     out
 }
@@ -369,7 +390,8 @@ fn md_pd_loop(s: &mut String, doc: &Value, details: &Value) {
     ));
     s.push_str("| timing | sched | load | skipped | samples | p50 | p99 | max | missed | drift ms |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|\n");
     for r in doc["pd_loop"].as_array().cloned().unwrap_or_default() {
-        let key = format!("{}/{}/{}", r["timing"].as_str().unwrap_or(""), r["sched"].as_str().unwrap_or(""), r["load"].as_str().unwrap_or(""));
+        let key =
+            format!("{}/{}/{}", r["timing"].as_str().unwrap_or(""), r["sched"].as_str().unwrap_or(""), r["load"].as_str().unwrap_or(""));
         let drift = pd["rows"][&key]["drift_ns"].as_f64().map(|d| format!("{:+.2}", d / 1e6)).unwrap_or_default();
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |{}\n",
@@ -418,9 +440,17 @@ fn md_cameras(s: &mut String, doc: &Value, details: &Value) {
         let f1 = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "–".into());
         s.push_str(&format!(
             "| {}×{} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            r["width"], r["height"], r["cameras"], f1(&r["rate_hz"]), f1(&d["rate_hz_target"]), f1(&r["render_ms_p50"]), f1(&r["render_ms_p99"]),
-            d["frames_dropped"].as_f64().map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into()), cell(&d["pd_deadline_misses"]),
-            cell(&d["sim_step_deadline_misses"]), f1(&d["steal_pct"])
+            r["width"],
+            r["height"],
+            r["cameras"],
+            f1(&r["rate_hz"]),
+            f1(&d["rate_hz_target"]),
+            f1(&r["render_ms_p50"]),
+            f1(&r["render_ms_p99"]),
+            d["frames_dropped"].as_f64().map(|x| format!("{x:.0}")).unwrap_or_else(|| "–".into()),
+            cell(&d["pd_deadline_misses"]),
+            cell(&d["sim_step_deadline_misses"]),
+            f1(&d["steal_pct"])
         ));
     }
     s.push('\n');
@@ -433,17 +463,37 @@ fn md_hit_monitor(s: &mut String, doc: &Value) {
         let f2 = |v: &Value| v.as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into());
         s.push_str("## HIT skill layer\n\nInference: paper-size HIT (ResNet-18, hidden 512, 6 decoder layers, chunk 50; random init), ONNX Runtime, 1 intra-op thread, 2 cameras.\n\n| input | p50 ms | p99 ms | note |\n|---|---:|---:|---|\n");
         for r in h["inference"].as_array().cloned().unwrap_or_default() {
-            s.push_str(&format!("| 2 × {}×{} | {} | {} | {} |\n", r["width"], r["height"], f2(&r["p50_ms"]), f2(&r["p99_ms"]), r["note"].as_str().unwrap_or("")));
+            s.push_str(&format!(
+                "| 2 × {}×{} | {} | {} | {} |\n",
+                r["width"],
+                r["height"],
+                f2(&r["p50_ms"]),
+                f2(&r["p99_ms"]),
+                r["note"].as_str().unwrap_or("")
+            ));
         }
         let g = &h["q_ref_gap_ms"];
-        s.push_str(&format!("\nq_ref gap in realtime hit-g1 with inference p50 {} ms (`{}`): p50 {} ms, p99 {} ms, max {} ms.\n\n", f2(&g["inference_ms_p50"]), g["command"].as_str().unwrap_or(""), f2(&g["p50"]), f2(&g["p99"]), f2(&g["max"])));
+        s.push_str(&format!(
+            "\nq_ref gap in realtime hit-g1 with inference p50 {} ms (`{}`): p50 {} ms, p99 {} ms, max {} ms.\n\n",
+            f2(&g["inference_ms_p50"]),
+            g["command"].as_str().unwrap_or(""),
+            f2(&g["p50"]),
+            f2(&g["p99"]),
+            f2(&g["max"])
+        ));
         let b = &h["boundary_jump_rad"];
         s.push_str(&format!("Chunk-boundary jump (largest |Δq_ref| between consecutive steps; seeded disagreeing chunks, inference 3 steps): open_loop {}, temporal_ensemble {}, blend {} rad (smooth trajectory alone {}).\n\n", f2(&b["open_loop"]), f2(&b["temporal_ensemble"]), f2(&b["blend"]), f2(&b["smooth_floor_rad"])));
     }
     s.push_str("## Monitor decision latency\n\nVerdict latency (`rt_vlm::bench::monitor_rows`): `oracle` in-process from simulator predicates; `openai`/`gemini` = JPEG-encoding 12 frames of 320×240 plus one request to a local server replaying the real wire formats over loopback (no model behind it: this is the runtime's own cost, not a VLM's).\n\n| backend | p50 ms | p95 ms | samples |\n|---|---:|---:|---:|\n");
     for r in doc["monitor"].as_array().cloned().unwrap_or_default() {
         let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
-        s.push_str(&format!("| {} | {} | {} | {} |\n", r["backend"].as_str().unwrap_or(""), f3(&r["p50_ms"]), f3(&r["p95_ms"]), cell(&r["samples"])));
+        s.push_str(&format!(
+            "| {} | {} | {} | {} |\n",
+            r["backend"].as_str().unwrap_or(""),
+            f3(&r["p50_ms"]),
+            f3(&r["p95_ms"]),
+            cell(&r["samples"])
+        ));
     }
     s.push('\n');
 }
@@ -485,7 +535,8 @@ mod tests {
         let mut doc = skeleton();
         doc["ipc"] = json!([{"transport": "uds", "payload": "frame_pair", "bytes": 1_843_200, "samples": null, "p50_ns": null, "p90_ns": null,
             "p99_ns": null, "p999_ns": null, "max_ns": null, "error": "subscriber never got ready"}]);
-        doc["monitor"] = null_without_samples(json!([{"backend": "oracle", "p50_ms": 0.0, "p95_ms": 0.0, "samples": 0}]), &["p50_ms", "p95_ms"]);
+        doc["monitor"] =
+            null_without_samples(json!([{"backend": "oracle", "p50_ms": 0.0, "p95_ms": 0.0, "samples": 0}]), &["p50_ms", "p95_ms"]);
         assert!(doc["monitor"][0]["p50_ms"].is_null() && doc["monitor"][0]["p95_ms"].is_null(), "{}", doc["monitor"]);
         let plots = plot::Plots { written: Vec::new(), not_drawn: vec![plot::no_font_reason()] };
         let md = markdown(&doc, &json!({}), &plots);
@@ -500,7 +551,13 @@ mod tests {
     fn acceptance_reads_ratios() {
         let mut doc = skeleton();
         let row = |t: &str, p: &str, p50: u64, p99: u64| json!({"transport": t, "payload": p, "samples": 10, "p50_ns": p50, "p99_ns": p99});
-        doc["ipc"] = json!([row("iceoryx2", "joint_targets", 1000, 2000), row("iceoryx2", "frame_pair", 1500, 3000), row("uds", "frame_pair", 300_000, 1), row("tcp", "frame_pair", 400_000, 1), row("uds", "joint_targets", 5000, 9000)]);
+        doc["ipc"] = json!([
+            row("iceoryx2", "joint_targets", 1000, 2000),
+            row("iceoryx2", "frame_pair", 1500, 3000),
+            row("uds", "frame_pair", 300_000, 1),
+            row("tcp", "frame_pair", 400_000, 1),
+            row("uds", "joint_targets", 5000, 9000)
+        ]);
         let c = acceptance(&doc);
         assert_eq!(c.len(), 5);
         assert!(c[..4].iter().all(|c| c.pass == Some(true)), "{c:?}");

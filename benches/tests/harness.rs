@@ -61,7 +61,10 @@ fn ipc_and_pd_loop_json_is_complete_and_sane() {
     for timing in ["absolute", "relative"] {
         for sched in ["fifo", "other"] {
             for load in ["none", "cpu"] {
-                let r = rows.iter().find(|r| r["timing"] == timing && r["sched"] == sched && r["load"] == load).unwrap_or_else(|| panic!("{timing} {sched} {load} missing"));
+                let r = rows
+                    .iter()
+                    .find(|r| r["timing"] == timing && r["sched"] == sched && r["load"] == load)
+                    .unwrap_or_else(|| panic!("{timing} {sched} {load} missing"));
                 assert!(r.get("error").is_none(), "{r}");
                 let skipped = r["skipped"].as_bool().unwrap();
                 if skipped {

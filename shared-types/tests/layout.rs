@@ -186,7 +186,11 @@ fn parse(text: &str) -> (u32, BTreeMap<String, (String, String)>) {
 }
 
 /// What is wrong with `now` against `golden` (empty: consistent, maybe needing a re-bless).
-fn unbumped_changes(golden_version: u32, golden: &BTreeMap<String, (String, String)>, now: &BTreeMap<String, (String, String)>) -> Vec<String> {
+fn unbumped_changes(
+    golden_version: u32,
+    golden: &BTreeMap<String, (String, String)>,
+    now: &BTreeMap<String, (String, String)>,
+) -> Vec<String> {
     let mut problems = Vec::new();
     for (name, (type_name, text)) in now {
         match golden.get(name) {
@@ -195,7 +199,8 @@ fn unbumped_changes(golden_version: u32, golden: &BTreeMap<String, (String, Stri
                     problems.push(format!("{name}: layout changed but its type name is still {type_name} (bump its .vN)"));
                 }
                 if LAYOUT_VERSION <= golden_version {
-                    problems.push(format!("{name}: layout changed but LAYOUT_VERSION is still {LAYOUT_VERSION} (golden: {golden_version})"));
+                    problems
+                        .push(format!("{name}: layout changed but LAYOUT_VERSION is still {LAYOUT_VERSION} (golden: {golden_version})"));
                 }
             }
             _ => {}

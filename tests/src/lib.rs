@@ -74,7 +74,12 @@ pub fn at(traj: &[(f64, [f64; 3])], t: f64) -> [f64; 3] {
 /// The reference loop's `--out` trajectory: `{"columns": [...], "rows": [[t, x, y, z, ...], ...]}`.
 pub fn reference_positions(path: &Path) -> Vec<(f64, [f64; 3])> {
     let v: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    v["rows"].as_array().unwrap().iter().map(|r| (r[0].as_f64().unwrap(), [r[1].as_f64().unwrap(), r[2].as_f64().unwrap(), r[3].as_f64().unwrap()])).collect()
+    v["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r[0].as_f64().unwrap(), [r[1].as_f64().unwrap(), r[2].as_f64().unwrap(), r[3].as_f64().unwrap()]))
+        .collect()
 }
 
 /// Runs `rt-mcap info FILE` and returns its JSON.

@@ -18,7 +18,16 @@ fn two_lockstep_runs_record_identical_frames_losslessly() {
     let mut frames = Vec::new();
     for f in &files {
         // Every frame recorded (dataset setting); 1.2 s of sim time = 30 frames per camera at 25 Hz.
-        let s = start(&["walk-g1-cameras", "--lockstep", "--duration", "1.2", "--set", "cameras.record_rate_hz=0.0", "--record", f.to_str().unwrap()]);
+        let s = start(&[
+            "walk-g1-cameras",
+            "--lockstep",
+            "--duration",
+            "1.2",
+            "--set",
+            "cameras.record_rate_hz=0.0",
+            "--record",
+            f.to_str().unwrap(),
+        ]);
         let c = &s["cameras"];
         eprintln!("lockstep cameras: {c}");
         assert_eq!(c["frames"], serde_json::json!([30, 30]), "{c}");
@@ -31,11 +40,16 @@ fn two_lockstep_runs_record_identical_frames_losslessly() {
             assert_eq!(v.len(), 30, "{t}: {} frames", v.len());
             for (k, m) in v.iter().enumerate() {
                 assert_eq!(m["timestamp_ns"].as_u64().unwrap(), k as u64 * 40_000_000, "{t} frame {k}: sim time");
-                assert_eq!((m["width"].as_u64(), m["height"].as_u64(), m["step"].as_u64(), m["data_bytes"].as_u64()), (Some(320), Some(240), Some(960), Some(230_400)));
+                assert_eq!(
+                    (m["width"].as_u64(), m["height"].as_u64(), m["step"].as_u64(), m["data_bytes"].as_u64()),
+                    (Some(320), Some(240), Some(960), Some(230_400))
+                );
                 assert_eq!(m["encoding"], "rgb8");
                 assert!(m["pixel_std"].as_f64().unwrap() > 10.0, "{t} frame {k} is (nearly) uniform: {m}");
             }
-            both.push(v.iter().map(|m| (m["timestamp_ns"].as_u64().unwrap(), m["fnv1a64"].as_str().unwrap().to_string())).collect::<Vec<_>>());
+            both.push(
+                v.iter().map(|m| (m["timestamp_ns"].as_u64().unwrap(), m["fnv1a64"].as_str().unwrap().to_string())).collect::<Vec<_>>(),
+            );
         }
         assert_ne!(both[0], both[1], "left and right differ");
         let distinct: std::collections::BTreeSet<_> = both[0].iter().map(|x| x.1.clone()).collect();

@@ -33,9 +33,14 @@ fn slow_inference_never_starves_the_tracker_in_realtime() {
     // config/skills/test/slow.onnx: a contract-valid skill whose inference takes > 40 ms here.
     let steal = Steal::start();
     let s = start(&[
-        "hit-g1", "--realtime", "--duration", "8",
-        "--set", r#"hit.skills=[{name="slow",model="config/skills/test/slow.onnx"}]"#,
-        "--set", "hit.active=slow",
+        "hit-g1",
+        "--realtime",
+        "--duration",
+        "8",
+        "--set",
+        r#"hit.skills=[{name="slow",model="config/skills/test/slow.onnx"}]"#,
+        "--set",
+        "hit.active=slow",
     ]);
     assert_eq!(s["fell"], false, "{s}");
     let h = &s["hit"];
@@ -64,12 +69,25 @@ fn switch_run(tag: &str, extra: &[&str]) -> (Value, StealReport) {
     use std::process::{Command, Stdio};
     let run_id = format!("e2e-{}-{tag}", std::process::id());
     let mut args: Vec<&str> = vec![
-        "hit-g1", "--realtime", "--duration", "7", "--run-id", &run_id,
-        "--set", r#"hit.skills=[{name="tiny",model="config/skills/hit_tiny.onnx"},{name="slow",model="config/skills/test/slow.onnx"}]"#,
-        "--set", "hit.active=tiny",
+        "hit-g1",
+        "--realtime",
+        "--duration",
+        "7",
+        "--run-id",
+        &run_id,
+        "--set",
+        r#"hit.skills=[{name="tiny",model="config/skills/hit_tiny.onnx"},{name="slow",model="config/skills/test/slow.onnx"}]"#,
+        "--set",
+        "hit.active=tiny",
     ];
     args.extend_from_slice(extra);
-    let mut child = Command::new(root().join("scripts/start")).args(&args).current_dir(root()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(root().join("scripts/start"))
+        .args(&args)
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let stderr = BufReader::new(child.stderr.take().unwrap());
     let (tx, rx) = std::sync::mpsc::channel();
     let log = std::thread::spawn(move || {

@@ -108,7 +108,11 @@ fn five_tracker_swaps_while_walking() {
         let (_, st) = bg.ctl(&["status"]);
         let t = st["services"].as_array().unwrap().iter().find(|s| s["name"] == "tracker").cloned().unwrap();
         assert_eq!((t["pid"].as_u64(), t["epoch"].as_u64()), (Some(new_pid as u64), epochs.last().copied()), "{st}");
-        assert!(!std::path::Path::new(&format!("/proc/{}", pids[pids.len() - 2])).exists(), "old tracker {} still runs", pids[pids.len() - 2]);
+        assert!(
+            !std::path::Path::new(&format!("/proc/{}", pids[pids.len() - 2])).exists(),
+            "old tracker {} still runs",
+            pids[pids.len() - 2]
+        );
         stages_after.push(st["pd_stage"].as_str().unwrap_or("?").to_string());
     }
     let run_dir = root().join("runs").join(&bg.run_id);
@@ -260,29 +264,48 @@ fn sim_continued_from_its_checkpoint(mcap: &std::path::Path, run_dir: &std::path
     assert!(t_resume >= t_exit - 2.0 * period_s - 1e-9, "resumed at {t_resume} s, the sim was killed at t = {t_exit} s");
     assert!((0.0..=2.0 * period_s + 1e-9).contains(&rewind_s), "rewound {rewind_s} s: more than two checkpoint periods ({period_s} s)");
     let steps = (t_resume / dt_s).round();
-    assert!((t_resume / dt_s - steps).abs() < 1e-6 && steps as u64 % 20 == 0, "resumed at {t_resume} s: not a checkpoint step (every 20 × {dt_s} s)");
+    assert!(
+        (t_resume / dt_s - steps).abs() < 1e-6 && steps as u64 % 20 == 0,
+        "resumed at {t_resume} s: not a checkpoint step (every 20 × {dt_s} s)"
+    );
     assert!((t.last().unwrap() - 20.0).abs() < 1e-6, "the restarted sim ran to the end: {}", t.last().unwrap());
 
     // Base position: the same state at the same sim time, and a jump no larger than the motion over the rewind.
     let before: Vec<(f64, Vec<f64>)> = poses[..i].iter().map(|(t, p)| (*t, p.to_vec())).collect();
-    let same = before.iter().find(|(tb, _)| (tb - t_resume).abs() < 1e-9).unwrap_or_else(|| panic!("no state at t = {t_resume} s recorded before the kill"));
+    let same = before
+        .iter()
+        .find(|(tb, _)| (tb - t_resume).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("no state at t = {t_resume} s recorded before the kill"));
     let p_resume = poses[i].1.to_vec();
     let d_same = same.1.iter().zip(&p_resume).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(d_same < 1e-12, "base position at t = {t_resume} s: {:?} before the kill, {p_resume:?} after", same.1);
     let jump = poses[i - 1].1.iter().zip(&p_resume).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     let moved = max_change_over(&before, rewind_s);
-    eprintln!("base position: restart jump {:.3} mm (max per axis) vs the robot's own motion over {:.0} ms: {:.3} mm", jump * 1e3, rewind_s * 1e3, moved * 1e3);
+    eprintln!(
+        "base position: restart jump {:.3} mm (max per axis) vs the robot's own motion over {:.0} ms: {:.3} mm",
+        jump * 1e3,
+        rewind_s * 1e3,
+        moved * 1e3
+    );
     assert!(jump <= moved + 1e-9, "base position jumped {jump} m at the restart, more than it moved in {rewind_s} s ({moved} m)");
 
     // Joint positions (recorded at policy ticks; checkpoint steps are policy ticks).
     let joints: Vec<(f64, Vec<f64>)> = topic_json(mcap, "/robot/joint_states")
         .iter()
-        .map(|m| (m["timestamp_ns"].as_u64().unwrap() as f64 * 1e-9, m["position"].as_array().unwrap().iter().map(|q| q.as_f64().unwrap()).collect()))
+        .map(|m| {
+            (
+                m["timestamp_ns"].as_u64().unwrap() as f64 * 1e-9,
+                m["position"].as_array().unwrap().iter().map(|q| q.as_f64().unwrap()).collect(),
+            )
+        })
         .collect();
     let tj: Vec<f64> = joints.iter().map(|j| j.0).collect();
     let k = restart_index(&tj);
     assert!((tj[k] - t_resume).abs() < 1e-9, "joint states resume at {} s, base poses at {t_resume} s", tj[k]);
-    let same = joints[..k].iter().find(|(tb, _)| (tb - t_resume).abs() < 1e-9).unwrap_or_else(|| panic!("no joint state at t = {t_resume} s before the kill"));
+    let same = joints[..k]
+        .iter()
+        .find(|(tb, _)| (tb - t_resume).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("no joint state at t = {t_resume} s before the kill"));
     assert_eq!(same.1, joints[k].1, "joint positions at t = {t_resume} s before and after the restart");
     let jump = joints[k - 1].1.iter().zip(&joints[k].1).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     let moved = max_change_over(&joints[..k], tj[k - 1] - tj[k]);

@@ -28,7 +28,11 @@ fn scene_g1_stands_with_seeded_objects_at_rest_and_records_them() {
     assert_eq!(sc["file"], "config/scenes/task-g1/scene.xml");
     // The seed's poses: MJCF pose + the drawn offsets, offsets inside the documented ranges.
     // [x, y, z, yaw]: table B stands turned 45°.
-    let nominal = [("bag", [0.52, 0.0, 0.85, 0.0]), ("obstacle", [0.34, 0.0, 0.84, 0.0]), ("table_b", [-0.19, 0.64, 0.76, std::f64::consts::FRAC_PI_4])];
+    let nominal = [
+        ("bag", [0.52, 0.0, 0.85, 0.0]),
+        ("obstacle", [0.34, 0.0, 0.84, 0.0]),
+        ("table_b", [-0.19, 0.64, 0.76, std::f64::consts::FRAC_PI_4]),
+    ];
     let ranges = [("bag", [0.02, 0.05, 8.0]), ("obstacle", [0.01, 0.08, 10.0]), ("table_b", [0.03, 0.03, 5.0])];
     for ((name, n), (_, r)) in nominal.iter().zip(ranges) {
         let i = v3(&sc["initial"][name]);
@@ -55,7 +59,8 @@ fn scene_g1_stands_with_seeded_objects_at_rest_and_records_them() {
     let t = &info["topics"]["/sim/objects"];
     assert_eq!(t["schema"], "foxglove.SceneUpdate", "{info}");
     assert_eq!(t["messages"], 250, "{info}");
-    let out = std::process::Command::new(root().join("target/release/rt-mcap")).arg("topic").arg(&mcap).arg("/sim/objects").output().unwrap();
+    let out =
+        std::process::Command::new(root().join("target/release/rt-mcap")).arg("topic").arg(&mcap).arg("/sim/objects").output().unwrap();
     assert!(out.status.success());
     let last: Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
     let bag = last["entities"].as_array().unwrap().iter().find(|e| e["id"] == "bag").expect("bag entity");

@@ -17,15 +17,7 @@ fn f(v: &Value) -> f64 {
 /// walk_timeout_s, 10 s, and goes on from there: services/mid/hit/README.md).
 fn pick(seed: u32) -> Value {
     let seed = format!("scene.seed={seed}");
-    start(&[
-        "skills-g1",
-        "--duration",
-        "22",
-        "--set",
-        &seed,
-        "--set",
-        "scene.randomize.obstacle.y_m=[-0.46,-0.40]",
-    ])
+    start(&["skills-g1", "--duration", "22", "--set", &seed, "--set", "scene.randomize.obstacle.y_m=[-0.46,-0.40]"])
 }
 
 #[test]
@@ -42,7 +34,12 @@ fn scripted_pick_lifts_the_bag_with_both_palms() {
         // Bag bottom over table A's top (bag half height 0.07, table top slab half 0.02).
         let lift = f(&bag[2]) - 0.07 - (f(&table_a[2]) + 0.02);
         let (l, r) = (f(&fc["left_wrist_yaw_link|bag"]), f(&fc["right_wrist_yaw_link|bag"]));
-        eprintln!("seed {seed}: bag bottom {:.1} cm above table A, palms {l:.1} N / {r:.1} N, bag–table_a {:.1} N, phases {}", lift * 100.0, f(&fc["bag|table_a"]), s["hit"]["inputs"]["scripted"]["pick"]["phases"]);
+        eprintln!(
+            "seed {seed}: bag bottom {:.1} cm above table A, palms {l:.1} N / {r:.1} N, bag–table_a {:.1} N, phases {}",
+            lift * 100.0,
+            f(&fc["bag|table_a"]),
+            s["hit"]["inputs"]["scripted"]["pick"]["phases"]
+        );
         assert!(l > 1.0 && r > 1.0, "seed {seed}: palm contacts {l} N, {r} N");
         assert!(lift >= 0.03, "seed {seed}: bag lifted only {lift} m");
         assert!(f(&fc["bag|table_a"]) < 1e-6, "seed {seed}: bag still touches table A");
@@ -105,7 +102,13 @@ fn scripted_push_moves_the_obstacle_out_of_the_bags_way_on_table_a() {
         let d = ((f(&ob[0]) - f(&bag[0])).powi(2) + (f(&ob[1]) - f(&bag[1])).powi(2)).sqrt();
         let fc = &sc["final_contact_force_n"];
         let moved = ((f(&bag[0]) - f(&sc["initial"]["bag"][0])).powi(2) + (f(&bag[1]) - f(&sc["initial"]["bag"][1])).powi(2)).sqrt();
-        eprintln!("seed {seed}: obstacle {:.3} m from the bag (xy), obstacle–table_a {:.2} N, bag moved {:.1} mm, phases {}", d, f(&fc["obstacle|table_a"]), moved * 1e3, s["hit"]["inputs"]["scripted"]["push"]["phases"]);
+        eprintln!(
+            "seed {seed}: obstacle {:.3} m from the bag (xy), obstacle–table_a {:.2} N, bag moved {:.1} mm, phases {}",
+            d,
+            f(&fc["obstacle|table_a"]),
+            moved * 1e3,
+            s["hit"]["inputs"]["scripted"]["push"]["phases"]
+        );
         // task-g1 obstacle_clear: far_xy(obstacle, bag, 0.34); obstacle_on_a: resting on table A.
         assert!(d > 0.34, "seed {seed}: obstacle only {d} m from the bag");
         assert!(f(&fc["obstacle|table_a"]) > 1.0 && f(&fc["obstacle|floor"]) < 1e-6, "seed {seed}: obstacle not on table A: {fc}");

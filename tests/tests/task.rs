@@ -48,7 +48,13 @@ fn images_in(r: &RecordedRequest) -> usize {
     if let Some(msgs) = b["messages"].as_array() {
         msgs.iter().filter_map(|m| m["content"].as_array()).flatten().filter(|c| c["type"] == "image_url").count()
     } else {
-        b["contents"].as_array().unwrap().iter().flat_map(|c| c["parts"].as_array().unwrap()).filter(|p| p.get("inline_data").is_some()).count()
+        b["contents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|c| c["parts"].as_array().unwrap())
+            .filter(|p| p.get("inline_data").is_some())
+            .count()
     }
 }
 
@@ -68,7 +74,8 @@ fn mcap_events(mcap: &Path) -> Vec<(u64, Value)> {
         .lines()
         .map(|l| {
             let v: Value = serde_json::from_str(l).unwrap();
-            let ev = serde_json::from_str(v["message"].as_str().expect("foxglove.Log message")).expect("each event message is one JSON object");
+            let ev =
+                serde_json::from_str(v["message"].as_str().expect("foxglove.Log message")).expect("each event message is one JSON object");
             (v["timestamp_ns"].as_u64().unwrap_or(0), ev)
         })
         .collect()
@@ -99,8 +106,14 @@ fn step(s: &Value, i: usize) -> (&str, &str, f64) {
 
 #[test]
 fn the_top_layer_plans_switches_skills_and_monitors_against_a_local_openai_server() {
-    let replies = ["openai/malformed_content.json", "openai/plan_pick_place.json", "openai/verdict_in_progress.json", "openai/verdict_completed.json",
-        "openai/verdict_in_progress.json", "openai/verdict_completed.json"];
+    let replies = [
+        "openai/malformed_content.json",
+        "openai/plan_pick_place.json",
+        "openai/verdict_in_progress.json",
+        "openai/verdict_completed.json",
+        "openai/verdict_in_progress.json",
+        "openai/verdict_completed.json",
+    ];
     let server = FixtureServer::start(0, replies.iter().map(|r| fx(r)).collect(), Replay::Exhausted).unwrap();
     let mcap = tmp("task_openai.mcap");
     let s = run_task("openai", &server, &[], &mcap);
@@ -129,7 +142,11 @@ fn the_top_layer_plans_switches_skills_and_monitors_against_a_local_openai_serve
     // Each plan request is complete (image included); the retry carries the rejection reason.
     assert_eq!(images_in(&reqs[0]), 1);
     assert_eq!(images_in(&reqs[1]), 1);
-    assert!(!text_of(&reqs[0]).contains("was rejected") && text_of(&reqs[1]).contains("rejected"), "{}", &text_of(&reqs[1])[..400.min(reqs[1].body.len())]);
+    assert!(
+        !text_of(&reqs[0]).contains("was rejected") && text_of(&reqs[1]).contains("rejected"),
+        "{}",
+        &text_of(&reqs[1])[..400.min(reqs[1].body.len())]
+    );
     // Verdicts on 10–15 frames sampled from the last 1.5 s of the live left camera.
     for r in &reqs[2..] {
         let n = images_in(r);
@@ -163,7 +180,11 @@ fn the_top_layer_plans_switches_skills_and_monitors_against_a_local_openai_serve
     let sim_s = s["sim_time_s"].as_f64().unwrap();
     assert!((q_refs - 25.0 * sim_s).abs() <= 2.0, "{q_refs} /hit/q_ref messages in {sim_s} s");
     for k in ["vlm_request", "plan", "step_start", "verdict", "step_end", "task_end"] {
-        assert_eq!(rec_kinds.iter().filter(|x| **x == k).count(), kinds.iter().filter(|x| **x == k).count(), "`{k}` events: run folder vs MCAP");
+        assert_eq!(
+            rec_kinds.iter().filter(|x| **x == k).count(),
+            kinds.iter().filter(|x| **x == k).count(),
+            "`{k}` events: run folder vs MCAP"
+        );
     }
 
     // The key appears nowhere in the run folder or the recording (it was in play: every request had it).
@@ -176,7 +197,13 @@ fn the_top_layer_plans_switches_skills_and_monitors_against_a_local_openai_serve
 #[test]
 fn the_top_layer_speaks_gemini_and_replans_after_failed_then_times_out() {
     // failed → replan; the second plan's first step never completes: timeout (3 s) → no replans left.
-    let replies = ["gemini/plan_pick_place.json", "gemini/verdict_failed.json", "gemini/server_error_500.json", "gemini/plan_pick_place.json", "gemini/verdict_in_progress.json"];
+    let replies = [
+        "gemini/plan_pick_place.json",
+        "gemini/verdict_failed.json",
+        "gemini/server_error_500.json",
+        "gemini/plan_pick_place.json",
+        "gemini/verdict_in_progress.json",
+    ];
     let server = FixtureServer::start(0, replies.iter().map(|r| fx(r)).collect(), Replay::Last).unwrap();
     let mcap = tmp("task_gemini.mcap");
     let s = run_task("gemini", &server, &["--set", "task.max_replans=1", "--set", "task.step_timeout_s=3.0"], &mcap);
@@ -186,7 +213,11 @@ fn the_top_layer_speaks_gemini_and_replans_after_failed_then_times_out() {
     assert_eq!(t["plans"], 2);
     assert_eq!(t["replans"], 1);
     assert_eq!(t["failure"], "skill");
-    assert!(t["reason"].as_str().unwrap().contains("timed out") && t["reason"].as_str().unwrap().contains("no replans left"), "{}", t["reason"]);
+    assert!(
+        t["reason"].as_str().unwrap().contains("timed out") && t["reason"].as_str().unwrap().contains("no replans left"),
+        "{}",
+        t["reason"]
+    );
     assert_eq!(step(&s, 0), ("pick", "failed", 1.0));
     let (skill, verdict, d) = step(&s, 1);
     assert_eq!((skill, verdict), ("pick", "timeout"));
@@ -215,9 +246,17 @@ fn the_top_layer_speaks_gemini_and_replans_after_failed_then_times_out() {
 #[test]
 fn task_g1_oracle_premature_completions_are_monitor_failures_and_runs_repeat() {
     let args = [
-        "task-g1", "--duration", "8", "--set", "task.oracle_premature_rate=1.0", "--set", "task.max_replans=1",
-        "--set", "hit.skills=[{ name = \"tiny\", model = \"config/skills/hit_tiny.onnx\" }]",
-        "--set", "task.skill_map={ push = \"tiny\", pick = \"tiny\", place = \"tiny\" }",
+        "task-g1",
+        "--duration",
+        "8",
+        "--set",
+        "task.oracle_premature_rate=1.0",
+        "--set",
+        "task.max_replans=1",
+        "--set",
+        "hit.skills=[{ name = \"tiny\", model = \"config/skills/hit_tiny.onnx\" }]",
+        "--set",
+        "task.skill_map={ push = \"tiny\", pick = \"tiny\", place = \"tiny\" }",
     ];
     let run = || {
         let out = start_raw(&args);

@@ -65,7 +65,9 @@ fn tracker_kill_walks_the_pd_through_hold_damp_and_back() {
     let entry = |name: &str| tr.iter().find(|t| t["stage"] == name).unwrap_or_else(|| panic!("no {name} stage in {stages:?}"));
     let hold_age = entry("hold")["target_age_ns"].as_f64().unwrap() * 1e-6;
     let damp_age = entry("damp")["target_age_ns"].as_f64().unwrap() * 1e-6;
-    eprintln!("hold entered at target age {hold_age:.2} ms (limit 50), damp at {damp_age:.2} ms (limit 200), PD period {period_ms} ms; {steal}");
+    eprintln!(
+        "hold entered at target age {hold_age:.2} ms (limit 50), damp at {damp_age:.2} ms (limit 200), PD period {period_ms} ms; {steal}"
+    );
     // Never before the limit (the mechanism, exact); after it within two PD periods, plus what the
     // hypervisor stole around the kill (a stolen CPU wakes the PD's next tick that much later).
     let late_ms = 2.0 * period_ms + steal.steal_s * 1e3;
@@ -78,7 +80,8 @@ fn tracker_kill_walks_the_pd_through_hold_damp_and_back() {
     // The recording is readable and shows the restart.
     let info = mcap_info(&mcap);
     assert!(info["topics"]["/sim/base_pose"]["messages"].as_u64().unwrap() > 1500, "{info}");
-    let events = Command::new(root().join("target/release/rt-mcap")).args(["topic", mcap.to_str().unwrap(), "/supervisor/events"]).output().unwrap();
+    let events =
+        Command::new(root().join("target/release/rt-mcap")).args(["topic", mcap.to_str().unwrap(), "/supervisor/events"]).output().unwrap();
     let ev = String::from_utf8_lossy(&events.stdout);
     assert!(ev.contains("restart") && ev.contains("tracker"), "events: {ev}");
 }

@@ -28,7 +28,8 @@ struct Cli {
 fn main() {
     let c = Cli::parse();
     let root = std::env::var_os("G1RT_ROOT").map(PathBuf::from).unwrap_or_else(|| std::env::current_dir().expect("cwd"));
-    let bin_dir = std::env::current_exe().ok().and_then(|p| p.parent().map(|p| p.to_path_buf())).unwrap_or_else(|| root.join("target/release"));
+    let bin_dir =
+        std::env::current_exe().ok().and_then(|p| p.parent().map(|p| p.to_path_buf())).unwrap_or_else(|| root.join("target/release"));
     let out = if c.out.is_absolute() { c.out.clone() } else { root.join(&c.out) };
     let args = rt_bench::eval::EvalArgs {
         root,

@@ -321,7 +321,8 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             if let Some(t) = s.crash_noticed_ns.take() {
                 let ms = now.saturating_sub(t) as f64 * 1e-6;
                 self.restart_ms.entry(s.name.clone()).or_default().push(ms);
-                let ev = json!({"event": "restarted", "service": s.name, "pid": s.pid, "epoch": s.epoch, "restart_ms": ms, "sim_time_s": sim_s});
+                let ev =
+                    json!({"event": "restarted", "service": s.name, "pid": s.pid, "epoch": s.epoch, "restart_ms": ms, "sim_time_s": sim_s});
                 self.out.event(ev);
             }
             match self.slots[i].name.as_str() {
@@ -535,7 +536,12 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         } else {
             match hc.skills.iter().position(|s| s.name == name) {
                 Some(i) => (i as f64, 0.0),
-                None => return Err(format!("no skill '{name}' (skills: {})", hc.skills.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "))),
+                None => {
+                    return Err(format!(
+                        "no skill '{name}' (skills: {})",
+                        hc.skills.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+                    ))
+                }
             }
         };
         let sim_s = self.sim_s();
@@ -554,7 +560,8 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             rt_common::config::apply_set(&mut value, s).map_err(SwapRefused::Config)?;
         }
         let label = format!("swap {service} --set {}", sets.join(" "));
-        let pl: Pipeline = rt_common::config::from_value(Path::new(&label), value.clone()).map_err(|e| SwapRefused::Config(e.to_string()))?;
+        let pl: Pipeline =
+            rt_common::config::from_value(Path::new(&label), value.clone()).map_err(|e| SwapRefused::Config(e.to_string()))?;
         pl.validate(Path::new(&label)).map_err(|e| SwapRefused::Config(e.to_string()))?;
         Ok((value, pl.supervisor.binaries.get(service).cloned()))
     }

@@ -317,7 +317,11 @@ fn crash_restarts_after_the_backoff_under_a_new_epoch() {
     assert_eq!(h.step(), Flow::Continue);
     let t_crash = h.clock.now_ns();
     assert_eq!(h.state("tracker"), SlotState::Restarting { at_ns: t_crash + 30_000_000 });
-    assert!(h.sup.out.infos.iter().any(|l| l == "tracker exited (killed (SIGKILL)) at sim t = 0.00 s; restarting in 30 ms"), "{:?}", h.sup.out.infos);
+    assert!(
+        h.sup.out.infos.iter().any(|l| l == "tracker exited (killed (SIGKILL)) at sim t = 0.00 s; restarting in 30 ms"),
+        "{:?}",
+        h.sup.out.infos
+    );
     assert_eq!(h.sup.out.events_named("exited")[0]["how"], "killed (SIGKILL)");
     // Not before the backoff.
     h.advance_ms(29);
@@ -331,7 +335,10 @@ fn crash_restarts_after_the_backoff_under_a_new_epoch() {
     assert_eq!((p.service.as_str(), p.epoch), ("tracker", 2), "spawned as tracker epoch 2");
     assert_eq!(h.w.0.borrow().cleanups, 1, "dead nodes cleaned before the restart");
     let restart = h.sup.out.events_named("restart")[0].clone();
-    assert_eq!((restart["epoch"].as_u64(), restart["restarts"].as_u64(), restart["stale_nodes_cleaned"].as_u64()), (Some(2), Some(1), Some(1)));
+    assert_eq!(
+        (restart["epoch"].as_u64(), restart["restarts"].as_u64(), restart["stale_nodes_cleaned"].as_u64()),
+        (Some(2), Some(1), Some(1))
+    );
     // The dead instance's late READY does not count; the new one's does, and it gets the command.
     h.report_epoch("tracker", 1, service_state::READY);
     h.step();
@@ -351,7 +358,11 @@ fn crash_restarts_after_the_backoff_under_a_new_epoch() {
         h.advance_ms(500);
         h.exit("tracker", ExitHow::Signal(11));
         h.step();
-        assert!(h.sup.out.infos.last().is_some_and(|l| l.ends_with(&format!("restarting in {want_ms} ms"))), "{:?}", h.sup.out.infos.last());
+        assert!(
+            h.sup.out.infos.last().is_some_and(|l| l.ends_with(&format!("restarting in {want_ms} ms"))),
+            "{:?}",
+            h.sup.out.infos.last()
+        );
         h.advance_ms(want_ms);
         h.step();
         assert_eq!(h.epoch("tracker"), n);
@@ -452,7 +463,10 @@ fn swap_refused_for_each_reason_with_the_same_messages() {
     // A new instance that cannot be started: refused with the reason, the old one keeps running as it was.
     h.w.0.borrow_mut().fail_spawn = Some("tracker".into());
     let id = h.swap("tracker", &["pd.watchdog.hold_ms=50"]);
-    assert_eq!(h.refusal(id), "cannot start the new tracker: service binary /nowhere/rt-tracker not found: run scripts/setup (it builds the release binaries)");
+    assert_eq!(
+        h.refusal(id),
+        "cannot start the new tracker: service binary /nowhere/rt-tracker not found: run scripts/setup (it builds the release binaries)"
+    );
     let t = h.slot("tracker");
     assert_eq!((t.pid, t.epoch, t.state, t.child.is_some()), (tracker_pid, 1, SlotState::Running, true));
     assert_eq!(t.pipeline_file, h.dir.join("pipeline.resolved.toml"), "the old config kept");

@@ -87,7 +87,13 @@ fn main() {
 fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     let root = root();
     std::env::set_current_dir(&root)?;
-    let mode = if cli.lockstep { Some(Mode::Lockstep) } else if cli.realtime { Some(Mode::Realtime) } else { None };
+    let mode = if cli.lockstep {
+        Some(Mode::Lockstep)
+    } else if cli.realtime {
+        Some(Mode::Realtime)
+    } else {
+        None
+    };
     let mut sets = cli.sets.clone();
     if let Some(t) = &cli.task {
         sets.push(format!("task.sentence={}", toml::Value::String(t.clone())));
@@ -114,11 +120,8 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     let result = supervise::run(&spec);
     // Every process of the run has exited and the supervisor's node is dropped: leave nothing of
     // this run in /dev/shm or /tmp/iceoryx2.
-    let leftovers = if rt_common::ipc::remove_namespace_if_unused(&spec.run_id) {
-        0
-    } else {
-        rt_supervisor::cleanup::files_of_run(&spec.run_id).len()
-    };
+    let leftovers =
+        if rt_common::ipc::remove_namespace_if_unused(&spec.run_id) { 0 } else { rt_supervisor::cleanup::files_of_run(&spec.run_id).len() };
     let mut summary = result?;
     summary["ipc_leftover_files"] = serde_json::json!(rt_supervisor::cleanup::files_of_run(&spec.run_id).len().max(leftovers));
     let summary_file = run_dir.join("summary.json");

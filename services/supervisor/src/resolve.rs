@@ -113,8 +113,14 @@ mod tests {
 
     #[test]
     fn set_and_flags_apply_and_unknown_keys_fail() {
-        let r = resolve(&root(), "walk-g1", &["pd.watchdog.hold_ms=50".into(), "pd.watchdog.damp_ms=200".into()], Some(3.0), Some(Mode::Realtime))
-            .unwrap();
+        let r = resolve(
+            &root(),
+            "walk-g1",
+            &["pd.watchdog.hold_ms=50".into(), "pd.watchdog.damp_ms=200".into()],
+            Some(3.0),
+            Some(Mode::Realtime),
+        )
+        .unwrap();
         assert_eq!(r.pipeline.pd.watchdog.damp_ms, 200.0);
         assert_eq!(r.pipeline.duration_s, 3.0);
         assert_eq!(r.pipeline.mode, Mode::Realtime);
@@ -134,7 +140,8 @@ mod tests {
         assert!(e.contains("no learned model") && e.contains("train_skills.py"), "{e}");
         let e = resolve(&root(), "task-g1", &["skills.backend=learned".into()], None, None).err().unwrap();
         assert!(e.contains("unknown backend 'learned'"), "{e}");
-        let names: Vec<String> = resolve(&root(), "task-g1", &[], None, None).unwrap().pipeline.hit.unwrap().skills.iter().map(|s| s.name.clone()).collect();
+        let names: Vec<String> =
+            resolve(&root(), "task-g1", &[], None, None).unwrap().pipeline.hit.unwrap().skills.iter().map(|s| s.name.clone()).collect();
         for n in &names {
             std::fs::write(dir.join(format!("{n}.onnx")), b"").unwrap();
         }

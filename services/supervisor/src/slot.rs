@@ -163,7 +163,8 @@ mod tests {
         let cfg = SupervisorConfig::default();
         let delays: Vec<u64> = (0..9).map(|streak| restart_delay_ms(&cfg, streak)).collect();
         assert_eq!(delays, vec![0, 50, 100, 200, 400, 800, 1600, 2000, 2000]);
-        let cfg = SupervisorConfig { first_restart_delay_ms: 30, restart_backoff_ms: 7, restart_backoff_max_ms: 1_000_000, ..Default::default() };
+        let cfg =
+            SupervisorConfig { first_restart_delay_ms: 30, restart_backoff_ms: 7, restart_backoff_max_ms: 1_000_000, ..Default::default() };
         assert_eq!(restart_delay_ms(&cfg, 0), 30);
         // The shift stops at 2^10.
         assert_eq!(restart_delay_ms(&cfg, 30), 7 << 10);
@@ -193,11 +194,18 @@ mod tests {
         assert_eq!(SlotState::Running.on_report(WARMING), SlotState::Running);
         assert_eq!(SlotState::Restarting { at_ns: 5 }.on_report(READY), SlotState::Restarting { at_ns: 5 });
         assert_eq!(SlotState::Exited.on_report(READY), SlotState::Exited);
-        let names: Vec<&str> =
-            [SlotState::Starting, SlotState::Warming, SlotState::Ready, SlotState::Running, SlotState::Restarting { at_ns: 0 }, SlotState::Exited, SlotState::Failed]
-                .iter()
-                .map(|s| s.name())
-                .collect();
+        let names: Vec<&str> = [
+            SlotState::Starting,
+            SlotState::Warming,
+            SlotState::Ready,
+            SlotState::Running,
+            SlotState::Restarting { at_ns: 0 },
+            SlotState::Exited,
+            SlotState::Failed,
+        ]
+        .iter()
+        .map(|s| s.name())
+        .collect();
         assert_eq!(names, ["starting", "warming", "warming", "running", "restarting", "exited", "failed"]);
     }
 }

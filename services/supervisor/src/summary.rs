@@ -225,7 +225,8 @@ pub fn headline(s: &Value, summary_file: &str) -> String {
             Some(true) => extra.push_str(&format!(", task: success ({})", plural(steps, "step"))),
             _ => {
                 let layer = t.get("failure").and_then(Value::as_str).map(|l| format!(" in the {l} layer")).unwrap_or_default();
-                let why = t.get("error").and_then(Value::as_str).or_else(|| t.get("reason").and_then(Value::as_str)).unwrap_or("no reason given");
+                let why =
+                    t.get("error").and_then(Value::as_str).or_else(|| t.get("reason").and_then(Value::as_str)).unwrap_or("no reason given");
                 extra.push_str(&format!(", task: FAILED{layer} ({why})"));
             }
         }
@@ -284,7 +285,9 @@ mod tests {
         assert!(v["pd_period_err_p99_us"].is_null());
         assert_eq!((v["pd_ticks"].as_u64(), v["pd_rejected_targets"].as_u64()), (Some(3000), Some(0)));
         assert_eq!((v["fell"].as_bool(), v["min_base_z"].as_f64(), v["sim_time_s"].as_f64()), (Some(false), Some(0.7), Some(15.0)));
-        assert!((v["wall_time_s"].as_f64().expect("wall") - 1.6).abs() < 1e-9 && (v["startup_s"].as_f64().expect("startup") - 0.5).abs() < 1e-9);
+        assert!(
+            (v["wall_time_s"].as_f64().expect("wall") - 1.6).abs() < 1e-9 && (v["startup_s"].as_f64().expect("startup") - 0.5).abs() < 1e-9
+        );
         let r = spec("realtime", "realtime");
         write(&r, "sim.1.json", sim_report(false, 0.7));
         write(&r, "pd.1.json", json!({"ticks": 3000, "deadline_misses": 2, "period_err_p50_us": 3.0, "period_err_p99_us": 14.0}));
@@ -302,7 +305,18 @@ mod tests {
     fn without_the_sims_report_every_sim_figure_is_null_and_the_keys_stay() {
         let s = spec("realtime", "nosim");
         let v = build(&s, &BTreeMap::new(), 0).expect("summary");
-        for k in ["fell", "min_base_z", "sim_time_s", "wall_time_s", "startup_s", "realtime_factor", "base_start", "base_end", "pd_ticks", "pd_deadline_misses"] {
+        for k in [
+            "fell",
+            "min_base_z",
+            "sim_time_s",
+            "wall_time_s",
+            "startup_s",
+            "realtime_factor",
+            "base_start",
+            "base_end",
+            "pd_ticks",
+            "pd_deadline_misses",
+        ] {
             assert!(v.get(k).is_some_and(Value::is_null), "{k}: {:?}", v.get(k));
         }
         // Two sim instances: fell if either did, the lowest pelvis of both.

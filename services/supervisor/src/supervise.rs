@@ -232,7 +232,8 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         recording: spec.record.is_some(),
         t0_ns: spec.t0_ns,
     };
-    let children = ProcessChildren { run_id: run.clone(), run_dir: spec.run_dir.clone(), bin_dir: spec.bin_dir.clone(), record: spec.record.clone() };
+    let children =
+        ProcessChildren { run_id: run.clone(), run_dir: spec.run_dir.clone(), bin_dir: spec.bin_dir.clone(), record: spec.record.clone() };
     let out = IpcOutbox { control, ctl_resp, log, top: None };
     let mut sup = Supervisor::new(settings, SystemClock, children, out);
     start_up(&mut sup, &inputs, top, run)?;

@@ -172,7 +172,14 @@ impl<C> Swap<C> {
     /// The next step at `now_ns`: `new_state` is the swapped slot's state, `followed` whether the new
     /// instance's consumers follow it (the PD's active targets epoch for a tracker), `old_exited`
     /// whether the old process has ended, `not_ready` the failure text for the ready deadline.
-    pub fn next(&self, now_ns: u64, new_state: SlotState, followed: Option<bool>, old_exited: bool, not_ready: &dyn Fn() -> String) -> SwapStep {
+    pub fn next(
+        &self,
+        now_ns: u64,
+        new_state: SlotState,
+        followed: Option<bool>,
+        old_exited: bool,
+        not_ready: &dyn Fn() -> String,
+    ) -> SwapStep {
         if self.phase != SwapPhase::Stopping && now_ns > self.deadline_ns {
             return SwapStep::End { ok: false, why: not_ready() };
         }
@@ -249,12 +256,22 @@ mod tests {
 
     #[test]
     fn precheck_refuses_each_reason_in_order() {
-        let slots = [("sim", SlotState::Running, true), ("pd", SlotState::Running, true), ("tracker", SlotState::Restarting { at_ns: 9 }, false)];
+        let slots =
+            [("sim", SlotState::Running, true), ("pd", SlotState::Running, true), ("tracker", SlotState::Restarting { at_ns: 9 }, false)];
         assert_eq!(precheck("pd", true, &slots), Err(SwapRefused::InProgress));
-        assert_eq!(precheck("sim", false, &slots).map_err(|e| e.to_string()), Err("sim cannot be swapped (every service but sim and supervisor can)".into()));
+        assert_eq!(
+            precheck("sim", false, &slots).map_err(|e| e.to_string()),
+            Err("sim cannot be swapped (every service but sim and supervisor can)".into())
+        );
         assert_eq!(precheck("supervisor", false, &slots), Err(SwapRefused::NotSwappable("supervisor".into())));
-        assert_eq!(precheck("hit", false, &slots).map_err(|e| e.to_string()), Err("no service 'hit' in this run (running: sim, pd, tracker)".into()));
-        assert_eq!(precheck("tracker", false, &slots).map_err(|e| e.to_string()), Err("tracker is not running (restarting); try again".into()));
+        assert_eq!(
+            precheck("hit", false, &slots).map_err(|e| e.to_string()),
+            Err("no service 'hit' in this run (running: sim, pd, tracker)".into())
+        );
+        assert_eq!(
+            precheck("tracker", false, &slots).map_err(|e| e.to_string()),
+            Err("tracker is not running (restarting); try again".into())
+        );
         assert_eq!(precheck("pd", false, &slots), Ok(1));
     }
 
@@ -295,7 +312,10 @@ mod tests {
         pd.window_max_target_gap_ns = 21_000_000;
         pd.window_max_tick_ns = 40_000;
         let e = close_window(w.clone(), Some(&pd));
-        assert_eq!((e["pd_deadline_misses"].as_u64(), e["max_target_gap_ms"].as_f64(), e["pd_max_tick_us"].as_f64()), (Some(2), Some(21.0), Some(40.0)));
+        assert_eq!(
+            (e["pd_deadline_misses"].as_u64(), e["max_target_gap_ms"].as_f64(), e["pd_max_tick_us"].as_f64()),
+            (Some(2), Some(21.0), Some(40.0))
+        );
         pd.window_mark = 2;
         let e = close_window(w.clone(), Some(&pd));
         assert!(e["pd_deadline_misses"].is_null() && e["max_target_gap_ms"].is_null(), "{e}");

@@ -273,12 +273,22 @@ impl SceneConfig {
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |key: String, message: String| ConfigError::Invalid { path: path.into(), key, message };
         if self.tracked_bodies.len() > shared_types::MAX_OBJECTS {
-            return Err(bad("scene.tracked_bodies".into(), format!("at most {} bodies, found {}", shared_types::MAX_OBJECTS, self.tracked_bodies.len())));
+            return Err(bad(
+                "scene.tracked_bodies".into(),
+                format!("at most {} bodies, found {}", shared_types::MAX_OBJECTS, self.tracked_bodies.len()),
+            ));
         }
         if self.contact_pairs.len() > shared_types::MAX_CONTACT_PAIRS {
-            return Err(bad("scene.contact_pairs".into(), format!("at most {} pairs, found {}", shared_types::MAX_CONTACT_PAIRS, self.contact_pairs.len())));
+            return Err(bad(
+                "scene.contact_pairs".into(),
+                format!("at most {} pairs, found {}", shared_types::MAX_CONTACT_PAIRS, self.contact_pairs.len()),
+            ));
         }
-        let names = self.tracked_bodies.iter().map(|n| ("scene.tracked_bodies", n)).chain(self.contact_pairs.iter().flatten().map(|n| ("scene.contact_pairs", n)));
+        let names = self
+            .tracked_bodies
+            .iter()
+            .map(|n| ("scene.tracked_bodies", n))
+            .chain(self.contact_pairs.iter().flatten().map(|n| ("scene.contact_pairs", n)));
         for (key, n) in names {
             if n.is_empty() || n.len() >= shared_types::OBJECT_NAME_BYTES {
                 return Err(bad(key.into(), format!("body name '{n}' must have 1..{} bytes", shared_types::OBJECT_NAME_BYTES - 1)));
@@ -292,7 +302,10 @@ impl SceneConfig {
         for (body, r) in &self.randomize {
             for (k, v) in [("x_m", r.x_m), ("y_m", r.y_m), ("yaw_deg", r.yaw_deg)] {
                 if !(v[0].is_finite() && v[1].is_finite() && v[0] <= v[1]) {
-                    return Err(bad(format!("scene.randomize.{body}.{k}"), format!("must be a finite range [lo, hi] with lo ≤ hi, found {v:?}")));
+                    return Err(bad(
+                        format!("scene.randomize.{body}.{k}"),
+                        format!("must be a finite range [lo, hi] with lo ≤ hi, found {v:?}"),
+                    ));
                 }
             }
         }
@@ -924,10 +937,16 @@ impl Pipeline {
                 return Err(bad("cameras.names", format!("must name exactly 2 cameras (left, right), found {}", c.names.len())));
             }
             if c.width_px == 0 || c.height_px == 0 || c.width_px > 4096 || c.height_px > 4096 {
-                return Err(bad("cameras.width_px", format!("frame size must be 1..=4096 px per side, found {}×{}", c.width_px, c.height_px)));
+                return Err(bad(
+                    "cameras.width_px",
+                    format!("frame size must be 1..=4096 px per side, found {}×{}", c.width_px, c.height_px),
+                ));
             }
             if !(c.rate_hz > 0.0 && c.rate_hz <= 1.0 / self.sim.timestep_s + 1e-9) {
-                return Err(bad("cameras.rate_hz", format!("must be in (0, physics rate {} Hz], found {}", 1.0 / self.sim.timestep_s, c.rate_hz)));
+                return Err(bad(
+                    "cameras.rate_hz",
+                    format!("must be in (0, physics rate {} Hz], found {}", 1.0 / self.sim.timestep_s, c.rate_hz),
+                ));
             }
             if !(c.record_rate_hz >= 0.0 && c.record_rate_hz.is_finite()) {
                 return Err(bad("cameras.record_rate_hz", format!("must be ≥ 0 (0 = every frame), found {}", c.record_rate_hz)));
@@ -938,10 +957,16 @@ impl Pipeline {
         }
         if let Some(t) = &self.task {
             if !(t.start_after_s >= 0.0 && t.start_after_s < self.duration_s) {
-                return Err(bad("task.start_after_s", format!("must be in [0, duration_s = {}) s, found {}", self.duration_s, t.start_after_s)));
+                return Err(bad(
+                    "task.start_after_s",
+                    format!("must be in [0, duration_s = {}) s, found {}", self.duration_s, t.start_after_s),
+                ));
             }
             if !(0.0..=1.0).contains(&t.oracle_premature_rate) {
-                return Err(bad("task.oracle_premature_rate", format!("must be a probability in [0, 1], found {}", t.oracle_premature_rate)));
+                return Err(bad(
+                    "task.oracle_premature_rate",
+                    format!("must be a probability in [0, 1], found {}", t.oracle_premature_rate),
+                ));
             }
             if t.monitor_rate_hz.is_some_and(|r| !(r > 0.0 && r <= 50.0)) {
                 return Err(bad("task.monitor_rate_hz", format!("must be in (0, 50] Hz, found {:?}", t.monitor_rate_hz)));
@@ -1005,8 +1030,12 @@ pub fn apply_set(root: &mut toml::Value, assignment: &str) -> Result<(), String>
         if cur.is_array() {
             let arr = cur.as_array_mut().expect("is an array");
             let n = arr.len();
-            let idx: usize = part.parse().map_err(|_| format!("--set {key}: '{}' is an array; index it by position (0 … {})", parts[..i].join("."), n.saturating_sub(1)))?;
-            let slot = arr.get_mut(idx).ok_or_else(|| format!("--set {key}: index {idx} is past the end of '{}' ({n} entries)", parts[..i].join(".")))?;
+            let idx: usize = part.parse().map_err(|_| {
+                format!("--set {key}: '{}' is an array; index it by position (0 … {})", parts[..i].join("."), n.saturating_sub(1))
+            })?;
+            let slot = arr
+                .get_mut(idx)
+                .ok_or_else(|| format!("--set {key}: index {idx} is past the end of '{}' ({n} entries)", parts[..i].join(".")))?;
             if last {
                 *slot = parsed;
                 return Ok(());

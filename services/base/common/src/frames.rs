@@ -37,7 +37,11 @@ pub type RawFrameSample = iceoryx2::sample::Sample<Svc, [u8], FrameHeader>;
 /// Opens (or creates) the frame service `name` with the QoS table's settings for frames.
 pub fn open_frames(node: &RtNode, name: &str) -> Result<FrameService, IpcError> {
     let qos = Qos::FRAMES;
-    let sname = ServiceName::new(name).map_err(|e| IpcError::Service { service: name.into(), payload: "[u8]+FrameHeader", detail: format!("{e:?}") })?;
+    let sname = ServiceName::new(name).map_err(|e| IpcError::Service {
+        service: name.into(),
+        payload: "[u8]+FrameHeader",
+        detail: format!("{e:?}"),
+    })?;
     node.service_builder(&sname)
         .publish_subscribe::<[u8]>()
         .user_header::<FrameHeader>()
@@ -97,10 +101,14 @@ impl FramePub {
     ) -> Result<Result<(), E>, IpcError> {
         let n = hdr.data_bytes as usize;
         if n > self.max_bytes {
-            return Err(IpcError::Send { service: self.service.clone(), detail: format!("frame of {n} bytes exceeds this publisher's {} bytes", self.max_bytes) });
+            return Err(IpcError::Send {
+                service: self.service.clone(),
+                detail: format!("frame of {n} bytes exceeds this publisher's {} bytes", self.max_bytes),
+            });
         }
         let _ = self.inner.update_connections();
-        let mut sample = self.inner.loan_slice_uninit(n).map_err(|e| IpcError::Send { service: self.service.clone(), detail: format!("{e:?}") })?;
+        let mut sample =
+            self.inner.loan_slice_uninit(n).map_err(|e| IpcError::Send { service: self.service.clone(), detail: format!("{e:?}") })?;
         if let Err(e) = fill(sample.payload_mut(), &mut hdr) {
             return Ok(Err(e));
         }
@@ -177,11 +185,11 @@ impl FrameSub {
     /// `limit_bytes`.
     pub fn new(node: &RtNode, name: &str, buffer: usize, limit_bytes: usize) -> Result<Self, IpcError> {
         let svc = open_frames(node, name)?;
-        let inner = svc
-            .subscriber_builder()
-            .buffer_size(buffer.clamp(1, Qos::FRAMES.max_buffer))
-            .create()
-            .map_err(|e| IpcError::Port { port: "subscriber", service: name.into(), detail: format!("{e:?}") })?;
+        let inner = svc.subscriber_builder().buffer_size(buffer.clamp(1, Qos::FRAMES.max_buffer)).create().map_err(|e| IpcError::Port {
+            port: "subscriber",
+            service: name.into(),
+            detail: format!("{e:?}"),
+        })?;
         Ok(Self { inner, service: name.into(), svc, limit_bytes, stats: FrameStats::default(), last_error: None })
     }
 

@@ -129,7 +129,8 @@ pub type PubSub<T> = iceoryx2::service::port_factory::publish_subscribe::PortFac
 
 /// Opens (or creates) a publish-subscribe service with the QoS table's settings.
 pub fn open<T: Payload + ZeroCopySend + core::fmt::Debug>(node: &RtNode, name: &str, qos: Qos) -> Result<PubSub<T>, IpcError> {
-    let sname = ServiceName::new(name).map_err(|e| IpcError::Service { service: name.into(), payload: T::NAME, detail: format!("{e:?}") })?;
+    let sname =
+        ServiceName::new(name).map_err(|e| IpcError::Service { service: name.into(), payload: T::NAME, detail: format!("{e:?}") })?;
     node.service_builder(&sname)
         .publish_subscribe::<T>()
         .subscriber_max_buffer_size(qos.max_buffer)
@@ -163,11 +164,11 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Pub<T> {
     /// Creates a publisher on `service`.
     pub fn new(node: &RtNode, name: &str, qos: Qos, epoch: u32) -> Result<Self, IpcError> {
         let svc = open::<T>(node, name, qos)?;
-        let inner = svc
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .create()
-            .map_err(|e| IpcError::Port { port: "publisher", service: name.into(), detail: format!("{e:?}") })?;
+        let inner = svc.publisher_builder().max_loaned_samples(2).create().map_err(|e| IpcError::Port {
+            port: "publisher",
+            service: name.into(),
+            detail: format!("{e:?}"),
+        })?;
         Ok(Self { inner, service: name.into(), seq: 0, epoch })
     }
 
@@ -237,11 +238,11 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Sub<T> {
     /// `history` samples on connect.
     pub fn new(node: &RtNode, name: &str, qos: Qos, buffer: usize) -> Result<Self, IpcError> {
         let svc = open::<T>(node, name, qos)?;
-        let inner = svc
-            .subscriber_builder()
-            .buffer_size(buffer.min(qos.max_buffer).max(1))
-            .create()
-            .map_err(|e| IpcError::Port { port: "subscriber", service: name.into(), detail: format!("{e:?}") })?;
+        let inner = svc.subscriber_builder().buffer_size(buffer.min(qos.max_buffer).max(1)).create().map_err(|e| IpcError::Port {
+            port: "subscriber",
+            service: name.into(),
+            detail: format!("{e:?}"),
+        })?;
         Ok(Self { inner, service: name.into(), svc })
     }
 
@@ -446,19 +447,33 @@ mod wait_tests {
     #[test]
     fn poll_until_returns_the_first_value() {
         let mut n = 0;
-        let v = poll_until("s", "h", Duration::from_secs(1), Duration::ZERO, || false, || {
-            n += 1;
-            Ok((n == 3).then_some(7))
-        });
+        let v = poll_until(
+            "s",
+            "h",
+            Duration::from_secs(1),
+            Duration::ZERO,
+            || false,
+            || {
+                n += 1;
+                Ok((n == 3).then_some(7))
+            },
+        );
         assert_eq!(v.unwrap(), 7);
         assert_eq!(n, 3);
     }
 
     #[test]
     fn poll_until_times_out_naming_service_and_hint() {
-        let e = poll_until::<u8>("run/sim/robot_info", "is the sim running?", Duration::from_millis(20), Duration::from_millis(1), || false, || Ok(None))
-            .unwrap_err()
-            .to_string();
+        let e = poll_until::<u8>(
+            "run/sim/robot_info",
+            "is the sim running?",
+            Duration::from_millis(20),
+            Duration::from_millis(1),
+            || false,
+            || Ok(None),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("run/sim/robot_info") && e.contains("is the sim running?"), "{e}");
     }
 

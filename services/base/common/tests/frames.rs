@@ -36,8 +36,14 @@ fn frame_round_trip_keeps_header_size_and_pixels() {
         .unwrap()
         .expect("a frame");
     let (hd, len, sum, _ptr) = got;
-    assert_eq!((hd.camera_id, hd.width_px, hd.height_px, hd.encoding, hd.stride_bytes, hd.data_bytes), (1, w, h, encoding::RGB8, w * 3, w * h * 3));
-    assert_eq!((hd.header.sim_time_ns, hd.header.source_seq, hd.header.epoch, hd.header.seq, hd.header.layout_version), (40_000_000, 8, 7, 0, LAYOUT_VERSION));
+    assert_eq!(
+        (hd.camera_id, hd.width_px, hd.height_px, hd.encoding, hd.stride_bytes, hd.data_bytes),
+        (1, w, h, encoding::RGB8, w * 3, w * h * 3)
+    );
+    assert_eq!(
+        (hd.header.sim_time_ns, hd.header.source_seq, hd.header.epoch, hd.header.seq, hd.header.layout_version),
+        (40_000_000, 8, 7, 0, LAYOUT_VERSION)
+    );
     assert!(hd.header.wall_time_ns > 0);
     assert_eq!(len, want.len());
     assert_eq!(sum, checksum(&want));

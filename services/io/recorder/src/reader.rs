@@ -219,7 +219,8 @@ pub fn decode_json(schema: &str, data: &[u8]) -> anyhow::Result<Value> {
                         .iter()
                         .map(|c| {
                             let p = c.pose.unwrap_or_default();
-                            let (pos, q, s) = (p.position.unwrap_or_default(), p.orientation.unwrap_or_default(), c.size.unwrap_or_default());
+                            let (pos, q, s) =
+                                (p.position.unwrap_or_default(), p.orientation.unwrap_or_default(), c.size.unwrap_or_default());
                             json!({"position": [pos.x, pos.y, pos.z], "quat_wxyz": [q.w, q.x, q.y, q.z], "size": [s.x, s.y, s.z]})
                         })
                         .collect();

@@ -72,11 +72,7 @@ impl Recorder {
     pub fn new(file: McapFile, cfg: RecorderConfig) -> Self {
         let mut r = Self {
             file,
-            cfg: RecorderConfig {
-                torques_every: cfg.torques_every.max(1),
-                base_pose_every: cfg.base_pose_every.max(1),
-                ..cfg
-            },
+            cfg: RecorderConfig { torques_every: cfg.torques_every.max(1), base_pose_every: cfg.base_pose_every.max(1), ..cfg },
             clock: WallClock::now(),
             flow: AckTracker::default(),
             counts: Counts::default(),
@@ -90,7 +86,11 @@ impl Recorder {
             next_frame_ns: [0; 2],
             frame_period_ns: 0,
         };
-        let js = if r.cfg.joint_states_every == 0 { "at every policy tick".to_string() } else { format!("every {} states", r.cfg.joint_states_every) };
+        let js = if r.cfg.joint_states_every == 0 {
+            "at every policy tick".to_string()
+        } else {
+            format!("every {} states", r.cfg.joint_states_every)
+        };
         let line = format!(
             "recorder: /pd/torques every {} PD command(s) (decimation {}), /sim/base_pose every {} state(s), /robot/joint_states {}, flush every {} ms",
             r.cfg.torques_every, r.cfg.torques_every, r.cfg.base_pose_every, js, r.cfg.flush_ms
@@ -160,7 +160,12 @@ impl Recorder {
                 h.sim_time_ns,
                 log_ns,
                 n,
-                JointValues { position: Some(&s.q_rad[..n]), velocity: Some(&s.dq_rad_s[..n]), effort: Some(&s.tau_est_nm[..n]), position_mask: None },
+                JointValues {
+                    position: Some(&s.q_rad[..n]),
+                    velocity: Some(&s.dq_rad_s[..n]),
+                    effort: Some(&s.tau_est_nm[..n]),
+                    position_mask: None,
+                },
             );
         }
         if s.flags & state_flags::END != 0 {
@@ -180,7 +185,13 @@ impl Recorder {
         if k % self.cfg.torques_every as u64 == 0 {
             let n = (c.n_joints as usize).min(shared_types::MAX_JOINTS);
             let log_ns = self.clock.to_realtime(h.wall_time_ns);
-            self.file.joints(JointTopic::Torques, h.sim_time_ns, log_ns, n, JointValues { effort: Some(&c.tau_nm[..n]), ..Default::default() });
+            self.file.joints(
+                JointTopic::Torques,
+                h.sim_time_ns,
+                log_ns,
+                n,
+                JointValues { effort: Some(&c.tau_nm[..n]), ..Default::default() },
+            );
         }
     }
 
@@ -228,7 +239,12 @@ impl Recorder {
             g.header.sim_time_ns,
             log_ns,
             n,
-            JointValues { position: Some(&g.q_ref_rad[..n]), velocity: Some(&g.dq_ref_rad_s[..n]), effort: None, position_mask: Some(&g.q_ref_mask[..n]) },
+            JointValues {
+                position: Some(&g.q_ref_rad[..n]),
+                velocity: Some(&g.dq_ref_rad_s[..n]),
+                effort: None,
+                position_mask: Some(&g.q_ref_mask[..n]),
+            },
         );
     }
 

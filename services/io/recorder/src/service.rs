@@ -12,8 +12,8 @@ use rt_common::config::Pipeline;
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::ServiceArgs;
 use shared_types::{
-    control_kind, names, service_kind, service_state, Control, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus, RecorderAck,
-    RobotInfo, RobotState,
+    control_kind, names, service_kind, service_state, Control, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus,
+    RecorderAck, RobotInfo, RobotState,
 };
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -139,7 +139,8 @@ impl Inputs {
         if let Some(c) = pipeline.cameras.as_ref().filter(|c| c.enabled) {
             let limit = (c.width_px * c.height_px * 3) as usize;
             for id in 0..2u32 {
-                frames.push(rt_common::frames::FrameSub::new(node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
+                frames
+                    .push(rt_common::frames::FrameSub::new(node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
             }
         }
         let objects = match &pipeline.scene {
@@ -189,7 +190,10 @@ fn open_recording(args: &RecorderArgs, pipeline: &Pipeline, inputs: &Inputs) -> 
     }
     rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", out.display(), meta.git_commit));
     if out != args.out {
-        rec.own_log(level::WARNING, &format!("recorder: {} is held by another live recorder; writing {} instead", args.out.display(), out.display()));
+        rec.own_log(
+            level::WARNING,
+            &format!("recorder: {} is held by another live recorder; writing {} instead", args.out.display(), out.display()),
+        );
     }
     Ok(rec)
 }

@@ -6,7 +6,8 @@
 //! path only overwrites numbers and encodes.
 
 use foxglove::messages::{
-    Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate, Timestamp, Vector3,
+    Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate,
+    Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use std::collections::BTreeMap;
@@ -424,7 +425,17 @@ impl McapFile {
     /// A camera frame as foxglove.RawImage (`timestamp` = sim time, `step` = stride). Copies the
     /// pixels once, into the message being encoded.
     #[allow(clippy::too_many_arguments)]
-    pub fn camera_frame(&mut self, camera_id: u32, sim_ns: u64, log_ns: u64, width: u32, height: u32, encoding: &str, step: u32, data: &[u8]) {
+    pub fn camera_frame(
+        &mut self,
+        camera_id: u32,
+        sim_ns: u64,
+        log_ns: u64,
+        width: u32,
+        height: u32,
+        encoding: &str,
+        step: u32,
+        data: &[u8],
+    ) {
         let Some(ch) = self.cameras.as_ref().and_then(|c| c.get(camera_id as usize)) else { return };
         let msg = RawImage {
             timestamp: Some(ts(sim_ns)),
@@ -465,7 +476,10 @@ impl McapFile {
                 let r = rotate(q, g);
                 let c = [p[0] + r[0], p[1] + r[1], p[2] + r[2]];
                 e.cubes.push(CubePrimitive {
-                    pose: Some(Pose { position: Some(Vector3 { x: c[0], y: c[1], z: c[2] }), orientation: Some(Quaternion { x: q[1], y: q[2], z: q[3], w: q[0] }) }),
+                    pose: Some(Pose {
+                        position: Some(Vector3 { x: c[0], y: c[1], z: c[2] }),
+                        orientation: Some(Quaternion { x: q[1], y: q[2], z: q[3], w: q[0] }),
+                    }),
                     size: Some(Vector3 { x: 2.0 * h[0], y: 2.0 * h[1], z: 2.0 * h[2] }),
                     color: Some(Color { r: 0.6, g: 0.6, b: 0.6, a: 0.8 }),
                 });

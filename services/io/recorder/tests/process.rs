@@ -8,7 +8,9 @@ use common::*;
 use rt_common::ipc::{self, Pub, Qos, Sub};
 use rt_recorder::reader;
 use rt_recorder::writer::topics;
-use shared_types::{control_kind, names, service_kind, service_state, Control, Payload, RecorderAck, RobotInfo, RobotState, ServiceStatus, MotorCommand};
+use shared_types::{
+    control_kind, names, service_kind, service_state, Control, MotorCommand, Payload, RecorderAck, RobotInfo, RobotState, ServiceStatus,
+};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -138,7 +140,10 @@ fn recorder_killed_mid_run_leaves_a_readable_file() {
     assert_eq!(info.topics[topics::TORQUES].messages, n);
     assert_eq!(info.topics[topics::JOINT_STATES].messages, n / DECIMATION);
     let poses = reader::base_poses(&buf).unwrap();
-    assert!(poses.iter().enumerate().all(|(k, pose)| pose.sim_ns == k as u64 * DT_NS && pose.pos[0] == state(k as u64, 0).base_pos_in_world_m[0]));
+    assert!(poses
+        .iter()
+        .enumerate()
+        .all(|(k, pose)| pose.sim_ns == k as u64 * DT_NS && pose.pos[0] == state(k as u64, 0).base_pos_in_world_m[0]));
     let js = reader::topic_json(&buf, topics::JOINT_STATES).unwrap();
     assert_eq!(js[0]["name"][0], joint_name(0), "names from RobotInfo");
     assert_eq!(reader::metadata(&buf)["run"]["git_commit"], "feedface");

@@ -113,7 +113,10 @@ fn fake_run_round_trips_topics_schemas_times_and_quaternion_order() {
         // The printed line round-trips exactly.
         let line = reader::base_pose_line(p);
         let vals: Vec<f64> = line.split(' ').skip(1).map(|v| v.parse().unwrap()).collect();
-        assert_eq!(vals.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), p.pos.iter().chain(&p.quat_xyzw).map(|v| v.to_bits()).collect::<Vec<_>>());
+        assert_eq!(
+            vals.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            p.pos.iter().chain(&p.quat_xyzw).map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
     }
 
     // Log time is wall time (CLOCK_REALTIME, after 2020), not sim time.

@@ -269,7 +269,9 @@ pub fn render_model(mjcf: &Path, c: &CamerasConfig) -> anyhow::Result<(MjModel, 
     }
     let quat = camera_quat(c.pitch_down_deg);
     {
-        let body = spec.body_mut(&c.mount_body).ok_or_else(|| anyhow::anyhow!("cameras: the model {} has no body '{}' (cameras.mount_body)", mjcf.display(), c.mount_body))?;
+        let body = spec
+            .body_mut(&c.mount_body)
+            .ok_or_else(|| anyhow::anyhow!("cameras: the model {} has no body '{}' (cameras.mount_body)", mjcf.display(), c.mount_body))?;
         for (i, name) in c.names.iter().enumerate() {
             let side = if i == 0 { 0.5 } else { -0.5 };
             let cam = body.add_camera();
@@ -281,7 +283,9 @@ pub fn render_model(mjcf: &Path, c: &CamerasConfig) -> anyhow::Result<(MjModel, 
     }
     let mut model = spec.compile().map_err(|e| anyhow::anyhow!("cameras: the render model of {} does not compile: {e}", mjcf.display()))?;
     for (i, name) in c.names.iter().enumerate() {
-        info.cam_ids[i] = model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name).ok_or_else(|| anyhow::anyhow!("cameras: camera '{name}' missing after compile"))?;
+        info.cam_ids[i] = model
+            .name_to_id(MjtObjBase::mjOBJ_CAMERA, name)
+            .ok_or_else(|| anyhow::anyhow!("cameras: camera '{name}' missing after compile"))?;
     }
     {
         let vis = model.vis_mut();
@@ -322,10 +326,19 @@ fn egl_context() -> anyhow::Result<Gl> {
         let r = (|| -> Result<Gl, glutin::error::Error> {
             // SAFETY: `device` comes from query_devices.
             let display = unsafe { Display::with_device(&device, None)? };
-            let template = ConfigTemplateBuilder::new().with_surface_type(ConfigSurfaceTypes::PBUFFER).with_alpha_size(0).with_depth_size(24).with_stencil_size(8).build();
+            let template = ConfigTemplateBuilder::new()
+                .with_surface_type(ConfigSurfaceTypes::PBUFFER)
+                .with_alpha_size(0)
+                .with_depth_size(24)
+                .with_stencil_size(8)
+                .build();
             // SAFETY: a valid display and template.
-            let config = unsafe { display.find_configs(template)?.next() }.ok_or(glutin::error::ErrorKind::NotSupported("no EGL config with a pbuffer"))?;
-            let attrs = ContextAttributesBuilder::new().with_profile(GlProfile::Compatibility).with_context_api(ContextApi::OpenGl(Some(Version::new(2, 0)))).build(None);
+            let config = unsafe { display.find_configs(template)?.next() }
+                .ok_or(glutin::error::ErrorKind::NotSupported("no EGL config with a pbuffer"))?;
+            let attrs = ContextAttributesBuilder::new()
+                .with_profile(GlProfile::Compatibility)
+                .with_context_api(ContextApi::OpenGl(Some(Version::new(2, 0))))
+                .build(None);
             // SAFETY: display and config are valid.
             let ctx = unsafe { display.create_context(&config, &attrs)? };
             let one = std::num::NonZeroU32::new(16).expect("16");
@@ -341,7 +354,10 @@ fn egl_context() -> anyhow::Result<Gl> {
             Err(e) => errors.push(e.to_string()),
         }
     }
-    anyhow::bail!("EGL not available: no EGL device opened an OpenGL context ({}): {hint}", if errors.is_empty() { "no devices".into() } else { errors.join("; ") })
+    anyhow::bail!(
+        "EGL not available: no EGL device opened an OpenGL context ({}): {hint}",
+        if errors.is_empty() { "no devices".into() } else { errors.join("; ") }
+    )
 }
 
 struct Renderer {
@@ -359,7 +375,14 @@ struct Renderer {
 }
 
 impl Renderer {
-    fn new(mjcf: &Path, statics: &[crate::scene::StaticPose], c: &CamerasConfig, run_id: &str, epoch: u32, node: Option<&rt_common::ipc::RtNode>) -> anyhow::Result<(Self, RenderModelInfo, u64)> {
+    fn new(
+        mjcf: &Path,
+        statics: &[crate::scene::StaticPose],
+        c: &CamerasConfig,
+        run_id: &str,
+        epoch: u32,
+        node: Option<&rt_common::ipc::RtNode>,
+    ) -> anyhow::Result<(Self, RenderModelInfo, u64)> {
         let (mut model, info) = render_model(mjcf, c)?;
         // A scene's static bodies where the seeded randomization put them in the physics model.
         crate::scene::apply_static(&mut model, statics);
@@ -371,7 +394,13 @@ impl Renderer {
         let mut ctx = unsafe { MjrContext::new(data.model()) };
         ctx.offscreen();
         if (ctx.ffi().offWidth as i64) < c.width_px as i64 || (ctx.ffi().offHeight as i64) < c.height_px as i64 {
-            anyhow::bail!("cameras: the offscreen buffer is {}×{} px, smaller than {}×{}", ctx.ffi().offWidth, ctx.ffi().offHeight, c.width_px, c.height_px);
+            anyhow::bail!(
+                "cameras: the offscreen buffer is {}×{} px, smaller than {}×{}",
+                ctx.ffi().offWidth,
+                ctx.ffi().offHeight,
+                c.width_px,
+                c.height_px
+            );
         }
         let mut scene = MjvScene::new(data.model(), data.model().ffi().ngeom as usize + 100);
         // SAFETY: plain flag bytes of the scene.
@@ -477,7 +506,13 @@ pub fn snapshot(p: &Pipeline, qpos: Option<&[f64]>, repeats: u32) -> anyhow::Res
         }
     }
     let ms = (monotonic_ns() - t0) as f64 * 1e-6 / (2 * repeats.max(1)) as f64;
-    let rep = CameraReport { render_triangles: tris, decimated_meshes: info.decimated, full_res_meshes: info.full_res, duplicate_geoms_hidden: info.duplicates_hidden, ..Default::default() };
+    let rep = CameraReport {
+        render_triangles: tris,
+        decimated_meshes: info.decimated,
+        full_res_meshes: info.full_res,
+        duplicate_geoms_hidden: info.duplicates_hidden,
+        ..Default::default()
+    };
     Ok((out, ms, rep))
 }
 
@@ -602,7 +637,11 @@ impl Cameras {
     /// Stops the render thread and returns its report.
     pub fn finish(mut self) -> CameraReport {
         self.shared.stop.store(true, Ordering::Release);
-        let mut r = self.thread.take().and_then(|t| t.join().ok()).unwrap_or_else(|| CameraReport { error: Some("render thread panicked".into()), ..Default::default() });
+        let mut r = self
+            .thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or_else(|| CameraReport { error: Some("render thread panicked".into()), ..Default::default() });
         r.physics_wait_s = self.wait_ns as f64 * 1e-9;
         r
     }
@@ -676,7 +715,8 @@ fn render_thread(sh: Arc<Shared>, job: RenderJob, ready: std::sync::mpsc::SyncSe
 /// `t0_ns`, the thread's start.
 fn init_renderer(job: &RenderJob, node: &rt_common::ipc::RtNode, rep: &mut CameraReport, t0_ns: u64) -> Result<Renderer, String> {
     let c = &job.c;
-    let (mut r, info, tris) = Renderer::new(&job.mjcf, &job.statics, c, &job.run_id, job.epoch, Some(node)).map_err(|e| format!("{e:#}"))?;
+    let (mut r, info, tris) =
+        Renderer::new(&job.mjcf, &job.statics, c, &job.run_id, job.epoch, Some(node)).map_err(|e| format!("{e:#}"))?;
     if r.qpos.len() != job.nq {
         return Err(format!("cameras: the render model has nq {} but physics has {}", r.qpos.len(), job.nq));
     }

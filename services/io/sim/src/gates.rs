@@ -125,7 +125,16 @@ pub struct LockstepGates {
 impl LockstepGates {
     /// Gates with the recorder allowed to lag `recorder_max_lag` states.
     pub fn new(recorder_max_lag: u64) -> Self {
-        Self { recorder_max_lag, acked: [None; 2], n: 0, needs: Needs::default(), current: None, since_ns: 0, stall_reported: false, waited_ns: [0; 3] }
+        Self {
+            recorder_max_lag,
+            acked: [None; 2],
+            n: 0,
+            needs: Needs::default(),
+            current: None,
+            since_ns: 0,
+            stall_reported: false,
+            waited_ns: [0; 3],
+        }
     }
 
     /// Arms the gates `needs` for state `n` (the sequence number of the state just published).

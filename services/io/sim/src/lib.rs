@@ -117,7 +117,11 @@ impl SimCore {
         let m = &model;
         let nu = m.ffi().nu as usize;
         if nu != robot.joints.len() {
-            return Err(mismatch(mjcf, robot_path, format!("the model has {nu} actuators, the robot file lists {} joints", robot.joints.len())));
+            return Err(mismatch(
+                mjcf,
+                robot_path,
+                format!("the model has {nu} actuators, the robot file lists {} joints", robot.joints.len()),
+            ));
         }
         if nu > MAX_JOINTS {
             return Err(mismatch(mjcf, robot_path, format!("{nu} actuators exceed the payload capacity of {MAX_JOINTS}")));
@@ -184,16 +188,25 @@ impl SimCore {
             .find(|&j| m.jnt_bodyid()[j] as usize == base && m.jnt_type()[j] as i32 == MjtJoint::mjJNT_FREE as i32)
             .ok_or_else(|| mismatch(mjcf, robot_path, format!("body '{}' has no free joint", robot.base_body)))?;
         let torso_body = match &robot.torso_body {
-            Some(t) => Some(m.name_to_id(MjtObjBase::mjOBJ_BODY, t).ok_or_else(|| mismatch(mjcf, robot_path, format!("no body named '{t}' (torso_body)")))?),
+            Some(t) => Some(
+                m.name_to_id(MjtObjBase::mjOBJ_BODY, t)
+                    .ok_or_else(|| mismatch(mjcf, robot_path, format!("no body named '{t}' (torso_body)")))?,
+            ),
             None => None,
         };
         let sensor = |name: &Option<String>, dim: usize| -> Result<Option<usize>, SimError> {
             match name {
                 None => Ok(None),
                 Some(n) => {
-                    let id = m.name_to_id(MjtObjBase::mjOBJ_SENSOR, n).ok_or_else(|| mismatch(mjcf, robot_path, format!("no sensor named '{n}'")))?;
+                    let id = m
+                        .name_to_id(MjtObjBase::mjOBJ_SENSOR, n)
+                        .ok_or_else(|| mismatch(mjcf, robot_path, format!("no sensor named '{n}'")))?;
                     if m.sensor_dim()[id] as usize != dim {
-                        return Err(mismatch(mjcf, robot_path, format!("sensor '{n}' has dimension {}, expected {dim}", m.sensor_dim()[id])));
+                        return Err(mismatch(
+                            mjcf,
+                            robot_path,
+                            format!("sensor '{n}' has dimension {}, expected {dim}", m.sensor_dim()[id]),
+                        ));
                     }
                     Ok(Some(m.sensor_adr()[id] as usize))
                 }
@@ -208,7 +221,8 @@ impl SimCore {
         // Initial state: the model's qpos0 (or a keyframe), then the pipeline's overrides.
         let mut init_qpos = m.qpos0().to_vec();
         if let Some(k) = &p.sim.init_keyframe {
-            let kid = m.name_to_id(MjtObjBase::mjOBJ_KEY, k).ok_or_else(|| mismatch(mjcf, robot_path, format!("no keyframe named '{k}'")))?;
+            let kid =
+                m.name_to_id(MjtObjBase::mjOBJ_KEY, k).ok_or_else(|| mismatch(mjcf, robot_path, format!("no keyframe named '{k}'")))?;
             let nq = m.ffi().nq as usize;
             init_qpos.copy_from_slice(&m.key_qpos()[kid * nq..(kid + 1) * nq]);
         }
@@ -382,7 +396,9 @@ impl SimCore {
             let ctrl = self.data.ctrl_mut();
             for i in 0..n {
                 let t = tau_nm[i];
-                ctrl[i] = if t.is_finite() { t.clamp(-lim[i], lim[i]) } else {
+                ctrl[i] = if t.is_finite() {
+                    t.clamp(-lim[i], lim[i])
+                } else {
                     bad += 1;
                     0.0
                 };
@@ -399,7 +415,8 @@ impl SimCore {
         let q = self.data.qpos();
         let dq = self.data.qvel();
         for i in 0..self.n_joints().min(c.n_joints as usize) {
-            let t = c.kp_nm_rad[i] * (c.q_target_rad[i] - q[self.joints.qpos_adr[i]]) + c.kd_nm_s_rad[i] * (c.dq_target_rad_s[i] - dq[self.joints.dof_adr[i]]);
+            let t = c.kp_nm_rad[i] * (c.q_target_rad[i] - q[self.joints.qpos_adr[i]])
+                + c.kd_nm_s_rad[i] * (c.dq_target_rad_s[i] - dq[self.joints.dof_adr[i]]);
             tau_out[i] = if t.is_finite() { t } else { 0.0 };
         }
     }

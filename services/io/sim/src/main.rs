@@ -9,14 +9,26 @@ fn main() {
             if let Some(c) = p.cameras.as_ref().filter(|c| c.enabled) {
                 // The render model: decimated meshes present, mount body found (EGL is only opened at run time).
                 let robot = p.robot().map_err(|e| e.to_string())?;
-                let (m, info) = rt_sim::camera::render_model(&rt_sim::SimCore::model_mjcf(&p, &robot).map_err(|e| e.to_string())?, c).map_err(|e| format!("{e:#}"))?;
+                let (m, info) = rt_sim::camera::render_model(&rt_sim::SimCore::model_mjcf(&p, &robot).map_err(|e| e.to_string())?, c)
+                    .map_err(|e| format!("{e:#}"))?;
                 msg += &format!(
                     "; cameras {}×{} px at {} Hz on '{}': {} meshes decimated, {} triangles drawn",
-                    c.width_px, c.height_px, c.rate_hz, c.mount_body, info.decimated, rt_sim::camera::drawn_triangles(&m)
+                    c.width_px,
+                    c.height_px,
+                    c.rate_hz,
+                    c.mount_body,
+                    info.decimated,
+                    rt_sim::camera::drawn_triangles(&m)
                 );
             }
             if let Some(s) = &core.scene {
-                msg += &format!("; scene {} (seed {}): {} tracked bodies, {} contact pairs", s.composed.display(), s.cfg.seed, s.cfg.tracked_bodies.len(), s.cfg.contact_pairs.len());
+                msg += &format!(
+                    "; scene {} (seed {}): {} tracked bodies, {} contact pairs",
+                    s.composed.display(),
+                    s.cfg.seed,
+                    s.cfg.tracked_bodies.len(),
+                    s.cfg.contact_pairs.len()
+                );
             }
             Ok(msg)
         },

@@ -53,7 +53,11 @@ pub fn read_stl(path: &Path) -> anyhow::Result<Mesh> {
             m.positions.push([v[0], v[1], v[2]]);
         }
     }
-    anyhow::ensure!(!m.positions.is_empty() && m.positions.len() % 3 == 0, "{}: neither a binary nor an ASCII STL with triangles", path.display());
+    anyhow::ensure!(
+        !m.positions.is_empty() && m.positions.len() % 3 == 0,
+        "{}: neither a binary nor an ASCII STL with triangles",
+        path.display()
+    );
     m.indices = (0..m.positions.len() as u32).collect();
     Ok(m)
 }
@@ -157,7 +161,9 @@ pub fn decimate_dir(src: &Path, out: &Path, ratio: f64) -> anyhow::Result<Report
         .and_then(|v| v["files"].as_array().cloned())
         .unwrap_or_default()
         .iter()
-        .filter_map(|f| Some((f["file"].as_str()?.to_string(), (f["triangles_before"].as_u64()? as usize, f["triangles_after"].as_u64()? as usize))))
+        .filter_map(|f| {
+            Some((f["file"].as_str()?.to_string(), (f["triangles_before"].as_u64()? as usize, f["triangles_after"].as_u64()? as usize)))
+        })
         .collect();
     let mut entries: Vec<PathBuf> = std::fs::read_dir(src)
         .map_err(|e| anyhow::anyhow!("cannot read the mesh folder {}: {e}", src.display()))?
@@ -177,7 +183,9 @@ pub fn decimate_dir(src: &Path, out: &Path, ratio: f64) -> anyhow::Result<Report
             }
         };
         let fr = match old_files.get(&name) {
-            Some(&(before, after)) if same_ratio && newer(&dst, &p) => FileReport { file: name, triangles_before: before, triangles_after: after, up_to_date: true },
+            Some(&(before, after)) if same_ratio && newer(&dst, &p) => {
+                FileReport { file: name, triangles_before: before, triangles_after: after, up_to_date: true }
+            }
             _ => {
                 let m = read_stl(&p)?;
                 let d = decimate(&m, ratio, 12);

@@ -10,7 +10,9 @@ use rt_common::ipc::{self, Heartbeat, IpcError, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
-use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, TaskAck};
+use shared_types::{
+    control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, TaskAck,
+};
 
 /// What the sim reports at exit (merged into the run summary by the supervisor).
 #[derive(Debug, Default, Clone, Serialize)]
@@ -104,7 +106,11 @@ impl Default for LatencyMeter {
 impl LatencyMeter {
     /// A meter for latencies from 1 ns to 10 s.
     pub fn new() -> Self {
-        Self { hist: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("bounds"), last_source_seq: u64::MAX, sums: [0.0; 3] }
+        Self {
+            hist: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("bounds"),
+            last_source_seq: u64::MAX,
+            sums: [0.0; 3],
+        }
     }
     /// Called when the sim applies `c` at `now_ns`; counts the first application of each tracker output.
     #[inline]
@@ -285,12 +291,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         s.open_publisher(&node, run, args.epoch)?;
     }
     ports.heartbeat.beat(service_state::READY, 0);
-    eprintln!(
-        "sim: {} joints, dt {} s, mode {}; waiting for GO",
-        core.n_joints(),
-        core.dt_s,
-        p.mode.as_str()
-    );
+    eprintln!("sim: {} joints, dt {} s, mode {}; waiting for GO", core.n_joints(), core.dt_s, p.mode.as_str());
 
     // Wait for GO from the supervisor (every consumer is subscribed and warm by then).
     let mut last_beat = monotonic_ns();
@@ -377,12 +378,7 @@ impl Track {
 
 fn new_track(p: &Pipeline, core: &SimCore) -> Track {
     Track {
-        r: SimReport {
-            pipeline: p.name.clone(),
-            mode: p.mode.as_str().into(),
-            min_base_z: core.base_pos()[2],
-            ..Default::default()
-        },
+        r: SimReport { pipeline: p.name.clone(), mode: p.mode.as_str().into(), min_base_z: core.base_pos()[2], ..Default::default() },
         fall_z: p.sim.fall_z_m,
     }
 }
@@ -599,7 +595,14 @@ fn check_control_while_waiting(ports: &mut Ports) -> anyhow::Result<bool> {
     Ok(false)
 }
 
-fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u64), ckpt: Checkpointer, cams: Option<&Cameras>) -> anyhow::Result<SimReport> {
+fn realtime(
+    p: &Pipeline,
+    core: &mut SimCore,
+    ports: &mut Ports,
+    start: (u64, u64),
+    ckpt: Checkpointer,
+    cams: Option<&Cameras>,
+) -> anyhow::Result<SimReport> {
     let sched = if p.sim.sched_fifo {
         match rt_common::time::try_sched_fifo(p.sim.priority) {
             rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
@@ -642,7 +645,9 @@ fn realtime(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, start: (u64, u6
     let stale_ns = (p.sim.stale_command_ms * 1e6) as u64;
     while t.r.steps < total {
         clock.wait();
-        if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)? || ports.stop_at_ns.is_some_and(|at| (core.time_s() * 1e9).round() as u64 >= at) {
+        if handle_control(core, ports, &mut t, &mut n, &mut reset_flag)?
+            || ports.stop_at_ns.is_some_and(|at| (core.time_s() * 1e9).round() as u64 >= at)
+        {
             stopped = true;
             break;
         }

@@ -53,9 +53,12 @@ pub fn compose(robot_mjcf: &Path, scene_file: &Path) -> Result<PathBuf, SimError
         path: robot_mjcf.into(),
         detail: "file not found (holosoma's models are linked under build/assets by scripts/setup; run it)".into(),
     })?;
-    let scene = abs(scene_file).map_err(|e| SimError::Config(ConfigError::Invalid { path: scene_file.into(), key: "scene.file".into(), message: format!("{e}") }))?;
+    let scene = abs(scene_file).map_err(|e| {
+        SimError::Config(ConfigError::Invalid { path: scene_file.into(), key: "scene.file".into(), message: format!("{e}") })
+    })?;
     // The robot MJCF's asset directories, made absolute (relative ones are relative to its folder).
-    let spec = mujoco_rs::wrappers::mj_editing::MjSpec::from_xml(&robot).map_err(|e| SimError::Load { path: robot.clone(), detail: format!("{e}") })?;
+    let spec = mujoco_rs::wrappers::mj_editing::MjSpec::from_xml(&robot)
+        .map_err(|e| SimError::Load { path: robot.clone(), detail: format!("{e}") })?;
     let dir = robot.parent().unwrap_or(Path::new("/")).to_path_buf();
     let resolve = |d: &str| -> Option<String> {
         if d.is_empty() {
@@ -93,7 +96,9 @@ pub fn compose(robot_mjcf: &Path, scene_file: &Path) -> Result<PathBuf, SimError
     if std::fs::read_to_string(&out).ok().as_deref() != Some(text.as_str()) {
         std::fs::create_dir_all(SCENE_DIR).map_err(|e| SimError::Load { path: SCENE_DIR.into(), detail: format!("cannot create: {e}") })?;
         let tmp = out.with_extension(format!("tmp{}", std::process::id()));
-        std::fs::write(&tmp, &text).and_then(|_| std::fs::rename(&tmp, &out)).map_err(|e| SimError::Load { path: out.clone(), detail: format!("cannot write: {e}") })?;
+        std::fs::write(&tmp, &text)
+            .and_then(|_| std::fs::rename(&tmp, &out))
+            .map_err(|e| SimError::Load { path: out.clone(), detail: format!("cannot write: {e}") })?;
     }
     Ok(out)
 }
@@ -324,7 +329,11 @@ impl Scene {
                 init_qpos[a + 3..a + 7].copy_from_slice(&r);
             } else if jnum == 0 && m.body_parentid()[b] == 0 {
                 let p = m.body_pos()[b];
-                let s = StaticPose { body: name.clone(), pos: [p[0] + o.dx_m, p[1] + o.dy_m, p[2]], quat: quat_mul(yaw_quat(o.yaw_rad), m.body_quat()[b]) };
+                let s = StaticPose {
+                    body: name.clone(),
+                    pos: [p[0] + o.dx_m, p[1] + o.dy_m, p[2]],
+                    quat: quat_mul(yaw_quat(o.yaw_rad), m.body_quat()[b]),
+                };
                 apply_static(m, std::slice::from_ref(&s));
                 statics.push(s);
             } else {
@@ -343,7 +352,10 @@ impl Scene {
             let b = body_id(m, n).expect("checked");
             bodies.push(b);
             let jadr = m.body_jntadr()[b];
-            free_dof.push((m.body_jntnum()[b] == 1 && m.jnt_type()[jadr as usize] as i32 == MjtJoint::mjJNT_FREE as i32).then(|| m.jnt_dofadr()[jadr as usize] as usize));
+            free_dof.push(
+                (m.body_jntnum()[b] == 1 && m.jnt_type()[jadr as usize] as i32 == MjtJoint::mjJNT_FREE as i32)
+                    .then(|| m.jnt_dofadr()[jadr as usize] as usize),
+            );
             msg.names[i] = object_name_to_bytes(n).map_err(|e| scene_err(&cfg_path, "scene.tracked_bodies", e))?;
             let (g0, gn) = (m.body_geomadr()[b], m.body_geomnum()[b] as usize);
             if g0 >= 0 {
@@ -357,7 +369,10 @@ impl Scene {
         let mut pairs = Vec::new();
         for (k, [a, b]) in sc.contact_pairs.iter().enumerate() {
             pairs.push([side(m, a).expect("checked"), side(m, b).expect("checked")]);
-            msg.pair_names[k] = [object_name_to_bytes(a).map_err(|e| scene_err(&cfg_path, "scene.contact_pairs", e))?, object_name_to_bytes(b).map_err(|e| scene_err(&cfg_path, "scene.contact_pairs", e))?];
+            msg.pair_names[k] = [
+                object_name_to_bytes(a).map_err(|e| scene_err(&cfg_path, "scene.contact_pairs", e))?,
+                object_name_to_bytes(b).map_err(|e| scene_err(&cfg_path, "scene.contact_pairs", e))?,
+            ];
         }
         msg.n_pairs = pairs.len() as u32;
         debug_assert!(bodies.len() <= MAX_OBJECTS && pairs.len() <= MAX_CONTACT_PAIRS);
@@ -480,7 +495,13 @@ impl Scene {
             offsets: self.offsets.clone(),
             initial: self.initial.clone(),
             final_: self.poses(d),
-            final_contact_force_n: self.cfg.contact_pairs.iter().enumerate().map(|(k, [a, b])| (format!("{a}|{b}"), self.forces[k])).collect(),
+            final_contact_force_n: self
+                .cfg
+                .contact_pairs
+                .iter()
+                .enumerate()
+                .map(|(k, [a, b])| (format!("{a}|{b}"), self.forces[k]))
+                .collect(),
             mass_kg: self.cfg.tracked_bodies.iter().zip(&self.bodies).map(|(n, &b)| (n.clone(), m.body_mass()[b])).collect(),
             published: self.published,
         }

@@ -56,7 +56,10 @@ fn rendered_frames_reach_a_subscriber_with_checked_headers() {
     }
     assert_ne!(sums[0], sums[1], "the two cameras are 6 cm apart: their images differ");
     let rep = cams.finish();
-    eprintln!("render {:.2} ms p50, {} triangles drawn, {} meshes decimated", rep.render_ms_p50, rep.render_triangles, rep.decimated_meshes);
+    eprintln!(
+        "render {:.2} ms p50, {} triangles drawn, {} meshes decimated",
+        rep.render_ms_p50, rep.render_triangles, rep.decimated_meshes
+    );
     assert_eq!(rep.frames, vec![1, 1]);
     assert!(rep.decimated_meshes > 0 && rep.full_res_meshes == 0, "{rep:?}");
     assert!(rep.error.is_none());

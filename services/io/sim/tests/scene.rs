@@ -102,7 +102,10 @@ fn same_seed_same_poses_different_seeds_differ_all_within_the_ranges() {
         seen.insert(format!("{:?}", init["bag"]));
     }
     for (name, x) in &extremes {
-        eprintln!("{name}: dx [{:.4}, {:.4}] m, dy [{:.4}, {:.4}] m, yaw [{:.2}, {:.2}]° over 24 seeds", x[0], x[1], x[2], x[3], x[4], x[5]);
+        eprintln!(
+            "{name}: dx [{:.4}, {:.4}] m, dy [{:.4}, {:.4}] m, yaw [{:.2}, {:.2}]° over 24 seeds",
+            x[0], x[1], x[2], x[3], x[4], x[5]
+        );
     }
     assert_eq!(seen.len(), 24, "24 seeds give 24 different bag poses");
     // Unrandomized bodies stay at their MJCF pose.
@@ -211,7 +214,11 @@ fn unknown_body_names_are_an_error_naming_them() {
     assert!(e.contains("scene.randomize.left_wrist_yaw_link") && e.contains("neither a free body nor a static"), "{e}");
     // Value checks at load, with the dotted key.
     let text = std::fs::read_to_string("config/pipelines/scene-g1.toml").unwrap().replace("yaw_deg = [-8.0, 8.0]", "yaw_deg = [8.0, -8.0]");
-    let e = rt_common::config::parse_toml::<Pipeline>(Path::new("x.toml"), &text).unwrap().validate(Path::new("x.toml")).unwrap_err().to_string();
+    let e = rt_common::config::parse_toml::<Pipeline>(Path::new("x.toml"), &text)
+        .unwrap()
+        .validate(Path::new("x.toml"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("scene.randomize.bag.yaw_deg"), "{e}");
     let text = std::fs::read_to_string("config/pipelines/scene-g1.toml").unwrap().replace("seed = 0 ", "seeds = 0 ");
     let e = rt_common::config::parse_toml::<Pipeline>(Path::new("x.toml"), &text).unwrap_err().to_string();

@@ -106,8 +106,14 @@ struct Cmd {
     mask: [u8; MAX_JOINTS],
 }
 
-const ZERO_CMD: Cmd =
-    Cmd { q: [0.0; MAX_JOINTS], dq: [0.0; MAX_JOINTS], kp: [0.0; MAX_JOINTS], kd: [0.0; MAX_JOINTS], ff: [0.0; MAX_JOINTS], mask: [0; MAX_JOINTS] };
+const ZERO_CMD: Cmd = Cmd {
+    q: [0.0; MAX_JOINTS],
+    dq: [0.0; MAX_JOINTS],
+    kp: [0.0; MAX_JOINTS],
+    kd: [0.0; MAX_JOINTS],
+    ff: [0.0; MAX_JOINTS],
+    mask: [0; MAX_JOINTS],
+};
 
 /// What the ramp blends from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -212,7 +218,13 @@ impl PdController {
             if t.mask[i] == 0 {
                 continue;
             }
-            for (field, v) in [("q_rad", t.q_rad[i]), ("dq_rad_s", t.dq_rad_s[i]), ("kp", t.kp_nm_rad[i]), ("kd", t.kd_nm_s_rad[i]), ("tau_ff_nm", t.tau_ff_nm[i])] {
+            for (field, v) in [
+                ("q_rad", t.q_rad[i]),
+                ("dq_rad_s", t.dq_rad_s[i]),
+                ("kp", t.kp_nm_rad[i]),
+                ("kd", t.kd_nm_s_rad[i]),
+                ("tau_ff_nm", t.tau_ff_nm[i]),
+            ] {
                 if !v.is_finite() {
                     return Err(Reject::NonFinite { field, joint: i });
                 }
@@ -375,7 +387,8 @@ impl PdController {
                 }
                 pd_stage::START_RAMP => {
                     let q_t = self.start_ramp_q[i] + alpha * (c.q[i] - self.start_ramp_q[i]);
-                    let tau = if c.mask[i] == 0 { 0.0 } else { c.kp[i] * (q_t - s.q_rad[i]) + c.kd[i] * (c.dq[i] - s.dq_rad_s[i]) + c.ff[i] };
+                    let tau =
+                        if c.mask[i] == 0 { 0.0 } else { c.kp[i] * (q_t - s.q_rad[i]) + c.kd[i] * (c.dq[i] - s.dq_rad_s[i]) + c.ff[i] };
                     (tau, q_t, c.dq[i], c.kp[i], c.kd[i])
                 }
                 // RUNNING and HOLD both follow the last good targets.

@@ -8,8 +8,8 @@ use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
 use shared_types::{
-    control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus, RobotInfo,
-    RobotState,
+    control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus,
+    RobotInfo, RobotState,
 };
 
 /// What the PD reports at exit.

@@ -148,15 +148,7 @@ fn estop_damps_until_resume() {
 }
 
 fn any_f64() -> impl Strategy<Value = f64> {
-    prop_oneof![
-        Just(f64::NAN),
-        Just(f64::INFINITY),
-        Just(f64::NEG_INFINITY),
-        Just(f64::MAX),
-        Just(-f64::MAX),
-        -1e6f64..1e6,
-        -3.0f64..3.0,
-    ]
+    prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY), Just(f64::MAX), Just(-f64::MAX), -1e6f64..1e6, -3.0f64..3.0,]
 }
 
 proptest! {

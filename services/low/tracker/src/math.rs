@@ -26,11 +26,7 @@ pub fn rotate_inverse(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
     let w = q[0];
     let u = [q[1], q[2], q[3]];
     let a = 2.0 * w * w - 1.0;
-    let c = [
-        u[1] * v[2] - u[2] * v[1],
-        u[2] * v[0] - u[0] * v[2],
-        u[0] * v[1] - u[1] * v[0],
-    ];
+    let c = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
     let d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
     [0, 1, 2].map(|i| v[i] * a - c[i] * w * 2.0 + u[i] * d * 2.0)
 }
@@ -47,21 +43,9 @@ pub fn matrix(q: [f64; 4]) -> [[f64; 3]; 3] {
     let [r, i, j, k] = q;
     let s = 2.0 / (r * r + i * i + j * j + k * k);
     [
-        [
-            1.0 - s * (j * j + k * k),
-            s * (i * j - k * r),
-            s * (i * k + j * r),
-        ],
-        [
-            s * (i * j + k * r),
-            1.0 - s * (i * i + k * k),
-            s * (j * k - i * r),
-        ],
-        [
-            s * (i * k - j * r),
-            s * (j * k + i * r),
-            1.0 - s * (i * i + j * j),
-        ],
+        [1.0 - s * (j * j + k * k), s * (i * j - k * r), s * (i * k + j * r)],
+        [s * (i * j + k * r), 1.0 - s * (i * i + k * k), s * (j * k - i * r)],
+        [s * (i * k - j * r), s * (j * k + i * r), 1.0 - s * (i * i + j * j)],
     ]
 }
 
@@ -105,11 +89,7 @@ mod tests {
         let n = (q.iter().map(|v| v * v).sum::<f64>()).sqrt();
         let q = q.map(|v| v / n);
         let [w, x, y, z] = q;
-        let rlgym = [
-            2.0 * (-z * x + w * y),
-            -2.0 * (z * y + w * x),
-            1.0 - 2.0 * (w * w + z * z),
-        ];
+        let rlgym = [2.0 * (-z * x + w * y), -2.0 * (z * y + w * x), 1.0 - 2.0 * (w * w + z * z)];
         let g = projected_gravity(q);
         for i in 0..3 {
             assert!((g[i] - rlgym[i]).abs() < 1e-12, "{g:?} vs {rlgym:?}");
@@ -124,10 +104,7 @@ mod tests {
 
     #[test]
     fn remove_yaw_zeroes_yaw() {
-        let q = quat_mul(
-            yaw_quat(0.7),
-            [0.99, 0.05, 0.1, 0.0].map(|v| v / (0.99f64 * 0.99 + 0.0025 + 0.01).sqrt()),
-        );
+        let q = quat_mul(yaw_quat(0.7), [0.99, 0.05, 0.1, 0.0].map(|v| v / (0.99f64 * 0.99 + 0.0025 + 0.01).sqrt()));
         let r = remove_yaw(q, yaw(q));
         assert!(yaw(r).abs() < 1e-9);
     }

@@ -43,54 +43,31 @@ fn dims_match(expected: &[i64], found: &[i64]) -> bool {
 impl Model {
     /// Loads `path` and checks that every spec tensor exists with the expected shape and f32 type, and that every
     /// model input is in the spec. Single-threaded (intra/inter op 1): the tracker shares a small machine.
-    pub fn load(
-        path: &Path,
-        spec_inputs: &[TensorSpec],
-        spec_outputs: &[TensorSpec],
-    ) -> Result<Self, TrackerError> {
+    pub fn load(path: &Path, spec_inputs: &[TensorSpec], spec_outputs: &[TensorSpec]) -> Result<Self, TrackerError> {
         init_runtime()?;
         let p = path.display().to_string();
         if !path.exists() {
-            return Err(TrackerError::Model {
-                model: p,
-                message: "file not found (run scripts/setup for holosoma's models)".into(),
-            });
+            return Err(TrackerError::Model { model: p, message: "file not found (run scripts/setup for holosoma's models)".into() });
         }
-        let merr = |m: String| TrackerError::Model {
-            model: p.clone(),
-            message: m,
-        };
+        let merr = |m: String| TrackerError::Model { model: p.clone(), message: m };
         // Single-threaded (intra/inter op 1): the tracker shares a small machine.
-        let session = rt_onnx::build_session(path, SessionConfig { intra_threads: 1, inter_threads: 1 })
-            .map_err(|e| onnx_error(&p, e))?;
+        let session = rt_onnx::build_session(path, SessionConfig { intra_threads: 1, inter_threads: 1 }).map_err(|e| onnx_error(&p, e))?;
 
         let describe = |outlets: &[rt_onnx::ort::value::Outlet]| -> String {
-            rt_onnx::outlet_shapes(outlets)
-                .iter()
-                .map(|(name, shape)| format!("{name} {shape:?}"))
-                .collect::<Vec<_>>()
-                .join(", ")
+            rt_onnx::outlet_shapes(outlets).iter().map(|(name, shape)| format!("{name} {shape:?}")).collect::<Vec<_>>().join(", ")
         };
-        let check = |kind: &str,
-                     spec: &TensorSpec,
-                     outlets: &[rt_onnx::ort::value::Outlet]|
-         -> Result<usize, TrackerError> {
+        let check = |kind: &str, spec: &TensorSpec, outlets: &[rt_onnx::ort::value::Outlet]| -> Result<usize, TrackerError> {
             let Some(i) = outlets.iter().position(|o| o.name() == spec.name) else {
                 return Err(TrackerError::Contract {
                     model: p.clone(),
                     tensor: spec.name.clone(),
                     expected: format!("{kind} of shape {:?}", spec.shape),
-                    found: format!(
-                        "no such {kind}; the model has {kind}s: {}",
-                        describe(outlets)
-                    ),
+                    found: format!("no such {kind}; the model has {kind}s: {}", describe(outlets)),
                 });
             };
             let dt = outlets[i].dtype();
             let found: Vec<i64> = dt.tensor_shape().map(|s| s.to_vec()).unwrap_or_default();
-            if dt.tensor_type() != Some(TensorElementType::Float32)
-                || !dims_match(&spec.shape, &found)
-            {
+            if dt.tensor_type() != Some(TensorElementType::Float32) || !dims_match(&spec.shape, &found) {
                 return Err(TrackerError::Contract {
                     model: p.clone(),
                     tensor: spec.name.clone(),
@@ -110,11 +87,7 @@ impl Model {
                     model: p.clone(),
                     tensor: o.name().to_string(),
                     expected: "every model input listed in the spec's [[input]]".into(),
-                    found: format!(
-                        "model input '{}' {:?} is not in the spec",
-                        o.name(),
-                        o.dtype().tensor_shape().map(|s| s.to_vec())
-                    ),
+                    found: format!("model input '{}' {:?} is not in the spec", o.name(), o.dtype().tensor_shape().map(|s| s.to_vec())),
                 });
             }
         }
@@ -123,14 +96,10 @@ impl Model {
         }
         let mut inputs = Vec::new();
         for o in session.inputs() {
-            let spec = &spec_inputs[spec_input_slot
-                .iter()
-                .position(|&k| k == inputs.len())
-                .expect("every input mapped")];
+            let spec = &spec_inputs[spec_input_slot.iter().position(|&k| k == inputs.len()).expect("every input mapped")];
             let _ = o;
             let shape: Vec<i64> = spec.shape.clone();
-            let t = Tensor::from_array((shape, vec![0f32; spec.len()].into_boxed_slice()))
-                .map_err(|e| merr(format!("tensor: {e}")))?;
+            let t = Tensor::from_array((shape, vec![0f32; spec.len()].into_boxed_slice())).map_err(|e| merr(format!("tensor: {e}")))?;
             inputs.push(t);
         }
         let metadata = rt_onnx::read_metadata(&session);
@@ -172,10 +141,7 @@ impl Model {
     #[inline]
     pub fn feed_back(&mut self, out: usize, inp: usize) {
         let slot = self.spec_input_slot[inp];
-        self.inputs[slot]
-            .extract_tensor_mut()
-            .1
-            .copy_from_slice(&self.outputs[out]);
+        self.inputs[slot].extract_tensor_mut().1.copy_from_slice(&self.outputs[out]);
     }
 
     /// A metadata_props value.
@@ -190,47 +156,22 @@ impl Model {
         let res = match inputs.len() {
             1 => self.session.run([(&inputs[0]).into()]),
             2 => self.session.run([(&inputs[0]).into(), (&inputs[1]).into()]),
-            3 => self.session.run([
-                (&inputs[0]).into(),
-                (&inputs[1]).into(),
-                (&inputs[2]).into(),
-            ]),
-            4 => self.session.run([
-                (&inputs[0]).into(),
-                (&inputs[1]).into(),
-                (&inputs[2]).into(),
-                (&inputs[3]).into(),
-            ]),
-            n => {
-                return Err(TrackerError::Model {
-                    model: self.path.clone(),
-                    message: format!("{n} inputs: at most 4 supported"),
-                })
-            }
+            3 => self.session.run([(&inputs[0]).into(), (&inputs[1]).into(), (&inputs[2]).into()]),
+            4 => self.session.run([(&inputs[0]).into(), (&inputs[1]).into(), (&inputs[2]).into(), (&inputs[3]).into()]),
+            n => return Err(TrackerError::Model { model: self.path.clone(), message: format!("{n} inputs: at most 4 supported") }),
         };
-        let outs = res.map_err(|e| TrackerError::Model {
-            model: self.path.clone(),
-            message: format!("inference failed: {e}"),
-        })?;
+        let outs = res.map_err(|e| TrackerError::Model { model: self.path.clone(), message: format!("inference failed: {e}") })?;
         for (buf, name) in self.outputs.iter_mut().zip(&self.output_names) {
-            let v = outs.get(name.as_str()).ok_or_else(|| TrackerError::Model {
-                model: self.path.clone(),
-                message: format!("output '{name}' missing"),
-            })?;
+            let v = outs
+                .get(name.as_str())
+                .ok_or_else(|| TrackerError::Model { model: self.path.clone(), message: format!("output '{name}' missing") })?;
             let (_, data) = v
                 .try_extract_tensor::<f32>()
-                .map_err(|e| TrackerError::Model {
-                    model: self.path.clone(),
-                    message: format!("output '{name}': {e}"),
-                })?;
+                .map_err(|e| TrackerError::Model { model: self.path.clone(), message: format!("output '{name}': {e}") })?;
             if data.len() != buf.len() {
                 return Err(TrackerError::Model {
                     model: self.path.clone(),
-                    message: format!(
-                        "output '{name}' has {} elements, expected {}",
-                        data.len(),
-                        buf.len()
-                    ),
+                    message: format!("output '{name}' has {} elements, expected {}", data.len(), buf.len()),
                 });
             }
             buf.copy_from_slice(data);

@@ -7,7 +7,9 @@ use rt_common::config::{CommandSource, Mode, Pipeline};
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff};
 use rt_common::ServiceArgs;
-use shared_types::{control_kind, names, service_kind, service_state, state_flags, Control, JointGains, JointTargets, MotionGoal, RobotInfo, RobotState};
+use shared_types::{
+    control_kind, names, service_kind, service_state, state_flags, Control, JointGains, JointTargets, MotionGoal, RobotInfo, RobotState,
+};
 use std::ops::ControlFlow;
 use std::time::Duration;
 
@@ -343,8 +345,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     heartbeat.beat(service_state::STARTING, 0);
 
     // Model: load, contract, warm-up inference.
-    let policy = Policy::load(spec, &tc.policy, tc.model.as_deref())
-        .with_context(|| format!("policy {}", tc.policy.display()))?;
+    let policy = Policy::load(spec, &tc.policy, tc.model.as_deref()).with_context(|| format!("policy {}", tc.policy.display()))?;
     heartbeat.beat(service_state::WARMING, 0);
     let tracker = bind_to_robot(&node, run, policy, tc)?;
     let mut ports = Ports::open(&node, run, &pipeline, args.epoch)?;
@@ -395,7 +396,9 @@ pub fn check_spec(argv: &[String]) -> anyhow::Result<serde_json::Value> {
                 }
                 joints = Some(v);
             }
-            o => bail!("unknown argument '{o}' (usage: --check-spec SPEC.toml [--model M.onnx] [--robot ROBOT.toml | --robot-joints NAME...])"),
+            o => bail!(
+                "unknown argument '{o}' (usage: --check-spec SPEC.toml [--model M.onnx] [--robot ROBOT.toml | --robot-joints NAME...])"
+            ),
         }
     }
     let spec_path = std::path::PathBuf::from(spec_path.context("--check-spec needs a spec file")?);

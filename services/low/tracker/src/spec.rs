@@ -444,7 +444,11 @@ impl PolicySpec {
                         return Err(invalid(path, key, format!("no [[output]] named '{src}'")));
                     };
                     if o.len() != t.len() {
-                        return Err(invalid(path, key, format!("output '{src}' has shape {:?}, input '{}' has shape {:?}", o.shape, t.name, t.shape)));
+                        return Err(invalid(
+                            path,
+                            key,
+                            format!("output '{src}' has shape {:?}, input '{}' has shape {:?}", o.shape, t.name, t.shape),
+                        ));
                     }
                 }
                 r => return Err(invalid(path, format!("input[{i}].role"), format!("role {r:?} is an output role"))),
@@ -502,7 +506,11 @@ impl PolicySpec {
                 Err(invalid(path, "phase.period_s", format!("must be > 0, found {period_s}")))
             }
             Some(PhaseSpec::Holosoma { rate_hz, gait_period_s, start_rad, .. })
-                if !rate_hz.is_finite() || *rate_hz <= 0.0 || !gait_period_s.is_finite() || *gait_period_s <= 0.0 || start_rad.is_empty() =>
+                if !rate_hz.is_finite()
+                    || *rate_hz <= 0.0
+                    || !gait_period_s.is_finite()
+                    || *gait_period_s <= 0.0
+                    || start_rad.is_empty() =>
             {
                 Err(invalid(path, "phase", "rate_hz and gait_period_s must be > 0 and start_rad non-empty".into()))
             }

@@ -20,12 +20,7 @@ impl Default for LatencyHist {
 impl LatencyHist {
     /// Empty histogram (allocated once).
     pub fn new() -> Self {
-        Self {
-            counts: vec![0u32; BUCKETS].into_boxed_slice(),
-            n: 0,
-            max_us: 0,
-            sum_us: 0,
-        }
+        Self { counts: vec![0u32; BUCKETS].into_boxed_slice(), n: 0, max_us: 0, sum_us: 0 }
     }
     /// Records a value in ns.
     #[inline]

@@ -91,15 +91,10 @@ fn check_len(spec_path: &Path, key: &str, len: usize, n: usize) -> Result<(), Tr
     }
 }
 
-fn meta_list<T: serde::de::DeserializeOwned>(
-    model: &Model,
-    key: &str,
-    what: &str,
-) -> Result<T, TrackerError> {
-    let raw = model.metadata(key).ok_or_else(|| TrackerError::Model {
-        model: model.path().into(),
-        message: format!("{what}: metadata_props has no key '{key}'"),
-    })?;
+fn meta_list<T: serde::de::DeserializeOwned>(model: &Model, key: &str, what: &str) -> Result<T, TrackerError> {
+    let raw = model
+        .metadata(key)
+        .ok_or_else(|| TrackerError::Model { model: model.path().into(), message: format!("{what}: metadata_props has no key '{key}'") })?;
     serde_json::from_str(raw).map_err(|e| TrackerError::Model {
         model: model.path().into(),
         message: format!("{what}: metadata '{key}' is not the expected JSON: {e}"),
@@ -242,12 +237,20 @@ impl Tensors {
         let mut recurrent = Vec::new();
         for (i, t) in spec.inputs.iter().enumerate().filter(|(_, t)| t.role == TensorRole::Recurrent) {
             let key = format!("input[{i}].from_output");
-            let src = t.from_output.as_deref().ok_or_else(|| invalid(spec_path, &key, format!("recurrent input '{}' needs `from_output`", t.name)))?;
-            let out = spec.outputs.iter().position(|o| o.name == src).ok_or_else(|| invalid(spec_path, &key, format!("no [[output]] named '{src}'")))?;
+            let src = t
+                .from_output
+                .as_deref()
+                .ok_or_else(|| invalid(spec_path, &key, format!("recurrent input '{}' needs `from_output`", t.name)))?;
+            let out = spec
+                .outputs
+                .iter()
+                .position(|o| o.name == src)
+                .ok_or_else(|| invalid(spec_path, &key, format!("no [[output]] named '{src}'")))?;
             recurrent.push((i, out));
         }
         let find_role = |r: TensorRole| spec.outputs.iter().position(|o| o.role == r);
-        let action_out = find_role(TensorRole::Action).ok_or_else(|| invalid(spec_path, "output", "no output has role \"action\"".into()))?;
+        let action_out =
+            find_role(TensorRole::Action).ok_or_else(|| invalid(spec_path, "output", "no output has role \"action\"".into()))?;
         let action = &spec.outputs[action_out];
         if action.len() != n {
             return Err(invalid(
@@ -258,8 +261,14 @@ impl Tensors {
         }
         let clip = match &spec.motion {
             Some(m) if m.reference == Reference::Clip => {
-                match (find_role(TensorRole::MotionJointPos), find_role(TensorRole::MotionJointVel), find_role(TensorRole::MotionRefQuatXyzw)) {
-                    (Some(pos_out), Some(vel_out), Some(quat_out)) => Some(ClipOutputs { pos_out, vel_out, quat_out, end_step: m.end_step }),
+                match (
+                    find_role(TensorRole::MotionJointPos),
+                    find_role(TensorRole::MotionJointVel),
+                    find_role(TensorRole::MotionRefQuatXyzw),
+                ) {
+                    (Some(pos_out), Some(vel_out), Some(quat_out)) => {
+                        Some(ClipOutputs { pos_out, vel_out, quat_out, end_step: m.end_step })
+                    }
                     _ => {
                         return Err(invalid(
                             spec_path,
@@ -278,14 +287,8 @@ impl Tensors {
 impl Policy {
     /// Loads the spec's model (or `model_override`), checks the tensor contract, resolves joints/gains/scales and
     /// the observation layout, and runs one warm-up inference (zeros).
-    pub fn load(
-        spec: PolicySpec,
-        spec_path: &Path,
-        model_override: Option<&Path>,
-    ) -> Result<Self, TrackerError> {
-        let model_path = model_override
-            .map(Path::to_path_buf)
-            .unwrap_or_else(|| spec.model.clone());
+    pub fn load(spec: PolicySpec, spec_path: &Path, model_override: Option<&Path>) -> Result<Self, TrackerError> {
+        let model_path = model_override.map(Path::to_path_buf).unwrap_or_else(|| spec.model.clone());
         let mut model = Model::load(&model_path, &spec.inputs, &spec.outputs)?;
         let j = &spec.joints;
         let joint_names: Vec<String> =
@@ -326,10 +329,7 @@ impl Policy {
 
     /// "name(size)" of every term in observation order.
     pub fn layout(&self) -> Vec<String> {
-        self.terms
-            .iter()
-            .map(|t| format!("{}({})", t.name, t.size))
-            .collect()
+        self.terms.iter().map(|t| format!("{}({})", t.name, t.size)).collect()
     }
 }
 
@@ -406,12 +406,7 @@ fn state_q(s: &RobotState, i: usize) -> f64 {
 impl Tracker {
     /// Binds `policy` to the robot joints `robot_joints` (robot order). A policy joint missing from the robot is an
     /// error naming it. `q_init` (robot order) is the pose sent for robot joints the policy does not command.
-    pub fn new(
-        policy: Policy,
-        robot_joints: &[String],
-        q_init: Option<&[f64]>,
-        opts: &TrackerOptions,
-    ) -> Result<Self, TrackerError> {
+    pub fn new(policy: Policy, robot_joints: &[String], q_init: Option<&[f64]>, opts: &TrackerOptions) -> Result<Self, TrackerError> {
         let n = policy.joint_names.len();
         if robot_joints.len() > MAX_JOINTS {
             return Err(TrackerError::Joint(format!(
@@ -440,10 +435,16 @@ impl Tracker {
         let mut external = Vec::new();
         for name in &opts.external_joints {
             let Some(r) = robot_joints.iter().position(|j| j == name) else {
-                return Err(TrackerError::Joint(format!("tracker.external_joints: '{name}' is not a joint of the robot; the robot has: {}", robot_joints.join(", "))));
+                return Err(TrackerError::Joint(format!(
+                    "tracker.external_joints: '{name}' is not a joint of the robot; the robot has: {}",
+                    robot_joints.join(", ")
+                )));
             };
             if !map.contains(&r) {
-                return Err(TrackerError::Joint(format!("tracker.external_joints: '{name}' is not a joint of policy {} (its gains are unknown)", policy.spec.name)));
+                return Err(TrackerError::Joint(format!(
+                    "tracker.external_joints: '{name}' is not a joint of policy {} (its gains are unknown)",
+                    policy.spec.name
+                )));
             }
             external.push(r);
         }
@@ -492,7 +493,6 @@ impl Tracker {
         Ok(t)
     }
 
-
     /// The clip's reference at its start step (clip mode), from one inference with zero observation.
     fn init_motion(&mut self) -> Result<(), TrackerError> {
         let Some(start_step) = self.policy.spec.motion.as_ref().map(|m| m.start_step) else {
@@ -538,13 +538,7 @@ impl Tracker {
         self.started = false;
         self.motion_cmd.copy_from_slice(&self.motion_cmd0);
         self.ref_quat_wxyz = self.ref_quat0_wxyz;
-        self.time_step = self
-            .policy
-            .spec
-            .motion
-            .as_ref()
-            .map(|m| m.start_step)
-            .unwrap_or(0);
+        self.time_step = self.policy.spec.motion.as_ref().map(|m| m.start_step).unwrap_or(0);
         self.q_ref_valid = false;
         self.ext_gain_mask = [0; MAX_JOINTS];
     }
@@ -638,12 +632,7 @@ impl Tracker {
     /// tick that runs, advance the phase, build the frame, push it into the history (→ the observation input),
     /// infer, feed the recurrent state back, map the action to targets, follow the clip. No allocation.
     #[inline]
-    pub fn tick(
-        &mut self,
-        s: &RobotState,
-        command: [f64; 3],
-        run: bool,
-    ) -> Result<TickInfo, TrackerError> {
+    pub fn tick(&mut self, s: &RobotState, command: [f64; 3], run: bool) -> Result<TickInfo, TrackerError> {
         if !run {
             self.target.copy_from_slice(&self.policy.action_offset);
             return Ok(TickInfo::default());
@@ -673,11 +662,7 @@ impl Tracker {
         }
         self.apply_action();
         self.follow_clip();
-        Ok(TickInfo {
-            ran: true,
-            inference_ns,
-            q_ref_err,
-        })
+        Ok(TickInfo { ran: true, inference_ns, q_ref_err })
     }
 
     /// The command clamped to the spec's `[command] clamp`.
@@ -715,20 +700,13 @@ impl Tracker {
     #[inline]
     fn advance_phase(&mut self, s: &RobotState, cmd: [f64; 3]) {
         match &self.policy.spec.phase {
-            Some(PhaseSpec::Holosoma {
-                rate_hz,
-                gait_period_s,
-                start_rad,
-                stand_threshold,
-            }) => {
+            Some(PhaseSpec::Holosoma { rate_hz, gait_period_s, start_rad, stand_threshold }) => {
                 let dphi = 2.0 * std::f64::consts::PI / (rate_hz * gait_period_s);
                 let pi = std::f64::consts::PI;
                 for p in self.phase.iter_mut() {
                     *p = (*p + dphi + pi) % (2.0 * pi) - pi;
                 }
-                if (cmd[0] * cmd[0] + cmd[1] * cmd[1]).sqrt() < *stand_threshold
-                    && cmd[2].abs() < *stand_threshold
-                {
+                if (cmd[0] * cmd[0] + cmd[1] * cmd[1]).sqrt() < *stand_threshold && cmd[2].abs() < *stand_threshold {
                     self.phase.fill(pi);
                     self.standing = true;
                 } else if self.standing {
@@ -748,12 +726,7 @@ impl Tracker {
     #[inline]
     fn fill_frame(&mut self, s: &RobotState, cmd: [f64; 3]) {
         let two_pi_mul = matches!(self.policy.spec.phase, Some(PhaseSpec::SimTime { .. }));
-        let ori6 = if self
-            .policy
-            .terms
-            .iter()
-            .any(|t| t.source == Source::MotionRefOriB)
-        {
+        let ori6 = if self.policy.terms.iter().any(|t| t.source == Source::MotionRefOriB) {
             let body = math::remove_yaw(self.body_quat(s), self.robot_yaw);
             let reference = math::remove_yaw(self.ref_quat_wxyz, self.motion_yaw);
             math::ori_6d(body, reference)
@@ -766,10 +739,7 @@ impl Tracker {
             for k in 0..t.size {
                 let v = match t.source {
                     Source::BaseAngVel => s.imu_gyro_rad_s[k],
-                    Source::BaseLinVel => {
-                        math::rotate_inverse(s.base_quat_wxyz_in_world, s.base_lin_vel_in_world_m_s)
-                            [k]
-                    }
+                    Source::BaseLinVel => math::rotate_inverse(s.base_quat_wxyz_in_world, s.base_lin_vel_in_world_m_s)[k],
                     Source::ProjectedGravity => math::projected_gravity(s.imu_quat_wxyz)[k],
                     Source::Command => cmd[k],
                     Source::CommandLinVel => cmd[k],
@@ -821,8 +791,7 @@ impl Tracker {
             HistoryLayout::PerFrame => {
                 for j in 0..h {
                     let slot = (self.hist_head + j) % h;
-                    obs[j * fl..(j + 1) * fl]
-                        .copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
+                    obs[j * fl..(j + 1) * fl].copy_from_slice(&self.history[slot * fl..(slot + 1) * fl]);
                 }
             }
             HistoryLayout::PerTerm => {

@@ -13,12 +13,7 @@ fn check(spec_file: &str, golden_file: &str) {
     let p = policy_from(spec_file, &spec_text(spec_file)).unwrap();
     let mut t = tracker(p, &g, &TrackerOptions::default());
     let d = run_golden(&mut t, &g);
-    eprintln!(
-        "{spec_file}: {} ticks, max |Δobs| {:.3e}, max |Δtarget| {:.3e}",
-        g.ticks.len(),
-        d.obs,
-        d.target
-    );
+    eprintln!("{spec_file}: {} ticks, max |Δobs| {:.3e}, max |Δtarget| {:.3e}", g.ticks.len(), d.obs, d.target);
     assert!(
         d.obs < TOL && d.target < TOL,
         "{spec_file}: max |Δobs| {} max |Δtarget| {} (first bad tick {:?})",
@@ -57,53 +52,28 @@ fn swapped_term_order_fails_golden() {
     assert!(text.contains(a) && text.contains(b));
     let swapped = text.replace(a, "@@A@@").replace(b, a).replace("@@A@@", b);
     let g = golden("rlgym_walk.json");
-    let mut t = tracker(
-        policy_from("swapped.toml", &swapped).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut t = tracker(policy_from("swapped.toml", &swapped).unwrap(), &g, &TrackerOptions::default());
     let d = run_golden(&mut t, &g);
     assert!(d.obs > 1e-3, "swap not detected: max |Δobs| {}", d.obs);
-    assert_eq!(
-        d.first_bad_tick,
-        Some(1),
-        "the first policy tick already differs"
-    );
+    assert_eq!(d.first_bad_tick, Some(1), "the first policy tick already differs");
 }
 
 /// holosoma's order is alphabetical: the same terms in their listing order (explicit) are wrong.
 #[test]
 fn holosoma_listing_order_instead_of_alphabetical_fails_golden() {
-    let text = spec_text("holosoma_g1_29dof_loco.toml")
-        .replace("order = \"alphabetical\"", "order = \"explicit\"");
+    let text = spec_text("holosoma_g1_29dof_loco.toml").replace("order = \"alphabetical\"", "order = \"explicit\"");
     let g = golden("holosoma_loco.json");
-    let mut t = tracker(
-        policy_from("explicit.toml", &text).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut t = tracker(policy_from("explicit.toml", &text).unwrap(), &g, &TrackerOptions::default());
     let d = run_golden(&mut t, &g);
-    assert!(
-        d.obs > 1e-3 && d.first_bad_tick == Some(0),
-        "not detected: {} {:?}",
-        d.obs,
-        d.first_bad_tick
-    );
+    assert!(d.obs > 1e-3 && d.first_bad_tick == Some(0), "not detected: {} {:?}", d.obs, d.first_bad_tick);
 }
 
 /// A wrong scale (dof_vel 0.05 → 0.5) is caught too.
 #[test]
 fn wrong_scale_fails_golden() {
-    let text = spec_text("holosoma_g1_29dof_loco.toml").replace(
-        "name = \"dof_vel\"\nscale = 0.05",
-        "name = \"dof_vel\"\nscale = 0.5",
-    );
+    let text = spec_text("holosoma_g1_29dof_loco.toml").replace("name = \"dof_vel\"\nscale = 0.05", "name = \"dof_vel\"\nscale = 0.5");
     let g = golden("holosoma_loco.json");
-    let mut t = tracker(
-        policy_from("scale.toml", &text).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut t = tracker(policy_from("scale.toml", &text).unwrap(), &g, &TrackerOptions::default());
     assert!(run_golden(&mut t, &g).obs > 1e-4);
 }
 
@@ -114,22 +84,12 @@ fn shuffled_joint_names_fail_golden() {
     let left = "\"left_hip_pitch_joint\", \"left_hip_roll_joint\", \"left_hip_yaw_joint\", \"left_knee_joint\", \"left_ankle_pitch_joint\", \"left_ankle_roll_joint\"";
     let right = "\"right_hip_pitch_joint\", \"right_hip_roll_joint\", \"right_hip_yaw_joint\", \"right_knee_joint\", \"right_ankle_pitch_joint\", \"right_ankle_roll_joint\"";
     assert!(text.contains(left) && text.contains(right));
-    let shuffled = text
-        .replace(left, "@@L@@")
-        .replace(right, left)
-        .replace("@@L@@", right);
+    let shuffled = text.replace(left, "@@L@@").replace(right, left).replace("@@L@@", right);
     let g = golden("rlgym_walk.json");
-    let mut t = tracker(
-        policy_from("shuffled.toml", &shuffled).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut t = tracker(policy_from("shuffled.toml", &shuffled).unwrap(), &g, &TrackerOptions::default());
     assert_eq!(t.joint_map()[0], 6);
     let d = run_golden(&mut t, &g);
-    assert!(
-        d.obs > 1e-3 || d.target > 1e-3,
-        "joint shuffle not detected"
-    );
+    assert!(d.obs > 1e-3 || d.target > 1e-3, "joint shuffle not detected");
 }
 
 /// The robot's joint order may differ from the policy's: mapping by name gives the same targets per joint.
@@ -165,23 +125,13 @@ fn permuted_robot_order_is_mapped_by_name() {
 /// the robot walks.
 #[test]
 fn wrong_gait_phase_fails_golden() {
-    let text = spec_text("holosoma_g1_29dof_loco.toml").replace(
-        "start_rad = [0.0, 3.141592653589793]",
-        "start_rad = [3.141592653589793, 0.0]",
-    );
+    let text =
+        spec_text("holosoma_g1_29dof_loco.toml").replace("start_rad = [0.0, 3.141592653589793]", "start_rad = [3.141592653589793, 0.0]");
     let g = golden("holosoma_loco.json");
-    let mut t = tracker(
-        policy_from("phase.toml", &text).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut t = tracker(policy_from("phase.toml", &text).unwrap(), &g, &TrackerOptions::default());
     let d = run_golden(&mut t, &g);
     assert!(d.obs > 1e-3, "phase error not detected");
-    assert_eq!(
-        d.first_bad_tick,
-        Some(50),
-        "standing ticks agree; the first walking tick differs"
-    );
+    assert_eq!(d.first_bad_tick, Some(50), "standing ticks agree; the first walking tick differs");
 }
 
 /// Inference latency of each shipped policy (single-threaded ONNX Runtime), printed for the record.

@@ -14,41 +14,24 @@ fn err_of(r: Result<impl Sized, TrackerError>) -> String {
 
 #[test]
 fn unknown_key_names_file_and_key() {
-    let text = spec_text("holosoma_g1_29dof_loco.toml").replace(
-        "[action]\nscale = 0.25",
-        "[action]\nsacle = 0.25\nscale = 0.25",
-    );
-    let e = parse_spec("config/policies/bad.toml", &text)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("config/policies/bad.toml") && e.contains("action") && e.contains("sacle"),
-        "{e}"
-    );
+    let text = spec_text("holosoma_g1_29dof_loco.toml").replace("[action]\nscale = 0.25", "[action]\nsacle = 0.25\nscale = 0.25");
+    let e = parse_spec("config/policies/bad.toml", &text).unwrap_err().to_string();
+    assert!(e.contains("config/policies/bad.toml") && e.contains("action") && e.contains("sacle"), "{e}");
 }
 
 #[test]
 fn unknown_term_key_names_the_term_index() {
-    let text = spec_text("unitree_rlgym_g1_walk.toml").replace(
-        "name = \"projected_gravity\"\n",
-        "name = \"projected_gravity\"\nscael = 2.0\n",
-    );
+    let text =
+        spec_text("unitree_rlgym_g1_walk.toml").replace("name = \"projected_gravity\"\n", "name = \"projected_gravity\"\nscael = 2.0\n");
     let e = parse_spec("p.toml", &text).unwrap_err().to_string();
-    assert!(
-        e.contains("p.toml") && e.contains("observation.term[1]") && e.contains("scael"),
-        "{e}"
-    );
+    assert!(e.contains("p.toml") && e.contains("observation.term[1]") && e.contains("scael"), "{e}");
 }
 
 #[test]
 fn unknown_source_is_refused_with_the_list() {
-    let text = spec_text("unitree_rlgym_g1_walk.toml")
-        .replace("name = \"projected_gravity\"", "name = \"gravity_vec\"");
+    let text = spec_text("unitree_rlgym_g1_walk.toml").replace("name = \"projected_gravity\"", "name = \"gravity_vec\"");
     let e = parse_spec("p.toml", &text).unwrap_err().to_string();
-    assert!(
-        e.contains("gravity_vec") && e.contains("projected_gravity"),
-        "{e}"
-    );
+    assert!(e.contains("gravity_vec") && e.contains("projected_gravity"), "{e}");
 }
 
 proptest::proptest! {
@@ -63,37 +46,24 @@ proptest::proptest! {
 
 #[test]
 fn tensor_shape_mismatch_names_tensor_expected_and_found() {
-    let text =
-        spec_text("unitree_rlgym_g1_walk.toml").replace("shape = [1, 47]", "shape = [1, 48]");
+    let text = spec_text("unitree_rlgym_g1_walk.toml").replace("shape = [1, 47]", "shape = [1, 48]");
     let e = err_of(policy_from("p.toml", &text));
-    assert!(
-        e.contains("'obs'") && e.contains("[1, 48]") && e.contains("[1, 47]"),
-        "{e}"
-    );
+    assert!(e.contains("'obs'") && e.contains("[1, 48]") && e.contains("[1, 47]"), "{e}");
 }
 
 #[test]
 fn output_shape_mismatch_is_refused() {
-    let text = spec_text("holosoma_g1_29dof_dance.toml").replace(
-        "name = \"ref_quat_xyzw\"\nshape = [1, 4]",
-        "name = \"ref_quat_xyzw\"\nshape = [1, 3]",
-    );
+    let text = spec_text("holosoma_g1_29dof_dance.toml")
+        .replace("name = \"ref_quat_xyzw\"\nshape = [1, 4]", "name = \"ref_quat_xyzw\"\nshape = [1, 3]");
     let e = err_of(policy_from("p.toml", &text));
-    assert!(
-        e.contains("'ref_quat_xyzw'") && e.contains("[1, 3]") && e.contains("[1, 4]"),
-        "{e}"
-    );
+    assert!(e.contains("'ref_quat_xyzw'") && e.contains("[1, 3]") && e.contains("[1, 4]"), "{e}");
 }
 
 #[test]
 fn missing_tensor_is_named_with_the_model_tensors() {
-    let text = spec_text("holosoma_g1_29dof_loco.toml")
-        .replace("name = \"actor_obs\"", "name = \"observations\"");
+    let text = spec_text("holosoma_g1_29dof_loco.toml").replace("name = \"actor_obs\"", "name = \"observations\"");
     let e = err_of(policy_from("p.toml", &text));
-    assert!(
-        e.contains("'observations'") && e.contains("actor_obs"),
-        "{e}"
-    );
+    assert!(e.contains("'observations'") && e.contains("actor_obs"), "{e}");
 }
 
 #[test]
@@ -106,24 +76,14 @@ fn model_input_missing_from_spec_is_refused() {
 
 #[test]
 fn wrong_observation_size_is_a_clear_error() {
-    let text = spec_text("unitree_rlgym_g1_walk.toml")
-        .replace("[[observation.term]]\nname = \"cos_phase\"\nsize = 1\n", "");
+    let text = spec_text("unitree_rlgym_g1_walk.toml").replace("[[observation.term]]\nname = \"cos_phase\"\nsize = 1\n", "");
     let e = err_of(policy_from("p.toml", &text));
-    assert!(
-        e.contains("observation size")
-            && e.contains("47")
-            && e.contains("46")
-            && e.contains("sin_phase(1)"),
-        "{e}"
-    );
+    assert!(e.contains("observation size") && e.contains("47") && e.contains("46") && e.contains("sin_phase(1)"), "{e}");
 }
 
 #[test]
 fn term_size_mismatch_is_named() {
-    let text = spec_text("holosoma_g1_29dof_loco.toml").replace(
-        "name = \"sin_phase\"\nsize = 2",
-        "name = \"sin_phase\"\nsize = 1",
-    );
+    let text = spec_text("holosoma_g1_29dof_loco.toml").replace("name = \"sin_phase\"\nsize = 2", "name = \"sin_phase\"\nsize = 1");
     let e = err_of(policy_from("p.toml", &text));
     assert!(e.contains("sin_phase") && e.contains("size"), "{e}");
 }
@@ -131,11 +91,7 @@ fn term_size_mismatch_is_named() {
 #[test]
 fn joint_missing_from_robot_is_named() {
     let p = policy_from("p.toml", &spec_text("unitree_rlgym_g1_walk.toml")).unwrap();
-    let robot: Vec<String> = golden("rlgym_walk.json")
-        .joint_names
-        .into_iter()
-        .filter(|n| n != "left_knee_joint")
-        .collect();
+    let robot: Vec<String> = golden("rlgym_walk.json").joint_names.into_iter().filter(|n| n != "left_knee_joint").collect();
     let e = err_of(Tracker::new(p, &robot, None, &TrackerOptions::default()));
     assert!(e.contains("'left_knee_joint'"), "{e}");
 }
@@ -151,14 +107,7 @@ fn metadata_gains_and_names_are_read() {
 #[test]
 fn dance_action_scale_is_quarter_effort_over_kp() {
     let p = policy_from("p.toml", &spec_text("holosoma_g1_29dof_dance.toml")).unwrap();
-    let want = [
-        0.547546465219,
-        0.350661466378,
-        0.547546465219,
-        0.350661466378,
-        0.438577313919,
-        0.438577313919,
-    ];
+    let want = [0.547546465219, 0.350661466378, 0.547546465219, 0.350661466378, 0.438577313919, 0.438577313919];
     for (a, b) in p.action_scale.iter().zip(want) {
         assert!((a - b).abs() < 1e-8, "{a} vs {b}");
     }
@@ -170,18 +119,9 @@ fn dance_action_scale_is_quarter_effort_over_kp() {
 fn external_joints_take_the_motion_goal() {
     let g = golden("holosoma_loco.json");
     let spec = spec_text("holosoma_g1_29dof_loco.toml");
-    let mut plain = tracker(
-        policy_from("p.toml", &spec).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
-    let opts = TrackerOptions {
-        external_joints: vec![
-            "left_shoulder_pitch_joint".into(),
-            "right_elbow_joint".into(),
-        ],
-        ..Default::default()
-    };
+    let mut plain = tracker(policy_from("p.toml", &spec).unwrap(), &g, &TrackerOptions::default());
+    let opts =
+        TrackerOptions { external_joints: vec!["left_shoulder_pitch_joint".into(), "right_elbow_joint".into()], ..Default::default() };
     let mut ext = tracker(policy_from("p.toml", &spec).unwrap(), &g, &opts);
     let (mut a, mut b) = (JointTargets::zeroed(), JointTargets::zeroed());
     let mut goal = MotionGoal::zeroed();
@@ -196,11 +136,7 @@ fn external_joints_take_the_motion_goal() {
         let s = state_of(t);
         plain.tick(&s, command_of(t), true).unwrap();
         ext.tick(&s, command_of(t), true).unwrap();
-        assert_eq!(
-            plain.last_obs(),
-            ext.last_obs(),
-            "the observation must not see the external targets"
-        );
+        assert_eq!(plain.last_obs(), ext.last_obs(), "the observation must not see the external targets");
         plain.fill_targets(&mut a);
         ext.fill_targets(&mut b);
         for j in 0..29 {
@@ -213,16 +149,8 @@ fn external_joints_take_the_motion_goal() {
             assert_eq!(b.mask[j], 1);
         }
     }
-    let bad = TrackerOptions {
-        external_joints: vec!["left_hand_thumb_joint".into()],
-        ..Default::default()
-    };
-    let e = err_of(Tracker::new(
-        policy_from("p.toml", &spec).unwrap(),
-        &g.joint_names,
-        None,
-        &bad,
-    ));
+    let bad = TrackerOptions { external_joints: vec!["left_hand_thumb_joint".into()], ..Default::default() };
+    let e = err_of(Tracker::new(policy_from("p.toml", &spec).unwrap(), &g.joint_names, None, &bad));
     assert!(e.contains("left_hand_thumb_joint"), "{e}");
 }
 
@@ -230,21 +158,10 @@ fn external_joints_take_the_motion_goal() {
 /// fresh tracker's first tick (LSTM state and phase untouched).
 #[test]
 fn default_pose_tick_does_not_advance_state() {
-    for (spec, gf) in [
-        ("unitree_rlgym_g1_walk.toml", "rlgym_walk.json"),
-        ("holosoma_g1_29dof_loco.toml", "holosoma_loco.json"),
-    ] {
+    for (spec, gf) in [("unitree_rlgym_g1_walk.toml", "rlgym_walk.json"), ("holosoma_g1_29dof_loco.toml", "holosoma_loco.json")] {
         let g = golden(gf);
-        let mut a = tracker(
-            policy_from("p.toml", &spec_text(spec)).unwrap(),
-            &g,
-            &TrackerOptions::default(),
-        );
-        let mut b = tracker(
-            policy_from("p.toml", &spec_text(spec)).unwrap(),
-            &g,
-            &TrackerOptions::default(),
-        );
+        let mut a = tracker(policy_from("p.toml", &spec_text(spec)).unwrap(), &g, &TrackerOptions::default());
+        let mut b = tracker(policy_from("p.toml", &spec_text(spec)).unwrap(), &g, &TrackerOptions::default());
         let s0 = state_of(&g.ticks[0]);
         let s1 = state_of(&g.ticks[1]);
         let info = a.tick(&s0, [0.5, 0.0, 0.0], false).unwrap();
@@ -265,22 +182,16 @@ fn default_pose_tick_does_not_advance_state() {
 #[test]
 fn reset_restarts_the_policy() {
     let g = golden("rlgym_walk.json");
-    let mut a = tracker(
-        policy_from("p.toml", &spec_text("unitree_rlgym_g1_walk.toml")).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut a = tracker(policy_from("p.toml", &spec_text("unitree_rlgym_g1_walk.toml")).unwrap(), &g, &TrackerOptions::default());
     let first: Vec<f64> = {
-        a.tick(&state_of(&g.ticks[1]), [0.5, 0.0, 0.0], true)
-            .unwrap();
+        a.tick(&state_of(&g.ticks[1]), [0.5, 0.0, 0.0], true).unwrap();
         a.last_target().to_vec()
     };
     for t in g.ticks.iter().skip(2).take(10) {
         a.tick(&state_of(t), [0.5, 0.0, 0.0], true).unwrap();
     }
     a.reset();
-    a.tick(&state_of(&g.ticks[1]), [0.5, 0.0, 0.0], true)
-        .unwrap();
+    a.tick(&state_of(&g.ticks[1]), [0.5, 0.0, 0.0], true).unwrap();
     assert_eq!(a.last_target(), &first[..]);
 }
 
@@ -320,24 +231,12 @@ fn dance_static_reference_holds_default_pose() {
 #[test]
 fn q_ref_exists_only_with_a_motion_reference() {
     let g = golden("holosoma_dance.json");
-    let mut d = tracker(
-        policy_from("d.toml", &spec_text("holosoma_g1_29dof_dance.toml")).unwrap(),
-        &g,
-        &TrackerOptions::default(),
-    );
+    let mut d = tracker(policy_from("d.toml", &spec_text("holosoma_g1_29dof_dance.toml")).unwrap(), &g, &TrackerOptions::default());
     let s = state_of(&g.ticks[0]);
     assert!(d.tick(&s, [0.0; 3], true).unwrap().q_ref_err.is_some());
     let gl = golden("holosoma_loco.json");
-    let mut l = tracker(
-        policy_from("l.toml", &spec_text("holosoma_g1_29dof_loco.toml")).unwrap(),
-        &gl,
-        &TrackerOptions::default(),
-    );
-    assert!(l
-        .tick(&state_of(&gl.ticks[0]), [0.0; 3], true)
-        .unwrap()
-        .q_ref_err
-        .is_none());
+    let mut l = tracker(policy_from("l.toml", &spec_text("holosoma_g1_29dof_loco.toml")).unwrap(), &gl, &TrackerOptions::default());
+    assert!(l.tick(&state_of(&gl.ticks[0]), [0.0; 3], true).unwrap().q_ref_err.is_none());
     assert!(l.q_ref().is_none());
 }
 
@@ -349,31 +248,12 @@ fn bin() -> std::process::Command {
 
 #[test]
 fn check_spec_validates_every_shipped_spec() {
-    for f in [
-        "unitree_rlgym_g1_walk.toml",
-        "holosoma_g1_29dof_loco.toml",
-        "holosoma_g1_29dof_dance.toml",
-        "holosoma_g1_29dof_dance_static.toml",
-    ] {
-        let robot = if f.starts_with("unitree") {
-            "config/robots/g1_12dof.toml"
-        } else {
-            "config/robots/g1_29dof_holosoma.toml"
-        };
-        let out = bin()
-            .args([
-                "--check-spec",
-                &format!("config/policies/{f}"),
-                "--robot",
-                robot,
-            ])
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{f}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+    for f in
+        ["unitree_rlgym_g1_walk.toml", "holosoma_g1_29dof_loco.toml", "holosoma_g1_29dof_dance.toml", "holosoma_g1_29dof_dance_static.toml"]
+    {
+        let robot = if f.starts_with("unitree") { "config/robots/g1_12dof.toml" } else { "config/robots/g1_29dof_holosoma.toml" };
+        let out = bin().args(["--check-spec", &format!("config/policies/{f}"), "--robot", robot]).output().unwrap();
+        assert!(out.status.success(), "{f}: {}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["ok"], true);
     }
@@ -381,33 +261,15 @@ fn check_spec_validates_every_shipped_spec() {
 
 #[test]
 fn missing_onnxruntime_says_how_to_fix_it() {
-    let out = bin()
-        .args([
-            "--check-spec",
-            "config/policies/holosoma_g1_29dof_loco.toml",
-        ])
-        .env_remove("ORT_DYLIB_PATH")
-        .output()
-        .unwrap();
+    let out = bin().args(["--check-spec", "config/policies/holosoma_g1_29dof_loco.toml"]).env_remove("ORT_DYLIB_PATH").output().unwrap();
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        e.contains("ORT_DYLIB_PATH") && e.contains("scripts/setup"),
-        "{e}"
-    );
+    assert!(e.contains("ORT_DYLIB_PATH") && e.contains("scripts/setup"), "{e}");
     let out = bin()
-        .args([
-            "--check-spec",
-            "config/policies/holosoma_g1_29dof_loco.toml",
-        ])
+        .args(["--check-spec", "config/policies/holosoma_g1_29dof_loco.toml"])
         .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")
         .output()
         .unwrap();
     let e = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success()
-            && e.contains("/nonexistent/libonnxruntime.so")
-            && e.contains("scripts/setup"),
-        "{e}"
-    );
+    assert!(!out.status.success() && e.contains("/nonexistent/libonnxruntime.so") && e.contains("scripts/setup"), "{e}");
 }

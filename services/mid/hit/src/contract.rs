@@ -105,10 +105,20 @@ impl Contract {
         let get = |key: &'static str| -> Result<&str, ContractError> {
             md.get(key).map(String::as_str).ok_or_else(|| ContractError::Missing { model: model.into(), key, present: present.clone() })
         };
-        let bad = |key: &'static str, value: &str, expected: &'static str| ContractError::Bad { model: model.into(), key, value: value.into(), expected };
+        let bad = |key: &'static str, value: &str, expected: &'static str| ContractError::Bad {
+            model: model.into(),
+            key,
+            value: value.into(),
+            expected,
+        };
         let version = get("g1rt.contract")?;
         if version != CONTRACT {
-            return Err(ContractError::Mismatch { model: model.into(), what: "contract version (g1rt.contract)".into(), expected: CONTRACT.into(), found: version.into() });
+            return Err(ContractError::Mismatch {
+                model: model.into(),
+                what: "contract version (g1rt.contract)".into(),
+                expected: CONTRACT.into(),
+                found: version.into(),
+            });
         }
         let strings = |key: &'static str| -> Result<Vec<String>, ContractError> {
             let v = get(key)?;
@@ -154,9 +164,19 @@ impl Contract {
         let ns = self.state_joints.len();
         let na = self.action_joints.len();
         if ns == 0 || na == 0 || self.chunk == 0 || self.cameras.is_empty() || self.height_px == 0 || self.width_px == 0 {
-            return Err(self.mismatch("sizes (state joints, action joints, chunk, cameras, image)", "all non-zero", format!("{ns}, {na}, {}, {}, {}×{}", self.chunk, self.cameras.len(), self.height_px, self.width_px)));
+            return Err(self.mismatch(
+                "sizes (state joints, action joints, chunk, cameras, image)",
+                "all non-zero",
+                format!("{ns}, {na}, {}, {}, {}×{}", self.chunk, self.cameras.len(), self.height_px, self.width_px),
+            ));
         }
-        for (key, len, n) in [("g1rt.qpos_mean", self.qpos_mean.len(), ns), ("g1rt.qpos_std", self.qpos_std.len(), ns), ("g1rt.action_mean", self.action_mean.len(), na), ("g1rt.action_std", self.action_std.len(), na), ("g1rt.joint_mask", self.joint_mask.len(), na)] {
+        for (key, len, n) in [
+            ("g1rt.qpos_mean", self.qpos_mean.len(), ns),
+            ("g1rt.qpos_std", self.qpos_std.len(), ns),
+            ("g1rt.action_mean", self.action_mean.len(), na),
+            ("g1rt.action_std", self.action_std.len(), na),
+            ("g1rt.joint_mask", self.joint_mask.len(), na),
+        ] {
             if len != n {
                 return Err(self.mismatch(format!("length of {key}"), n, len));
             }
@@ -183,11 +203,19 @@ impl Contract {
         for (kind, want, have) in [("input", &want_in[..], inputs), ("output", &want_out[..], outputs)] {
             for (name, dims) in want {
                 let Some((_, found)) = have.iter().find(|(n, _)| n == name) else {
-                    return Err(self.mismatch(format!("{kind} tensor '{name}'"), format!("{dims:?}"), format!("no such {kind}; the model has: {}", fmt(have))));
+                    return Err(self.mismatch(
+                        format!("{kind} tensor '{name}'"),
+                        format!("{dims:?}"),
+                        format!("no such {kind}; the model has: {}", fmt(have)),
+                    ));
                 };
                 let ok = found.len() == dims.len() && found.iter().zip(dims).all(|(f, d)| *f < 0 || f == d);
                 if !ok {
-                    return Err(self.mismatch(format!("shape of {kind} tensor '{name}' (from the contract's cameras, image_hw, joints and chunk)"), format!("{dims:?}"), format!("{found:?}")));
+                    return Err(self.mismatch(
+                        format!("shape of {kind} tensor '{name}' (from the contract's cameras, image_hw, joints and chunk)"),
+                        format!("{dims:?}"),
+                        format!("{found:?}"),
+                    ));
                 }
             }
         }
@@ -210,21 +238,41 @@ impl Contract {
     fn index_of(&self, names: &[String], robot: &[String], key: &str) -> Result<Vec<usize>, ContractError> {
         names
             .iter()
-            .map(|n| robot.iter().position(|r| r == n).ok_or_else(|| self.mismatch(format!("joint '{n}' of {key}"), format!("one of the robot's {} joints", robot.len()), "not on this robot (model/robot mismatch)")))
+            .map(|n| {
+                robot.iter().position(|r| r == n).ok_or_else(|| {
+                    self.mismatch(
+                        format!("joint '{n}' of {key}"),
+                        format!("one of the robot's {} joints", robot.len()),
+                        "not on this robot (model/robot mismatch)",
+                    )
+                })
+            })
             .collect()
     }
 
     /// Checks the cameras the pipeline renders (names in id order, size) against the contract.
     pub fn check_cameras(&self, names: &[String], width_px: u32, height_px: u32) -> Result<Vec<usize>, ContractError> {
         if names.len() != self.cameras.len() {
-            return Err(self.mismatch("camera count", format!("{} ({})", self.cameras.len(), self.cameras.join(", ")), format!("{} in the pipeline's [cameras] ({})", names.len(), names.join(", "))));
+            return Err(self.mismatch(
+                "camera count",
+                format!("{} ({})", self.cameras.len(), self.cameras.join(", ")),
+                format!("{} in the pipeline's [cameras] ({})", names.len(), names.join(", ")),
+            ));
         }
         if (width_px, height_px) != (self.width_px, self.height_px) {
-            return Err(self.mismatch("image size", format!("{}×{} (g1rt.image_hw)", self.width_px, self.height_px), format!("{width_px}×{height_px} in [cameras]")));
+            return Err(self.mismatch(
+                "image size",
+                format!("{}×{} (g1rt.image_hw)", self.width_px, self.height_px),
+                format!("{width_px}×{height_px} in [cameras]"),
+            ));
         }
         self.cameras
             .iter()
-            .map(|c| names.iter().position(|n| n == c).ok_or_else(|| self.mismatch(format!("camera '{c}'"), "a camera of the pipeline's [cameras] names", format!("[{}]", names.join(", ")))))
+            .map(|c| {
+                names.iter().position(|n| n == c).ok_or_else(|| {
+                    self.mismatch(format!("camera '{c}'"), "a camera of the pipeline's [cameras] names", format!("[{}]", names.join(", ")))
+                })
+            })
             .collect()
     }
 }
@@ -290,7 +338,13 @@ pub(crate) mod tests {
         assert!(e.contains("320×240") && e.contains("640×480"), "{e}");
         let e = c.state_index(&["j0".into(), "j1".into()]).unwrap_err().to_string();
         assert!(e.contains("joint 'j2'") && e.contains("model/robot mismatch"), "{e}");
-        let e = c.check_tensors(&[("qpos".into(), vec![1, 12]), ("image".into(), vec![1, 2, 3, 240, 320])], &[("actions".into(), vec![1, 50, 2])]).unwrap_err().to_string();
+        let e = c
+            .check_tensors(
+                &[("qpos".into(), vec![1, 12]), ("image".into(), vec![1, 2, 3, 240, 320])],
+                &[("actions".into(), vec![1, 50, 2])],
+            )
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("'qpos'") && e.contains("[1, 3]") && e.contains("[1, 12]"), "{e}");
     }
 }

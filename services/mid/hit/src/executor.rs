@@ -439,10 +439,12 @@ mod tests {
 
     /// Chunk queried at `q`: a smooth ramp plus a per-query offset.
     fn chunk(q: u64, offset: f64) -> Vec<f64> {
-        (0..50).flat_map(|i| {
-            let t = (q + i) as f64 * 0.04;
-            [t.sin() + offset, 0.5 * t + offset]
-        }).collect()
+        (0..50)
+            .flat_map(|i| {
+                let t = (q + i) as f64 * 0.04;
+                [t.sin() + offset, 0.5 * t + offset]
+            })
+            .collect()
     }
 
     #[test]
@@ -451,7 +453,10 @@ mod tests {
         let ol = testing::boundary_jump(ChunkMode::OpenLoop, 3, 3000, 7);
         let te = testing::boundary_jump(ChunkMode::TemporalEnsemble, 3, 3000, 7);
         let bl = testing::boundary_jump(ChunkMode::Blend, 3, 3000, 7);
-        eprintln!("boundary jump: open_loop {:.4} rad, temporal_ensemble {:.4}, blend {:.4} (smooth floor {:.4}; chunks {} / {} / {})", ol.max_step_jump_rad, te.max_step_jump_rad, bl.max_step_jump_rad, ol.smooth_step_rad, ol.chunks, te.chunks, bl.chunks);
+        eprintln!(
+            "boundary jump: open_loop {:.4} rad, temporal_ensemble {:.4}, blend {:.4} (smooth floor {:.4}; chunks {} / {} / {})",
+            ol.max_step_jump_rad, te.max_step_jump_rad, bl.max_step_jump_rad, ol.smooth_step_rad, ol.chunks, te.chunks, bl.chunks
+        );
         assert!(ol.max_step_jump_rad > 5.0 * ol.smooth_step_rad, "the test skill's chunks must disagree: {ol:?}");
         assert!(te.max_step_jump_rad <= ol.max_step_jump_rad / 5.0, "{te:?} vs {ol:?}");
         assert!(bl.max_step_jump_rad <= ol.max_step_jump_rad / 5.0, "{bl:?} vs {ol:?}");

@@ -46,7 +46,10 @@ pub enum FrameInputError {
 #[inline]
 pub fn frame_into_chw(hdr: &FrameHeader, bytes: &[u8], want_w: u32, want_h: u32, out: &mut [f32]) -> Result<(), FrameInputError> {
     if hdr.encoding != encoding::RGB8 {
-        return Err(FrameInputError::Encoding { camera: hdr.camera_id, found: encoding::name(hdr.encoding).map(str::to_string).unwrap_or_else(|| hdr.encoding.to_string()) });
+        return Err(FrameInputError::Encoding {
+            camera: hdr.camera_id,
+            found: encoding::name(hdr.encoding).map(str::to_string).unwrap_or_else(|| hdr.encoding.to_string()),
+        });
     }
     if hdr.width_px != want_w || hdr.height_px != want_h {
         return Err(FrameInputError::Size { camera: hdr.camera_id, found_w: hdr.width_px, found_h: hdr.height_px, want_w, want_h });
@@ -79,7 +82,15 @@ mod tests {
     use super::*;
 
     fn hdr(w: u32, h: u32, stride: u32) -> FrameHeader {
-        FrameHeader { camera_id: 1, width_px: w, height_px: h, encoding: encoding::RGB8, stride_bytes: stride, data_bytes: stride * h, ..Default::default() }
+        FrameHeader {
+            camera_id: 1,
+            width_px: w,
+            height_px: h,
+            encoding: encoding::RGB8,
+            stride_bytes: stride,
+            data_bytes: stride * h,
+            ..Default::default()
+        }
     }
 
     #[test]

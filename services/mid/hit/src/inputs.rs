@@ -65,7 +65,8 @@ impl Inputs {
             }
             if let (Some(f), Some(img)) = (newest, image.as_mut()) {
                 let (w, h) = (img.width_px, img.height_px);
-                frame_into_chw(f.header(), f.data(), w, h, img.slot_mut(slot)).with_context(|| format!("camera {}", self.slot_camera[slot]))?;
+                frame_into_chw(f.header(), f.data(), w, h, img.slot_mut(slot))
+                    .with_context(|| format!("camera {}", self.slot_camera[slot]))?;
                 self.frame_sim_ns[slot] = f.header().header.sim_time_ns;
                 self.frames_used += 1;
             }

@@ -182,7 +182,13 @@ impl SkillHost {
     /// Steps skill `q.skill` at the step of `state` (activating it first when `q.activation` is new
     /// to it: it starts over with the newest handover), chunk into `chunk` when given; keeps what
     /// it hands over. Returns its locomotion command.
-    pub fn answer(&mut self, q: &Query, state: &RobotState, objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+    pub fn answer(
+        &mut self,
+        q: &Query,
+        state: &RobotState,
+        objects: Option<&ObjectStates>,
+        chunk: Option<&mut [f64]>,
+    ) -> anyhow::Result<[f64; 3]> {
         let skill = self.skills[q.skill].as_mut();
         if self.activation[q.skill] != Some(q.activation) {
             self.activation[q.skill] = Some(q.activation);
@@ -289,7 +295,11 @@ pub fn sequence_controls(sequence: &[(f64, String)], names: &[String]) -> anyhow
         if n == "none" {
             c.args[1] = 1.0;
         } else {
-            c.args[0] = names.iter().position(|s| s == n).with_context(|| format!("[hit] sequence: '{n}' is not one of the skills {names:?} (or \"none\")"))? as f64;
+            c.args[0] = names
+                .iter()
+                .position(|s| s == n)
+                .with_context(|| format!("[hit] sequence: '{n}' is not one of the skills {names:?} (or \"none\")"))?
+                as f64;
         }
         v.push(((t * 1e9).round() as u64, c));
     }
@@ -747,7 +757,13 @@ mod tests {
             self.stepped = false;
             self.log.lock().expect("log").activations.push(handover);
         }
-        fn step(&mut self, k: u64, _state: &RobotState, _objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+        fn step(
+            &mut self,
+            k: u64,
+            _state: &RobotState,
+            _objects: Option<&ObjectStates>,
+            chunk: Option<&mut [f64]>,
+        ) -> anyhow::Result<[f64; 3]> {
             self.log.lock().expect("log").steps.push((k, chunk.is_some()));
             if let Some(out) = chunk {
                 chunk_of(k, (self.offset)(k), out);
@@ -766,7 +782,13 @@ mod tests {
         fake_with(name, Box::new(move |q| per_step * q as f64), every_tick, command, mark)
     }
 
-    fn fake_with(name: &str, offset: Box<dyn Fn(u64) -> f64 + Send>, every_tick: bool, command: [f64; 3], mark: f64) -> (Box<dyn Skill>, Arc<Mutex<Log>>) {
+    fn fake_with(
+        name: &str,
+        offset: Box<dyn Fn(u64) -> f64 + Send>,
+        every_tick: bool,
+        command: [f64; 3],
+        mark: f64,
+    ) -> (Box<dyn Skill>, Arc<Mutex<Log>>) {
         let log = Arc::new(Mutex::new(Log::default()));
         (Box::new(FakeSkill { name: name.into(), offset, every_tick, command, mark, stepped: false, log: log.clone() }), log)
     }
@@ -798,10 +820,18 @@ mod tests {
     }
 
     impl Outputs for Recorder {
-        fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()> {
+        fn publish(
+            &mut self,
+            step: u64,
+            active: Option<usize>,
+            q_ref: &[f64],
+            q_ref_next: &[f64],
+            command: [f64; 3],
+        ) -> anyhow::Result<()> {
             let mut g = MotionGoal::zeroed();
             // Action joints 0, 1 are robot joints 15, 22; joint 1 masked off.
-            ActionJoints { n_robot: 29, action_index: vec![15, 22], mask: vec![true, false] }.fill_q_ref(&mut g, step, q_ref, q_ref_next, command);
+            ActionJoints { n_robot: 29, action_index: vec![15, 22], mask: vec![true, false] }
+                .fill_q_ref(&mut g, step, q_ref, q_ref_next, command);
             self.goals.push(g);
             self.steps.push((step, active, q_ref.to_vec(), q_ref_next.to_vec(), command));
             Ok(())
@@ -1074,7 +1104,8 @@ mod tests {
                 Ok([0.0; 3])
             }
         }
-        let (mut layer, mut src) = lockstep(config(ChunkMode::OpenLoop, &["cams"], &[false], Some(0), vec![]), vec![Box::new(Cams(vec![0.0; 6]))], &c);
+        let (mut layer, mut src) =
+            lockstep(config(ChunkMode::OpenLoop, &["cams"], &[false], Some(0), vec![]), vec![Box::new(Cams(vec![0.0; 6]))], &c);
         let mut out = Recorder::default();
         let mut s = RobotState::zeroed();
         s.header.sim_time_ns = 3 * STEP_NS + 1_000_000;
@@ -1110,7 +1141,14 @@ mod tests {
                 let mut buf = vec![0.0; L * D];
                 chunk_of(at, at as f64, &mut buf);
                 let error = std::mem::take(&mut self.fail_next).then(|| "inference failed".to_string());
-                self.arrived.push_back(Done { skill: q.skill, query_step: at, buf, inference_ns: self.latency * STEP_NS, error, command: [0.0; 3] });
+                self.arrived.push_back(Done {
+                    skill: q.skill,
+                    query_step: at,
+                    buf,
+                    inference_ns: self.latency * STEP_NS,
+                    error,
+                    command: [0.0; 3],
+                });
             }
         }
     }
@@ -1139,7 +1177,15 @@ mod tests {
     fn realtime(mode: ChunkMode, latency: u64) -> (Layer, Async, Recorder) {
         let c = clock(1000);
         let layer = Layer::new(config(mode, &["a", "b"], &[false, false], Some(0), vec![]), Box::new(c));
-        let src = Async { ready: true, latency, pending: VecDeque::new(), arrived: VecDeque::new(), sent: vec![], now: Rc::new(RefCell::new(0)), fail_next: false };
+        let src = Async {
+            ready: true,
+            latency,
+            pending: VecDeque::new(),
+            arrived: VecDeque::new(),
+            sent: vec![],
+            now: Rc::new(RefCell::new(0)),
+            fail_next: false,
+        };
         (layer, src, Recorder::default())
     }
 

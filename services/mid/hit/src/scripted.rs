@@ -257,7 +257,9 @@ struct BoxObj {
 }
 
 fn find_box(o: &ObjectStates, name: &str) -> anyhow::Result<BoxObj> {
-    let i = o.find(name).with_context(|| format!("scripted skill: '{name}' is not in the sim's ObjectStates (add it to scene.tracked_bodies)"))?;
+    let i = o
+        .find(name)
+        .with_context(|| format!("scripted skill: '{name}' is not in the sim's ObjectStates (add it to scene.tracked_bodies)"))?;
     let body = Pose::from_wxyz(o.pos_in_world_m[i], o.quat_wxyz[i]);
     let c = body.to_world(&V3::from(o.geom_offset_m[i]));
     Ok(BoxObj { pose: Pose { p: c, r: body.r }, half: V3::from(o.half_extents_m[i]) })
@@ -369,7 +371,10 @@ pub fn arm_gains(sc: &SkillConfig, robot_joints: &[String]) -> anyhow::Result<Op
     };
     let mut out = Vec::with_capacity(14);
     for (i, n) in arm_joint_names().iter().enumerate() {
-        let r = robot_joints.iter().position(|j| j == n).with_context(|| format!("skill '{}': arm gains: the robot has no joint '{n}'", sc.name))?;
+        let r = robot_joints
+            .iter()
+            .position(|j| j == n)
+            .with_context(|| format!("skill '{}': arm gains: the robot has no joint '{n}'", sc.name))?;
         out.push((r, kp[i], kd[i]));
     }
     Ok(Some(out))
@@ -378,22 +383,37 @@ pub fn arm_gains(sc: &SkillConfig, robot_joints: &[String]) -> anyhow::Result<Op
 impl ScriptedSkill {
     /// Builds the skill from its config: the robot's MJCF (`robot_mjcf`) and joints (robot order).
     pub fn new(sc: &SkillConfig, robot_mjcf: &std::path::Path, robot_joints: &[String], q_init: &[f64]) -> anyhow::Result<Self> {
-        let script_name = sc.script.as_deref().with_context(|| format!("skill '{}': backend = \"scripted\" needs script = \"push\" | \"pick\" | \"place\"", sc.name))?;
-        let script = Script::parse(script_name).with_context(|| format!("skill '{}': unknown script '{script_name}' (known: push, pick, place)", sc.name))?;
+        let script_name = sc
+            .script
+            .as_deref()
+            .with_context(|| format!("skill '{}': backend = \"scripted\" needs script = \"push\" | \"pick\" | \"place\"", sc.name))?;
+        let script = Script::parse(script_name)
+            .with_context(|| format!("skill '{}': unknown script '{script_name}' (known: push, pick, place)", sc.name))?;
         if sc.model.is_some() {
             bail!("skill '{}': a scripted skill takes no model", sc.name);
         }
         let machine = Machine::new(&sc.name, script, &sc.params)?;
         let common = machine.common();
         let model = Model::from_mjcf(robot_mjcf).with_context(|| format!("skill '{}': kinematics of {}", sc.name, robot_mjcf.display()))?;
-        let map = JointMap::new(&model, robot_joints).with_context(|| format!("skill '{}': robot joints in {}", sc.name, robot_mjcf.display()))?;
+        let map = JointMap::new(&model, robot_joints)
+            .with_context(|| format!("skill '{}': robot joints in {}", sc.name, robot_mjcf.display()))?;
         let ow = common.hand_orient_weight_m_rad.max(common.grip_orient_weight_m_rad).max(0.0);
-        let cfg = IkConfig { damping: 0.03, max_iterations: 40, max_step_rad: 0.15, tolerance_m: 5e-4, tolerance_rad: 0.02, orientation_weight_m_per_rad: ow.max(1e-9), ..IkConfig::default() };
+        let cfg = IkConfig {
+            damping: 0.03,
+            max_iterations: 40,
+            max_step_rad: 0.15,
+            tolerance_m: 5e-4,
+            tolerance_rad: 0.02,
+            orientation_weight_m_per_rad: ow.max(1e-9),
+            ..IkConfig::default()
+        };
         let ik = [ArmIk::g1(&model, ArmSide::Left, "pelvis", cfg)?, ArmIk::g1(&model, ArmSide::Right, "pelvis", cfg)?];
         let names = arm_joint_names();
         let mut action_index = Vec::new();
         for n in &names {
-            action_index.push(robot_joints.iter().position(|r| r == n).with_context(|| format!("skill '{}': the robot has no joint '{n}'", sc.name))?);
+            action_index.push(
+                robot_joints.iter().position(|r| r == n).with_context(|| format!("skill '{}': the robot has no joint '{n}'", sc.name))?,
+            );
         }
         // For the report (the service publishes them from arm_gains).
         let gains = arm_gains(sc, robot_joints)?.map(|g| (g.iter().map(|x| x.1).collect(), g.iter().map(|x| x.2).collect()));
@@ -595,11 +615,30 @@ impl ScriptedSkill {
     /// command, palms and their targets on stderr (every 0.2 s; not a real-time path).
     fn debug_lines(&mut self, t: f64, s: &RobotState, o: &ObjectStates, pel: &Pose) -> anyhow::Result<()> {
         if let Ok(ob) = find_box(o, "obstacle") {
-            eprintln!("scripted {} t {t:.2} obstacle ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3}", self.name, ob.pose.p.x, ob.pose.p.y, ob.pose.p.z, ob.pose.yaw(), ob.pose.r[(2, 2)].clamp(-1.0, 1.0).acos());
+            eprintln!(
+                "scripted {} t {t:.2} obstacle ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3}",
+                self.name,
+                ob.pose.p.x,
+                ob.pose.p.y,
+                ob.pose.p.z,
+                ob.pose.yaw(),
+                ob.pose.r[(2, 2)].clamp(-1.0, 1.0).acos()
+            );
         }
         if let Ok(b) = find_box(o, "bag") {
             let f: Vec<String> = (0..o.n_pairs as usize).map(|i| format!("{:.1}", o.contact_force_n[i])).collect();
-            eprintln!("scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}", self.name, b.pose.p.x, b.pose.p.y, b.pose.p.z, b.pose.yaw(), b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(), f.join(", "), self.bias[0].as_slice(), self.bias[1].as_slice());
+            eprintln!(
+                "scripted {} t {t:.2} bag ({:.3}, {:.3}, {:.3}) yaw {:.3} tilt {:.3} forces [{}] biasL {:.3?} biasR {:.3?}",
+                self.name,
+                b.pose.p.x,
+                b.pose.p.y,
+                b.pose.p.z,
+                b.pose.yaw(),
+                b.pose.r[(2, 2)].clamp(-1.0, 1.0).acos(),
+                f.join(", "),
+                self.bias[0].as_slice(),
+                self.bias[1].as_slice()
+            );
         }
         let palms = self.measured_palms(s)?;
         let tg = [0, 1].map(|a| self.target_at(t, a, Frame::Pelvis, pel).unwrap_or_default());
@@ -654,7 +693,8 @@ impl ScriptedSkill {
                 let bag = find_box(o, "bag")?;
                 let r = p.palm_radius_m;
                 let side = |w: f64, dz: f64| -> [(Frame, V3); 2] {
-                    [1.0, -1.0].map(|sg| (Frame::World, bag.pose.to_world(&V3::new(p.grasp_dx_m, sg * (bag.half.y + r + w), p.grasp_dz_m + dz))))
+                    [1.0, -1.0]
+                        .map(|sg| (Frame::World, bag.pose.to_world(&V3::new(p.grasp_dx_m, sg * (bag.half.y + r + w), p.grasp_dz_m + dz))))
                 };
                 let open = p.open_m;
                 let t1 = self.move_to(t, None, side(open, p.approach_dz_m), pel);
@@ -739,7 +779,8 @@ impl ScriptedSkill {
                 if let Some(h) = ho {
                     self.bias = h.bias_in_pelvis_m;
                 }
-                [1.0, -1.0].map(|sg| pel.to_local(&bag.pose.to_world(&V3::new(p.grasp_dx_m, sg * (bag.half.y + r - p.squeeze_m), p.grasp_dz_m))))
+                [1.0, -1.0]
+                    .map(|sg| pel.to_local(&bag.pose.to_world(&V3::new(p.grasp_dx_m, sg * (bag.half.y + r - p.squeeze_m), p.grasp_dz_m))))
             }
         };
         self.segs.push(Seg { t0: t, dur: 0.0, arms: [0, 1].map(|a| ArmPath { frame: Frame::Pelvis, from: grip[a], to: grip[a] }) });
@@ -1070,13 +1111,16 @@ mod tests {
 
     /// skills-g1's start pose (robot order).
     const Q_INIT: [f64; 29] = [
-        -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, 0.0, 0.0, 0.0, 0.2, 0.2, 0.0, 0.6, 0.0, 0.0, 0.0, 0.2, -0.2, 0.0, 0.6, 0.0, 0.0,
-        0.0,
+        -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, -0.312, 0.0, 0.0, 0.669, -0.363, 0.0, 0.0, 0.0, 0.0, 0.2, 0.2, 0.0, 0.6, 0.0, 0.0, 0.0, 0.2,
+        -0.2, 0.0, 0.6, 0.0, 0.0, 0.0,
     ];
 
     fn skill(script: &str, params: &str) -> ScriptedSkill {
-        let rc: rt_common::config::RobotConfig = rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).expect("robot config");
-        let sc: SkillConfig = toml::from_str(&format!("name = \"{script}\"\nbackend = \"scripted\"\nscript = \"{script}\"\nparams = {{ {params} }}")).expect("skill config");
+        let rc: rt_common::config::RobotConfig =
+            rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).expect("robot config");
+        let sc: SkillConfig =
+            toml::from_str(&format!("name = \"{script}\"\nbackend = \"scripted\"\nscript = \"{script}\"\nparams = {{ {params} }}"))
+                .expect("skill config");
         ScriptedSkill::new(&sc, &root().join(&rc.mjcf), &rc.joints, &Q_INIT).unwrap_or_else(|e| panic!("{e:#}"))
     }
 
@@ -1113,8 +1157,10 @@ mod tests {
 
     #[test]
     fn a_misspelled_parameter_fails_when_the_skill_is_built_naming_key_and_skill() {
-        let rc: rt_common::config::RobotConfig = rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).expect("robot config");
-        let sc: SkillConfig = toml::from_str("name = \"grab\"\nbackend = \"scripted\"\nscript = \"pick\"\nparams = { standof_m = 0.3 }").expect("skill config");
+        let rc: rt_common::config::RobotConfig =
+            rt_common::config::load_toml(&root().join("config/robots/g1_29dof_holosoma.toml")).expect("robot config");
+        let sc: SkillConfig = toml::from_str("name = \"grab\"\nbackend = \"scripted\"\nscript = \"pick\"\nparams = { standof_m = 0.3 }")
+            .expect("skill config");
         let e = ScriptedSkill::new(&sc, &root().join(&rc.mjcf), &rc.joints, &Q_INIT).err().expect("refused");
         let m = format!("{e:#}");
         assert!(m.contains("'grab'") && m.contains("standof_m") && m.contains("standoff_m"), "{m}");
@@ -1147,7 +1193,11 @@ mod tests {
             assert_eq!(Some(grip[a]), pick.target_at(t, a, Frame::Pelvis, &pel), "arm {a}: pick's planned target at its last step");
         }
         assert_eq!(h.bias_in_pelvis_m, pick.bias);
-        assert!(h.bias_in_pelvis_m.iter().any(|b| b.norm() > 1e-6), "the palm correction has integrated something: {:?}", h.bias_in_pelvis_m);
+        assert!(
+            h.bias_in_pelvis_m.iter().any(|b| b.norm() > 1e-6),
+            "the palm correction has integrated something: {:?}",
+            h.bias_in_pelvis_m
+        );
         // Palms beside the bag's side faces (bag half width 0.10 + palm radius 0.05), left at +y.
         assert!(grip[0].y > 0.10 && grip[1].y < -0.10, "{grip:?}");
         // Place starts from exactly those targets with pick's offsets (palm_ki 0: no correction of its own yet).

@@ -11,7 +11,9 @@
 
 use crate::executor::ExecConfig;
 use crate::inputs::{Inputs, LockstepInputs};
-use crate::layer::{ActionJoints, Answer, ChunkSource, Done, InlineSource, Layer, LayerConfig, MonotonicClock, Outputs, Query, SkillHost, Stepped};
+use crate::layer::{
+    ActionJoints, Answer, ChunkSource, Done, InlineSource, Layer, LayerConfig, MonotonicClock, Outputs, Query, SkillHost, Stepped,
+};
 use crate::scripted::ScriptedSkill;
 use crate::skill::{OnnxSkill, Skill};
 use anyhow::{bail, Context};
@@ -20,7 +22,9 @@ use rt_common::config::{HitConfig, Mode, Pipeline, RobotConfig, SkillBackend};
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::ServiceArgs;
-use shared_types::{names, service_kind, service_state, state_flags, Control, JointGains, MotionGoal, ObjectStates, RobotInfo, RobotState, MAX_JOINTS};
+use shared_types::{
+    names, service_kind, service_state, state_flags, Control, JointGains, MotionGoal, ObjectStates, RobotInfo, RobotState, MAX_JOINTS,
+};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -111,13 +115,28 @@ pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String],
         let s = match sc.backend {
             SkillBackend::Onnx => {
                 let cams = cams.context(NO_CAMERAS)?;
-                let model = sc.model.as_ref().with_context(|| format!("skill '{}': an ONNX skill needs model = \"….onnx\" (or backend = \"scripted\")", sc.name))?;
+                let model = sc
+                    .model
+                    .as_ref()
+                    .with_context(|| format!("skill '{}': an ONNX skill needs model = \"….onnx\" (or backend = \"scripted\")", sc.name))?;
                 if sc.script.is_some() || !sc.params.is_empty() {
                     bail!("skill '{}': script and params belong to backend = \"scripted\"", sc.name);
                 }
-                let s = OnnxSkill::load(&sc.name, model, hc.intra_threads as usize, robot_joints, &cams.names, (cams.width_px, cams.height_px))?;
+                let s = OnnxSkill::load(
+                    &sc.name,
+                    model,
+                    hc.intra_threads as usize,
+                    robot_joints,
+                    &cams.names,
+                    (cams.width_px, cams.height_px),
+                )?;
                 if (s.contract.rate_hz - 1e9 / STEP_NS as f64).abs() > 1e-6 {
-                    bail!("skill '{}' ({}): g1rt.rate_hz {} — this runtime plays skills at 25 Hz", s.name, s.contract.model, s.contract.rate_hz);
+                    bail!(
+                        "skill '{}' ({}): g1rt.rate_hz {} — this runtime plays skills at 25 Hz",
+                        s.name,
+                        s.contract.model,
+                        s.contract.rate_hz
+                    );
                 }
                 AnySkill::Onnx(s)
             }
@@ -184,7 +203,11 @@ impl Outputs for QrefOutputs {
 fn skill_cameras(skills: &[AnySkill], pipeline: &Pipeline) -> anyhow::Result<(Vec<usize>, usize, f64)> {
     let first_onnx = skills.iter().find_map(|s| if let AnySkill::Onnx(o) = s { Some(o) } else { None });
     Ok(match (first_onnx, pipeline.cameras.as_ref()) {
-        (Some(o), Some(cams)) => (o.contract.check_cameras(&cams.names, cams.width_px, cams.height_px)?, (cams.width_px * cams.height_px * 3) as usize + 4096, cams.rate_hz),
+        (Some(o), Some(cams)) => (
+            o.contract.check_cameras(&cams.names, cams.width_px, cams.height_px)?,
+            (cams.width_px * cams.height_px * 3) as usize + 4096,
+            cams.rate_hz,
+        ),
         _ => (Vec::new(), 4096, 25.0),
     })
 }
@@ -251,7 +274,12 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let skill_names: Vec<String> = skills.iter().map(|s| s.name().to_string()).collect();
     let sequence = crate::layer::sequence_controls(&hc.sequence, &skill_names)?;
     let active: Option<usize> = match &hc.active {
-        Some(n) => Some(skill_names.iter().position(|s| s == n).with_context(|| format!("[hit] active = '{n}' is not one of the skills {skill_names:?}"))?),
+        Some(n) => Some(
+            skill_names
+                .iter()
+                .position(|s| s == n)
+                .with_context(|| format!("[hit] active = '{n}' is not one of the skills {skill_names:?}"))?,
+        ),
         None => None,
     };
     let skills: Vec<Box<dyn Skill>> = skills.into_iter().map(AnySkill::into_skill).collect();
@@ -270,7 +298,14 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     };
     // The hold pose: the sim's initial joint positions (action order) — no state flows before GO.
     let hold: Vec<f64> = action_index.iter().map(|&r| info.q_init_rad[r]).collect();
-    let exec = ExecConfig { mode: hc.mode, chunk_len, dim, ensemble_k: hc.ensemble_k, blend_steps: hc.blend_steps, switch_blend_steps: hc.switch_blend_steps };
+    let exec = ExecConfig {
+        mode: hc.mode,
+        chunk_len,
+        dim,
+        ensemble_k: hc.ensemble_k,
+        blend_steps: hc.blend_steps,
+        switch_blend_steps: hc.switch_blend_steps,
+    };
     let cfg = LayerConfig { exec, hold, names: skill_names.clone(), steps_every_tick, active, sequence };
     let mut layer = Layer::new(cfg, Box::new(MonotonicClock));
     let spec = InputSpec { slot_camera, frame_limit, cams_rate_hz, objects, chunk_values: chunk_len * dim };
@@ -297,7 +332,14 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
 
 /// Lockstep: the step runs inline at each new 25 Hz step of the sim's states; returns the stop
 /// reason and the inputs report.
-fn run_lockstep(node: &ipc::RtNode, run: &str, mut io: Io, layer: &mut Layer, host: SkillHost, spec: InputSpec) -> anyhow::Result<(Io, &'static str, serde_json::Value)> {
+fn run_lockstep(
+    node: &ipc::RtNode,
+    run: &str,
+    mut io: Io,
+    layer: &mut Layer,
+    host: SkillHost,
+    spec: InputSpec,
+) -> anyhow::Result<(Io, &'static str, serde_json::Value)> {
     // Inline inference at each query step; frames and state from this thread's subscribers.
     let frames = Inputs::new(node, run, spec.slot_camera, spec.frame_limit)?;
     let inputs = LockstepInputs::new(node, run, frames, spec.objects)?;
@@ -382,7 +424,14 @@ impl ChunkSource for ThreadSource {
 
 /// Realtime: the inference thread and the 25 Hz loop; returns the stop reason and the inputs report
 /// (with the loop's scheduling and deadline misses).
-fn run_realtime(run: &str, mut io: Io, layer: &mut Layer, host: SkillHost, spec: InputSpec, hc: &HitConfig) -> anyhow::Result<(Io, &'static str, serde_json::Value)> {
+fn run_realtime(
+    run: &str,
+    mut io: Io,
+    layer: &mut Layer,
+    host: SkillHost,
+    spec: InputSpec,
+    hc: &HitConfig,
+) -> anyhow::Result<(Io, &'static str, serde_json::Value)> {
     let (q_tx, q_rx) = bounded::<Query>(1);
     let (d_tx, d_rx) = bounded::<Done>(2);
     let (pool_tx, pool_rx) = bounded::<Vec<f64>>(3);
@@ -392,7 +441,8 @@ fn run_realtime(run: &str, mut io: Io, layer: &mut Layer, host: SkillHost, spec:
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicBool::new(false));
     let thread = InferenceThread { run: run.to_string(), host, spec, q_rx, d_tx, pool_rx, stop: stop.clone(), ready: ready.clone() };
-    let th = std::thread::Builder::new().name("hit-inference".into()).spawn(move || thread.run()).context("spawning the inference thread")?;
+    let th =
+        std::thread::Builder::new().name("hit-inference".into()).spawn(move || thread.run()).context("spawning the inference thread")?;
     // Warm = models loaded and run once. Frames and state only flow after GO: until the inference
     // thread has both, no query is made and q_ref holds the start pose.
     let sched = if hc.sched_fifo {
@@ -420,7 +470,13 @@ fn run_realtime(run: &str, mut io: Io, layer: &mut Layer, host: SkillHost, spec:
     Ok((io, stop_reason, report))
 }
 
-fn realtime_loop(io: &mut Io, layer: &mut Layer, src: &mut ThreadSource, clock: &mut Periodic, th: &std::thread::JoinHandle<serde_json::Value>) -> anyhow::Result<&'static str> {
+fn realtime_loop(
+    io: &mut Io,
+    layer: &mut Layer,
+    src: &mut ThreadSource,
+    clock: &mut Periodic,
+    th: &std::thread::JoinHandle<serde_json::Value>,
+) -> anyhow::Result<&'static str> {
     let mut beat = monotonic_ns();
     let mut running = false;
     loop {
@@ -509,7 +565,11 @@ impl InferenceThread {
     fn body(mut self) -> anyhow::Result<serde_json::Value> {
         let node = ipc::node(&self.run, "hit-inference")?;
         let frames = Inputs::new(&node, &self.run, self.spec.slot_camera.clone(), self.spec.frame_limit)?;
-        let objects_sub = if self.spec.objects { Some(Sub::<ObjectStates>::new(&node, &names::sim_objects(self.run.as_str()), Qos::POLICY, 16)?) } else { None };
+        let objects_sub = if self.spec.objects {
+            Some(Sub::<ObjectStates>::new(&node, &names::sim_objects(self.run.as_str()), Qos::POLICY, 16)?)
+        } else {
+            None
+        };
         let cam_skill = self.host.first_with_cameras();
         let mut inp = ThreadInputs { frames, objects_sub, objects: None, cam_skill };
         // Inputs received: one frame per camera and a state (and objects for scripted skills).

@@ -101,7 +101,14 @@ pub struct OnnxSkill {
 impl OnnxSkill {
     /// Loads `path`, reads and checks its contract against the tensors, the robot's joints and the
     /// pipeline's cameras (`camera_names` in id order, frame size).
-    pub fn load(name: &str, path: &Path, intra_threads: usize, robot_joints: &[String], camera_names: &[String], frame_wh: (u32, u32)) -> Result<Self, SkillError> {
+    pub fn load(
+        name: &str,
+        path: &Path,
+        intra_threads: usize,
+        robot_joints: &[String],
+        camera_names: &[String],
+        frame_wh: (u32, u32),
+    ) -> Result<Self, SkillError> {
         let model = path.display().to_string();
         let merr = |m: String| SkillError::Model { model: model.clone(), message: m };
         if !path.exists() {
@@ -122,7 +129,8 @@ impl OnnxSkill {
         contract.check_cameras(camera_names, frame_wh.0, frame_wh.1)?;
         let ns = contract.state_joints.len();
         let img_len = contract.cameras.len() * 3 * (contract.height_px * contract.width_px) as usize;
-        let qpos = Tensor::from_array((vec![1i64, ns as i64], vec![0f32; ns].into_boxed_slice())).map_err(|e| merr(format!("tensor: {e}")))?;
+        let qpos =
+            Tensor::from_array((vec![1i64, ns as i64], vec![0f32; ns].into_boxed_slice())).map_err(|e| merr(format!("tensor: {e}")))?;
         let image = Tensor::from_array((
             vec![1i64, contract.cameras.len() as i64, 3, contract.height_px as i64, contract.width_px as i64],
             vec![0f32; img_len].into_boxed_slice(),
@@ -162,10 +170,15 @@ impl OnnxSkill {
             .run(rt_onnx::ort::inputs!["qpos" => &self.qpos, "image" => &self.image])
             .map_err(|e| SkillError::Model { model: model.clone(), message: format!("inference failed: {e}") })?;
         let v = outs.get("actions").ok_or_else(|| SkillError::Model { model: model.clone(), message: "no output 'actions'".into() })?;
-        let (_, a) = v.try_extract_tensor::<f32>().map_err(|e| SkillError::Model { model: model.clone(), message: format!("output 'actions': {e}") })?;
+        let (_, a) = v
+            .try_extract_tensor::<f32>()
+            .map_err(|e| SkillError::Model { model: model.clone(), message: format!("output 'actions': {e}") })?;
         let na = self.contract.action_joints.len();
         if a.len() != out.len() || a.len() != self.contract.chunk * na {
-            return Err(SkillError::Model { model, message: format!("output 'actions' has {} values, expected {}", a.len(), self.contract.chunk * na) });
+            return Err(SkillError::Model {
+                model,
+                message: format!("output 'actions' has {} values, expected {}", a.len(), self.contract.chunk * na),
+            });
         }
         let c = &self.contract;
         for (i, (o, v)) in out.iter_mut().zip(a.iter()).enumerate() {
@@ -187,7 +200,13 @@ impl Skill for OnnxSkill {
     }
 
     /// qpos from `state` (the frames are already in the image tensor), then the model, when a chunk is wanted.
-    fn step(&mut self, _k: u64, state: &RobotState, _objects: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+    fn step(
+        &mut self,
+        _k: u64,
+        state: &RobotState,
+        _objects: Option<&ObjectStates>,
+        chunk: Option<&mut [f64]>,
+    ) -> anyhow::Result<[f64; 3]> {
         if let Some(out) = chunk {
             self.set_qpos(&state.q_rad);
             self.run(out)?;

@@ -91,7 +91,15 @@ fn frames_reach_the_input_tensor_with_exactly_one_copy() {
     let n = (w * h * 3) as usize;
     let mut publ = FramePub::new(&node, &name, n, 1).unwrap();
     let mut sub = FrameSub::new(&node, &name, 2, n).unwrap();
-    let mut hdr = FrameHeader { camera_id: 0, width_px: w, height_px: h, encoding: encoding::RGB8, stride_bytes: w * 3, data_bytes: n as u32, ..Default::default() };
+    let mut hdr = FrameHeader {
+        camera_id: 0,
+        width_px: w,
+        height_px: h,
+        encoding: encoding::RGB8,
+        stride_bytes: w * 3,
+        data_bytes: n as u32,
+        ..Default::default()
+    };
     hdr.header.sim_time_ns = 40_000_000;
     // The "renderer" writes the pixels straight into the shared-memory loan.
     publ.send_with(hdr, |px| {
@@ -131,7 +139,9 @@ fn frames_reach_the_input_tensor_with_exactly_one_copy() {
 #[test]
 fn arm_gains_map_to_robot_joints_for_any_backend() {
     let rj = robot_joints();
-    let toml = |extra: &str| -> rt_common::config::SkillConfig { toml::from_str(&format!("name = \"pick\"\nmodel = \"x.onnx\"\n{extra}")).unwrap() };
+    let toml = |extra: &str| -> rt_common::config::SkillConfig {
+        toml::from_str(&format!("name = \"pick\"\nmodel = \"x.onnx\"\n{extra}")).unwrap()
+    };
     let sc = toml("arm_kp_nm_rad = [100.0, 100.0, 60.0, 100.0, 20.0, 20.0, 20.0]\narm_kd_nm_s_rad = [3.0, 3.0, 2.0, 3.0, 1.0, 1.0, 1.0]");
     let g = rt_hit::scripted::arm_gains(&sc, &rj).unwrap().unwrap();
     assert_eq!(g.len(), 14);

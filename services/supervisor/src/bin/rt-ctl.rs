@@ -64,7 +64,8 @@ fn main() {
         run = Some(args.remove(1));
         args.remove(0);
     }
-    let usage = "usage: scripts/ctl [--run ID] status | swap SERVICE [--set K=V]... | cmd VX VY YAW_RATE | damp | resume | reset | skill NAME|none";
+    let usage =
+        "usage: scripts/ctl [--run ID] status | swap SERVICE [--set K=V]... | cmd VX VY YAW_RATE | damp | resume | reset | skill NAME|none";
     let Some(verb) = args.first().cloned() else { fail(usage) };
     let mut req = CtlRequest::zeroed();
     req.request_id = (monotonic_ns() ^ ((std::process::id() as u64) << 40)) | 1;

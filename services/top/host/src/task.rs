@@ -432,7 +432,10 @@ impl Task {
             }
             self.drain_objects();
             if resend.swap(false, Ordering::SeqCst) {
-                let hit = self.sel.active().map(|(_, s)| self.s.cfg.skill_map.get(&s.skill_name).cloned().unwrap_or_else(|| s.skill_name.clone()));
+                let hit = self
+                    .sel
+                    .active()
+                    .map(|(_, s)| self.s.cfg.skill_map.get(&s.skill_name).cloned().unwrap_or_else(|| s.skill_name.clone()));
                 let t_s = last_state.map_or(0.0, |s| s.header.sim_time_ns as f64 * 1e-9);
                 // At once (args[2] = 0): the new instance has no step to wait for.
                 self.set_skill_at(hit.as_deref(), 0.0);
@@ -511,7 +514,8 @@ impl Task {
         loop {
             self.drain_objects();
             let frame_ok = !self.s.cameras || self.newest_frame_ns.load(Ordering::SeqCst) >= t_ns;
-            let world_ok = self.objects_sub.publishers() == 0 || self.world.as_ref().is_some_and(|w| w.sim_time_s * 1e9 + 0.5 >= t_ns as f64);
+            let world_ok =
+                self.objects_sub.publishers() == 0 || self.world.as_ref().is_some_and(|w| w.sim_time_s * 1e9 + 0.5 >= t_ns as f64);
             if (frame_ok && world_ok) || stop.load(Ordering::Relaxed) {
                 return;
             }
@@ -567,7 +571,10 @@ impl Task {
     fn newest_image(&self) -> Vec<Jpeg> {
         let newest = self.ring.lock().unwrap_or_else(|p| p.into_inner()).newest().map(|f| f.frame.clone());
         newest
-            .and_then(|f| Jpeg::from_rgb8_scaled(&f.rgb, f.width_px, f.height_px, self.s.vlm.monitor.max_width_px, self.s.vlm.monitor.jpeg_quality).ok())
+            .and_then(|f| {
+                Jpeg::from_rgb8_scaled(&f.rgb, f.width_px, f.height_px, self.s.vlm.monitor.max_width_px, self.s.vlm.monitor.jpeg_quality)
+                    .ok()
+            })
             .into_iter()
             .collect()
     }
@@ -602,7 +609,8 @@ impl Task {
         }
         match out {
             Ok(o) => {
-                let lines: Vec<String> = o.plan.iter().enumerate().map(|(i, s)| format!("  {}. {} — {}", i + 1, s.skill_name, s.description)).collect();
+                let lines: Vec<String> =
+                    o.plan.iter().enumerate().map(|(i, s)| format!("  {}. {} — {}", i + 1, s.skill_name, s.description)).collect();
                 self.info(format!("task: plan {} ({} attempts, {ms:.0} ms):\n{}", self.sel.plans() + 1, o.attempts, lines.join("\n")));
                 let a = self.sel.set_plan(o.plan, t_s);
                 self.act(a, t_s);
@@ -634,9 +642,13 @@ impl Task {
         if let Some(o) = &self.oracle_monitor {
             let w = self.world.clone().unwrap_or_default();
             let holding = self.s.checks.conditions.holding(&w);
-            let lits = |names: Option<&Vec<String>>| names.map(|v| v.iter().map(|n| Literal { positive: true, name: n.clone(), args: vec![] }).collect());
+            let lits = |names: Option<&Vec<String>>| {
+                names.map(|v| v.iter().map(|n| Literal { positive: true, name: n.clone(), args: vec![] }).collect())
+            };
             o.set_world(OracleWorld {
-                state: State::from_literals(&holding.iter().map(|n| Literal { positive: true, name: n.clone(), args: vec![] }).collect::<Vec<_>>()),
+                state: State::from_literals(
+                    &holding.iter().map(|n| Literal { positive: true, name: n.clone(), args: vec![] }).collect::<Vec<_>>(),
+                ),
                 expect: lits(self.s.checks.done.get(skill)),
                 failure: Some(lits(self.s.checks.failed.get(skill)).unwrap_or_default()),
             });
@@ -692,7 +704,11 @@ impl Task {
             return;
         }
         let idx = hit_skill.and_then(|n| self.s.hit_skills.iter().position(|h| h == n));
-        self.send_control(control_kind::SET_SKILL, service_kind::HIT, [idx.map_or(0.0, |i| i as f64), if idx.is_none() { 1.0 } else { 0.0 }, after_s, 0.0]);
+        self.send_control(
+            control_kind::SET_SKILL,
+            service_kind::HIT,
+            [idx.map_or(0.0, |i| i as f64), if idx.is_none() { 1.0 } else { 0.0 }, after_s, 0.0],
+        );
     }
 
     fn emit_step_ends(&mut self) {
@@ -703,8 +719,14 @@ impl Task {
             }
             let ev = json!({"event": "step_end", "plan_no": r.plan, "step": r.index + 1, "skill": r.skill, "verdict": r.verdict,
                 "ground_truth": r.ground_truth, "duration_s": r.duration_s, "sim_time_s": r.ended_s, "verdicts": r.verdicts});
-            self.info(format!("task: step {} ({}) → {:?} after {:.1} s (ground truth: {})", r.index + 1, r.skill, r.verdict,
-                r.duration_s.unwrap_or(0.0), r.ground_truth.unwrap_or("n/a")));
+            self.info(format!(
+                "task: step {} ({}) → {:?} after {:.1} s (ground truth: {})",
+                r.index + 1,
+                r.skill,
+                r.verdict,
+                r.duration_s.unwrap_or(0.0),
+                r.ground_truth.unwrap_or("n/a")
+            ));
             self.event(ev);
             self.emitted_ends += 1;
         }
@@ -756,8 +778,10 @@ impl Task {
             .sel
             .records
             .iter()
-            .map(|r| json!({"skill": r.skill, "verdict": r.verdict, "ground_truth": r.ground_truth, "duration_s": r.duration_s,
-                "plan": r.plan, "step": r.index + 1, "started_s": r.started_s, "verdicts": r.verdicts}))
+            .map(|r| {
+                json!({"skill": r.skill, "verdict": r.verdict, "ground_truth": r.ground_truth, "duration_s": r.duration_s,
+                "plan": r.plan, "step": r.index + 1, "started_s": r.started_s, "verdicts": r.verdicts})
+            })
             .collect();
         let pct = |v: &Vec<f64>, q: f64| -> Value {
             if v.is_empty() {
@@ -854,7 +878,8 @@ mod tests {
         o.pos_in_world_m[1] = [0.5, -1.0, 0.75];
         o.half_extents_m[0] = [0.1, 0.05, 0.02];
         o.n_pairs = 1;
-        o.pair_names[0] = [shared_types::object_name_to_bytes("bag").expect("fits"), shared_types::object_name_to_bytes("table_b").expect("fits")];
+        o.pair_names[0] =
+            [shared_types::object_name_to_bytes("bag").expect("fits"), shared_types::object_name_to_bytes("table_b").expect("fits")];
         o.contact_force_n[0] = 12.5;
         let w = world_of(&o);
         assert_eq!(w.sim_time_s, 2.5);

@@ -329,7 +329,10 @@ impl GeminiBackend {
         if matches!(finish, "SAFETY" | "RECITATION" | "BLOCKLIST" | "PROHIBITED_CONTENT" | "SPII") {
             return Err(VlmError::Refusal { backend: "gemini", text: format!("generation stopped ({finish})") });
         }
-        let parts = cand.pointer("/content/parts").and_then(|p| p.as_array()).ok_or_else(|| wf(&format!("candidates[0] has no content.parts (finishReason {finish})")))?;
+        let parts = cand
+            .pointer("/content/parts")
+            .and_then(|p| p.as_array())
+            .ok_or_else(|| wf(&format!("candidates[0] has no content.parts (finishReason {finish})")))?;
         let text: String = parts.iter().filter_map(|p| p.get("text").and_then(|t| t.as_str())).collect();
         if text.is_empty() {
             return Err(wf("candidates[0].content.parts has no text"));

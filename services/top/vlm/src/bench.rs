@@ -73,10 +73,8 @@ pub fn monitor_rows_detailed(samples: usize) -> Value {
 
     // oracle
     let oracle = OracleBackend::new(lib.clone(), None, 8);
-    oracle.set_world(OracleWorld {
-        state: State::from_literals(&[Literal::parse("holding(bag)").expect("literal")]),
-        ..Default::default()
-    });
+    oracle
+        .set_world(OracleWorld { state: State::from_literals(&[Literal::parse("holding(bag)").expect("literal")]), ..Default::default() });
     let mut lat = Vec::new();
     let mut err = None;
     for _ in 0..samples {

@@ -100,7 +100,13 @@ fn parse_cond(text: &str) -> Result<Cond, CheckError> {
     let args: Vec<&str> = t[open + 1..close].split(',').map(str::trim).collect();
     let tail = t[close + 1..].trim();
     let num = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| syn(&format!("`{s}` is not a number")));
-    let want = |n: usize| if args.len() == n && args.iter().all(|a| !a.is_empty()) { Ok(()) } else { Err(syn(&format!("`{name}` takes {n} arguments"))) };
+    let want = |n: usize| {
+        if args.len() == n && args.iter().all(|a| !a.is_empty()) {
+            Ok(())
+        } else {
+            Err(syn(&format!("`{name}` takes {n} arguments")))
+        }
+    };
     let s = |i: usize| args[i].to_string();
     if name != "contact" && !tail.is_empty() {
         return Err(syn(&format!("unexpected `{tail}` after `)`")));
@@ -283,8 +289,13 @@ impl Conditions {
             },
             Prim::NearXy { a, b, d_m } | Prim::FarXy { a, b, d_m } => match (w.body(a), w.body(b)) {
                 (Some(x), Some(y)) => {
-                    let d = ((x.pos_in_world_m[0] - y.pos_in_world_m[0]).powi(2) + (x.pos_in_world_m[1] - y.pos_in_world_m[1]).powi(2)).sqrt();
-                    if matches!(c.prim, Prim::NearXy { .. }) { d < *d_m } else { d > *d_m }
+                    let d =
+                        ((x.pos_in_world_m[0] - y.pos_in_world_m[0]).powi(2) + (x.pos_in_world_m[1] - y.pos_in_world_m[1]).powi(2)).sqrt();
+                    if matches!(c.prim, Prim::NearXy { .. }) {
+                        d < *d_m
+                    } else {
+                        d > *d_m
+                    }
                 }
                 _ => false,
             },
@@ -332,7 +343,8 @@ impl SkillChecks {
         atoms: BTreeMap<String, String>,
     ) -> Result<SkillChecks, CheckError> {
         let known = conditions.names().join(", ");
-        let unknown = |skill: &str, n: &str| CheckError::UnknownName { skill: skill.to_string(), cond: n.to_string(), known: known.clone() };
+        let unknown =
+            |skill: &str, n: &str| CheckError::UnknownName { skill: skill.to_string(), cond: n.to_string(), known: known.clone() };
         for (skill, names) in done.iter().chain(failed.iter()) {
             if let Some(n) = names.iter().find(|n| !conditions.contains(n)) {
                 return Err(unknown(skill, n));
@@ -372,7 +384,13 @@ mod tests {
     use super::*;
 
     fn body(name: &str, pos: [f64; 3], half: [f64; 3]) -> BodyState {
-        BodyState { name: name.into(), pos_in_world_m: pos, quat_wxyz: [1.0, 0.0, 0.0, 0.0], lin_vel_in_world_m_s: [0.0; 3], half_extents_m: half }
+        BodyState {
+            name: name.into(),
+            pos_in_world_m: pos,
+            quat_wxyz: [1.0, 0.0, 0.0, 0.0],
+            lin_vel_in_world_m_s: [0.0; 3],
+            half_extents_m: half,
+        }
     }
 
     fn world(bag_z: f64, left_n: f64, right_n: f64) -> World {
@@ -384,7 +402,11 @@ mod tests {
                 body("bag", [0.45, 0.0, bag_z], [0.1, 0.12, 0.08]),
                 body("obstacle", [0.3, 0.0, 0.76], [0.05, 0.05, 0.06]),
             ],
-            contacts: vec![("left_hand".into(), "bag".into(), left_n), ("right_hand".into(), "bag".into(), right_n), ("bag".into(), "table_a".into(), 0.0)],
+            contacts: vec![
+                ("left_hand".into(), "bag".into(), left_n),
+                ("right_hand".into(), "bag".into(), right_n),
+                ("bag".into(), "table_a".into(), 0.0),
+            ],
         }
     }
 
@@ -404,7 +426,8 @@ mod tests {
         let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
         let done = [("pick".to_string(), s(&["lifted"])), ("push".to_string(), s(&["clear"]))].into_iter().collect();
         let failed = [("pick".to_string(), s(&["dropped"]))].into_iter().collect();
-        let atoms = [("holding(bag)".to_string(), "held".to_string()), ("on(bag, table_a)".to_string(), "on_a".to_string())].into_iter().collect();
+        let atoms =
+            [("holding(bag)".to_string(), "held".to_string()), ("on(bag, table_a)".to_string(), "on_a".to_string())].into_iter().collect();
         SkillChecks::new(c, done, failed, atoms).unwrap()
     }
 
@@ -463,9 +486,14 @@ mod tests {
         let c = Conditions::parse(&table(&[("y", &["contact(left_hand, obstacle)"])])).unwrap();
         let e = c.validate_against(&w).unwrap_err().to_string();
         assert!(e.contains("(left_hand, obstacle) is not one of the sim's contact pairs"), "{e}");
-        let e = SkillChecks::new(Conditions::default(), [("pick".into(), vec!["held".into()])].into_iter().collect(), BTreeMap::new(), BTreeMap::new())
-            .unwrap_err()
-            .to_string();
+        let e = SkillChecks::new(
+            Conditions::default(),
+            [("pick".into(), vec!["held".into()])].into_iter().collect(),
+            BTreeMap::new(),
+            BTreeMap::new(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("skill check `pick`") && e.contains("`held`"), "{e}");
     }
 }

@@ -48,8 +48,12 @@ impl Jpeg {
             return Jpeg::from_rgb8(rgb, width_px, height_px, quality);
         }
         let expected = width_px as usize * height_px as usize * 3;
-        let img = image::RgbImage::from_raw(width_px, height_px, rgb.to_vec())
-            .ok_or(FrameError::Size { width_px, height_px, got: rgb.len(), expected })?;
+        let img = image::RgbImage::from_raw(width_px, height_px, rgb.to_vec()).ok_or(FrameError::Size {
+            width_px,
+            height_px,
+            got: rgb.len(),
+            expected,
+        })?;
         let h = ((height_px as u64 * max_width_px as u64) / width_px as u64).max(1) as u32;
         let small = image::imageops::resize(&img, max_width_px, h, image::imageops::FilterType::Triangle);
         Jpeg::from_rgb8(small.as_raw(), max_width_px, h, quality)
@@ -84,9 +88,7 @@ pub fn list_frames(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
         .map_err(|e| derr(format!("cannot read: {e}")))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
         })
         .collect();
     files.sort();
@@ -140,11 +142,8 @@ pub fn sample_even<T>(ring: &[TimedFrame<T>], window_s: f64, n: usize) -> Vec<&T
     let mut out = Vec::with_capacity(n);
     let mut next_free = 0usize;
     for i in 0..n {
-        let target = if n == 1 {
-            last.stamp_ns
-        } else {
-            start_ns + ((last.stamp_ns - start_ns) as u128 * i as u128 / (n - 1) as u128) as u64
-        };
+        let target =
+            if n == 1 { last.stamp_ns } else { start_ns + ((last.stamp_ns - start_ns) as u128 * i as u128 / (n - 1) as u128) as u64 };
         let max_idx = m - (n - i);
         let mut j = cands.partition_point(|f| f.stamp_ns < target).clamp(next_free, max_idx);
         if j > next_free && (target.abs_diff(cands[j - 1].stamp_ns) <= target.abs_diff(cands[j].stamp_ns)) {

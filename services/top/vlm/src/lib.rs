@@ -20,8 +20,8 @@ pub mod selector;
 pub mod skills;
 
 pub use backend::{GeminiBackend, OpenAiBackend, VlmBackend, VlmError, VlmReply, VlmRequest};
-pub use config::VlmConfig;
 pub use checks::{SkillChecks, Truth, World};
+pub use config::VlmConfig;
 pub use frames::{sample_even, FrameRing, Jpeg, TimedFrame};
 pub use monitor::{ask_verdict, Verdict, VerdictOutcome};
 pub use oracle::{OracleBackend, OracleWorld};
@@ -38,8 +38,6 @@ pub fn make_backend(name: &str, cfg: &VlmConfig, library: &Library, facts: Optio
         "openai" => Arc::new(OpenAiBackend::new(&cfg.openai, &cfg.http)?),
         "gemini" => Arc::new(GeminiBackend::new(&cfg.gemini, &cfg.http)?),
         "oracle" => Arc::new(OracleBackend::new(library.clone(), facts, cfg.planner.oracle_max_steps)),
-        other => {
-            return Err(VlmError::Setup { backend: "vlm", message: format!("unknown backend `{other}` (openai | gemini | oracle)") })
-        }
+        other => return Err(VlmError::Setup { backend: "vlm", message: format!("unknown backend `{other}` (openai | gemini | oracle)") }),
     })
 }

@@ -185,11 +185,14 @@ fn run(cli: Cli) -> Result<()> {
             let backend: Arc<dyn VlmBackend> = if backend_name == "oracle" {
                 let pred_path = match facts {
                     Some(p) => p,
-                    None => ["predicates.toml", "predicates.json"]
-                        .iter()
-                        .map(|n| frames.join(n))
-                        .find(|p| p.exists())
-                        .ok_or_else(|| anyhow::anyhow!("oracle verdict needs simulator predicates: --facts FILE or {}/predicates.toml", frames.display()))?,
+                    None => {
+                        ["predicates.toml", "predicates.json"].iter().map(|n| frames.join(n)).find(|p| p.exists()).ok_or_else(|| {
+                            anyhow::anyhow!(
+                                "oracle verdict needs simulator predicates: --facts FILE or {}/predicates.toml",
+                                frames.display()
+                            )
+                        })?
+                    }
                 };
                 let world = PredicatesFile::load(&pred_path).and_then(|p| p.world()).map_err(anyhow::Error::msg)?;
                 eprintln!("monitor: oracle backend: answering from privileged simulator state ({}), not the frames", pred_path.display());
@@ -239,7 +242,11 @@ fn run(cli: Cli) -> Result<()> {
                     .headers
                     .iter()
                     .map(|(k, v)| {
-                        let v = if k == "authorization" || k == "x-goog-api-key" { format!("[redacted, {} chars]", v.len()) } else { v.clone() };
+                        let v = if k == "authorization" || k == "x-goog-api-key" {
+                            format!("[redacted, {} chars]", v.len())
+                        } else {
+                            v.clone()
+                        };
                         (k.clone(), json!(v))
                     })
                     .collect();

@@ -112,7 +112,10 @@ mod tests {
     #[test]
     fn parse_verdicts() {
         assert_eq!(parse_verdict_reply(r#"{"verdict":"in_progress","reason":"moving"}"#).unwrap(), (Verdict::InProgress, "moving".into()));
-        assert_eq!(parse_verdict_reply(r#"{"verdict":"done","reason":""}"#).unwrap_err(), "verdict `done` is not one of completed, in_progress, failed");
+        assert_eq!(
+            parse_verdict_reply(r#"{"verdict":"done","reason":""}"#).unwrap_err(),
+            "verdict `done` is not one of completed, in_progress, failed"
+        );
         assert!(parse_verdict_reply("{\"verdict\": \"compl").unwrap_err().starts_with("the reply is not valid JSON"));
         assert_eq!(serde_json::to_string(&Verdict::InProgress).unwrap(), "\"in_progress\"");
     }

@@ -78,7 +78,13 @@ fn splitmix64(x: &mut u64) -> u64 {
 
 impl OracleBackend {
     pub fn new(library: Library, facts: Option<Facts>, max_steps: usize) -> Self {
-        OracleBackend { library, facts: Mutex::new(facts), max_steps, world: Mutex::new(OracleWorld::default()), noise: Mutex::new(Noise::default()) }
+        OracleBackend {
+            library,
+            facts: Mutex::new(facts),
+            max_steps,
+            world: Mutex::new(OracleWorld::default()),
+            noise: Mutex::new(Noise::default()),
+        }
     }
     /// The noisy oracle monitor: each check whose true answer is `in_progress` answers `completed`
     /// with probability `premature_rate` (seeded).
@@ -129,7 +135,13 @@ impl OracleBackend {
         let (verdict, reason) = if !failed.is_empty() {
             ("failed", format!("privileged simulator state: failure predicates hold: {}", failed.join(", ")))
         } else if missing.is_empty() {
-            ("completed", format!("privileged simulator state: all expected predicates hold: {}", expect.iter().map(|l| l.to_string()).collect::<Vec<_>>().join(", ")))
+            (
+                "completed",
+                format!(
+                    "privileged simulator state: all expected predicates hold: {}",
+                    expect.iter().map(|l| l.to_string()).collect::<Vec<_>>().join(", ")
+                ),
+            )
         } else {
             let mut n = self.noise.lock().unwrap_or_else(|p| p.into_inner());
             let draw = (splitmix64(&mut n.rng) >> 11) as f64 / (1u64 << 53) as f64;
@@ -168,7 +180,11 @@ mod tests {
 
     fn world(done: bool) -> OracleWorld {
         let l = Literal::parse("bag_held").unwrap();
-        OracleWorld { state: if done { State::from_literals(&[l.clone()]) } else { State::default() }, expect: Some(vec![l]), failure: Some(vec![]) }
+        OracleWorld {
+            state: if done { State::from_literals(&[l.clone()]) } else { State::default() },
+            expect: Some(vec![l]),
+            failure: Some(vec![]),
+        }
     }
 
     #[test]

@@ -20,8 +20,7 @@ pub struct PlanStep {
 
 /// OpenAI strict json_schema for `{"plan":[step…]}` (every property required, no extras).
 pub fn plan_json_schema() -> Value {
-    let props: serde_json::Map<String, Value> =
-        STEP_FIELDS.iter().map(|f| (f.to_string(), json!({"type": "string"}))).collect();
+    let props: serde_json::Map<String, Value> = STEP_FIELDS.iter().map(|f| (f.to_string(), json!({"type": "string"}))).collect();
     json!({
         "type": "object",
         "properties": {
@@ -42,8 +41,7 @@ pub fn plan_json_schema() -> Value {
 
 /// Gemini responseSchema (OpenAPI 3.0 subset) for the same shape.
 pub fn plan_gemini_schema() -> Value {
-    let props: serde_json::Map<String, Value> =
-        STEP_FIELDS.iter().map(|f| (f.to_string(), json!({"type": "STRING"}))).collect();
+    let props: serde_json::Map<String, Value> = STEP_FIELDS.iter().map(|f| (f.to_string(), json!({"type": "STRING"}))).collect();
     json!({
         "type": "OBJECT",
         "properties": {
@@ -75,11 +73,7 @@ pub fn parse_plan_reply(text: &str) -> Result<Vec<PlanStep>, String> {
     if let Some(k) = obj.keys().find(|k| *k != "plan") {
         return Err(format!("unexpected top-level field `{k}` (only `plan` is allowed)"));
     }
-    let arr = obj
-        .get("plan")
-        .ok_or("the reply has no `plan` field")?
-        .as_array()
-        .ok_or("`plan` is not an array")?;
+    let arr = obj.get("plan").ok_or("the reply has no `plan` field")?.as_array().ok_or("`plan` is not an array")?;
     if arr.is_empty() {
         return Err("`plan` is empty".into());
     }
@@ -134,7 +128,11 @@ impl Lifted {
         let wildcard = l.args.iter().any(|a| a == ANY);
         let (s, a) = (Self::get(&self.some_true, &l.name), Self::get(&self.all_true, &l.name));
         let (s2, a2) = if nullary || wildcard {
-            if l.positive { (Tri::True, Tri::True) } else { (Tri::False, Tri::False) }
+            if l.positive {
+                (Tri::True, Tri::True)
+            } else {
+                (Tri::False, Tri::False)
+            }
         } else if l.positive {
             (Tri::True, if a == Tri::True { Tri::True } else { Tri::Unknown })
         } else {
@@ -158,12 +156,7 @@ impl Lifted {
 pub fn validate_plan(plan: &[PlanStep], lib: &Library) -> Result<(), String> {
     for (i, s) in plan.iter().enumerate() {
         if lib.get(&s.skill_name).is_none() {
-            return Err(format!(
-                "step {}: unknown skill `{}`; the library has only: {}",
-                i + 1,
-                s.skill_name,
-                lib.names().join(", ")
-            ));
+            return Err(format!("step {}: unknown skill `{}`; the library has only: {}", i + 1, s.skill_name, lib.names().join(", ")));
         }
     }
     let mut state = Lifted::default();
@@ -221,25 +214,23 @@ impl State {
         s
     }
     pub fn holds(&self, l: &Literal) -> bool {
-        let any_match = self.0.iter().any(|(n, a)| {
-            n == &l.name && a.len() == l.args.len() && a.iter().zip(&l.args).all(|(x, y)| y == ANY || x == y)
-        });
-        if l.positive { any_match } else { !any_match }
+        let any_match =
+            self.0.iter().any(|(n, a)| n == &l.name && a.len() == l.args.len() && a.iter().zip(&l.args).all(|(x, y)| y == ANY || x == y));
+        if l.positive {
+            any_match
+        } else {
+            !any_match
+        }
     }
     pub fn apply(&mut self, l: &Literal) {
         if l.positive {
             self.0.insert((l.name.clone(), l.args.clone()));
         } else {
-            self.0.retain(|(n, a)| {
-                !(n == &l.name && a.len() == l.args.len() && a.iter().zip(&l.args).all(|(x, y)| y == ANY || x == y))
-            });
+            self.0.retain(|(n, a)| !(n == &l.name && a.len() == l.args.len() && a.iter().zip(&l.args).all(|(x, y)| y == ANY || x == y)));
         }
     }
     pub fn atoms(&self) -> Vec<String> {
-        self.0
-            .iter()
-            .map(|(n, a)| if a.is_empty() { n.clone() } else { format!("{n}({})", a.join(", ")) })
-            .collect()
+        self.0.iter().map(|(n, a)| if a.is_empty() { n.clone() } else { format!("{n}({})", a.join(", ")) }).collect()
     }
 }
 
@@ -300,14 +291,17 @@ pub fn solve(lib: &Library, facts: &Facts, max_steps: usize) -> Result<Vec<Groun
     for s in &lib.skills {
         let mut combos: Vec<Vec<String>> = vec![Vec::new()];
         for p in &s.parameters {
-            let cands = facts.types.get(p).ok_or(format!("facts: no candidates for parameter `{p}` of `{}` ([types] {p} = [...])", s.name))?;
+            let cands =
+                facts.types.get(p).ok_or(format!("facts: no candidates for parameter `{p}` of `{}` ([types] {p} = [...])", s.name))?;
             combos = combos
                 .into_iter()
-                .flat_map(|c| cands.iter().map(move |v| {
-                    let mut c = c.clone();
-                    c.push(v.clone());
-                    c
-                }))
+                .flat_map(|c| {
+                    cands.iter().map(move |v| {
+                        let mut c = c.clone();
+                        c.push(v.clone());
+                        c
+                    })
+                })
                 .collect();
         }
         actions.extend(combos.into_iter().map(|values| Grounded { skill: s.name.clone(), values }));
@@ -325,11 +319,8 @@ pub fn solve(lib: &Library, facts: &Facts, max_steps: usize) -> Result<Vec<Groun
         }
         for (ai, a) in actions.iter().enumerate() {
             let skill = lib.get(&a.skill).expect("from the library");
-            let ok = skill
-                .preconditions
-                .iter()
-                .filter_map(|c| c.pred.as_ref())
-                .all(|l| state.holds(&l.ground(&skill.parameters, &a.values)));
+            let ok =
+                skill.preconditions.iter().filter_map(|c| c.pred.as_ref()).all(|l| state.holds(&l.ground(&skill.parameters, &a.values)));
             if !ok {
                 continue;
             }
@@ -513,10 +504,13 @@ mod tests {
     fn oracle_solves_pick_place_and_push_first_when_out_of_reach() {
         let lib = Library::builtin();
         let plan = solve(&lib, &bag_facts(), 6).unwrap();
-        assert_eq!(plan, vec![
-            Grounded { skill: "pick".into(), values: vec!["bag".into(), "box".into()] },
-            Grounded { skill: "place".into(), values: vec!["bag".into(), "white table".into()] },
-        ]);
+        assert_eq!(
+            plan,
+            vec![
+                Grounded { skill: "pick".into(), values: vec!["bag".into(), "box".into()] },
+                Grounded { skill: "place".into(), values: vec!["bag".into(), "white table".into()] },
+            ]
+        );
         let mut f = bag_facts();
         f.init.retain(|a| a != "reachable(bag)");
         let plan = solve(&lib, &f, 6).unwrap();

@@ -81,7 +81,8 @@ impl Planner {
                 Ok(r) => r,
                 Err(e) if e.is_reply_error() => {
                     let reason = e.to_string();
-                    transcript.push(json!({"event": "vlm_reply", "purpose": "plan", "attempt": attempt, "accepted": false, "reason": reason}));
+                    transcript
+                        .push(json!({"event": "vlm_reply", "purpose": "plan", "attempt": attempt, "accepted": false, "reason": reason}));
                     eprintln!("planner: attempt {attempt} rejected: {reason}");
                     retry = Some((reason.clone(), String::new()));
                     last_reason = reason;

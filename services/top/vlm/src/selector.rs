@@ -301,7 +301,9 @@ mod tests {
         assert_eq!(s.set_plan(vec![step("pick"), step("place")], 2.0), Action::Start { index: 0, skill: "pick".into() });
         assert_eq!(s.on_tick(11.0, None), Action::Wait);
         match s.on_tick(12.5, Some(Truth::NotYet)) {
-            Action::Finish { success: false, reason } => assert!(reason.contains("timed out") && reason.contains("no replans left"), "{reason}"),
+            Action::Finish { success: false, reason } => {
+                assert!(reason.contains("timed out") && reason.contains("no replans left"), "{reason}")
+            }
             a => panic!("{a:?}"),
         }
         assert_eq!(s.records[1].verdict, StepEnd::Timeout);

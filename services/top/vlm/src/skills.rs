@@ -38,9 +38,7 @@ impl Literal {
         let (name, args) = match rest.find('(') {
             None => (rest, Vec::new()),
             Some(i) => {
-                let inner = rest[i + 1..]
-                    .strip_suffix(')')
-                    .ok_or_else(|| format!("predicate `{s}`: missing closing `)`"))?;
+                let inner = rest[i + 1..].strip_suffix(')').ok_or_else(|| format!("predicate `{s}`: missing closing `)`"))?;
                 let args: Vec<String> = inner.split(',').map(|a| a.trim().to_string()).collect();
                 if args.iter().any(|a| a.is_empty()) {
                     return Err(format!("predicate `{s}`: empty argument"));
@@ -167,24 +165,19 @@ pub struct Library {
 
 impl Library {
     pub fn load(path: &Path) -> Result<Library, LibraryError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| LibraryError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| LibraryError::Read { path: path.to_path_buf(), source })?;
         Library::parse(&text, path)
     }
 
     /// The library shipped in the repository (compiled in, for tests and benches).
     pub fn builtin() -> Library {
-        Library::parse(
-            include_str!("../../../../config/skills/library.toml"),
-            Path::new("config/skills/library.toml"),
-        )
-        .expect("config/skills/library.toml is valid (unit-tested)")
+        Library::parse(include_str!("../../../../config/skills/library.toml"), Path::new("config/skills/library.toml"))
+            .expect("config/skills/library.toml is valid (unit-tested)")
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Library, LibraryError> {
         let p = || path.to_path_buf();
-        let raw: RawLibrary = toml::from_str(text)
-            .map_err(|e| LibraryError::Parse { path: p(), message: e.to_string() })?;
+        let raw: RawLibrary = toml::from_str(text).map_err(|e| LibraryError::Parse { path: p(), message: e.to_string() })?;
         if raw.skill.is_empty() {
             return Err(LibraryError::Invalid { path: p(), message: "no [[skill]] entries".into() });
         }

@@ -52,13 +52,7 @@ struct Out {
 }
 
 fn vlm(args: &[&str]) -> Out {
-    let o = Command::new(BIN)
-        .args(args)
-        .env("G1RT_ROOT", root())
-        .env("OPENAI_API_KEY", KEY)
-        .env("GEMINI_API_KEY", KEY)
-        .output()
-        .unwrap();
+    let o = Command::new(BIN).args(args).env("G1RT_ROOT", root()).env("OPENAI_API_KEY", KEY).env("GEMINI_API_KEY", KEY).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout).to_string();
     let stderr = String::from_utf8_lossy(&o.stderr).to_string();
     let last = stdout.lines().last().and_then(|l| serde_json::from_str(l).ok()).unwrap_or(Value::Null);
@@ -176,7 +170,17 @@ fn verdict_samples_at_most_15_frames() {
     }
     let s = server(&["gemini/verdict_in_progress.json"], "verdict");
     let url = format!("http://127.0.0.1:{}", s.port);
-    let v = vlm(&["verdict", "--question", "Has the robot picked up the bag?", "--frames", dir.to_str().unwrap(), "--backend", "gemini", "--base-url", &url]);
+    let v = vlm(&[
+        "verdict",
+        "--question",
+        "Has the robot picked up the bag?",
+        "--frames",
+        dir.to_str().unwrap(),
+        "--backend",
+        "gemini",
+        "--base-url",
+        &url,
+    ]);
     assert!(v.ok, "{}", v.stderr);
     assert_eq!(v.last["verdict"], "in_progress");
     assert_eq!(v.last["reason"], "The hand is still closing around the bag.");

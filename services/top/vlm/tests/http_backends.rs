@@ -275,10 +275,16 @@ fn verdicts_in_both_formats_with_enum_schema() {
     let reqs = s.recorded();
     let o = reqs[0].json().unwrap();
     assert_eq!(o["response_format"]["json_schema"]["schema"], verdict_schema().json_schema);
-    assert_eq!(o["response_format"]["json_schema"]["schema"]["properties"]["verdict"]["enum"], serde_json::json!(["completed", "in_progress", "failed"]));
+    assert_eq!(
+        o["response_format"]["json_schema"]["schema"]["properties"]["verdict"]["enum"],
+        serde_json::json!(["completed", "in_progress", "failed"])
+    );
     assert_eq!(openai_user(&reqs[0]).1.len(), 12);
     let gq = reqs[1].json().unwrap();
-    assert_eq!(gq["generationConfig"]["responseSchema"]["properties"]["verdict"]["enum"], serde_json::json!(["completed", "in_progress", "failed"]));
+    assert_eq!(
+        gq["generationConfig"]["responseSchema"]["properties"]["verdict"]["enum"],
+        serde_json::json!(["completed", "in_progress", "failed"])
+    );
     assert_eq!(gq["contents"][0]["parts"].as_array().unwrap().len(), 13);
 }
 

@@ -7,17 +7,21 @@ fn main() {
     let mut ratio = 0.1f64;
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| {
-            eprintln!("rt-render-meshes: {a} needs a value");
-            std::process::exit(2)
-        });
+        let mut val = || {
+            it.next().cloned().unwrap_or_else(|| {
+                eprintln!("rt-render-meshes: {a} needs a value");
+                std::process::exit(2)
+            })
+        };
         match a.as_str() {
             "--src" => src = Some(std::path::PathBuf::from(val())),
             "--out" => out = Some(std::path::PathBuf::from(val())),
-            "--ratio" => ratio = val().parse().unwrap_or_else(|e| {
-                eprintln!("rt-render-meshes: --ratio: {e}");
-                std::process::exit(2)
-            }),
+            "--ratio" => {
+                ratio = val().parse().unwrap_or_else(|e| {
+                    eprintln!("rt-render-meshes: --ratio: {e}");
+                    std::process::exit(2)
+                })
+            }
             _ => {
                 eprintln!("usage: rt-render-meshes --src MESH_DIR --out OUT_DIR [--ratio 0.1]");
                 std::process::exit(2)
@@ -40,7 +44,10 @@ fn main() {
                 100.0 * r.triangles_after as f64 / r.triangles_before.max(1) as f64,
                 r.out.display()
             );
-            println!("{}", serde_json::json!({"files": r.files.len(), "decimated_now": redone, "triangles_before": r.triangles_before, "triangles_after": r.triangles_after, "ratio": r.ratio, "out": r.out}));
+            println!(
+                "{}",
+                serde_json::json!({"files": r.files.len(), "decimated_now": redone, "triangles_before": r.triangles_before, "triangles_after": r.triangles_after, "ratio": r.ratio, "out": r.out})
+            );
         }
         Err(e) => {
             eprintln!("rt-render-meshes: {e:#}");

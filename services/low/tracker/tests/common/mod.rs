@@ -8,10 +8,7 @@ use std::path::{Path, PathBuf};
 
 /// The repository root.
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../..")
-        .canonicalize()
-        .unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../..").canonicalize().unwrap()
 }
 
 /// Reads a spec from config/policies, with the model path made absolute (tests run in the crate folder).
@@ -42,28 +39,16 @@ pub struct Golden {
 }
 
 pub fn golden(file: &str) -> Golden {
-    let v: Value = serde_json::from_str(
-        &std::fs::read_to_string(root().join("tests/golden/tracker").join(file)).unwrap(),
-    )
-    .unwrap();
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(root().join("tests/golden/tracker").join(file)).unwrap()).unwrap();
     Golden {
-        joint_names: v["joint_names"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|s| s.as_str().unwrap().to_string())
-            .collect(),
+        joint_names: v["joint_names"].as_array().unwrap().iter().map(|s| s.as_str().unwrap().to_string()).collect(),
         run_at_start: v["run_at_start"].as_bool().unwrap(),
         ticks: v["ticks"].as_array().unwrap().clone(),
     }
 }
 
 pub fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
 }
 
 /// The RobotState a golden tick was computed from (robot order = the golden file's joint_names).
@@ -76,8 +61,7 @@ pub fn state_of(t: &Value) -> RobotState {
     s.dq_rad_s[..dq.len()].copy_from_slice(&dq);
     s.imu_quat_wxyz.copy_from_slice(&f64s(&t["imu_quat_wxyz"]));
     s.imu_gyro_rad_s.copy_from_slice(&f64s(&t["imu_gyro"]));
-    s.torso_quat_wxyz
-        .copy_from_slice(&f64s(&t["torso_quat_wxyz"]));
+    s.torso_quat_wxyz.copy_from_slice(&f64s(&t["torso_quat_wxyz"]));
     s.base_quat_wxyz_in_world = s.imu_quat_wxyz;
     s.header.seq = t["seq"].as_u64().unwrap();
     s.header.sim_time_ns = t["sim_time_ns"].as_u64().unwrap();
@@ -98,11 +82,7 @@ pub struct Diff {
 
 /// Feeds the golden inputs through `tracker`; returns the largest deviations.
 pub fn run_golden(tracker: &mut Tracker, g: &Golden) -> Diff {
-    let mut d = Diff {
-        obs: 0.0,
-        target: 0.0,
-        first_bad_tick: None,
-    };
+    let mut d = Diff { obs: 0.0, target: 0.0, first_bad_tick: None };
     let mut jt = JointTargets::zeroed();
     for (k, t) in g.ticks.iter().enumerate() {
         let s = state_of(t);
