@@ -82,6 +82,65 @@ pub struct SimCore {
     pub scene: Option<scene::Scene>,
 }
 
+/// Maps the model's actuators to the robot file's joints (names, order, qpos/dof addresses, ranges) and
+/// reads each joint's torque limit as the MJCF declares it, lowered by the robot file's `torque_limits_nm`.
+fn joint_map(m: &MjModel, mjcf: &Path, robot_path: &Path, robot: &RobotConfig) -> Result<JointMap, SimError> {
+    let trnid = m.actuator_trnid();
+    let trntype = m.actuator_trntype();
+    let mut joints = JointMap { names: vec![], qpos_adr: vec![], dof_adr: vec![], range_rad: vec![], tau_max_nm: vec![] };
+    for (i, want) in robot.joints.iter().enumerate() {
+        if trntype[i] as i32 != MjtTrn::mjTRN_JOINT as i32 {
+            return Err(mismatch(mjcf, robot_path, format!("actuator {i} does not drive a joint")));
+        }
+        let j = trnid[i][0] as usize;
+        let name = m.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or("").to_string();
+        if &name != want {
+            return Err(mismatch(
+                mjcf,
+                robot_path,
+                format!("actuator {i} drives joint '{name}' but the robot file expects '{want}' at index {i} (joint order)"),
+            ));
+        }
+        let range = if m.jnt_limited()[j] { (m.jnt_range()[j][0], m.jnt_range()[j][1]) } else { (f64::NEG_INFINITY, f64::INFINITY) };
+        // Torque limit as the MJCF declares it: the joint's actuatorfrcrange, else the
+        // actuator's forcerange, else its ctrlrange (motor gear 1), else unlimited.
+        let sym = |r: [f64; 2]| r[0].abs().min(r[1].abs());
+        let mut tau = f64::INFINITY;
+        if m.jnt_actfrclimited()[j] {
+            tau = sym(m.jnt_actfrcrange()[j]);
+        } else if m.actuator_forcelimited()[i] {
+            tau = sym(m.actuator_forcerange()[i]);
+        } else if m.actuator_ctrllimited()[i] {
+            tau = sym(m.actuator_ctrlrange()[i]) * m.actuator_gear()[i][0].abs();
+        }
+        if let Some(&lower) = robot.torque_limits_nm.get(want) {
+            if !(lower > 0.0) || lower > tau {
+                return Err(SimError::Config(ConfigError::Invalid {
+                    path: robot_path.into(),
+                    key: format!("torque_limits_nm.{want}"),
+                    message: format!("may only lower the MJCF's limit of {tau} N·m; found {lower}"),
+                }));
+            }
+            tau = lower;
+        }
+        joints.names.push(name);
+        joints.qpos_adr.push(m.jnt_qposadr()[j] as usize);
+        joints.dof_adr.push(m.jnt_dofadr()[j] as usize);
+        joints.range_rad.push(range);
+        joints.tau_max_nm.push(tau);
+    }
+    for extra in robot.torque_limits_nm.keys() {
+        if !robot.joints.contains(extra) {
+            return Err(SimError::Config(ConfigError::Invalid {
+                path: robot_path.into(),
+                key: format!("torque_limits_nm.{extra}"),
+                message: "not a joint of this robot".into(),
+            }));
+        }
+    }
+    Ok(joints)
+}
+
 fn mismatch(mjcf: &Path, robot: &Path, detail: String) -> SimError {
     SimError::Mismatch { mjcf: mjcf.into(), robot: robot.into(), detail }
 }
@@ -126,59 +185,7 @@ impl SimCore {
         if nu > MAX_JOINTS {
             return Err(mismatch(mjcf, robot_path, format!("{nu} actuators exceed the payload capacity of {MAX_JOINTS}")));
         }
-        let trnid = m.actuator_trnid();
-        let trntype = m.actuator_trntype();
-        let mut joints = JointMap { names: vec![], qpos_adr: vec![], dof_adr: vec![], range_rad: vec![], tau_max_nm: vec![] };
-        for (i, want) in robot.joints.iter().enumerate() {
-            if trntype[i] as i32 != MjtTrn::mjTRN_JOINT as i32 {
-                return Err(mismatch(mjcf, robot_path, format!("actuator {i} does not drive a joint")));
-            }
-            let j = trnid[i][0] as usize;
-            let name = m.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or("").to_string();
-            if &name != want {
-                return Err(mismatch(
-                    mjcf,
-                    robot_path,
-                    format!("actuator {i} drives joint '{name}' but the robot file expects '{want}' at index {i} (joint order)"),
-                ));
-            }
-            let range = if m.jnt_limited()[j] { (m.jnt_range()[j][0], m.jnt_range()[j][1]) } else { (f64::NEG_INFINITY, f64::INFINITY) };
-            // Torque limit as the MJCF declares it: the joint's actuatorfrcrange, else the
-            // actuator's forcerange, else its ctrlrange (motor gear 1), else unlimited.
-            let sym = |r: [f64; 2]| r[0].abs().min(r[1].abs());
-            let mut tau = f64::INFINITY;
-            if m.jnt_actfrclimited()[j] {
-                tau = sym(m.jnt_actfrcrange()[j]);
-            } else if m.actuator_forcelimited()[i] {
-                tau = sym(m.actuator_forcerange()[i]);
-            } else if m.actuator_ctrllimited()[i] {
-                tau = sym(m.actuator_ctrlrange()[i]) * m.actuator_gear()[i][0].abs();
-            }
-            if let Some(&lower) = robot.torque_limits_nm.get(want) {
-                if !(lower > 0.0) || lower > tau {
-                    return Err(SimError::Config(ConfigError::Invalid {
-                        path: robot_path.into(),
-                        key: format!("torque_limits_nm.{want}"),
-                        message: format!("may only lower the MJCF's limit of {tau} N·m; found {lower}"),
-                    }));
-                }
-                tau = lower;
-            }
-            joints.names.push(name);
-            joints.qpos_adr.push(m.jnt_qposadr()[j] as usize);
-            joints.dof_adr.push(m.jnt_dofadr()[j] as usize);
-            joints.range_rad.push(range);
-            joints.tau_max_nm.push(tau);
-        }
-        for extra in robot.torque_limits_nm.keys() {
-            if !robot.joints.contains(extra) {
-                return Err(SimError::Config(ConfigError::Invalid {
-                    path: robot_path.into(),
-                    key: format!("torque_limits_nm.{extra}"),
-                    message: "not a joint of this robot".into(),
-                }));
-            }
-        }
+        let joints = joint_map(m, mjcf, robot_path, robot)?;
         let base = m
             .name_to_id(MjtObjBase::mjOBJ_BODY, &robot.base_body)
             .ok_or_else(|| mismatch(mjcf, robot_path, format!("no body named '{}' (base_body)", robot.base_body)))?;
