@@ -2,10 +2,10 @@
 //! the cameras), warms each up, then plays q_ref at 25 Hz on `/hit/q_ref` for the tracker. Each step
 //! is [`Layer::step`] ([`crate::layer`]); this module wires it to iceoryx2 with two thin drivers:
 //!
-//! * Lockstep ([`run_lockstep`]): at each new 25 Hz step of the sim's states the step runs inline
+//! * Lockstep (`run_lockstep`): at each new 25 Hz step of the sim's states the step runs inline
 //!   (the skill is queried at that step, on the frame due at it and the objects published for it);
 //!   the tracker waits for each step's q_ref, so runs repeat bitwise.
-//! * Realtime ([`run_realtime`]): an inference thread (normal priority) computes chunks from the
+//! * Realtime (`run_realtime`): an inference thread (normal priority) computes chunks from the
 //!   newest frames and joint state while the 25 Hz loop (absolute deadlines, SCHED_FIFO where
 //!   permitted) keeps playing the chunk in hand — slow inference never starves the tracker.
 
