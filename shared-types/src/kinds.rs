@@ -45,6 +45,11 @@ macro_rules! kind_enum {
             pub const fn code(self) -> u32 {
                 self as u32
             }
+
+            /// The [`Self::as_str`] name of a wire value; "unknown" for a value that is none.
+            pub fn name_of(value: u32) -> &'static str {
+                Self::try_from(value).map_or("unknown", Self::as_str)
+            }
         }
 
         impl TryFrom<u32> for $name {
@@ -183,19 +188,55 @@ kind_enum! {
 mod tests {
     use super::*;
 
+    /// Every value of `K` survives code → `TryFrom` and name → `from_name`; codes and names are
+    /// distinct; the first code past the largest is refused with an error naming the type and the code.
+    fn round_trips<K>(all: &[K], type_name: &str)
+    where
+        K: Copy + PartialEq + core::fmt::Debug + Into<u32> + TryFrom<u32, Error = UnknownKind> + core::fmt::Display,
+    {
+        let mut codes: Vec<u32> = all.iter().map(|&k| k.into()).collect();
+        for &k in all {
+            assert_eq!(K::try_from(k.into()), Ok(k), "{type_name}: {k}");
+        }
+        codes.sort_unstable();
+        codes.dedup();
+        assert_eq!(codes.len(), all.len(), "{type_name}: codes are distinct");
+        let mut names: Vec<String> = all.iter().map(|k| k.to_string()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), all.len(), "{type_name}: names are distinct");
+        for bad in [codes[codes.len() - 1] + 1, 1000, u32::MAX] {
+            let e = K::try_from(bad).unwrap_err();
+            assert_eq!((e.kind, e.value), (type_name, bad));
+            let msg = e.to_string();
+            assert!(msg.contains(type_name) && msg.contains(&bad.to_string()), "{msg}");
+        }
+    }
+
     #[test]
-    fn codes_round_trip_and_unknown_values_are_refused() {
+    fn every_kind_round_trips_through_its_code_and_unknown_codes_are_refused_by_name() {
+        round_trips(PdStage::ALL, "PdStage");
+        round_trips(ServiceState::ALL, "ServiceState");
+        round_trips(ServiceKind::ALL, "ServiceKind");
+        round_trips(ControlKind::ALL, "ControlKind");
+        round_trips(CtlKind::ALL, "CtlKind");
+        round_trips(LogKind::ALL, "LogKind");
         for &k in PdStage::ALL {
-            assert_eq!(PdStage::try_from(k as u32), Ok(k));
             assert_eq!(PdStage::from_name(k.as_str()), Some(k));
+            assert_eq!(PdStage::name_of(k.code()), k.as_str());
         }
-        for &k in ControlKind::ALL {
-            assert_eq!(ControlKind::try_from(k.code()), Ok(k));
+        for &k in ServiceKind::ALL {
+            assert_eq!(ServiceKind::from_name(k.as_str()), Some(k));
         }
+        for &k in CtlKind::ALL {
+            assert_eq!(CtlKind::from_name(k.as_str()), Some(k));
+        }
+        assert_eq!(PdStage::name_of(17), "unknown");
         let e = ServiceState::try_from(17).unwrap_err();
         assert_eq!(e, UnknownKind { kind: "ServiceState", value: 17 });
         assert_eq!(e.to_string(), "unknown ServiceState value 17");
         assert!(ControlKind::try_from(0).is_err(), "0 is not a control kind (a zeroed Control must not act)");
+        assert!(CtlKind::try_from(0).is_err(), "0 is not a ctl request kind");
         assert_eq!(ServiceKind::from_name("tracker"), Some(ServiceKind::Tracker));
         assert_eq!(ServiceKind::from_name("bridge"), None);
     }

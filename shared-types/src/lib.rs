@@ -234,7 +234,7 @@ pub struct MotorCommand {
     pub header: Header,
     /// Joints in use.
     pub n_joints: u32,
-    /// [`pd_stage`] of the PD when it computed this command.
+    /// [`PdStage`] code of the PD when it computed this command.
     pub mode: u32,
     /// Torque to apply, N·m (already clamped to the model's limits, finite).
     pub tau_nm: [f64; MAX_JOINTS],
@@ -265,6 +265,10 @@ impl MotorCommand {
     /// The PD stage this command was computed in, typed.
     pub fn mode(&self) -> Result<PdStage, UnknownKind> {
         PdStage::try_from(self.mode)
+    }
+    /// Sets the PD stage.
+    pub fn set_mode(&mut self, stage: PdStage) {
+        self.mode = stage.code();
     }
 }
 
@@ -303,7 +307,7 @@ payload!(MotionGoal, "MotionGoal");
 pub struct PdStatus {
     /// Header.
     pub header: Header,
-    /// [`pd_stage`].
+    /// [`PdStage`] code.
     pub stage: u32,
     /// Epoch of the targets' publisher followed.
     pub active_targets_epoch: u32,
@@ -332,6 +336,10 @@ impl PdStatus {
     /// The stage, typed.
     pub fn stage(&self) -> Result<PdStage, UnknownKind> {
         PdStage::try_from(self.stage)
+    }
+    /// Sets the stage.
+    pub fn set_stage(&mut self, stage: PdStage) {
+        self.stage = stage.code();
     }
 }
 
@@ -434,9 +442,9 @@ pub mod service_kind {
 pub struct ServiceStatus {
     /// Header (epoch = the instance's epoch).
     pub header: Header,
-    /// [`service_kind`].
+    /// [`ServiceKind`] code.
     pub kind: u32,
-    /// [`service_state`].
+    /// [`ServiceState`] code.
     pub state: u32,
     /// OS process id.
     pub pid: u32,
@@ -455,6 +463,14 @@ impl ServiceStatus {
     /// The reported state, typed.
     pub fn state(&self) -> Result<ServiceState, UnknownKind> {
         ServiceState::try_from(self.state)
+    }
+    /// Sets the reporting service's kind.
+    pub fn set_kind(&mut self, kind: ServiceKind) {
+        self.kind = kind.code();
+    }
+    /// Sets the reported state.
+    pub fn set_state(&mut self, state: ServiceState) {
+        self.state = state.code();
     }
 }
 
@@ -514,7 +530,7 @@ pub struct CtlRequest {
     pub header: Header,
     /// Random id chosen by the client; the reply carries it.
     pub request_id: u64,
-    /// [`ctl_kind`].
+    /// [`CtlKind`] code.
     pub kind: u32,
     /// Bytes used in `text`.
     pub text_len: u32,
@@ -531,6 +547,10 @@ impl CtlRequest {
     /// The request kind, typed.
     pub fn kind(&self) -> Result<CtlKind, UnknownKind> {
         CtlKind::try_from(self.kind)
+    }
+    /// Sets the request kind.
+    pub fn set_kind(&mut self, kind: CtlKind) {
+        self.kind = kind.code();
     }
 }
 
@@ -574,9 +594,9 @@ pub fn read_text(buf: &[u8], len: usize) -> &str {
 pub struct Control {
     /// Header.
     pub header: Header,
-    /// [`control_kind`].
+    /// [`ControlKind`] code.
     pub kind: u32,
-    /// Service addressed ([`service_kind`]), or `u32::MAX` for all.
+    /// Service addressed ([`ServiceKind`] code), or [`Control::ALL_SERVICES`].
     pub target_kind: u32,
     /// Epoch argument.
     pub arg_epoch: u32,
@@ -588,9 +608,38 @@ pub struct Control {
 payload!(Control, "Control");
 
 impl Control {
+    /// [`Control::target_kind`] of a message for every service.
+    pub const ALL_SERVICES: u32 = u32::MAX;
+
+    /// A message of `kind` for service `target` (`None`: every service), other fields zero.
+    pub fn new(kind: ControlKind, target: Option<ServiceKind>) -> Self {
+        let mut c = Self::zeroed();
+        c.set_kind(kind);
+        c.set_target(target);
+        c
+    }
     /// The control kind, typed.
     pub fn kind(&self) -> Result<ControlKind, UnknownKind> {
         ControlKind::try_from(self.kind)
+    }
+    /// Sets the control kind.
+    pub fn set_kind(&mut self, kind: ControlKind) {
+        self.kind = kind.code();
+    }
+    /// The service addressed, typed (`None`: every service).
+    pub fn target(&self) -> Result<Option<ServiceKind>, UnknownKind> {
+        match self.target_kind {
+            Self::ALL_SERVICES => Ok(None),
+            k => ServiceKind::try_from(k).map(Some),
+        }
+    }
+    /// Sets the service addressed (`None`: every service).
+    pub fn set_target(&mut self, target: Option<ServiceKind>) {
+        self.target_kind = target.map_or(Self::ALL_SERVICES, ServiceKind::code);
+    }
+    /// Whether the message is for `service`: addressed to it or to every service.
+    pub fn is_for(&self, service: ServiceKind) -> bool {
+        self.target_kind == Self::ALL_SERVICES || self.target_kind == service.code()
     }
 }
 
@@ -632,7 +681,7 @@ pub const LOG_TEXT_BYTES: usize = 16 * 1024;
 pub struct LogLine {
     /// Header.
     pub header: Header,
-    /// 0 = human log line, 1 = event JSON.
+    /// [`LogKind`] code: 0 = human log line, 1 = event JSON.
     pub kind: u32,
     /// Log level (foxglove.Log levels: 1 debug, 2 info, 3 warning, 4 error, 5 fatal).
     pub level: u32,
@@ -654,6 +703,10 @@ impl LogLine {
     /// The kind, typed.
     pub fn kind(&self) -> Result<LogKind, UnknownKind> {
         LogKind::try_from(self.kind)
+    }
+    /// Sets the kind.
+    pub fn set_kind(&mut self, kind: LogKind) {
+        self.kind = kind.code();
     }
 
     /// Sets the text, truncating at a char boundary.
@@ -818,6 +871,40 @@ mod tests {
         // The header is at offset 0 of every payload.
         let s = RobotState::zeroed();
         assert_eq!(core::ptr::addr_of!(s.header) as usize, core::ptr::addr_of!(s) as usize);
+    }
+
+    #[test]
+    fn typed_setters_write_the_wire_codes_and_control_targets_read_back() {
+        let c = Control::new(ControlKind::SetSkill, Some(ServiceKind::Hit));
+        assert_eq!((c.kind, c.target_kind), (9, 4));
+        assert_eq!((c.kind(), c.target()), (Ok(ControlKind::SetSkill), Ok(Some(ServiceKind::Hit))));
+        assert!(c.is_for(ServiceKind::Hit) && !c.is_for(ServiceKind::Pd));
+        let all = Control::new(ControlKind::Stop, None);
+        assert_eq!(all.target_kind, Control::ALL_SERVICES);
+        assert_eq!(all.target(), Ok(None));
+        assert!(ServiceKind::ALL.iter().all(|&k| all.is_for(k)));
+        let mut bad = Control::zeroed();
+        bad.target_kind = 77;
+        assert_eq!(bad.target(), Err(UnknownKind { kind: "ServiceKind", value: 77 }));
+        assert!(!bad.is_for(ServiceKind::Sim));
+        assert_eq!(bad.kind(), Err(UnknownKind { kind: "ControlKind", value: 0 }));
+
+        let mut st = ServiceStatus::zeroed();
+        st.set_kind(ServiceKind::Recorder);
+        st.set_state(ServiceState::Stopping);
+        assert_eq!((st.kind, st.state, st.kind(), st.state()), (3, 4, Ok(ServiceKind::Recorder), Ok(ServiceState::Stopping)));
+        let mut m = MotorCommand::zeroed();
+        m.set_mode(PdStage::StartRamp);
+        assert_eq!((m.mode, m.mode()), (4, Ok(PdStage::StartRamp)));
+        let mut p = PdStatus::zeroed();
+        p.set_stage(PdStage::Hold);
+        assert_eq!((p.stage, p.stage()), (1, Ok(PdStage::Hold)));
+        let mut r = CtlRequest::zeroed();
+        r.set_kind(CtlKind::Swap);
+        assert_eq!((r.kind, r.kind()), (2, Ok(CtlKind::Swap)));
+        let mut l = LogLine::zeroed();
+        l.set_kind(LogKind::Event);
+        assert_eq!((l.kind, l.kind()), (1, Ok(LogKind::Event)));
     }
 
     #[test]
