@@ -1,5 +1,5 @@
 //! Camera frames over iceoryx2: a `[u8]` slice payload with a [`FrameHeader`] user header, on
-//! `shared_types::names::camera(run, camera_id)`.
+//! `<run>/camera/<id>`, opened through [`crate::topics::CAMERA`].
 //!
 //! * [`FramePub`] loans a slice of exactly `data_bytes` from shared memory, lets the caller write
 //!   the pixels **in place** (the sim's renderer reads the framebuffer straight into the loan),
@@ -12,7 +12,7 @@
 //! Zero-copy consumption (e.g. straight into an ONNX input tensor):
 //!
 //! ```ignore
-//! let mut sub = FrameSub::new(&node, &names::camera(run, 0), 4, 640 * 480 * 3)?;
+//! let mut sub = topics::CAMERA.subscriber(&node, run, 0, 4, 640 * 480 * 3)?;
 //! // Either a closure over the borrowed header and bytes…
 //! sub.recv_with(|hdr, rgb| fill_tensor(hdr.width_px, hdr.height_px, hdr.stride_bytes, rgb))?;
 //! // …or the sample guard itself (the bytes stay in shared memory while it lives).

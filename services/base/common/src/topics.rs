@@ -1,7 +1,8 @@
 //! The one typed table of the runtime's iceoryx2 topics: each entry binds a service path (below the
 //! run's namespace), its payload type and its QoS, so a process cannot open a service with the wrong
-//! payload or different settings from its peers. Open services through these entries
-//! (`topics::ROBOT_STATE.subscriber(&node, run, 64)`), not by name.
+//! payload or different settings from its peers. Every process (services, supervisor, top layer,
+//! `scripts/ctl`, tests) opens its publish-subscribe services through these entries
+//! (`topics::ROBOT_STATE.subscriber(&node, run, 64)`), never by a name string.
 //!
 //! | topic | payload | publisher → subscribers | QoS |
 //! |---|---|---|---|
@@ -20,8 +21,18 @@
 //! | `supervisor/task_ack` | `TaskAck` | top layer → sim (lockstep gate) | STATUS |
 //! | `hit/q_ref` | `MotionGoal` | hit → tracker, recorder | POLICY |
 //! | `hit/gains` | `JointGains` | hit → tracker | POLICY |
-//! | `camera/<id>` | `[u8]` + `FrameHeader` | sim → hit, top layer, recorder | FRAMES ([`crate::frames`]) |
+//! | `camera/<id>` | `[u8]` + `FrameHeader` | sim → hit, top layer, recorder | FRAMES ([`CAMERA`]) |
+//!
+//! Camera frames are variable-size (a `[u8]` slice with a user header), so their entry is a
+//! [`FrameTopic`] — one service per camera id — whose ports are [`crate::frames`]' `FramePub` /
+//! `FrameSub` rather than [`Pub`] / [`Sub`]; the frame module fixes their QoS to [`Qos::FRAMES`].
+//!
+//! Not in the table, on purpose: the supervisor's run lock (`shared_types::names::run_lock`), an
+//! iceoryx2 *event* service without payload that only the supervisor creates (never opens) so a
+//! second supervisor in the same namespace fails; and the IPC bench's services (`benches/src/ipc.rs`),
+//! which measure raw iceoryx2 with per-case settings in a namespace of their own.
 
+use crate::frames::{FramePub, FrameSub};
 use crate::ipc::{IpcError, Pub, Qos, RtNode, Sub};
 use core::marker::PhantomData;
 use iceoryx2::prelude::ZeroCopySend;
@@ -60,6 +71,40 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Topic<T> {
     pub fn subscriber(&self, node: &RtNode, run_id: &str, buffer: usize) -> Result<Sub<T>, IpcError> {
         Sub::new(node, &self.name(run_id), self.qos, buffer)
     }
+
+    /// A subscriber on this topic with the QoS's largest buffer (the recorder's).
+    pub fn subscriber_max_buffer(&self, node: &RtNode, run_id: &str) -> Result<Sub<T>, IpcError> {
+        self.subscriber(node, run_id, self.qos.max_buffer)
+    }
+}
+
+/// A camera topic: one frame service per camera id (`<run>/<prefix>/<id>`), `[u8]` frames with a
+/// `FrameHeader` user header, opened through [`crate::frames`] with [`Qos::FRAMES`].
+pub struct FrameTopic {
+    /// Path below `<run>/`, before the camera id.
+    pub prefix: &'static str,
+}
+
+impl FrameTopic {
+    /// Settings every process opens it with (fixed by [`crate::frames::open_frames`]).
+    pub const fn qos(&self) -> Qos {
+        Qos::FRAMES
+    }
+
+    /// The full iceoryx2 service name of camera `camera_id` in run `run_id`.
+    pub fn name(&self, run_id: &str, camera_id: u32) -> String {
+        format!("{run_id}/{}/{camera_id}", self.prefix)
+    }
+
+    /// A publisher of camera `camera_id`'s frames of at most `max_bytes`, stamping `epoch`.
+    pub fn publisher(&self, node: &RtNode, run_id: &str, camera_id: u32, max_bytes: usize, epoch: u32) -> Result<FramePub, IpcError> {
+        FramePub::new(node, &self.name(run_id, camera_id), max_bytes, epoch)
+    }
+
+    /// A subscriber to camera `camera_id` with `buffer` slots that rejects frames over `limit_bytes`.
+    pub fn subscriber(&self, node: &RtNode, run_id: &str, camera_id: u32, buffer: usize, limit_bytes: usize) -> Result<FrameSub, IpcError> {
+        FrameSub::new(node, &self.name(run_id, camera_id), buffer, limit_bytes)
+    }
 }
 
 /// Robot description, once, latched.
@@ -94,30 +139,44 @@ pub const TASK_ACK: Topic<TaskAck> = Topic::new("supervisor/task_ack", Qos::STAT
 pub const HIT_Q_REF: Topic<MotionGoal> = Topic::new("hit/q_ref", Qos::POLICY);
 /// The active skill's arm gains.
 pub const HIT_GAINS: Topic<JointGains> = Topic::new("hit/gains", Qos::POLICY);
+/// Head camera frames (0 = left, 1 = right).
+pub const CAMERA: FrameTopic = FrameTopic { prefix: "camera" };
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_types::names;
 
     #[test]
     fn topic_names_are_the_documented_service_names() {
         let run = "r1";
-        assert_eq!(ROBOT_INFO.name(run), names::robot_info(run));
-        assert_eq!(ROBOT_STATE.name(run), names::robot_state(run));
-        assert_eq!(SIM_OBJECTS.name(run), names::sim_objects(run));
-        assert_eq!(JOINT_TARGETS.name(run), names::joint_targets(run));
-        assert_eq!(MOTION_GOAL.name(run), names::motion_goal(run));
-        assert_eq!(MOTOR_COMMAND.name(run), names::motor_command(run));
-        assert_eq!(PD_STATUS.name(run), names::pd_status(run));
-        assert_eq!(SERVICE_STATUS.name(run), names::service_status(run));
-        assert_eq!(CONTROL.name(run), names::control(run));
-        assert_eq!(SUPERVISOR_LOG.name(run), names::supervisor_log(run));
-        assert_eq!(CTL_REQUEST.name(run), names::ctl_request(run));
-        assert_eq!(CTL_RESPONSE.name(run), names::ctl_response(run));
-        assert_eq!(RECORDER_ACK.name(run), names::recorder_ack(run));
-        assert_eq!(TASK_ACK.name(run), names::task_ack(run));
-        assert_eq!(HIT_Q_REF.name(run), names::hit_q_ref(run));
-        assert_eq!(HIT_GAINS.name(run), names::hit_gains(run));
+        let table = [
+            (ROBOT_INFO.name(run), "r1/sim/robot_info"),
+            (ROBOT_STATE.name(run), "r1/sim/state"),
+            (SIM_OBJECTS.name(run), "r1/sim/objects"),
+            (JOINT_TARGETS.name(run), "r1/tracker/targets"),
+            (MOTION_GOAL.name(run), "r1/tracker/motion_goal"),
+            (MOTOR_COMMAND.name(run), "r1/pd/command"),
+            (PD_STATUS.name(run), "r1/pd/status"),
+            (SERVICE_STATUS.name(run), "r1/supervisor/status"),
+            (CONTROL.name(run), "r1/supervisor/control"),
+            (SUPERVISOR_LOG.name(run), "r1/supervisor/log"),
+            (CTL_REQUEST.name(run), "r1/supervisor/ctl_request"),
+            (CTL_RESPONSE.name(run), "r1/supervisor/ctl_response"),
+            (RECORDER_ACK.name(run), "r1/recorder/ack"),
+            (TASK_ACK.name(run), "r1/supervisor/task_ack"),
+            (HIT_Q_REF.name(run), "r1/hit/q_ref"),
+            (HIT_GAINS.name(run), "r1/hit/gains"),
+            (CAMERA.name(run, 0), "r1/camera/0"),
+            (CAMERA.name(run, 1), "r1/camera/1"),
+        ];
+        for (name, documented) in &table {
+            assert_eq!(name, documented);
+        }
+        let mut names: Vec<&str> = table.iter().map(|(n, _)| n.as_str()).collect();
+        names.push("r1/supervisor/lock");
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), table.len() + 1, "every topic (and the run lock) has its own service name");
+        assert_eq!(shared_types::names::run_lock(run), "r1/supervisor/lock");
     }
 }

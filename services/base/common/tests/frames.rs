@@ -18,7 +18,7 @@ fn checksum(b: &[u8]) -> u64 {
 fn frame_round_trip_keeps_header_size_and_pixels() {
     let run = run_id("rt");
     let node = rt_common::ipc::node(&run, "t").unwrap();
-    let name = shared_types::names::camera(&run, 1);
+    let name = rt_common::topics::CAMERA.name(&run, 1);
     let (w, h) = (64u32, 48u32);
     let mut sub = FrameSub::new(&node, &name, 4, (w * h * 3) as usize).unwrap();
     let mut publ = FramePub::new(&node, &name, (w * h * 3) as usize, 7).unwrap();
@@ -59,7 +59,7 @@ fn frame_round_trip_keeps_header_size_and_pixels() {
 fn malformed_and_oversized_frames_are_rejected_and_counted() {
     let run = run_id("bad");
     let node = rt_common::ipc::node(&run, "t").unwrap();
-    let name = shared_types::names::camera(&run, 0);
+    let name = rt_common::topics::CAMERA.name(&run, 0);
     let (w, h) = (32u32, 24u32);
     let limit = (w * h * 3) as usize;
     let mut sub = FrameSub::new(&node, &name, 16, limit).unwrap();
