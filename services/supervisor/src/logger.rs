@@ -2,7 +2,7 @@
 //! events in `events.jsonl`, `supervisor.log` and on `/supervisor/events`.
 
 use rt_common::ipc::Pub;
-use shared_types::{LogLine, Payload};
+use shared_types::{LogKind, LogLine, Payload};
 use std::io::Write;
 use std::path::Path;
 
@@ -60,7 +60,7 @@ impl Logger {
         if let Some(f) = self.file.as_mut() {
             let _ = writeln!(f, "{msg}");
         }
-        self.publish(LogLine::LOG, 2, msg, self.sim_ns);
+        self.publish(LogKind::Log, 2, msg, self.sim_ns);
     }
     /// A machine event (JSON object with an "event" field): whole in the run folder's `events.jsonl`
     /// and `supervisor.log`; on `/supervisor/events` shortened to fit a [`LogLine`] if it must be
@@ -76,13 +76,13 @@ impl Logger {
         // The event's own sim time when it has one (task-layer decisions), else the newest state's.
         let sim_ns = v.get("sim_time_s").and_then(|t| t.as_f64()).filter(|t| *t >= 0.0).map(|t| (t * 1e9).round() as u64);
         let fitted = fit_event(v, s, shared_types::LOG_TEXT_BYTES);
-        self.publish(LogLine::EVENT, 2, &fitted, sim_ns.unwrap_or(self.sim_ns));
+        self.publish(LogKind::Event, 2, &fitted, sim_ns.unwrap_or(self.sim_ns));
     }
-    fn publish(&mut self, kind: u32, level: u32, text: &str, sim_ns: u64) {
+    fn publish(&mut self, kind: LogKind, level: u32, text: &str, sim_ns: u64) {
         if let Some(p) = self.log.as_mut() {
             let mut l = LogLine::zeroed();
             l.header.sim_time_ns = sim_ns;
-            l.kind = kind;
+            l.set_kind(kind);
             l.level = level;
             l.set_text(text);
             let _ = p.send(&l);

@@ -9,7 +9,7 @@ use crate::slot::{Slot, SlotState};
 use crate::swap::{close_window, precheck, OldInstance, Swap, SwapPhase, SwapRefused, SwapStep, SwapWindow, WINDOW_AFTER_NS};
 use rt_common::config::{Mode, Pipeline};
 use serde_json::{json, Value};
-use shared_types::{control_kind, ctl_kind, pd_stage, service_kind, CtlRequest, PdStatus, ServiceStatus};
+use shared_types::{ControlKind, CtlKind, CtlRequest, PdStage, PdStatus, ServiceKind, ServiceStatus, UnknownKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -103,8 +103,10 @@ pub struct Figures {
 /// What the supervisor has seen of the robot and the PD.
 #[derive(Debug, Clone, Copy)]
 struct Watch {
-    last_stage: u32,
+    last_stage: PdStage,
     last_pd: Option<PdStatus>,
+    /// Status messages with a kind code this build does not know (ignored).
+    unknown_kinds: u64,
     falls: u32,
     damping_episodes: u32,
     upright: bool,
@@ -157,7 +159,15 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             command: None,
             mark_seq: 0,
             restart_ms: BTreeMap::new(),
-            watch: Watch { last_stage: pd_stage::WAITING, last_pd: None, falls: 0, damping_episodes: 0, upright: true, base: [0.0; 3] },
+            watch: Watch {
+                last_stage: PdStage::Waiting,
+                last_pd: None,
+                unknown_kinds: 0,
+                falls: 0,
+                damping_episodes: 0,
+                upright: true,
+                base: [0.0; 3],
+            },
             ready_deadline_ns: 0,
             go_ns: 0,
             cfg,
@@ -246,15 +256,27 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         }
         let now = self.clock.now_ns();
         self.out.info(&format!("all services ready after {:.3} s; GO", now.saturating_sub(self.cfg.t0_ns) as f64 * 1e-9));
-        self.out.control(control_kind::GO, u32::MAX, 0, [0.0; 4]);
+        self.out.control(ControlKind::Go, None, 0, [0.0; 4]);
         self.go_ns = now;
     }
 
     /// A service instance's status report (only its slot's current epoch counts).
     pub fn on_status(&mut self, st: &ServiceStatus) {
-        let Some(name) = service_kind::NAMES.get(st.kind as usize) else { return };
-        if let Some(s) = self.slots.iter_mut().find(|s| s.name == *name && s.epoch == st.header.epoch && s.child.is_some()) {
-            s.state = s.state.on_report(st.state);
+        let (kind, state) = match (st.kind(), st.state()) {
+            (Ok(k), Ok(s)) => (k, s),
+            (Err(e), _) | (_, Err(e)) => return self.unknown_kind("service status", e),
+        };
+        if let Some(s) = self.slots.iter_mut().find(|s| s.name == kind.as_str() && s.epoch == st.header.epoch && s.child.is_some()) {
+            s.state = s.state.on_report(state);
+        }
+    }
+
+    /// A message with a kind code this build does not know: counted (`ctl status`: `unknown_kinds`) and
+    /// ignored; the first one is logged.
+    fn unknown_kind(&mut self, what: &str, e: UnknownKind) {
+        self.watch.unknown_kinds += 1;
+        if self.watch.unknown_kinds == 1 {
+            self.out.info(&format!("ignoring a {what} message: {e} (further ones are only counted)"));
         }
     }
 
@@ -276,12 +298,16 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
 
     /// A PD status: watchdog stage changes are logged, DAMP counted; the newest one is kept.
     pub fn on_pd_status(&mut self, st: &PdStatus) {
-        if st.stage != self.watch.last_stage {
-            self.watch.last_stage = st.stage;
-            if st.stage == pd_stage::DAMP {
+        let stage = match st.stage() {
+            Ok(stage) => stage,
+            Err(e) => return self.unknown_kind("PD status", e),
+        };
+        if stage != self.watch.last_stage {
+            self.watch.last_stage = stage;
+            if stage == PdStage::Damp {
                 self.watch.damping_episodes += 1;
             }
-            self.out.event(json!({"event": "watchdog_stage", "stage": pd_stage::name(st.stage),
+            self.out.event(json!({"event": "watchdog_stage", "stage": stage.as_str(),
                 "sim_time_s": st.header.sim_time_ns as f64 * 1e-9, "target_age_ms": st.target_age_ns as f64 * 1e-6}));
         }
         self.watch.last_pd = Some(*st);
@@ -326,10 +352,10 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
                 self.out.event(ev);
             }
             match self.slots[i].name.as_str() {
-                "sim" => self.out.control(control_kind::GO, service_kind::SIM, 0, [0.0; 4]),
+                "sim" => self.out.control(ControlKind::Go, Some(ServiceKind::Sim), 0, [0.0; 4]),
                 "tracker" => {
                     if let Some(c) = self.command {
-                        self.out.control(control_kind::SET_COMMAND, service_kind::TRACKER, 0, [c[0], c[1], c[2], 0.0]);
+                        self.out.control(ControlKind::SetCommand, Some(ServiceKind::Tracker), 0, [c[0], c[1], c[2], 0.0]);
                     }
                 }
                 "hit" => self.out.resend_skill(),
@@ -461,28 +487,35 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
 
     /// One `scripts/ctl` request; the reply goes to the outbox (a swap's when it ends).
     pub fn on_ctl(&mut self, req: &CtlRequest) {
-        if req.kind == ctl_kind::SWAP && self.swap.is_none() {
+        let kind = match req.kind() {
+            Ok(k) => k,
+            Err(e) => {
+                let error = format!("unknown ctl request kind {}", e.value);
+                return self.out.reply(req.request_id, false, &json!({"ok": false, "error": error}));
+            }
+        };
+        if kind == CtlKind::Swap && self.swap.is_none() {
             // The PD keeps one measurement window: close any still-open one (< 1 s) now.
             for w in std::mem::take(&mut self.windows) {
                 self.swaps_done.push(close_window(w, self.watch.last_pd.as_ref()));
             }
         }
-        let reply = match req.kind {
-            ctl_kind::STATUS => Ok(self.status()),
-            ctl_kind::CMD => self.ctl_command(req),
-            ctl_kind::DAMP | ctl_kind::RESUME => Ok(self.ctl_damp_resume(req.kind)),
-            ctl_kind::SKILL => self.ctl_skill(shared_types::name_from_bytes(&req.service)),
-            ctl_kind::RESET => {
+        let reply = match kind {
+            CtlKind::Status => Ok(self.status()),
+            CtlKind::Cmd => self.ctl_command(req),
+            CtlKind::Damp => Ok(self.ctl_damp_resume(ControlKind::Damp)),
+            CtlKind::Resume => Ok(self.ctl_damp_resume(ControlKind::Resume)),
+            CtlKind::Skill => self.ctl_skill(shared_types::name_from_bytes(&req.service)),
+            CtlKind::Reset => {
                 let sim_s = self.sim_s();
-                self.out.control(control_kind::RESET, service_kind::SIM, 0, [0.0; 4]);
+                self.out.control(ControlKind::Reset, Some(ServiceKind::Sim), 0, [0.0; 4]);
                 self.out.event(json!({"event": "reset", "sim_time_s": sim_s}));
                 Ok(json!({"ok": true, "sent": "reset", "at_s": sim_s}))
             }
-            ctl_kind::SWAP => match self.start_swap(req) {
+            CtlKind::Swap => match self.start_swap(req) {
                 Ok(()) => return,
                 Err(e) => Err(e.to_string()),
             },
-            k => Err(format!("unknown ctl request kind {k}")),
         };
         match reply {
             Ok(v) => self.out.reply(req.request_id, true, &v),
@@ -500,8 +533,8 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             .collect();
         let w = &self.watch;
         json!({"pipeline": p.name, "run_id": self.cfg.run_id, "sim_time_s": self.sim_s(), "mode": p.mode.as_str(),
-            "pd_stage": w.last_pd.map(|s| pd_stage::name(s.stage)), "services": services,
-            "base": w.base, "falls": w.falls, "upright": w.upright, "swaps": self.swaps_done.len()})
+            "pd_stage": w.last_pd.map(|s| PdStage::name_of(s.stage)), "services": services,
+            "base": w.base, "falls": w.falls, "upright": w.upright, "swaps": self.swaps_done.len(), "unknown_kinds": w.unknown_kinds})
     }
 
     /// `ctl cmd VX VY YAW_RATE`: the tracker's command now (and for every later tracker instance).
@@ -512,16 +545,16 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         }
         let sim_s = self.sim_s();
         self.command = Some(c);
-        self.out.control(control_kind::SET_COMMAND, service_kind::TRACKER, 0, [c[0], c[1], c[2], 0.0]);
+        self.out.control(ControlKind::SetCommand, Some(ServiceKind::Tracker), 0, [c[0], c[1], c[2], 0.0]);
         self.out.event(json!({"event": "command", "vx": c[0], "vy": c[1], "yaw_rate": c[2], "sim_time_s": sim_s}));
         Ok(json!({"ok": true, "command": c, "at_s": sim_s}))
     }
 
-    /// `ctl damp` / `ctl resume`.
-    fn ctl_damp_resume(&mut self, kind: u32) -> Value {
+    /// `ctl damp` / `ctl resume`: `kind` is [`ControlKind::Damp`] or [`ControlKind::Resume`].
+    fn ctl_damp_resume(&mut self, kind: ControlKind) -> Value {
         let sim_s = self.sim_s();
-        let (k, what) = if kind == ctl_kind::DAMP { (control_kind::DAMP, "damp") } else { (control_kind::RESUME, "resume") };
-        self.out.control(k, service_kind::PD, 0, [0.0; 4]);
+        let what = kind.as_str();
+        self.out.control(kind, Some(ServiceKind::Pd), 0, [0.0; 4]);
         self.out.event(json!({"event": what, "sim_time_s": sim_s}));
         json!({"ok": true, "sent": what, "at_s": sim_s})
     }
@@ -545,7 +578,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             }
         };
         let sim_s = self.sim_s();
-        self.out.control(control_kind::SET_SKILL, service_kind::HIT, 0, [idx, none, 0.0, 0.0]);
+        self.out.control(ControlKind::SetSkill, Some(ServiceKind::Hit), 0, [idx, none, 0.0, 0.0]);
         self.out.event(json!({"event": "skill", "skill": name, "sim_time_s": sim_s}));
         Ok(json!({"ok": true, "skill": name, "at_s": sim_s}))
     }
@@ -577,7 +610,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         std::fs::write(&file, toml::to_string_pretty(&value).unwrap_or_default())
             .map_err(|e| SwapRefused::Write { file: file.clone(), error: e.to_string() })?;
         self.mark_seq += 1;
-        self.out.control(control_kind::MARK_WINDOW, service_kind::PD, 0, [self.mark_seq as f64, 0.0, 0.0, 0.0]);
+        self.out.control(ControlKind::MarkWindow, Some(ServiceKind::Pd), 0, [self.mark_seq as f64, 0.0, 0.0, 0.0]);
         let slot = &mut self.slots[idx];
         let Some(child) = slot.child.take() else { return Err(SwapRefused::NotRunning { service, state: slot.state.name() }) };
         let old = OldInstance {
@@ -643,7 +676,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             }
             self.clock.sleep_ns(1_000_000);
         }
-        self.out.control(control_kind::STOP, u32::MAX, 0, [0.0; 4]);
+        self.out.control(ControlKind::Stop, None, 0, [0.0; 4]);
         let t0 = self.clock.now_ns();
         let mut termed = false;
         loop {

@@ -2,7 +2,7 @@
 
 use super::*;
 use crate::ports::{ChildProc, Children, Clock, ExitHow, Outbox, SpawnRequest};
-use shared_types::{service_state, Payload};
+use shared_types::{Payload, ServiceState};
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 
@@ -91,7 +91,7 @@ impl Children for Fakes {
 
 #[derive(Default)]
 struct RecOut {
-    controls: Vec<(u32, u32, [f64; 4])>,
+    controls: Vec<(ControlKind, Option<ServiceKind>, [f64; 4])>,
     replies: Vec<(u64, bool, Value)>,
     infos: Vec<String>,
     events: Vec<Value>,
@@ -99,7 +99,7 @@ struct RecOut {
 }
 
 impl Outbox for RecOut {
-    fn control(&mut self, kind: u32, target: u32, _epoch: u32, args: [f64; 4]) {
+    fn control(&mut self, kind: ControlKind, target: Option<ServiceKind>, _epoch: u32, args: [f64; 4]) {
         self.controls.push((kind, target, args));
     }
     fn reply(&mut self, request_id: u64, ok: bool, v: &Value) {
@@ -191,14 +191,14 @@ impl H {
     fn spawned(&self) -> usize {
         self.w.0.borrow().procs.len()
     }
-    fn report_epoch(&mut self, service: &str, epoch: u32, state: u32) {
+    fn report_epoch(&mut self, service: &str, epoch: u32, state: ServiceState) {
         let mut st = ServiceStatus::zeroed();
-        st.kind = service_kind::from_name(service).expect("a service kind");
+        st.set_kind(ServiceKind::from_name(service).expect("a service kind"));
         st.header.epoch = epoch;
-        st.state = state;
+        st.set_state(state);
         self.sup.on_status(&st);
     }
-    fn report(&mut self, service: &str, state: u32) {
+    fn report(&mut self, service: &str, state: ServiceState) {
         let e = self.epoch(service);
         self.report_epoch(service, e, state);
     }
@@ -207,7 +207,7 @@ impl H {
         let names: Vec<String> = self.sup.slots().iter().map(|s| s.name.clone()).collect();
         for n in &names {
             assert!(!self.sup.poll_startup().expect("starting"), "not all ready yet");
-            self.report(n, service_state::READY);
+            self.report(n, ServiceState::Ready);
         }
         assert!(self.sup.poll_startup().expect("started"));
         self.sup.go();
@@ -219,7 +219,11 @@ impl H {
     fn step(&mut self) -> Flow {
         self.sup.step().expect("step")
     }
-    fn ctl(&mut self, kind: u32, service: &str, text: &str, args: [f64; 4]) -> u64 {
+    fn ctl(&mut self, kind: CtlKind, service: &str, text: &str, args: [f64; 4]) -> u64 {
+        self.ctl_code(kind.code(), service, text, args)
+    }
+    /// A request with kind code `kind` (also one that is no [`CtlKind`]).
+    fn ctl_code(&mut self, kind: u32, service: &str, text: &str, args: [f64; 4]) -> u64 {
         self.next_id += 1;
         let mut r = CtlRequest::zeroed();
         r.request_id = self.next_id;
@@ -231,7 +235,7 @@ impl H {
         self.next_id
     }
     fn swap(&mut self, service: &str, sets: &[&str]) -> u64 {
-        self.ctl(ctl_kind::SWAP, service, &sets.join("\n"), [0.0; 4])
+        self.ctl(CtlKind::Swap, service, &sets.join("\n"), [0.0; 4])
     }
     /// The reply to request `id` (ok, body).
     fn reply(&self, id: u64) -> Option<(bool, Value)> {
@@ -247,7 +251,7 @@ impl H {
         f(&mut s);
         self.sup.on_pd_status(&s);
     }
-    fn controls(&self, kind: u32) -> Vec<(u32, [f64; 4])> {
+    fn controls(&self, kind: ControlKind) -> Vec<(Option<ServiceKind>, [f64; 4])> {
         self.sup.out.controls.iter().filter(|c| c.0 == kind).map(|c| (c.1, c.2)).collect()
     }
 }
@@ -267,19 +271,19 @@ fn startup_waits_for_every_ready_then_go_runs_all() {
     h.sup.spawn_all().expect("spawns");
     assert_eq!(h.spawned(), 3);
     assert_eq!(h.sup.out.events_named("start").len(), 1);
-    h.report("sim", service_state::WARMING);
+    h.report("sim", ServiceState::Warming);
     assert_eq!(h.state("sim").name(), "warming");
-    h.report("sim", service_state::READY);
-    h.report("pd", service_state::READY);
+    h.report("sim", ServiceState::Ready);
+    h.report("pd", ServiceState::Ready);
     assert!(!h.sup.poll_startup().expect("still starting"));
     // A report of another epoch does not count.
-    h.report_epoch("tracker", 7, service_state::READY);
+    h.report_epoch("tracker", 7, ServiceState::Ready);
     assert!(!h.sup.poll_startup().expect("still starting"));
-    h.report("tracker", service_state::RUNNING);
+    h.report("tracker", ServiceState::Running);
     assert!(h.sup.poll_startup().expect("started"));
     h.sup.go();
     assert!(h.sup.slots().iter().all(|s| s.state == SlotState::Running));
-    assert_eq!(h.controls(control_kind::GO), vec![(u32::MAX, [0.0; 4])]);
+    assert_eq!(h.controls(ControlKind::Go), vec![(None, [0.0; 4])]);
     assert!(h.sup.out.infos.iter().any(|l| l.starts_with("all services ready after 1.000 s; GO")), "{:?}", h.sup.out.infos);
 }
 
@@ -298,8 +302,8 @@ fn startup_fails_naming_the_service_that_exited_and_its_log_with_the_library_hin
 fn startup_times_out_naming_who_is_not_ready() {
     let mut h = harness("walk-g1", &["supervisor.ready_timeout_s=2.0"]);
     h.sup.spawn_all().expect("spawns");
-    h.report("sim", service_state::READY);
-    h.report("pd", service_state::READY);
+    h.report("sim", ServiceState::Ready);
+    h.report("pd", ServiceState::Ready);
     h.advance_ms(2000);
     assert!(!h.sup.poll_startup().expect("exactly at the deadline: still waiting"));
     h.advance_ms(1);
@@ -310,7 +314,7 @@ fn startup_times_out_naming_who_is_not_ready() {
 fn crash_restarts_after_the_backoff_under_a_new_epoch() {
     let mut h = harness("walk-g1", &["supervisor.first_restart_delay_ms=30"]);
     h.start();
-    h.ctl(ctl_kind::CMD, "", "", [0.3, 0.0, 0.1, 0.0]);
+    h.ctl(CtlKind::Cmd, "", "", [0.3, 0.0, 0.1, 0.0]);
     h.advance_ms(1000);
     let old_pid = h.pid("tracker");
     h.exit("tracker", ExitHow::Signal(9));
@@ -340,16 +344,16 @@ fn crash_restarts_after_the_backoff_under_a_new_epoch() {
         (Some(2), Some(1), Some(1))
     );
     // The dead instance's late READY does not count; the new one's does, and it gets the command.
-    h.report_epoch("tracker", 1, service_state::READY);
+    h.report_epoch("tracker", 1, ServiceState::Ready);
     h.step();
     assert_eq!(h.state("tracker"), SlotState::Starting);
     h.advance_ms(40);
-    let commands_before = h.controls(control_kind::SET_COMMAND).len();
-    h.report("tracker", service_state::READY);
+    let commands_before = h.controls(ControlKind::SetCommand).len();
+    h.report("tracker", ServiceState::Ready);
     h.step();
     assert_eq!(h.state("tracker"), SlotState::Running);
-    assert_eq!(h.controls(control_kind::SET_COMMAND).len(), commands_before + 1);
-    assert_eq!(h.controls(control_kind::SET_COMMAND).last(), Some(&(service_kind::TRACKER, [0.3, 0.0, 0.1, 0.0])));
+    assert_eq!(h.controls(ControlKind::SetCommand).len(), commands_before + 1);
+    assert_eq!(h.controls(ControlKind::SetCommand).last(), Some(&(Some(ServiceKind::Tracker), [0.3, 0.0, 0.1, 0.0])));
     let restart_ms = h.sup.figures().restart_ms["tracker"].clone();
     assert!(restart_ms.len() == 1 && close(restart_ms[0], 70.0), "crash noticed → READY: 30 + 40 ms, {restart_ms:?}");
     assert!(close(h.sup.out.events_named("restarted")[0]["restart_ms"].as_f64().expect("ms"), 70.0));
@@ -366,7 +370,7 @@ fn crash_restarts_after_the_backoff_under_a_new_epoch() {
         h.advance_ms(want_ms);
         h.step();
         assert_eq!(h.epoch("tracker"), n);
-        h.report("tracker", service_state::READY);
+        h.report("tracker", ServiceState::Ready);
         h.step();
     }
     // After more than 10 s of running the streak starts over.
@@ -381,17 +385,17 @@ fn crash_restarts_after_the_backoff_under_a_new_epoch() {
 fn a_restarted_sim_gets_go_and_a_restarted_skill_layer_its_skill() {
     let mut h = harness("hit-g1", &[]);
     h.start();
-    let gos = h.controls(control_kind::GO).len();
+    let gos = h.controls(ControlKind::Go).len();
     for service in ["sim", "hit"] {
         h.exit(service, ExitHow::Signal(9));
         h.step();
         h.step();
         assert_eq!(h.epoch(service), 2, "{service} restarted at once (first_restart_delay_ms = 0)");
-        h.report(service, service_state::READY);
+        h.report(service, ServiceState::Ready);
         h.step();
     }
-    assert_eq!(h.controls(control_kind::GO).len(), gos + 1);
-    assert_eq!(h.controls(control_kind::GO).last(), Some(&(service_kind::SIM, [0.0; 4])));
+    assert_eq!(h.controls(ControlKind::Go).len(), gos + 1);
+    assert_eq!(h.controls(ControlKind::Go).last(), Some(&(Some(ServiceKind::Sim), [0.0; 4])));
     assert_eq!(h.sup.out.resends, 1);
 }
 
@@ -405,7 +409,7 @@ fn crash_loop_gives_up_after_max_restarts_with_the_reason() {
         h.advance_ms(2000);
         h.step();
         assert_eq!(h.epoch("tracker"), epoch);
-        h.report("tracker", service_state::READY);
+        h.report("tracker", ServiceState::Ready);
         h.step();
     }
     h.exit("tracker", ExitHow::Signal(11));
@@ -417,7 +421,7 @@ fn crash_loop_gives_up_after_max_restarts_with_the_reason() {
     h.advance_ms(10_000);
     h.step();
     assert_eq!(h.spawned(), 5, "no restart after giving up");
-    let id = h.ctl(ctl_kind::STATUS, "", "", [0.0; 4]);
+    let id = h.ctl(CtlKind::Status, "", "", [0.0; 4]);
     let (_, st) = h.reply(id).expect("status");
     let tracker = st["services"].as_array().expect("services").iter().find(|s| s["name"] == "tracker").cloned().expect("tracker");
     assert_eq!((tracker["state"].as_str(), tracker["restarts"].as_u64()), (Some("failed"), Some(2)));
@@ -493,7 +497,7 @@ fn swap_while_restarting_is_refused_and_the_restart_goes_on() {
     assert_eq!((h.epoch("tracker"), h.state("tracker")), (2, SlotState::Starting));
     let id = h.swap("tracker", &[]);
     assert_eq!(h.refusal(id), "tracker is not running (starting); try again");
-    h.report("tracker", service_state::READY);
+    h.report("tracker", ServiceState::Ready);
     h.step();
     let id = h.swap("tracker", &[]);
     assert_eq!(h.reply(id), None, "running again: the swap starts");
@@ -504,7 +508,7 @@ fn swap_while_restarting_is_refused_and_the_restart_goes_on() {
 fn happy_swap_new_ready_then_followers_told_then_old_sigtermed_and_window_measured() {
     let mut h = harness("walk-g1", &[]);
     h.start();
-    h.ctl(ctl_kind::CMD, "", "", [0.5, 0.0, 0.0, 0.0]);
+    h.ctl(CtlKind::Cmd, "", "", [0.5, 0.0, 0.0, 0.0]);
     h.pd_status(|s| {
         s.header.sim_time_ns = 2_000_000_000;
         s.deadline_misses = 4;
@@ -520,20 +524,20 @@ fn happy_swap_new_ready_then_followers_told_then_old_sigtermed_and_window_measur
     let file = h.dir.join("pipeline.tracker.e2.toml");
     assert!(std::fs::read_to_string(&file).expect("new config written").contains("hold_ms = 50"));
     assert_eq!(h.proc(new_pid).pipeline_file, file);
-    assert_eq!(h.controls(control_kind::MARK_WINDOW), vec![(service_kind::PD, [1.0, 0.0, 0.0, 0.0])]);
+    assert_eq!(h.controls(ControlKind::MarkWindow), vec![(Some(ServiceKind::Pd), [1.0, 0.0, 0.0, 0.0])]);
     assert!(h.sup.out.infos.iter().any(|l| *l == format!("swap tracker: old pid {old_pid} → new pid {new_pid} (epoch 2)")));
     // Warming: nothing happens to the old one.
     h.advance_ms(300);
     h.step();
     assert_eq!(h.sup.swap_phase(), Some(SwapPhase::Warming));
-    let commands = h.controls(control_kind::SET_COMMAND).len();
-    h.report("tracker", service_state::READY);
+    let commands = h.controls(ControlKind::SetCommand).len();
+    h.report("tracker", ServiceState::Ready);
     h.step();
     assert_eq!(h.sup.swap_phase(), Some(SwapPhase::Following { since_ns: t0 + 300_000_000 }));
     // Followers told: the new tracker gets the current command at the next step; the old one still runs.
     h.step();
     assert_eq!(h.state("tracker"), SlotState::Running);
-    assert_eq!(h.controls(control_kind::SET_COMMAND).len(), commands + 1);
+    assert_eq!(h.controls(ControlKind::SetCommand).len(), commands + 1);
     assert!(!h.proc(old_pid).termed, "the old one runs until the PD follows the new epoch");
     h.advance_ms(20);
     h.pd_status(|s| {
@@ -630,7 +634,7 @@ fn an_old_instance_that_ignores_sigterm_is_killed_20_s_after_the_swap_started() 
     let old_pd_pid = h.pid("pd");
     let id = h.swap("pd", &[]);
     assert_eq!(h.reply(id), None);
-    h.report("pd", service_state::READY);
+    h.report("pd", ServiceState::Ready);
     h.step();
     // Not the tracker: its consumers get 100 ms.
     h.advance_ms(100);
@@ -667,7 +671,7 @@ fn stop_all_sends_stop_then_sigterm_after_3_s_then_sigkill_after_6_s() {
     h.w.0.borrow_mut().ignore_term = true;
     let t0 = h.clock.now_ns();
     h.sup.stop_all(0);
-    assert_eq!(h.controls(control_kind::STOP), vec![(u32::MAX, [0.0; 4])]);
+    assert_eq!(h.controls(ControlKind::Stop), vec![(None, [0.0; 4])]);
     let took_ms = (h.clock.now_ns() - t0) / 1_000_000;
     assert!((6000..=6002).contains(&took_ms), "{took_ms} ms");
     for pid in PID0..PID0 + 3 {
@@ -696,29 +700,54 @@ fn falls_are_counted_once_each_and_watchdog_stages_logged() {
     }
     assert_eq!(h.sup.figures().falls, 2, "0.45 falls, 0.58 is not up again (< 0.6), 0.62 is, 0.3 falls again");
     assert_eq!(h.sup.out.events_named("fall").len(), 2);
-    for stage in [pd_stage::HOLD, pd_stage::HOLD, pd_stage::DAMP, pd_stage::RAMP, pd_stage::DAMP] {
-        h.pd_status(|s| s.stage = stage);
+    for stage in [PdStage::Hold, PdStage::Hold, PdStage::Damp, PdStage::Ramp, PdStage::Damp] {
+        h.pd_status(|s| s.set_stage(stage));
     }
     assert_eq!(h.sup.figures().damping_episodes, 2);
     let stages: Vec<&str> = h.sup.out.events_named("watchdog_stage").iter().filter_map(|e| e["stage"].as_str()).collect();
     assert_eq!(stages, ["hold", "damp", "ramp", "damp"]);
-    let id = h.ctl(ctl_kind::STATUS, "", "", [0.0; 4]);
+    let id = h.ctl(CtlKind::Status, "", "", [0.0; 4]);
     let (_, st) = h.reply(id).expect("status");
     assert_eq!((st["falls"].as_u64(), st["upright"].as_bool(), st["pd_stage"].as_str()), (Some(2), Some(true), Some("damp")));
+}
+
+#[test]
+fn status_messages_with_unknown_kinds_are_counted_and_ignored() {
+    let mut h = harness("walk-g1", &[]);
+    h.start();
+    let infos = h.sup.out.infos.len();
+    // A heartbeat of an unknown service kind, one with an unknown state, a PD status with an unknown stage.
+    let mut st = ServiceStatus::zeroed();
+    st.kind = 42;
+    st.set_state(ServiceState::Ready);
+    h.sup.on_status(&st);
+    st.set_kind(ServiceKind::Pd);
+    st.state = 42;
+    h.sup.on_status(&st);
+    h.pd_status(|s| s.stage = 42);
+    assert!(h.sup.out.events_named("watchdog_stage").is_empty());
+    assert_eq!(h.sup.figures().damping_episodes, 0);
+    let logged: Vec<&String> = h.sup.out.infos[infos..].iter().collect();
+    assert_eq!(logged.len(), 1, "only the first is logged: {logged:?}");
+    assert!(logged[0].contains("unknown ServiceKind value 42"), "{}", logged[0]);
+    let id = h.ctl(CtlKind::Status, "", "", [0.0; 4]);
+    let (_, v) = h.reply(id).expect("status");
+    assert_eq!((v["unknown_kinds"].as_u64(), v["pd_stage"].as_str()), (Some(3), None));
+    assert!(v["services"].as_array().expect("services").iter().all(|s| s["state"] == "running"), "{v}");
 }
 
 #[test]
 fn ctl_commands_are_checked_and_forwarded() {
     let mut h = harness("walk-g1", &[]);
     h.start();
-    let id = h.ctl(ctl_kind::CMD, "", "", [f64::NAN, 0.0, 0.0, 0.0]);
+    let id = h.ctl(CtlKind::Cmd, "", "", [f64::NAN, 0.0, 0.0, 0.0]);
     assert!(h.refusal(id).contains("is not finite"));
-    assert!(h.controls(control_kind::SET_COMMAND).is_empty());
-    let id = h.ctl(ctl_kind::SKILL, "pick", "", [0.0; 4]);
+    assert!(h.controls(ControlKind::SetCommand).is_empty());
+    let id = h.ctl(CtlKind::Skill, "pick", "", [0.0; 4]);
     assert_eq!(h.refusal(id), "this pipeline has no skill layer ([hit])");
-    let id = h.ctl(ctl_kind::DAMP, "", "", [0.0; 4]);
+    let id = h.ctl(CtlKind::Damp, "", "", [0.0; 4]);
     assert_eq!(h.reply(id).map(|r| r.1["sent"].clone()), Some(json!("damp")));
-    assert_eq!(h.controls(control_kind::DAMP), vec![(service_kind::PD, [0.0; 4])]);
-    let id = h.ctl(99, "", "", [0.0; 4]);
+    assert_eq!(h.controls(ControlKind::Damp), vec![(Some(ServiceKind::Pd), [0.0; 4])]);
+    let id = h.ctl_code(99, "", "", [0.0; 4]);
     assert_eq!(h.refusal(id), "unknown ctl request kind 99");
 }

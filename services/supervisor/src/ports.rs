@@ -4,6 +4,7 @@
 //! [`crate::supervise::run`]; unit tests use fakes.
 
 use serde_json::Value;
+use shared_types::{ControlKind, ServiceKind};
 use std::path::Path;
 
 /// Monotonic time, and waiting on it.
@@ -92,8 +93,8 @@ pub trait Children {
 /// Everything the supervisor says: control messages to the services, replies to `scripts/ctl`, log lines
 /// and events.
 pub trait Outbox {
-    /// A [`shared_types::Control`] message (`target` a [`shared_types::service_kind`] or `u32::MAX`).
-    fn control(&mut self, kind: u32, target: u32, epoch: u32, args: [f64; 4]);
+    /// A [`shared_types::Control`] message for service `target` (`None`: every service).
+    fn control(&mut self, kind: ControlKind, target: Option<ServiceKind>, epoch: u32, args: [f64; 4]);
     /// The reply to ctl request `request_id`: one JSON object.
     fn reply(&mut self, request_id: u64, ok: bool, v: &Value);
     /// A human line.

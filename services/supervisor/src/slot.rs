@@ -13,7 +13,7 @@
 //! ```
 
 use rt_common::config::SupervisorConfig;
-use shared_types::service_state;
+use shared_types::ServiceState;
 use std::path::PathBuf;
 
 /// A crash more than this long after the instance started resets the crash streak (first restart
@@ -60,12 +60,11 @@ impl SlotState {
     pub fn is_ready(self) -> bool {
         matches!(self, SlotState::Ready | SlotState::Running)
     }
-    /// The state after the instance reported `reported` (a [`service_state`]); only a starting
-    /// instance changes.
-    pub fn on_report(self, reported: u32) -> SlotState {
+    /// The state after the instance reported `reported`; only a starting instance changes.
+    pub fn on_report(self, reported: ServiceState) -> SlotState {
         match (self, reported) {
-            (SlotState::Starting | SlotState::Warming, service_state::READY | service_state::RUNNING) => SlotState::Ready,
-            (SlotState::Starting, service_state::WARMING) => SlotState::Warming,
+            (SlotState::Starting | SlotState::Warming, ServiceState::Ready | ServiceState::Running) => SlotState::Ready,
+            (SlotState::Starting, ServiceState::Warming) => SlotState::Warming,
             (s, _) => s,
         }
     }
@@ -187,13 +186,12 @@ mod tests {
 
     #[test]
     fn reports_move_only_a_starting_instance() {
-        use service_state::*;
-        assert_eq!(SlotState::Starting.on_report(WARMING), SlotState::Warming);
-        assert_eq!(SlotState::Starting.on_report(READY), SlotState::Ready);
-        assert_eq!(SlotState::Warming.on_report(RUNNING), SlotState::Ready);
-        assert_eq!(SlotState::Running.on_report(WARMING), SlotState::Running);
-        assert_eq!(SlotState::Restarting { at_ns: 5 }.on_report(READY), SlotState::Restarting { at_ns: 5 });
-        assert_eq!(SlotState::Exited.on_report(READY), SlotState::Exited);
+        assert_eq!(SlotState::Starting.on_report(ServiceState::Warming), SlotState::Warming);
+        assert_eq!(SlotState::Starting.on_report(ServiceState::Ready), SlotState::Ready);
+        assert_eq!(SlotState::Warming.on_report(ServiceState::Running), SlotState::Ready);
+        assert_eq!(SlotState::Running.on_report(ServiceState::Warming), SlotState::Running);
+        assert_eq!(SlotState::Restarting { at_ns: 5 }.on_report(ServiceState::Ready), SlotState::Restarting { at_ns: 5 });
+        assert_eq!(SlotState::Exited.on_report(ServiceState::Ready), SlotState::Exited);
         let names: Vec<&str> = [
             SlotState::Starting,
             SlotState::Warming,

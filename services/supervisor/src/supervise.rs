@@ -8,8 +8,9 @@ use crate::spawn::ProcessChildren;
 use crate::top::{TopLayer, TopMsg};
 use crate::{summary, Logger};
 use rt_common::config::Pipeline;
-use rt_common::ipc::{self, Pub, Qos, Sub};
-use shared_types::{names, Control, CtlRequest, CtlResponse, Payload, PdStatus, ServiceStatus};
+use rt_common::ipc::{self, Pub, Sub};
+use rt_common::topics;
+use shared_types::{names, Control, ControlKind, CtlRequest, CtlResponse, PdStatus, ServiceKind, ServiceStatus};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -62,10 +63,8 @@ impl IpcOutbox {
 }
 
 impl Outbox for IpcOutbox {
-    fn control(&mut self, kind: u32, target: u32, epoch: u32, args: [f64; 4]) {
-        let mut c = Control::zeroed();
-        c.kind = kind;
-        c.target_kind = target;
+    fn control(&mut self, kind: ControlKind, target: Option<ServiceKind>, epoch: u32, args: [f64; 4]) {
+        let mut c = Control::new(kind, target);
         c.arg_epoch = epoch;
         c.args = args;
         let _ = self.control.send(&c);
@@ -204,17 +203,17 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         .event()
         .create()
         .map_err(|e| anyhow::anyhow!("another supervisor already runs in namespace '{run}' ({e:?})"))?;
-    let mut log = Logger::new(Some(Pub::new(&node, &names::supervisor_log(run), Qos::STATUS, 1)?), &spec.run_dir);
+    let mut log = Logger::new(Some(topics::SUPERVISOR_LOG.publisher(&node, run, 1)?), &spec.run_dir);
     // The top layer's settings, checked before any process starts.
     let top = crate::top::prepare(&spec.pipeline)?;
-    let control: Pub<Control> = Pub::new(&node, &names::control(run), Qos::STATUS, 1)?;
+    let control = topics::CONTROL.publisher(&node, run, 1)?;
     let inputs = Inputs {
-        status: Sub::new(&node, &names::service_status(run), Qos::STATUS, 64)?,
-        pd_status: Sub::new(&node, &names::pd_status(run), Qos::STATUS, 64)?,
-        ctl_req: Sub::new(&node, &names::ctl_request(run), Qos::STATUS, 16)?,
-        state: Sub::new(&node, &names::robot_state(run), Qos::STREAM, 4)?,
+        status: topics::SERVICE_STATUS.subscriber(&node, run, 64)?,
+        pd_status: topics::PD_STATUS.subscriber(&node, run, 64)?,
+        ctl_req: topics::CTL_REQUEST.subscriber(&node, run, 16)?,
+        state: topics::ROBOT_STATE.subscriber(&node, run, 4)?,
     };
-    let ctl_resp: Pub<CtlResponse> = Pub::new(&node, &names::ctl_response(run), Qos::STATUS, 1)?;
+    let ctl_resp = topics::CTL_RESPONSE.publisher(&node, run, 1)?;
     if stale_found > 0 {
         log.info(&format!("removed stale iceoryx2 resources of {stale_cleaned}/{stale_found} dead nodes"));
     }

@@ -5,7 +5,7 @@
 use iceoryx2::node::NodeView;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use shared_types::{Header, HeaderError, Payload};
+use shared_types::{Header, HeaderError, Payload, ServiceKind, ServiceState};
 
 /// The node type every process uses (inter-process, not thread-safe ports).
 pub type Svc = ipc::Service;
@@ -415,24 +415,24 @@ pub const ROBOT_INFO_HINT: &str = "no robot description: is the sim running in t
 /// A service's heartbeat on `<run>/supervisor/status`: its kind, pid, state and a progress counter.
 pub struct Heartbeat {
     publisher: Pub<shared_types::ServiceStatus>,
-    kind: u32,
+    kind: ServiceKind,
 }
 
 impl Heartbeat {
-    /// Opens the status service for a service of `kind` (`shared_types::service_kind`).
-    pub fn new(node: &RtNode, run_id: &str, kind: u32, epoch: u32) -> Result<Self, IpcError> {
-        let publisher = Pub::new(node, &shared_types::names::service_status(run_id), Qos::STATUS, epoch)?;
+    /// Opens the status service ([`crate::topics::SERVICE_STATUS`]) for a service of `kind`.
+    pub fn new(node: &RtNode, run_id: &str, kind: ServiceKind, epoch: u32) -> Result<Self, IpcError> {
+        let publisher = crate::topics::SERVICE_STATUS.publisher(node, run_id, epoch)?;
         Ok(Self { publisher, kind })
     }
 
-    /// Publishes one heartbeat with `state` (`shared_types::service_state`) and `counter` (ticks,
-    /// steps, messages: whatever shows progress). A failed send is ignored: the supervisor treats a
-    /// silent service as stalled, which is the right reaction.
-    pub fn beat(&mut self, state: u32, counter: u64) {
+    /// Publishes one heartbeat with `state` and `counter` (ticks, steps, messages: whatever shows
+    /// progress). A failed send is ignored: the supervisor treats a silent service as stalled, which is
+    /// the right reaction.
+    pub fn beat(&mut self, state: ServiceState, counter: u64) {
         let kind = self.kind;
         let _ = self.publisher.send_with(|s| {
-            s.kind = kind;
-            s.state = state;
+            s.set_kind(kind);
+            s.set_state(state);
             s.pid = std::process::id();
             s.counter = counter;
         });

@@ -5,7 +5,7 @@
 use crate::flow::AckTracker;
 use crate::writer::{level, JointTopic, JointValues, McapFile, WallClock};
 use rt_common::config::RecorderConfig;
-use shared_types::{pd_stage, state_flags, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus, RobotInfo, RobotState};
+use shared_types::{state_flags, JointTargets, LogKind, LogLine, MotionGoal, MotorCommand, PdStage, PdStatus, RobotInfo, RobotState};
 
 /// Counts the recorder reports.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -254,11 +254,11 @@ impl Recorder {
         if self.last_stage == Some(p.stage) {
             return;
         }
-        let prev = self.last_stage.map(pd_stage::name);
+        let prev = self.last_stage.map(PdStage::name_of);
         self.last_stage = Some(p.stage);
         let ev = serde_json::json!({
             "event": "watchdog_stage",
-            "stage": pd_stage::name(p.stage),
+            "stage": PdStage::name_of(p.stage),
             "prev": prev,
             "sim_time_s": p.header.sim_time_ns as f64 / 1e9,
             "pd_epoch": p.header.epoch,
@@ -266,7 +266,7 @@ impl Recorder {
             "source": "recorder",
         });
         let log_ns = self.clock.to_realtime(p.header.wall_time_ns);
-        let lvl = if p.stage == pd_stage::DAMP || p.stage == pd_stage::HOLD { level::WARNING } else { level::INFO };
+        let lvl = if matches!(p.stage(), Ok(PdStage::Damp | PdStage::Hold)) { level::WARNING } else { level::INFO };
         self.file.log_line(true, p.header.sim_time_ns, log_ns, lvl, "pd", &ev.to_string());
         self.counts.stage_events += 1;
     }
@@ -314,6 +314,6 @@ impl Recorder {
         self.counts.log_lines += 1;
         let log_ns = self.clock.to_realtime(l.header.wall_time_ns);
         let lvl = if l.level == 0 { level::INFO } else { l.level };
-        self.file.log_line(l.kind == LogLine::EVENT, l.header.sim_time_ns, log_ns, lvl, "supervisor", l.text());
+        self.file.log_line(l.kind() == Ok(LogKind::Event), l.header.sim_time_ns, log_ns, lvl, "supervisor", l.text());
     }
 }

@@ -9,11 +9,12 @@
 use crate::record::Recorder;
 use crate::writer::{level, McapFile, RunMetadata};
 use rt_common::config::Pipeline;
-use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Sub};
+use rt_common::topics;
 use rt_common::ServiceArgs;
 use shared_types::{
-    control_kind, names, service_kind, service_state, Control, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus,
-    RecorderAck, RobotInfo, RobotState,
+    Control, ControlKind, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus, RecorderAck, RobotInfo, RobotState,
+    ServiceKind, ServiceState,
 };
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -100,6 +101,8 @@ pub struct Report {
     pub acks: u64,
     /// Receive errors (layout mismatch...).
     pub receive_errors: u64,
+    /// Control messages of a kind this build does not know (ignored).
+    pub unknown_kinds: u64,
     /// Seconds from the first state taken to the last.
     pub recording_s: f64,
     /// Messages written per second of `recording_s`.
@@ -139,24 +142,23 @@ impl Inputs {
         if let Some(c) = pipeline.cameras.as_ref().filter(|c| c.enabled) {
             let limit = (c.width_px * c.height_px * 3) as usize;
             for id in 0..2u32 {
-                frames
-                    .push(rt_common::frames::FrameSub::new(node, &names::camera(run, id), Qos::FRAMES.max_buffer, limit).map_err(io_err)?);
+                frames.push(topics::CAMERA.subscriber(node, run, id, topics::CAMERA.qos().max_buffer, limit).map_err(io_err)?);
             }
         }
         let objects = match &pipeline.scene {
-            Some(_) => Some(Sub::new(node, &names::sim_objects(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?),
+            Some(_) => Some(topics::SIM_OBJECTS.subscriber_max_buffer(node, run).map_err(io_err)?),
             None => None,
         };
         Ok(Self {
-            states: Sub::new(node, &names::robot_state(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?,
-            commands: Sub::new(node, &names::motor_command(run), Qos::STREAM, Qos::STREAM.max_buffer).map_err(io_err)?,
-            targets: Sub::new(node, &names::joint_targets(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?,
-            goals: Sub::new(node, &names::motion_goal(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?,
-            hit_q_ref: Sub::new(node, &names::hit_q_ref(run), Qos::POLICY, Qos::POLICY.max_buffer).map_err(io_err)?,
-            pd_status: Sub::new(node, &names::pd_status(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?,
-            logs: Sub::new(node, &names::supervisor_log(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?,
-            info: Sub::new(node, &names::robot_info(run), Qos::LATCHED, Qos::LATCHED.max_buffer).map_err(io_err)?,
-            control: Sub::new(node, &names::control(run), Qos::STATUS, Qos::STATUS.max_buffer).map_err(io_err)?,
+            states: topics::ROBOT_STATE.subscriber_max_buffer(node, run).map_err(io_err)?,
+            commands: topics::MOTOR_COMMAND.subscriber_max_buffer(node, run).map_err(io_err)?,
+            targets: topics::JOINT_TARGETS.subscriber_max_buffer(node, run).map_err(io_err)?,
+            goals: topics::MOTION_GOAL.subscriber_max_buffer(node, run).map_err(io_err)?,
+            hit_q_ref: topics::HIT_Q_REF.subscriber_max_buffer(node, run).map_err(io_err)?,
+            pd_status: topics::PD_STATUS.subscriber_max_buffer(node, run).map_err(io_err)?,
+            logs: topics::SUPERVISOR_LOG.subscriber_max_buffer(node, run).map_err(io_err)?,
+            info: topics::ROBOT_INFO.subscriber_max_buffer(node, run).map_err(io_err)?,
+            control: topics::CONTROL.subscriber_max_buffer(node, run).map_err(io_err)?,
             frames,
             objects,
         })
@@ -232,6 +234,7 @@ struct Progress {
     acks: u64,
     last_ack: Option<u64>,
     recv_errors: u64,
+    unknown_kinds: u64,
     first_state: Option<Instant>,
     last_state: Option<Instant>,
 }
@@ -251,11 +254,11 @@ impl Progress {
         let mut stop = rt_common::signals::stop_requested().then_some(StopReason::Signal);
         loop {
             match inputs.control.recv() {
-                Ok(Some(c)) => {
-                    if c.kind == control_kind::STOP && (c.target_kind == service_kind::RECORDER || c.target_kind == u32::MAX) {
-                        stop = Some(StopReason::Control);
-                    }
-                }
+                Ok(Some(c)) => match c.kind() {
+                    Ok(ControlKind::Stop) if c.is_for(ServiceKind::Recorder) => stop = Some(StopReason::Control),
+                    Ok(_) => {}
+                    Err(_) => self.unknown_kinds += 1,
+                },
                 Ok(None) => break,
                 Err(e) => self.note_err(rec, e),
             }
@@ -330,10 +333,10 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let run = sa.run_id.as_str();
     let node = ipc::node(run, "recorder").map_err(io_err)?;
     let mut inputs = Inputs::open(&node, run, &pipeline)?;
-    let mut ack_pub = Pub::<RecorderAck>::new(&node, &names::recorder_ack(run), Qos::STATUS, sa.epoch).map_err(io_err)?;
-    let mut heartbeat = Heartbeat::new(&node, run, service_kind::RECORDER, sa.epoch).map_err(io_err)?;
+    let mut ack_pub = topics::RECORDER_ACK.publisher(&node, run, sa.epoch).map_err(io_err)?;
+    let mut heartbeat = Heartbeat::new(&node, run, ServiceKind::Recorder, sa.epoch).map_err(io_err)?;
     let mut rec = open_recording(args, &pipeline, &inputs)?;
-    let mut state = service_state::READY;
+    let mut state = ServiceState::Ready;
     heartbeat.beat(state, 0);
 
     let flush_every = Duration::from_millis(rec.config().flush_ms.max(1));
@@ -349,8 +352,8 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
     let reason = loop {
         let pass = pr.pass(&mut inputs, &mut rec);
         pr.ack(&mut rec, &mut ack_pub, pass.n_states < STATES_PER_PASS);
-        if state == service_state::READY && pr.first_state.is_some() {
-            state = service_state::RUNNING;
+        if state == ServiceState::Ready && pr.first_state.is_some() {
+            state = ServiceState::Running;
             heartbeat.beat(state, rec.file.messages());
             last_hb = Instant::now();
         }
@@ -382,7 +385,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         }
     };
     rec.counts.frames_rejected = inputs.frames.iter().map(|f| f.stats().rejected_total()).sum();
-    heartbeat.beat(service_state::STOPPING, rec.file.messages());
+    heartbeat.beat(ServiceState::Stopping, rec.file.messages());
     Ok(finish(rec, reason, &pr, sa))
 }
 
@@ -418,6 +421,7 @@ fn finish(mut rec: Recorder, reason: StopReason, pr: &Progress, sa: &ServiceArgs
         last_ack: pr.last_ack,
         acks: pr.acks,
         receive_errors: pr.recv_errors,
+        unknown_kinds: pr.unknown_kinds,
         recording_s,
         torques_every: cfg.torques_every,
         base_pose_every: cfg.base_pose_every,

@@ -6,11 +6,10 @@ mod common;
 
 use common::*;
 use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::topics as ipc_topics;
 use rt_recorder::reader;
 use rt_recorder::writer::topics;
-use shared_types::{
-    control_kind, names, service_kind, service_state, Control, MotorCommand, Payload, RecorderAck, RobotInfo, RobotState, ServiceStatus,
-};
+use shared_types::{Control, ControlKind, MotorCommand, RecorderAck, RobotInfo, RobotState, ServiceKind, ServiceState, ServiceStatus};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -63,12 +62,12 @@ struct Publisher {
 impl Publisher {
     fn new(node: &ipc::RtNode, run: &str) -> Self {
         Self {
-            info: Pub::new(node, &names::robot_info(run), Qos::LATCHED, 1).unwrap(),
-            states: Pub::new(node, &names::robot_state(run), Qos::STREAM, 1).unwrap(),
-            commands: Pub::new(node, &names::motor_command(run), Qos::STREAM, 1).unwrap(),
-            acks: Sub::new(node, &names::recorder_ack(run), Qos::STATUS, Qos::STATUS.max_buffer).unwrap(),
-            status: Sub::new(node, &names::service_status(run), Qos::STATUS, Qos::STATUS.max_buffer).unwrap(),
-            control: Pub::new(node, &names::control(run), Qos::STATUS, 1).unwrap(),
+            info: ipc_topics::ROBOT_INFO.publisher(node, run, 1).unwrap(),
+            states: ipc_topics::ROBOT_STATE.publisher(node, run, 1).unwrap(),
+            commands: ipc_topics::MOTOR_COMMAND.publisher(node, run, 1).unwrap(),
+            acks: ipc_topics::RECORDER_ACK.subscriber_max_buffer(node, run).unwrap(),
+            status: ipc_topics::SERVICE_STATUS.subscriber_max_buffer(node, run).unwrap(),
+            control: ipc_topics::CONTROL.publisher(node, run, 1).unwrap(),
             last_ack: None,
         }
     }
@@ -76,7 +75,7 @@ impl Publisher {
     fn wait_ready(&mut self) {
         wait_until("recorder READY", Duration::from_secs(10), || {
             while let Some(s) = self.status.recv().unwrap() {
-                if s.kind == service_kind::RECORDER && s.state == service_state::READY {
+                if s.kind() == Ok(ServiceKind::Recorder) && s.state() == Ok(ServiceState::Ready) {
                     assert_eq!(s.header.epoch, 1);
                     return true;
                 }
@@ -241,10 +240,7 @@ fn recorder_stops_on_control_stop() {
     p.wait_ready();
     p.info.send(&robot_info()).unwrap();
     p.publish(100, false);
-    let mut c = Control::zeroed();
-    c.kind = control_kind::STOP;
-    c.target_kind = u32::MAX;
-    p.control.send(&c).unwrap();
+    p.control.send(&Control::new(ControlKind::Stop, None)).unwrap();
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = run.child.try_wait().unwrap() {

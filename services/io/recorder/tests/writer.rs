@@ -7,7 +7,7 @@ use rt_common::config::RecorderConfig;
 use rt_recorder::reader;
 use rt_recorder::record::Recorder;
 use rt_recorder::writer::{metadata_names, topics, McapFile, RunMetadata};
-use shared_types::{pd_stage, JointTargets, LogLine, MotionGoal, Payload, PdStatus};
+use shared_types::{JointTargets, LogKind, LogLine, MotionGoal, Payload, PdStage, PdStatus};
 use std::collections::BTreeMap;
 
 fn meta() -> RunMetadata {
@@ -61,8 +61,8 @@ fn fake_run_round_trips_topics_schemas_times_and_quaternion_order() {
     let mut r = recorder(&path, RecorderConfig { torques_every: 2, ..Default::default() });
     fake_run(&mut r, 0, STEPS);
     let mut p = PdStatus::zeroed();
-    for (stage, t) in [(pd_stage::WAITING, 0), (pd_stage::RUNNING, 1), (pd_stage::RUNNING, 2), (pd_stage::HOLD, 3), (pd_stage::DAMP, 4)] {
-        p.stage = stage;
+    for (stage, t) in [(PdStage::Waiting, 0), (PdStage::Running, 1), (PdStage::Running, 2), (PdStage::Hold, 3), (PdStage::Damp, 4)] {
+        p.set_stage(stage);
         p.header.sim_time_ns = t * 1_000_000_000;
         r.on_pd_status(&p);
     }
@@ -70,7 +70,7 @@ fn fake_run_round_trips_topics_schemas_times_and_quaternion_order() {
     l.set_text("hello from the supervisor");
     l.level = 2;
     r.on_log_line(&l);
-    l.kind = LogLine::EVENT;
+    l.set_kind(LogKind::Event);
     l.set_text(r#"{"event":"swap","service":"tracker"}"#);
     r.on_log_line(&l);
     assert_eq!(r.flow.confirmed(), Some(STEPS - 1));

@@ -28,7 +28,6 @@ use rt_common::frames::FramePub;
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use serde::Serialize;
 use shared_types::frame::{encoding, FrameHeader};
-use shared_types::names;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -414,7 +413,7 @@ impl Renderer {
         let mut pubs = Vec::new();
         if let Some(node) = node {
             for id in 0..2u32 {
-                pubs.push(FramePub::new(node, &names::camera(run_id, id), bytes, epoch)?);
+                pubs.push(rt_common::topics::CAMERA.publisher(node, run_id, id, bytes, epoch)?);
             }
         }
         let nq = data.model().ffi().nq as usize;

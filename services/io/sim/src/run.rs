@@ -8,11 +8,10 @@ use iceoryx2::prelude::ZeroCopySend;
 use rt_common::config::{Mode, Pipeline};
 use rt_common::ipc::{self, Heartbeat, IpcError, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
+use rt_common::topics;
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
-use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, TaskAck,
-};
+use shared_types::{state_flags, Control, ControlKind, MotorCommand, Payload, RecorderAck, RobotState, ServiceKind, ServiceState, TaskAck};
 
 /// What the sim reports at exit (merged into the run summary by the supervisor).
 #[derive(Debug, Default, Clone, Serialize)]
@@ -69,6 +68,8 @@ pub struct SimReport {
     pub cameras: Option<CameraReport>,
     /// Task scene: seed, initial and final poses of the tracked bodies (absent without `[scene]`).
     pub scene: Option<crate::scene::SceneReport>,
+    /// Control messages of a kind this build does not know (ignored).
+    pub unknown_kinds: u64,
 }
 
 /// Pipeline latency figures, with the mean of each hop.
@@ -186,6 +187,8 @@ struct Ports {
     stop_at_ns: Option<u64>,
     /// Control messages read while waiting (only STOP acts there), handled at the next step.
     deferred: [Option<Control>; 4],
+    /// Control messages of an unknown kind, ignored.
+    unknown_kinds: u64,
 }
 
 impl Ports {
@@ -274,15 +277,16 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     let node = ipc::node(&args.run_id, "sim")?;
     let run = &args.run_id;
     let mut ports = Ports {
-        info: Pub::new(&node, &names::robot_info(run), Qos::LATCHED, args.epoch)?,
-        state: Pub::new(&node, &names::robot_state(run), Qos::STREAM, args.epoch)?,
-        heartbeat: Heartbeat::new(&node, run, service_kind::SIM, args.epoch)?,
-        cmd: Sub::new(&node, &names::motor_command(run), Qos::STREAM, 64)?,
-        control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
-        ack: Sub::new(&node, &names::recorder_ack(run), Qos::STATUS, 16)?,
-        supervisor_ack: rt_common::topics::TASK_ACK.subscriber(&node, run, 16)?,
+        info: topics::ROBOT_INFO.publisher(&node, run, args.epoch)?,
+        state: topics::ROBOT_STATE.publisher(&node, run, args.epoch)?,
+        heartbeat: Heartbeat::new(&node, run, ServiceKind::Sim, args.epoch)?,
+        cmd: topics::MOTOR_COMMAND.subscriber(&node, run, 64)?,
+        control: topics::CONTROL.subscriber(&node, run, 16)?,
+        ack: topics::RECORDER_ACK.subscriber(&node, run, 16)?,
+        supervisor_ack: topics::TASK_ACK.subscriber(&node, run, 16)?,
         stop_at_ns: None,
         deferred: [None; 4],
+        unknown_kinds: 0,
     };
     let info = core.robot_info();
     ports.info.send(&info)?;
@@ -290,17 +294,18 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         // Object states on <run>/sim/objects at policy (and task) ticks.
         s.open_publisher(&node, run, args.epoch)?;
     }
-    ports.heartbeat.beat(service_state::READY, 0);
+    ports.heartbeat.beat(ServiceState::Ready, 0);
     eprintln!("sim: {} joints, dt {} s, mode {}; waiting for GO", core.n_joints(), core.dt_s, p.mode.as_str());
 
     // Wait for GO from the supervisor (every consumer is subscribed and warm by then).
     let mut last_beat = monotonic_ns();
     'wait_go: loop {
         while let Some(c) = ports.control.recv()? {
-            match c.kind {
-                control_kind::GO => break 'wait_go,
-                control_kind::STOP => return Ok(SimReport { stopped_early: true, ..Default::default() }),
-                _ => {}
+            match c.kind() {
+                Ok(ControlKind::Go) => break 'wait_go,
+                Ok(ControlKind::Stop) => return Ok(SimReport { stopped_early: true, ..Default::default() }),
+                Ok(_) => {}
+                Err(_) => ports.unknown_kinds += 1,
             }
         }
         if signals::stop_requested() {
@@ -308,18 +313,19 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         }
         if monotonic_ns() - last_beat > 500_000_000 {
             ports.info.refresh();
-            ports.heartbeat.beat(service_state::READY, 0);
+            ports.heartbeat.beat(ServiceState::Ready, 0);
             last_beat = monotonic_ns();
         }
         std::thread::sleep(std::time::Duration::from_micros(200));
     }
-    ports.heartbeat.beat(service_state::RUNNING, 0);
+    ports.heartbeat.beat(ServiceState::Running, 0);
     let mut r = match p.mode {
         Mode::Lockstep => lockstep(&p, &mut core, &mut ports, cams.as_mut()),
         Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path), cams.as_ref()),
     }?;
     r.cameras = cams.map(Cameras::finish);
     r.scene = core.scene.as_ref().map(|s| s.report(&core.data));
+    r.unknown_kinds = ports.unknown_kinds;
     Ok(r)
 }
 
@@ -393,22 +399,23 @@ fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut 
                 None => break,
             },
         };
-        if c.target_kind != u32::MAX && c.target_kind != service_kind::SIM {
+        if !c.is_for(ServiceKind::Sim) {
             continue;
         }
-        match c.kind {
-            control_kind::STOP => {
+        match c.kind() {
+            Ok(ControlKind::Stop) => {
                 if ports.stop_now(&c) {
                     return Ok(true);
                 }
             }
-            control_kind::RESET => {
+            Ok(ControlKind::Reset) => {
                 core.reset();
                 *n = 0;
                 *reset_flag = state_flags::RESET;
                 t.r.resets += 1;
             }
-            _ => {}
+            Ok(_) => {}
+            Err(_) => ports.unknown_kinds += 1,
         }
     }
     Ok(signals::stop_requested())
@@ -573,7 +580,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     t.r.physics_s = phys_ns as f64 * 1e-9;
     rt_common::time::sched_other();
     t.r.stopped_early = stopped;
-    ports.heartbeat.beat(service_state::STOPPING, t.r.steps);
+    ports.heartbeat.beat(ServiceState::Stopping, t.r.steps);
     Ok(t.r)
 }
 
@@ -584,7 +591,7 @@ fn check_control_while_waiting(ports: &mut Ports) -> anyhow::Result<bool> {
         return Ok(false);
     }
     if let Some(c) = ports.control.recv()? {
-        if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::SIM) {
+        if c.kind() == Ok(ControlKind::Stop) && c.is_for(ServiceKind::Sim) {
             if ports.stop_now(&c) {
                 return Ok(true);
             }
@@ -704,7 +711,7 @@ fn realtime(
             ports.info.refresh();
         }
         if now - last_beat > 500_000_000 {
-            ports.heartbeat.beat(service_state::RUNNING, t.r.steps);
+            ports.heartbeat.beat(ServiceState::Running, t.r.steps);
             last_beat = now;
         }
     }
@@ -717,6 +724,6 @@ fn realtime(
     t.r.nonfinite_torques = core.nonfinite_torques;
     t.r.physics_s = phys_ns as f64 * 1e-9;
     t.r.stopped_early = stopped;
-    ports.heartbeat.beat(service_state::STOPPING, t.r.steps);
+    ports.heartbeat.beat(ServiceState::Stopping, t.r.steps);
     Ok(t.r)
 }

@@ -25,7 +25,7 @@
 use crate::SimError;
 use mujoco_rs::prelude::*;
 use rt_common::config::{ConfigError, SceneConfig};
-use rt_common::ipc::{IpcError, Pub, Qos, RtNode};
+use rt_common::ipc::{IpcError, Pub, RtNode};
 use serde::Serialize;
 use shared_types::{object_name_to_bytes, ObjectStates, Payload, MAX_CONTACT_PAIRS, MAX_OBJECTS};
 use std::collections::BTreeMap;
@@ -463,9 +463,9 @@ impl Scene {
         &self.msg
     }
 
-    /// Opens `<run>/sim/objects` (`Qos::POLICY`).
+    /// Opens `<run>/sim/objects` ([`rt_common::topics::SIM_OBJECTS`]).
     pub fn open_publisher(&mut self, node: &RtNode, run: &str, epoch: u32) -> Result<(), IpcError> {
-        self.publisher = Some(Pub::new(node, &shared_types::names::sim_objects(run), Qos::POLICY, epoch)?);
+        self.publisher = Some(rt_common::topics::SIM_OBJECTS.publisher(node, run, epoch)?);
         Ok(())
     }
 

@@ -28,7 +28,7 @@ fn rendered_frames_reach_a_subscriber_with_checked_headers() {
     let node = rt_common::ipc::node(&run, "t").unwrap();
     let c = p.cameras.clone().unwrap();
     let bytes = (c.width_px * c.height_px * 3) as usize;
-    let mut subs: Vec<FrameSub> = (0..2).map(|i| FrameSub::new(&node, &shared_types::names::camera(&run, i), 4, bytes).unwrap()).collect();
+    let mut subs: Vec<FrameSub> = (0..2).map(|i| rt_common::topics::CAMERA.subscriber(&node, &run, i, 4, bytes).unwrap()).collect();
     let mut cams = Cameras::start(&p, &core, &run, 3).unwrap().expect("cameras enabled");
     cams.lockstep_state(&core, 0);
     cams.drain();

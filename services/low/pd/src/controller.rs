@@ -4,7 +4,7 @@
 //! ±`tau_max_nm` of its joint, and every position target it uses is finite and within the joint range.
 
 use rt_common::config::WatchdogConfig;
-use shared_types::{pd_stage, JointTargets, MotorCommand, RobotInfo, RobotState, MAX_JOINTS};
+use shared_types::{JointTargets, MotorCommand, PdStage, RobotInfo, RobotState, MAX_JOINTS};
 
 /// Why a targets message was rejected (the last good targets hold).
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -141,7 +141,7 @@ pub struct PdController {
     held: Cmd,
     have_good: bool,
     last_fresh_ns: u64,
-    stage: u32,
+    stage: PdStage,
     ramp_from: From,
     ramp_start_ns: u64,
     start_ramp_q: [f64; MAX_JOINTS],
@@ -177,7 +177,7 @@ impl PdController {
             held: ZERO_CMD,
             have_good: false,
             last_fresh_ns: 0,
-            stage: pd_stage::WAITING,
+            stage: PdStage::Waiting,
             ramp_from: From::Held,
             ramp_start_ns: 0,
             start_ramp_q: [0.0; MAX_JOINTS],
@@ -194,8 +194,8 @@ impl PdController {
         }
     }
 
-    /// Current stage ([`pd_stage`]).
-    pub fn stage(&self) -> u32 {
+    /// Current stage.
+    pub fn stage(&self) -> PdStage {
         self.stage
     }
 
@@ -257,11 +257,11 @@ impl PdController {
                 }
                 // Leaving hold/damp only on fresh targets, ramping from the held command.
                 match self.stage {
-                    pd_stage::HOLD => {
+                    PdStage::Hold => {
                         self.held = self.good;
                         self.begin_ramp(From::Held, now_ns);
                     }
-                    pd_stage::DAMP if !self.estop => self.begin_ramp(From::Damping, now_ns),
+                    PdStage::Damp if !self.estop => self.begin_ramp(From::Damping, now_ns),
                     _ => {}
                 }
                 if !self.have_good && self.tm.start_ramp_ns > 0 {
@@ -282,19 +282,19 @@ impl PdController {
     fn begin_ramp(&mut self, from: From, now_ns: u64) {
         self.ramp_from = from;
         self.ramp_start_ns = now_ns;
-        self.set_stage(pd_stage::RAMP, now_ns);
+        self.set_stage(PdStage::Ramp, now_ns);
     }
 
-    fn set_stage(&mut self, s: u32, now_ns: u64) {
+    fn set_stage(&mut self, s: PdStage, now_ns: u64) {
         if s != self.stage {
             match s {
-                pd_stage::DAMP => self.damp_entries += 1,
-                pd_stage::HOLD => self.hold_entries += 1,
+                PdStage::Damp => self.damp_entries += 1,
+                PdStage::Hold => self.hold_entries += 1,
                 _ => {}
             }
             self.stage = s;
             if self.transitions.len() < MAX_TRANSITIONS {
-                self.transitions.push(Transition { stage: pd_stage::name(s), at_ns: now_ns, target_age_ns: self.target_age_ns(now_ns) });
+                self.transitions.push(Transition { stage: s.as_str(), at_ns: now_ns, target_age_ns: self.target_age_ns(now_ns) });
             }
         }
     }
@@ -307,7 +307,7 @@ impl PdController {
     /// E-stop: damping now, until [`PdController::resume`].
     pub fn damp(&mut self, now_ns: u64) {
         self.estop = true;
-        self.set_stage(pd_stage::DAMP, now_ns);
+        self.set_stage(PdStage::Damp, now_ns);
     }
 
     /// Leaves an e-stop: ramps from damping to the current targets (when fresh).
@@ -337,36 +337,36 @@ impl PdController {
         if self.estop {
             // stays DAMP
         } else if !self.have_good {
-            self.set_stage(pd_stage::WAITING, now_ns);
+            self.set_stage(PdStage::Waiting, now_ns);
         } else {
             let age = self.target_age_ns(now_ns);
             if age > self.tm.damp_ns {
-                self.set_stage(pd_stage::DAMP, now_ns);
+                self.set_stage(PdStage::Damp, now_ns);
             } else if age > self.tm.hold_ns {
-                if self.stage != pd_stage::DAMP {
-                    self.set_stage(pd_stage::HOLD, now_ns);
+                if self.stage != PdStage::Damp {
+                    self.set_stage(PdStage::Hold, now_ns);
                 }
-            } else if self.stage == pd_stage::RAMP {
+            } else if self.stage == PdStage::Ramp {
                 if now_ns.saturating_sub(self.ramp_start_ns) >= self.tm.ramp_ns {
-                    self.set_stage(pd_stage::RUNNING, now_ns);
+                    self.set_stage(PdStage::Running, now_ns);
                 }
             } else if let Some(t0) = self.start_ramp_t0 {
                 if now_ns.saturating_sub(t0) >= self.tm.start_ramp_ns {
                     self.start_ramp_t0 = None;
-                    self.set_stage(pd_stage::RUNNING, now_ns);
-                } else if self.stage != pd_stage::START_RAMP {
+                    self.set_stage(PdStage::Running, now_ns);
+                } else if self.stage != PdStage::StartRamp {
                     self.start_ramp_q[..n].copy_from_slice(&s.q_rad[..n]);
-                    self.set_stage(pd_stage::START_RAMP, now_ns);
+                    self.set_stage(PdStage::StartRamp, now_ns);
                 }
-            } else if self.stage != pd_stage::DAMP && self.stage != pd_stage::HOLD {
-                self.set_stage(pd_stage::RUNNING, now_ns);
+            } else if self.stage != PdStage::Damp && self.stage != PdStage::Hold {
+                self.set_stage(PdStage::Running, now_ns);
             }
         }
         let kd_damp = self.tm.damp_kd;
         let stage = self.stage;
         let alpha = match stage {
-            pd_stage::RAMP => ((now_ns.saturating_sub(self.ramp_start_ns)) as f64 / self.tm.ramp_ns.max(1) as f64).clamp(0.0, 1.0),
-            pd_stage::START_RAMP => match self.start_ramp_t0 {
+            PdStage::Ramp => ((now_ns.saturating_sub(self.ramp_start_ns)) as f64 / self.tm.ramp_ns.max(1) as f64).clamp(0.0, 1.0),
+            PdStage::StartRamp => match self.start_ramp_t0 {
                 Some(t0) => ((now_ns.saturating_sub(t0)) as f64 / self.tm.start_ramp_ns.max(1) as f64).clamp(0.0, 1.0),
                 None => 1.0,
             },
@@ -375,9 +375,9 @@ impl PdController {
         let c = &self.good;
         for i in 0..n {
             let (tau, q_t, dq_t, kp, kd) = match stage {
-                pd_stage::WAITING => (0.0, s.q_rad[i], 0.0, 0.0, 0.0),
-                pd_stage::DAMP => (-kd_damp * s.dq_rad_s[i], s.q_rad[i], 0.0, 0.0, kd_damp),
-                pd_stage::RAMP => {
+                PdStage::Waiting => (0.0, s.q_rad[i], 0.0, 0.0, 0.0),
+                PdStage::Damp => (-kd_damp * s.dq_rad_s[i], s.q_rad[i], 0.0, 0.0, kd_damp),
+                PdStage::Ramp => {
                     let from = match self.ramp_from {
                         From::Damping => -kd_damp * s.dq_rad_s[i],
                         From::Held => Self::pd_torque(&self.held, s, i),
@@ -385,7 +385,7 @@ impl PdController {
                     let to = Self::pd_torque(c, s, i);
                     ((1.0 - alpha) * from + alpha * to, c.q[i], c.dq[i], c.kp[i], c.kd[i])
                 }
-                pd_stage::START_RAMP => {
+                PdStage::StartRamp => {
                     let q_t = self.start_ramp_q[i] + alpha * (c.q[i] - self.start_ramp_q[i]);
                     let tau =
                         if c.mask[i] == 0 { 0.0 } else { c.kp[i] * (q_t - s.q_rad[i]) + c.kd[i] * (c.dq[i] - s.dq_rad_s[i]) + c.ff[i] };
@@ -410,7 +410,7 @@ impl PdController {
         for i in n..MAX_JOINTS {
             out.tau_nm[i] = 0.0;
         }
-        out.mode = stage;
+        out.set_mode(stage);
     }
 
     /// The damping command for orderly shutdown.
@@ -424,6 +424,6 @@ impl PdController {
             out.kp_nm_rad[i] = 0.0;
             out.kd_nm_s_rad[i] = self.tm.damp_kd;
         }
-        out.mode = pd_stage::DAMP;
+        out.set_mode(PdStage::Damp);
     }
 }

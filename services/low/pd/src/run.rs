@@ -3,13 +3,14 @@
 use crate::controller::{Limits, PdController, Timing, Transition};
 use hdrhistogram::Histogram;
 use rt_common::config::{Mode, Pipeline};
-use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
+use rt_common::topics;
 use rt_common::{signals, ServiceArgs};
 use serde::Serialize;
 use shared_types::{
-    control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus,
-    RobotInfo, RobotState,
+    state_flags, Control, ControlKind, JointTargets, MotorCommand, Payload, PdStage, PdStatus, RobotInfo, RobotState, ServiceKind,
+    ServiceState,
 };
 
 /// What the PD reports at exit.
@@ -51,6 +52,8 @@ pub struct PdReport {
     pub cpu_dma_latency_zero: bool,
     /// Realtime: a damping command was sent at exit (end of run, STOP, or SIGTERM after the supervisor died).
     pub exit_damping_sent: bool,
+    /// Control messages of a kind this build does not know (ignored).
+    pub unknown_kinds: u64,
 }
 
 struct Ports {
@@ -64,12 +67,14 @@ struct Ports {
     /// Realtime: longest tick and latest wake-up since the window mark, ns.
     win_tick_ns: u64,
     win_late_ns: u64,
+    /// Control messages of an unknown kind, ignored.
+    unknown_kinds: u64,
 }
 
 fn publish_status(ports: &mut Ports, pd: &PdController, now_ns: u64, misses: u64, sim_ns: u64, epoch: u32) {
     let mut st = PdStatus::zeroed();
     st.header.sim_time_ns = sim_ns;
-    st.stage = pd.stage();
+    st.set_stage(pd.stage());
     st.active_targets_epoch = epoch;
     st.ticks = pd.ticks;
     st.deadline_misses = misses;
@@ -88,19 +93,20 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
     let p = Pipeline::load(&args.pipeline)?;
     let node = ipc::node(&args.run_id, "pd")?;
     let run = &args.run_id;
-    let info_sub: Sub<RobotInfo> = Sub::new(&node, &names::robot_info(run), Qos::LATCHED, 2)?;
+    let info_sub: Sub<RobotInfo> = topics::ROBOT_INFO.subscriber(&node, run, 2)?;
     let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
     let mut ports = Ports {
         // Targets first, then state: by the time a state arrives we can receive its targets.
-        targets: Sub::new(&node, &names::joint_targets(run), Qos::POLICY, 16)?,
-        control: Sub::new(&node, &names::control(run), Qos::STATUS, 16)?,
-        cmd: Pub::new(&node, &names::motor_command(run), Qos::STREAM, args.epoch)?,
-        pd_status: Pub::new(&node, &names::pd_status(run), Qos::STATUS, args.epoch)?,
-        heartbeat: Heartbeat::new(&node, run, service_kind::PD, args.epoch)?,
-        state: Sub::new(&node, &names::robot_state(run), Qos::STREAM, 64)?,
+        targets: topics::JOINT_TARGETS.subscriber(&node, run, 16)?,
+        control: topics::CONTROL.subscriber(&node, run, 16)?,
+        cmd: topics::MOTOR_COMMAND.publisher(&node, run, args.epoch)?,
+        pd_status: topics::PD_STATUS.publisher(&node, run, args.epoch)?,
+        heartbeat: Heartbeat::new(&node, run, ServiceKind::Pd, args.epoch)?,
+        state: topics::ROBOT_STATE.subscriber(&node, run, 64)?,
         window_mark: 0,
         win_tick_ns: 0,
         win_late_ns: 0,
+        unknown_kinds: 0,
     };
     let lim = Limits::from_info(&info);
     let tm = Timing::new(&p.pd.watchdog, p.pd.start_ramp_s);
@@ -111,7 +117,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
     if p.mode == Mode::Lockstep {
         while ports.targets.recv()?.is_some() {}
     }
-    ports.heartbeat.beat(service_state::READY, 0);
+    ports.heartbeat.beat(ServiceState::Ready, 0);
     let period_ns = info.physics_dt_ns * p.pd.decimation as u64;
     let report = match p.mode {
         Mode::Lockstep => lockstep(&p, &mut pd, &mut ports),
@@ -143,19 +149,24 @@ impl EpochFilter {
     }
 }
 
-fn handle_control(c: &Control, pd: &mut PdController, f: &mut EpochFilter, now: u64, mark: &mut u64) -> bool {
-    if c.target_kind != u32::MAX && c.target_kind != service_kind::PD && c.kind != control_kind::FOLLOW_EPOCH {
+/// One control message; true on STOP. A kind this build does not know is counted in `unknown` and ignored.
+fn handle_control(c: &Control, pd: &mut PdController, f: &mut EpochFilter, now: u64, mark: &mut u64, unknown: &mut u64) -> bool {
+    let Ok(kind) = c.kind() else {
+        *unknown += 1;
+        return false;
+    };
+    if !c.is_for(ServiceKind::Pd) && kind != ControlKind::FollowEpoch {
         return false;
     }
-    match c.kind {
-        control_kind::MARK_WINDOW => {
+    match kind {
+        ControlKind::MarkWindow => {
             pd.mark_window();
             *mark = c.args[0] as u64;
         }
-        control_kind::STOP => return true,
-        control_kind::DAMP => pd.damp(now),
-        control_kind::RESUME => pd.resume(now),
-        control_kind::FOLLOW_EPOCH if c.target_kind == service_kind::TRACKER => f.follow = Some(c.arg_epoch),
+        ControlKind::Stop => return true,
+        ControlKind::Damp => pd.damp(now),
+        ControlKind::Resume => pd.resume(now),
+        ControlKind::FollowEpoch if c.target() == Ok(Some(ServiceKind::Tracker)) => f.follow = Some(c.arg_epoch),
         _ => {}
     }
     false
@@ -171,20 +182,20 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
     let mut b = Backoff::new();
     let mut targets_for: u64 = u64::MAX; // source_seq of the newest accepted targets
     let mut used = shared_types::Header::default(); // header of the targets in use
-    ports.heartbeat.beat(service_state::RUNNING, 0);
+    ports.heartbeat.beat(ServiceState::Running, 0);
     'outer: loop {
         let Some(s) = ports.state.recv()? else {
             if signals::stop_requested() {
                 break;
             }
             if let Some(c) = ports.control.recv()? {
-                if handle_control(&c, pd, &mut filt, 0, &mut ports.window_mark) {
+                if handle_control(&c, pd, &mut filt, 0, &mut ports.window_mark, &mut ports.unknown_kinds) {
                     break;
                 }
             }
             let now = monotonic_ns();
             if now - beat > 500_000_000 {
-                ports.heartbeat.beat(service_state::RUNNING, pd.ticks);
+                ports.heartbeat.beat(ServiceState::Running, pd.ticks);
                 beat = now;
             }
             b.snooze();
@@ -243,6 +254,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, ports: &mut Ports) -> anyhow::R
         transitions: pd.transitions.clone(),
         sched: "other".into(),
         lockstep_missing_targets: missing,
+        unknown_kinds: ports.unknown_kinds,
         ..Default::default()
     })
 }
@@ -271,7 +283,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
     let mut last_stage = pd.stage();
     let mut clock = Periodic::new(period_ns, monotonic_ns() + period_ns);
     let mut beat = monotonic_ns();
-    ports.heartbeat.beat(service_state::RUNNING, 0);
+    ports.heartbeat.beat(ServiceState::Running, 0);
     let mut ended = false;
     let mut exit_damping_sent = false;
     loop {
@@ -285,7 +297,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         }
         let mark = ports.window_mark;
         while let Some(c) = ports.control.recv()? {
-            if handle_control(&c, pd, &mut filt, now, &mut ports.window_mark) {
+            if handle_control(&c, pd, &mut filt, now, &mut ports.window_mark, &mut ports.unknown_kinds) {
                 ended = true;
             }
         }
@@ -318,7 +330,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         }
         let Some(s) = last_state.as_ref() else { continue };
         pd.compute(s, now, &mut out);
-        if pd.stage() == pd_stage::WAITING {
+        if pd.stage() == PdStage::Waiting {
             // No targets yet (e.g. restarted after a crash): publish nothing, so the sim keeps the
             // last command of the previous instance instead of a zero torque.
             continue;
@@ -330,7 +342,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
             publish_status(ports, pd, now, clock.misses, s.header.sim_time_ns, filt.newest);
         }
         if now - beat > 500_000_000 {
-            ports.heartbeat.beat(service_state::RUNNING, pd.ticks);
+            ports.heartbeat.beat(ServiceState::Running, pd.ticks);
             beat = now;
         }
     }
@@ -359,6 +371,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, ports: &mut Ports, period_ns: u
         period_err_hist_b64: b64,
         exit_damping_sent,
         cpu_dma_latency_zero: dma_qos.is_some(),
+        unknown_kinds: ports.unknown_kinds,
         ..Default::default()
     })
 }

@@ -2,7 +2,7 @@
 use proptest::prelude::*;
 use rt_common::config::WatchdogConfig;
 use rt_pd::controller::{Limits, PdController, Reject, Timing};
-use shared_types::{pd_stage, JointTargets, MotorCommand, Payload, RobotInfo, RobotState, MAX_JOINTS};
+use shared_types::{JointTargets, MotorCommand, Payload, PdStage, RobotInfo, RobotState, MAX_JOINTS};
 
 const N: usize = 3;
 const MS: u64 = 1_000_000;
@@ -55,7 +55,7 @@ fn pd_law_is_exact() {
     assert_eq!(out.tau_nm[0], 10.0 * (0.1 - 0.0) + 0.5 * (0.3 - 0.2) + 0.0);
     assert_eq!(out.tau_nm[1], 10.0 * (-0.2 - 0.1) + 0.5 * (0.0 + 1.0) + 1.5);
     assert_eq!(out.tau_nm[2], 10.0 * 0.05 + 0.5 * (-0.1));
-    assert_eq!(out.mode, pd_stage::RUNNING);
+    assert_eq!(out.mode(), Ok(PdStage::Running));
 }
 
 #[test]
@@ -101,12 +101,12 @@ fn watchdog_holds_then_damps_within_one_tick_and_ramps_back() {
     let mut t = 0;
     while t <= 400 * MS {
         pd.compute(&s, t, &mut out);
-        if out.mode == pd_stage::HOLD && hold_at.is_none() {
+        if out.mode() == Ok(PdStage::Hold) && hold_at.is_none() {
             hold_at = Some(t);
             // Hold keeps the last good targets.
             assert!((out.tau_nm[0] - (20.0 * 0.2 - 1.0)).abs() < 1e-12);
         }
-        if out.mode == pd_stage::DAMP && damp_at.is_none() {
+        if out.mode() == Ok(PdStage::Damp) && damp_at.is_none() {
             damp_at = Some(t);
             assert!((out.tau_nm[0] - (-8.0 * 1.0)).abs() < 1e-12, "damping: kp 0, kd 8");
         }
@@ -119,15 +119,15 @@ fn watchdog_holds_then_damps_within_one_tick_and_ramps_back() {
     let before = out.tau_nm[0];
     pd.offer(&targets([0.2; N], 20.0, 1.0), t).unwrap();
     pd.compute(&s, t, &mut out);
-    assert_eq!(out.mode, pd_stage::RAMP);
+    assert_eq!(out.mode(), Ok(PdStage::Ramp));
     assert!((out.tau_nm[0] - before).abs() < 1e-9, "no jump at the start of the ramp");
     let mut k = t;
-    while out.mode == pd_stage::RAMP {
+    while out.mode() == Ok(PdStage::Ramp) {
         k += period;
         pd.offer(&targets([0.2; N], 20.0, 1.0), k).unwrap();
         pd.compute(&s, k, &mut out);
     }
-    assert_eq!(out.mode, pd_stage::RUNNING);
+    assert_eq!(out.mode(), Ok(PdStage::Running));
     assert!(k - t >= 100 * MS && k - t <= 100 * MS + period);
     assert_eq!(pd.damp_entries, 1);
 }
@@ -141,10 +141,10 @@ fn estop_damps_until_resume() {
     pd.damp(MS);
     pd.offer(&targets([0.2; N], 20.0, 1.0), 2 * MS).unwrap();
     pd.compute(&s, 2 * MS, &mut out);
-    assert_eq!(out.mode, pd_stage::DAMP, "fresh targets do not leave an e-stop");
+    assert_eq!(out.mode(), Ok(PdStage::Damp), "fresh targets do not leave an e-stop");
     pd.resume(3 * MS);
     pd.compute(&s, 3 * MS, &mut out);
-    assert_eq!(out.mode, pd_stage::RAMP);
+    assert_eq!(out.mode(), Ok(PdStage::Ramp));
 }
 
 fn any_f64() -> impl Strategy<Value = f64> {

@@ -4,11 +4,12 @@ use crate::stats::LatencyHist;
 use crate::{Policy, PolicySpec, Tracker, TrackerOptions};
 use anyhow::{bail, Context};
 use rt_common::config::{CommandSource, Mode, Pipeline};
-use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Sub};
 use rt_common::time::{monotonic_ns, Backoff};
+use rt_common::topics;
 use rt_common::ServiceArgs;
 use shared_types::{
-    control_kind, names, service_kind, service_state, state_flags, Control, JointGains, JointTargets, MotionGoal, RobotInfo, RobotState,
+    state_flags, Control, ControlKind, JointGains, JointTargets, MotionGoal, RobotInfo, RobotState, ServiceKind, ServiceState,
 };
 use std::ops::ControlFlow;
 use std::time::Duration;
@@ -24,11 +25,6 @@ pub const HIT_STEP_NS: u64 = 40_000_000;
 pub const GOAL_WAIT: Duration = Duration::from_secs(20);
 /// Realtime polling sleep.
 pub const REALTIME_POLL: Duration = Duration::from_micros(150);
-
-/// Service name of the external motion-goal input (decoupled upper body).
-pub fn goal_input(run: &str) -> String {
-    shared_types::names::hit_q_ref(run)
-}
 
 /// Counters for the report.
 #[derive(Default)]
@@ -51,6 +47,8 @@ pub struct RunStats {
     pub goal_ticks: u64,
     /// Scheduling of the policy loop ("fifo:60", "other", or "other (why)").
     pub sched: String,
+    /// Control messages of a kind this build does not know (ignored).
+    pub unknown_kinds: u64,
 }
 
 impl RunStats {
@@ -76,6 +74,7 @@ impl RunStats {
             "stop_reason": self.stop_reason,
             "sched": self.sched,
             "goal_ticks": self.goal_ticks,
+            "unknown_kinds": self.unknown_kinds,
         })
     }
 }
@@ -95,12 +94,13 @@ impl Ports {
     fn open(node: &ipc::RtNode, run: &str, pipeline: &Pipeline, epoch: u32) -> anyhow::Result<Self> {
         let with_gains = pipeline.hit.is_some() && !pipeline.tracker.external_joints.is_empty();
         Ok(Self {
-            state: Sub::new(node, &names::robot_state(run), Qos::STREAM, 16)?,
-            control: Sub::new(node, &names::control(run), Qos::STATUS, 16)?,
-            goal: Sub::new(node, &goal_input(run), Qos::POLICY, 4)?,
-            gains: if with_gains { Some(Sub::new(node, &names::hit_gains(run), Qos::POLICY, 4)?) } else { None },
-            targets: Pub::new(node, &names::joint_targets(run), Qos::POLICY, epoch)?,
-            motion_goal: Pub::new(node, &names::motion_goal(run), Qos::POLICY, epoch)?,
+            state: topics::ROBOT_STATE.subscriber(node, run, 16)?,
+            control: topics::CONTROL.subscriber(node, run, 16)?,
+            // The external motion-goal input (decoupled upper body): the skill layer's q_ref.
+            goal: topics::HIT_Q_REF.subscriber(node, run, 4)?,
+            gains: if with_gains { Some(topics::HIT_GAINS.subscriber(node, run, 4)?) } else { None },
+            targets: topics::JOINT_TARGETS.publisher(node, run, epoch)?,
+            motion_goal: topics::MOTION_GOAL.publisher(node, run, epoch)?,
         })
     }
 }
@@ -171,7 +171,7 @@ impl TickLoop<'_> {
             let now = monotonic_ns();
             if now >= next_beat {
                 next_beat = now + HEARTBEAT_NS;
-                let state = if self.running { service_state::RUNNING } else { service_state::READY };
+                let state = if self.running { ServiceState::Running } else { ServiceState::Ready };
                 self.heartbeat.beat(state, self.stats.ticks);
                 ports.targets.refresh();
             }
@@ -188,19 +188,20 @@ impl TickLoop<'_> {
     /// STOP ends the loop; SET_COMMAND overrides the velocity command.
     fn drain_control(&mut self, ports: &Ports) -> anyhow::Result<Flow> {
         while let Some(c) = ports.control.recv()? {
-            if c.target_kind != u32::MAX && c.target_kind != service_kind::TRACKER {
+            if !c.is_for(ServiceKind::Tracker) {
                 continue;
             }
-            match c.kind {
-                control_kind::STOP => {
+            match c.kind() {
+                Ok(ControlKind::Stop) => {
                     self.stats.stop_reason = "control_stop";
                     return Ok(Flow::Break(()));
                 }
-                control_kind::SET_COMMAND => {
+                Ok(ControlKind::SetCommand) => {
                     self.override_cmd = Some([c.args[0], c.args[1], c.args[2]]);
                     self.stats.command_overrides += 1;
                 }
-                _ => {}
+                Ok(_) => {}
+                Err(_) => self.stats.unknown_kinds += 1,
             }
         }
         Ok(Flow::Continue(()))
@@ -294,7 +295,7 @@ impl TickLoop<'_> {
         }
         if !self.running {
             self.running = true;
-            self.heartbeat.beat(service_state::RUNNING, self.stats.ticks);
+            self.heartbeat.beat(ServiceState::Running, self.stats.ticks);
         }
         Ok(Flow::Continue(()))
     }
@@ -302,7 +303,7 @@ impl TickLoop<'_> {
 
 /// Waits for the sim's robot description and binds the policy to its joints.
 fn bind_to_robot(node: &ipc::RtNode, run: &str, policy: Policy, tc: &rt_common::config::TrackerConfig) -> anyhow::Result<Tracker> {
-    let info_sub = Sub::<RobotInfo>::new(node, &names::robot_info(run), Qos::LATCHED, 1)?;
+    let info_sub: Sub<RobotInfo> = topics::ROBOT_INFO.subscriber(node, run, 1)?;
     let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
     let n_robot = info.n_joints as usize;
     shared_types::check_joint_count(n_robot).map_err(anyhow::Error::msg)?;
@@ -341,16 +342,16 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let spec = PolicySpec::load(&tc.policy)?;
 
     let node = ipc::node(run, "tracker")?;
-    let mut heartbeat = Heartbeat::new(&node, run, service_kind::TRACKER, args.epoch)?;
-    heartbeat.beat(service_state::STARTING, 0);
+    let mut heartbeat = Heartbeat::new(&node, run, ServiceKind::Tracker, args.epoch)?;
+    heartbeat.beat(ServiceState::Starting, 0);
 
     // Model: load, contract, warm-up inference.
     let policy = Policy::load(spec, &tc.policy, tc.model.as_deref()).with_context(|| format!("policy {}", tc.policy.display()))?;
-    heartbeat.beat(service_state::WARMING, 0);
+    heartbeat.beat(ServiceState::Warming, 0);
     let tracker = bind_to_robot(&node, run, policy, tc)?;
     let mut ports = Ports::open(&node, run, &pipeline, args.epoch)?;
     let sched = go_realtime(&pipeline);
-    heartbeat.beat(service_state::READY, 0);
+    heartbeat.beat(ServiceState::Ready, 0);
 
     let mut tl = TickLoop {
         pipeline: &pipeline,
@@ -365,7 +366,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     };
     tl.run(&mut ports)?;
     rt_common::time::sched_other();
-    tl.heartbeat.beat(service_state::STOPPING, tl.stats.ticks);
+    tl.heartbeat.beat(ServiceState::Stopping, tl.stats.ticks);
     tl.stats.sched = sched;
     let report = tl.stats.report(&tl.tracker, pipeline.mode);
     rt_common::report::write_report(&args.run_dir, "tracker", args.epoch, &report)

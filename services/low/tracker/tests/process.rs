@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::{ipc, topics};
 use shared_types::*;
 use std::time::{Duration, Instant};
 
@@ -34,10 +34,10 @@ schedule = [[0.0, 0.5, 0.0, 0.0]]
     .unwrap();
 
     let node = ipc::node(&run_id, "fake-sim").unwrap();
-    let mut info_pub = Pub::<RobotInfo>::new(&node, &names::robot_info(&run_id), Qos::LATCHED, 1).unwrap();
-    let mut state_pub = Pub::<RobotState>::new(&node, &names::robot_state(&run_id), Qos::STREAM, 1).unwrap();
-    let status_sub = Sub::<ServiceStatus>::new(&node, &names::service_status(&run_id), Qos::STATUS, 64).unwrap();
-    let targets_sub = Sub::<JointTargets>::new(&node, &names::joint_targets(&run_id), Qos::POLICY, 64).unwrap();
+    let mut info_pub = topics::ROBOT_INFO.publisher(&node, &run_id, 1).unwrap();
+    let mut state_pub = topics::ROBOT_STATE.publisher(&node, &run_id, 1).unwrap();
+    let status_sub = topics::SERVICE_STATUS.subscriber(&node, &run_id, 64).unwrap();
+    let targets_sub = topics::JOINT_TARGETS.subscriber(&node, &run_id, 64).unwrap();
     let mut info = RobotInfo::zeroed();
     info.n_joints = 12;
     info.physics_dt_ns = 2_000_000;
@@ -57,9 +57,9 @@ schedule = [[0.0, 0.5, 0.0, 0.0]]
         assert!(Instant::now() < deadline, "no READY from rt-tracker");
         info_pub.refresh();
         while let Some(s) = status_sub.recv().unwrap() {
-            assert_eq!(s.kind, service_kind::TRACKER);
+            assert_eq!(s.kind(), Ok(ServiceKind::Tracker));
             assert_eq!(s.header.epoch, 3);
-            ready |= s.state == service_state::READY;
+            ready |= s.state() == Ok(ServiceState::Ready);
         }
         std::thread::sleep(Duration::from_millis(5));
     }

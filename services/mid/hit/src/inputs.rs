@@ -8,9 +8,10 @@ use crate::layer::StepInputs;
 use crate::skill::CameraImage;
 use anyhow::{bail, Context};
 use rt_common::frames::FrameSub;
-use rt_common::ipc::{self, Qos, Sub};
+use rt_common::ipc::{self, Sub};
 use rt_common::time::Backoff;
-use shared_types::{names, ObjectStates, RobotState};
+use rt_common::topics;
+use shared_types::{ObjectStates, RobotState};
 use std::time::{Duration, Instant};
 
 /// How long to wait for the first frames and state.
@@ -34,9 +35,9 @@ impl Inputs {
     pub fn new(node: &ipc::RtNode, run: &str, slot_camera: Vec<usize>, limit_bytes: usize) -> anyhow::Result<Self> {
         let mut cams = Vec::new();
         for &id in &slot_camera {
-            cams.push(FrameSub::new(node, &names::camera(run, id as u32), 2, limit_bytes)?);
+            cams.push(topics::CAMERA.subscriber(node, run, id as u32, 2, limit_bytes)?);
         }
-        let state = Sub::<RobotState>::new(node, &names::robot_state(run), Qos::STREAM, 8)?;
+        let state = topics::ROBOT_STATE.subscriber(node, run, 8)?;
         let n = slot_camera.len();
         Ok(Self { cams, slot_camera, state, last_state: None, frame_sim_ns: vec![0; n], frames_used: 0 })
     }
@@ -105,7 +106,7 @@ pub struct LockstepInputs {
 impl LockstepInputs {
     /// `frames`, and `<run>/sim/objects` when a skill needs objects.
     pub fn new(node: &ipc::RtNode, run: &str, frames: Inputs, want_objects: bool) -> anyhow::Result<Self> {
-        let objects = if want_objects { Some(Sub::<ObjectStates>::new(node, &names::sim_objects(run), Qos::POLICY, 16)?) } else { None };
+        let objects = if want_objects { Some(topics::SIM_OBJECTS.subscriber(node, run, 16)?) } else { None };
         Ok(Self { frames, objects, last_objects: None, backoff: Backoff::new() })
     }
 }

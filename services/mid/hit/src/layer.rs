@@ -14,7 +14,7 @@ use crate::executor::{ExecConfig, Executor, Source};
 use crate::scripted::Handover;
 use crate::skill::{CameraImage, Skill};
 use hdrhistogram::Histogram;
-use shared_types::{control_kind, service_kind, Control, MotionGoal, ObjectStates, RobotState, MAX_JOINTS};
+use shared_types::{Control, ControlKind, MotionGoal, ObjectStates, RobotState, ServiceKind, MAX_JOINTS};
 
 /// Output step, ns (25 Hz).
 pub const STEP_NS: u64 = 40_000_000;
@@ -283,15 +283,12 @@ impl<I: StepInputs> ChunkSource for InlineSource<I> {
 /// `[hit] sequence` resolved: (sim time ns, SET_SKILL control), in time order.
 pub fn sequence_controls(sequence: &[(f64, String)], names: &[String]) -> anyhow::Result<Vec<(u64, Control)>> {
     use anyhow::{bail, Context};
-    use shared_types::Payload;
     let mut v = Vec::new();
     for (t, n) in sequence {
         if !t.is_finite() || *t < 0.0 {
             bail!("[hit] sequence: time {t} must be ≥ 0");
         }
-        let mut c = Control::zeroed();
-        c.kind = control_kind::SET_SKILL;
-        c.target_kind = service_kind::HIT;
+        let mut c = Control::new(ControlKind::SetSkill, Some(ServiceKind::Hit));
         if n == "none" {
             c.args[1] = 1.0;
         } else {
@@ -336,6 +333,8 @@ pub struct Stats {
     /// Chunks that came back with an error.
     pub inference_errors: u64,
     last_error: Option<String>,
+    /// Control messages of a kind this build does not know (ignored).
+    pub unknown_kinds: u64,
 }
 
 /// Where the switch window (the fade of a new skill, measured for `switch_max_step_jump_rad`) is.
@@ -369,6 +368,7 @@ impl Stats {
             switch_blend_steps: 0,
             inference_errors: 0,
             last_error: None,
+            unknown_kinds: 0,
         }
     }
 
@@ -515,17 +515,20 @@ impl Layer {
     /// One control message: STOP for hit or all (returns true), SET_SKILL (applies at the next step;
     /// with `defer_stamped`, one stamped with a sim time `args[2]` s > 0 — the task layer's, in
     /// lockstep — waits for the first step after that time, so its switches are deterministic).
+    /// A kind this build does not know is counted (`unknown_kinds`) and ignored.
     pub fn control(&mut self, c: &Control, defer_stamped: bool) -> bool {
-        if c.kind == control_kind::STOP && (c.target_kind == u32::MAX || c.target_kind == service_kind::HIT) {
-            return true;
-        }
-        if c.kind == control_kind::SET_SKILL && c.target_kind == service_kind::HIT {
-            if defer_stamped && c.args[2] > 0.0 {
-                self.pending_switch = Some((*c, (c.args[2] * 1e9).round() as u64));
-                return false;
+        match c.kind() {
+            Ok(ControlKind::Stop) if c.is_for(ServiceKind::Hit) => return true,
+            Ok(ControlKind::SetSkill) if c.target() == Ok(Some(ServiceKind::Hit)) => {
+                if defer_stamped && c.args[2] > 0.0 {
+                    self.pending_switch = Some((*c, (c.args[2] * 1e9).round() as u64));
+                    return false;
+                }
+                let k = self.last_step.map_or(0, |k| k + 1);
+                self.apply_switch(c, k);
             }
-            let k = self.last_step.map_or(0, |k| k + 1);
-            self.apply_switch(c, k);
+            Ok(_) => {}
+            Err(_) => self.stats.unknown_kinds += 1,
         }
         false
     }
@@ -677,6 +680,7 @@ impl Layer {
             "q_ref_gap_ms_p99": q_ms(&st.gap_hist, 0.99),
             "q_ref_gap_ms_max": max_ms(&st.gap_hist),
             "max_step_jump_rad": st.max_step_jump_rad,
+            "unknown_kinds": st.unknown_kinds,
         })
     }
 }
@@ -868,9 +872,7 @@ mod tests {
     }
 
     fn set_skill(skill: Option<usize>, at_sim_s: f64) -> Control {
-        let mut c = Control::zeroed();
-        c.kind = control_kind::SET_SKILL;
-        c.target_kind = service_kind::HIT;
+        let mut c = Control::new(ControlKind::SetSkill, Some(ServiceKind::Hit));
         match skill {
             Some(i) => c.args[0] = i as f64,
             None => c.args[1] = 1.0,
@@ -1040,17 +1042,19 @@ mod tests {
         let c = clock(1000);
         let (a, _) = fake("a", 0.0, false, [0.0; 3], 0.0);
         let (mut layer, _) = lockstep(config(ChunkMode::OpenLoop, &["a"], &[false], Some(0), vec![]), vec![a], &c);
-        let mut stop = Control::zeroed();
-        stop.kind = control_kind::STOP;
-        for (target, stops) in [(service_kind::HIT, true), (u32::MAX, true), (service_kind::PD, false)] {
-            stop.target_kind = target;
-            assert_eq!(layer.control(&stop, true), stops, "target {target}");
+        for (target, stops) in [(Some(ServiceKind::Hit), true), (None, true), (Some(ServiceKind::Pd), false)] {
+            assert_eq!(layer.control(&Control::new(ControlKind::Stop, target), true), stops, "target {target:?}");
         }
         // SET_SKILL for another service is not ours.
         let mut other = set_skill(None, 0.0);
-        other.target_kind = service_kind::PD;
+        other.set_target(Some(ServiceKind::Pd));
         layer.control(&other, false);
         assert_eq!((layer.active(), layer.stats().switches), (Some(0), 0));
+        // A kind from a newer build is counted and ignored.
+        let mut unknown = set_skill(None, 0.0);
+        unknown.kind = 99;
+        assert!(!layer.control(&unknown, false));
+        assert_eq!((layer.active(), layer.stats().switches, layer.stats().unknown_kinds), (Some(0), 0, 1));
     }
 
     #[test]

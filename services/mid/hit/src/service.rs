@@ -19,11 +19,12 @@ use crate::skill::{OnnxSkill, Skill};
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use rt_common::config::{HitConfig, Mode, Pipeline, RobotConfig, SkillBackend};
-use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
+use rt_common::ipc::{self, Heartbeat, Pub, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
+use rt_common::topics;
 use rt_common::ServiceArgs;
 use shared_types::{
-    names, service_kind, service_state, state_flags, Control, JointGains, MotionGoal, ObjectStates, RobotInfo, RobotState, MAX_JOINTS,
+    state_flags, Control, JointGains, MotionGoal, ObjectStates, RobotInfo, RobotState, ServiceKind, ServiceState, MAX_JOINTS,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -254,14 +255,14 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let hc = pipeline.hit.clone().context("the pipeline has no [hit] section")?;
     let run = args.run_id.as_str();
     let node = ipc::node(run, "hit")?;
-    let mut heartbeat = Heartbeat::new(&node, run, service_kind::HIT, args.epoch)?;
-    heartbeat.beat(service_state::STARTING, 0);
-    let info_sub = Sub::<RobotInfo>::new(&node, &names::robot_info(run), Qos::LATCHED, 1)?;
+    let mut heartbeat = Heartbeat::new(&node, run, ServiceKind::Hit, args.epoch)?;
+    heartbeat.beat(ServiceState::Starting, 0);
+    let info_sub: Sub<RobotInfo> = topics::ROBOT_INFO.subscriber(&node, run, 1)?;
     let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
     let n_robot = info.n_joints as usize;
     let robot_joints: Vec<String> = (0..n_robot).map(|i| info.joint_name(i).to_string()).collect();
     let mut skills = load_skills(&hc, &pipeline, &robot_joints, &info.q_init_rad[..n_robot])?;
-    heartbeat.beat(service_state::WARMING, 0);
+    heartbeat.beat(ServiceState::Warming, 0);
     let (chunk_len, dim) = (skills[0].chunk(), skills[0].action_joints().len());
     let warm_ms = warm_up(&mut skills, chunk_len * dim)?;
     let action_index = skills[0].action_index().to_vec();
@@ -287,11 +288,11 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let steps_every_tick = skills.iter().map(|s| s.steps_every_tick()).collect();
     let io = Io {
         heartbeat,
-        control: Sub::<Control>::new(&node, &names::control(run), Qos::STATUS, 16)?,
-        state: Sub::<RobotState>::new(&node, &names::robot_state(run), Qos::STREAM, 64)?,
+        control: topics::CONTROL.subscriber(&node, run, 16)?,
+        state: topics::ROBOT_STATE.subscriber(&node, run, 64)?,
         outputs: QrefOutputs {
-            qref: Pub::<MotionGoal>::new(&node, &names::hit_q_ref(run), Qos::POLICY, args.epoch)?,
-            gains: Pub::<JointGains>::new(&node, &names::hit_gains(run), Qos::POLICY, args.epoch)?,
+            qref: topics::HIT_Q_REF.publisher(&node, run, args.epoch)?,
+            gains: topics::HIT_GAINS.publisher(&node, run, args.epoch)?,
             joints: ActionJoints { n_robot, action_index: action_index.clone(), mask },
             skill_gains,
         },
@@ -314,7 +315,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     } else {
         run_realtime(run, io, &mut layer, SkillHost::new(skills), spec, &hc)?
     };
-    io.heartbeat.beat(service_state::STOPPING, layer.stats().steps);
+    io.heartbeat.beat(ServiceState::Stopping, layer.stats().steps);
     let mut report = layer.report();
     let extra = serde_json::json!({
         "mode": pipeline.mode.as_str(),
@@ -344,7 +345,7 @@ fn run_lockstep(
     let frames = Inputs::new(node, run, spec.slot_camera, spec.frame_limit)?;
     let inputs = LockstepInputs::new(node, run, frames, spec.objects)?;
     let mut src = InlineSource::new(host, inputs, spec.chunk_values, spec.cams_rate_hz, Box::new(MonotonicClock));
-    io.heartbeat.beat(service_state::READY, 0);
+    io.heartbeat.beat(ServiceState::Ready, 0);
     let stop_reason = lockstep_loop(&mut io, layer, &mut src)?;
     let report = src.inputs.frames.report(src.host.report());
     Ok((io, stop_reason, report))
@@ -456,7 +457,7 @@ fn run_realtime(
     if let Some(cpu) = hc.cpu {
         rt_common::time::pin_to_cpu(cpu);
     }
-    io.heartbeat.beat(service_state::READY, 0);
+    io.heartbeat.beat(ServiceState::Ready, 0);
     let mut src = ThreadSource { q_tx, d_rx, pool_tx, ready };
     let mut clock = Periodic::new(STEP_NS, monotonic_ns() + STEP_NS);
     let stop_reason = realtime_loop(&mut io, layer, &mut src, &mut clock, &th);
@@ -505,12 +506,12 @@ fn realtime_loop(
         layer.step(k, sim_ns.map(|t| t / STEP_NS), src, &mut io.outputs)?;
         if !running {
             running = true;
-            io.heartbeat.beat(service_state::RUNNING, layer.stats().steps);
+            io.heartbeat.beat(ServiceState::Running, layer.stats().steps);
         }
         let now = monotonic_ns();
         if now - beat > 500_000_000 {
             beat = now;
-            io.heartbeat.beat(service_state::RUNNING, layer.stats().steps);
+            io.heartbeat.beat(ServiceState::Running, layer.stats().steps);
         }
     }
 }
@@ -565,11 +566,7 @@ impl InferenceThread {
     fn body(mut self) -> anyhow::Result<serde_json::Value> {
         let node = ipc::node(&self.run, "hit-inference")?;
         let frames = Inputs::new(&node, &self.run, self.spec.slot_camera.clone(), self.spec.frame_limit)?;
-        let objects_sub = if self.spec.objects {
-            Some(Sub::<ObjectStates>::new(&node, &names::sim_objects(self.run.as_str()), Qos::POLICY, 16)?)
-        } else {
-            None
-        };
+        let objects_sub = if self.spec.objects { Some(topics::SIM_OBJECTS.subscriber(&node, &self.run, 16)?) } else { None };
         let cam_skill = self.host.first_with_cameras();
         let mut inp = ThreadInputs { frames, objects_sub, objects: None, cam_skill };
         // Inputs received: one frame per camera and a state (and objects for scripted skills).

@@ -2,7 +2,6 @@
 //! model is refused with a message naming what was expected and found; frames reach the input
 //! tensor with exactly one copy after rendering.
 
-use rt_common::frames::{FramePub, FrameSub};
 use rt_hit::frames::frame_into_chw;
 use rt_hit::skill::OnnxSkill;
 use shared_types::frame::{encoding, FrameHeader};
@@ -86,11 +85,10 @@ fn mapping_of(addr: usize) -> String {
 fn frames_reach_the_input_tensor_with_exactly_one_copy() {
     let run = format!("hit-onecopy-{}", std::process::id());
     let node = rt_common::ipc::node(&run, "t").unwrap();
-    let name = shared_types::names::camera(&run, 0);
     let (w, h) = (320u32, 240u32);
     let n = (w * h * 3) as usize;
-    let mut publ = FramePub::new(&node, &name, n, 1).unwrap();
-    let mut sub = FrameSub::new(&node, &name, 2, n).unwrap();
+    let mut publ = rt_common::topics::CAMERA.publisher(&node, &run, 0, n, 1).unwrap();
+    let mut sub = rt_common::topics::CAMERA.subscriber(&node, &run, 0, 2, n).unwrap();
     let mut hdr = FrameHeader {
         camera_id: 0,
         width_px: w,

@@ -4,9 +4,10 @@
 //! scripts/ctl [--run ID] status | swap SERVICE [--set K=V]… | cmd VX VY YAW_RATE | damp | resume | reset
 //! ```
 //! Prints exactly one JSON object on stdout; exit code non-zero when the request failed.
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::ipc;
 use rt_common::time::monotonic_ns;
-use shared_types::{ctl_kind, names, CtlRequest, CtlResponse, Payload};
+use rt_common::topics;
+use shared_types::{CtlKind, CtlRequest, Payload};
 use std::path::PathBuf;
 
 fn fail(msg: &str) -> ! {
@@ -71,12 +72,12 @@ fn main() {
     req.request_id = (monotonic_ns() ^ ((std::process::id() as u64) << 40)) | 1;
     let mut timeout_s = 5.0;
     match verb.as_str() {
-        "status" => req.kind = ctl_kind::STATUS,
-        "damp" => req.kind = ctl_kind::DAMP,
-        "resume" => req.kind = ctl_kind::RESUME,
-        "reset" => req.kind = ctl_kind::RESET,
+        "status" => req.set_kind(CtlKind::Status),
+        "damp" => req.set_kind(CtlKind::Damp),
+        "resume" => req.set_kind(CtlKind::Resume),
+        "reset" => req.set_kind(CtlKind::Reset),
         "cmd" => {
-            req.kind = ctl_kind::CMD;
+            req.set_kind(CtlKind::Cmd);
             if args.len() != 4 {
                 fail("usage: scripts/ctl cmd VX VY YAW_RATE (m/s, m/s, rad/s)");
             }
@@ -85,12 +86,12 @@ fn main() {
             }
         }
         "skill" => {
-            req.kind = ctl_kind::SKILL;
+            req.set_kind(CtlKind::Skill);
             let Some(name) = args.get(1) else { fail("usage: scripts/ctl skill NAME|none (a skill of the pipeline's [hit] skills)") };
             req.service = shared_types::name_to_bytes(name).unwrap_or_else(|e| fail(&e));
         }
         "swap" => {
-            req.kind = ctl_kind::SWAP;
+            req.set_kind(CtlKind::Swap);
             timeout_s = 120.0;
             let Some(svc) = args.get(1) else { fail("usage: scripts/ctl swap SERVICE [--set K=V]...") };
             req.service = shared_types::name_to_bytes(svc).unwrap_or_else(|e| fail(&e));
@@ -117,8 +118,8 @@ fn main() {
     eprintln!("ctl: run {run_id}");
     let node = ipc::node(&run_id, &format!("ctl-{}", std::process::id())).unwrap_or_else(|e| fail(&e.to_string()));
     // Subscribe to replies before asking, so the reply cannot be missed.
-    let resp: Sub<CtlResponse> = Sub::new(&node, &names::ctl_response(&run_id), Qos::STATUS, 16).unwrap_or_else(|e| fail(&e.to_string()));
-    let mut pubr: Pub<CtlRequest> = Pub::new(&node, &names::ctl_request(&run_id), Qos::STATUS, 0).unwrap_or_else(|e| fail(&e.to_string()));
+    let resp = topics::CTL_RESPONSE.subscriber(&node, &run_id, 16).unwrap_or_else(|e| fail(&e.to_string()));
+    let mut pubr = topics::CTL_REQUEST.publisher(&node, &run_id, 0).unwrap_or_else(|e| fail(&e.to_string()));
     // Drop a reply from history (another client's).
     while let Ok(Some(_)) = resp.recv() {}
     pubr.send(&req).unwrap_or_else(|e| fail(&e.to_string()));

@@ -15,8 +15,9 @@
 
 use rt_common::config::{Mode, Pipeline, TaskConfig};
 use rt_common::frames::FrameSub;
-use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_common::ipc::{self, Pub, Sub};
 use rt_common::time::monotonic_ns;
+use rt_common::topics;
 use rt_vlm::checks::{Conditions, SkillChecks, Truth, World};
 use rt_vlm::oracle::OracleWorld;
 use rt_vlm::plan::{Facts, State};
@@ -24,7 +25,7 @@ use rt_vlm::selector::{failure_layer, Action, Selector, SelectorConfig};
 use rt_vlm::skills::Literal;
 use rt_vlm::{ask_verdict, make_backend, FrameRing, Jpeg, Library, OracleBackend, Planner, VlmBackend, VlmConfig};
 use serde_json::{json, Value};
-use shared_types::{control_kind, names, service_kind, state_flags, Control, Payload, RobotState, TaskAck};
+use shared_types::{state_flags, Control, ControlKind, Payload, RobotState, ServiceKind, TaskAck};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -253,7 +254,7 @@ impl TaskThreads {
 fn grab_frames(run: &str, camera: u32, ring: Ring, newest: Arc<AtomicU64>, stop: Arc<AtomicBool>, ready: Sender<Result<(), String>>) {
     let setup = || -> anyhow::Result<(ipc::RtNode, FrameSub)> {
         let node = ipc::node(run, "supervisor-frames")?;
-        let sub = FrameSub::new(&node, &names::camera(run, camera), Qos::FRAMES.max_buffer, 64 << 20)?;
+        let sub = topics::CAMERA.subscriber(&node, run, camera, topics::CAMERA.qos().max_buffer, 64 << 20)?;
         Ok((node, sub))
     };
     let (_node, mut sub) = match setup() {
@@ -347,10 +348,10 @@ impl Task {
             (make_backend(&s.monitor_backend, &s.vlm, &s.library, None)?, None)
         };
         let node = ipc::node(run, "supervisor-task")?;
-        let state_sub = Sub::new(&node, &names::robot_state(run), Qos::STREAM, Qos::STREAM.max_buffer)?;
-        let objects_sub = Sub::new(&node, &names::sim_objects(run), Qos::POLICY, Qos::POLICY.max_buffer)?;
-        let ack = rt_common::topics::TASK_ACK.publisher(&node, run, 1)?;
-        let control = Pub::new(&node, &names::control(run), Qos::STATUS, 1)?;
+        let state_sub = topics::ROBOT_STATE.subscriber_max_buffer(&node, run)?;
+        let objects_sub = topics::SIM_OBJECTS.subscriber_max_buffer(&node, run)?;
+        let ack = topics::TASK_ACK.publisher(&node, run, 1)?;
+        let control = topics::CONTROL.publisher(&node, run, 1)?;
         let planner = Planner::new(planner_be, s.library.clone(), s.vlm.planner.max_attempts);
         Ok(Task {
             sel: Selector::new(s.selector.clone()),
@@ -490,7 +491,7 @@ impl Task {
                 // Lockstep: stamped half a second ahead (the sim reads control at least every 64
                 // steps), so it ends at the same step in every run.
                 let at_s = if self.s.mode == Mode::Lockstep { t_s + 0.5 } else { 0.0 };
-                self.send_control(control_kind::STOP, service_kind::SIM, [at_s, 0.0, 0.0, 0.0]);
+                self.send_control(ControlKind::Stop, ServiceKind::Sim, [at_s, 0.0, 0.0, 0.0]);
                 self.stop_sent = true;
             }
         }
@@ -683,10 +684,8 @@ impl Task {
         }
     }
 
-    fn send_control(&mut self, kind: u32, target: u32, args: [f64; 4]) {
-        let mut c = Control::zeroed();
-        c.kind = kind;
-        c.target_kind = target;
+    fn send_control(&mut self, kind: ControlKind, target: ServiceKind, args: [f64; 4]) {
+        let mut c = Control::new(kind, Some(target));
         c.args = args;
         c.header.wall_time_ns = monotonic_ns();
         let _ = self.control.send(&c);
@@ -705,8 +704,8 @@ impl Task {
         }
         let idx = hit_skill.and_then(|n| self.s.hit_skills.iter().position(|h| h == n));
         self.send_control(
-            control_kind::SET_SKILL,
-            service_kind::HIT,
+            ControlKind::SetSkill,
+            ServiceKind::Hit,
             [idx.map_or(0.0, |i| i as f64), if idx.is_none() { 1.0 } else { 0.0 }, after_s, 0.0],
         );
     }
