@@ -204,27 +204,6 @@ pub struct JointTargets {
 }
 payload!(JointTargets, "JointTargets");
 
-/// [`PdStage`] codes as `u32` constants (the payload fields' values); prefer [`PdStage`].
-pub mod pd_stage {
-    use crate::kinds::PdStage;
-    /// [`PdStage::Running`].
-    pub const RUNNING: u32 = PdStage::Running as u32;
-    /// [`PdStage::Hold`].
-    pub const HOLD: u32 = PdStage::Hold as u32;
-    /// [`PdStage::Damp`].
-    pub const DAMP: u32 = PdStage::Damp as u32;
-    /// [`PdStage::Ramp`].
-    pub const RAMP: u32 = PdStage::Ramp as u32;
-    /// [`PdStage::StartRamp`].
-    pub const START_RAMP: u32 = PdStage::StartRamp as u32;
-    /// [`PdStage::Waiting`].
-    pub const WAITING: u32 = PdStage::Waiting as u32;
-    /// Name of a stage ("unknown" for a value that is none).
-    pub fn name(stage: u32) -> &'static str {
-        PdStage::try_from(stage).map(PdStage::as_str).unwrap_or("unknown")
-    }
-}
-
 /// The command the PD applied (what reaches the motors), published at the PD rate.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -397,44 +376,6 @@ pub fn name_from_bytes(b: &[u8; NAME_BYTES]) -> &str {
     core::str::from_utf8(&b[..end]).unwrap_or("<invalid utf-8>")
 }
 
-/// [`ServiceState`] codes as `u32` constants; prefer [`ServiceState`].
-pub mod service_state {
-    use crate::kinds::ServiceState;
-    /// [`ServiceState::Starting`].
-    pub const STARTING: u32 = ServiceState::Starting as u32;
-    /// [`ServiceState::Warming`].
-    pub const WARMING: u32 = ServiceState::Warming as u32;
-    /// [`ServiceState::Ready`].
-    pub const READY: u32 = ServiceState::Ready as u32;
-    /// [`ServiceState::Running`].
-    pub const RUNNING: u32 = ServiceState::Running as u32;
-    /// [`ServiceState::Stopping`].
-    pub const STOPPING: u32 = ServiceState::Stopping as u32;
-    /// [`ServiceState::Failed`].
-    pub const FAILED: u32 = ServiceState::Failed as u32;
-}
-
-/// [`ServiceKind`] codes as `u32` constants; prefer [`ServiceKind`].
-pub mod service_kind {
-    use crate::kinds::ServiceKind;
-    /// [`ServiceKind::Sim`].
-    pub const SIM: u32 = ServiceKind::Sim as u32;
-    /// [`ServiceKind::Pd`].
-    pub const PD: u32 = ServiceKind::Pd as u32;
-    /// [`ServiceKind::Tracker`].
-    pub const TRACKER: u32 = ServiceKind::Tracker as u32;
-    /// [`ServiceKind::Recorder`].
-    pub const RECORDER: u32 = ServiceKind::Recorder as u32;
-    /// [`ServiceKind::Hit`].
-    pub const HIT: u32 = ServiceKind::Hit as u32;
-    /// Names by id.
-    pub const NAMES: [&str; 5] = ["sim", "pd", "tracker", "recorder", "hit"];
-    /// Id by name.
-    pub fn from_name(name: &str) -> Option<u32> {
-        ServiceKind::from_name(name).map(ServiceKind::code)
-    }
-}
-
 /// Heartbeat/state of one service instance, published on the run's status service.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -472,48 +413,6 @@ impl ServiceStatus {
     pub fn set_state(&mut self, state: ServiceState) {
         self.state = state.code();
     }
-}
-
-/// [`ControlKind`] codes as `u32` constants; prefer [`ControlKind`].
-pub mod control_kind {
-    use crate::kinds::ControlKind;
-    /// [`ControlKind::Go`].
-    pub const GO: u32 = ControlKind::Go as u32;
-    /// [`ControlKind::Stop`].
-    pub const STOP: u32 = ControlKind::Stop as u32;
-    /// [`ControlKind::Damp`].
-    pub const DAMP: u32 = ControlKind::Damp as u32;
-    /// [`ControlKind::Resume`].
-    pub const RESUME: u32 = ControlKind::Resume as u32;
-    /// [`ControlKind::Reset`].
-    pub const RESET: u32 = ControlKind::Reset as u32;
-    /// [`ControlKind::SetCommand`].
-    pub const SET_COMMAND: u32 = ControlKind::SetCommand as u32;
-    /// [`ControlKind::FollowEpoch`].
-    pub const FOLLOW_EPOCH: u32 = ControlKind::FollowEpoch as u32;
-    /// [`ControlKind::MarkWindow`].
-    pub const MARK_WINDOW: u32 = ControlKind::MarkWindow as u32;
-    /// [`ControlKind::SetSkill`].
-    pub const SET_SKILL: u32 = ControlKind::SetSkill as u32;
-}
-
-/// [`CtlKind`] codes as `u32` constants; prefer [`CtlKind`].
-pub mod ctl_kind {
-    use crate::kinds::CtlKind;
-    /// [`CtlKind::Status`].
-    pub const STATUS: u32 = CtlKind::Status as u32;
-    /// [`CtlKind::Swap`].
-    pub const SWAP: u32 = CtlKind::Swap as u32;
-    /// [`CtlKind::Cmd`].
-    pub const CMD: u32 = CtlKind::Cmd as u32;
-    /// [`CtlKind::Damp`].
-    pub const DAMP: u32 = CtlKind::Damp as u32;
-    /// [`CtlKind::Resume`].
-    pub const RESUME: u32 = CtlKind::Resume as u32;
-    /// [`CtlKind::Reset`].
-    pub const RESET: u32 = CtlKind::Reset as u32;
-    /// [`CtlKind::Skill`].
-    pub const SKILL: u32 = CtlKind::Skill as u32;
 }
 
 /// Bytes of text in a [`CtlRequest`].
@@ -695,11 +594,6 @@ pub struct LogLine {
 payload!(LogLine, "LogLine");
 
 impl LogLine {
-    /// Kind: human log line ([`LogKind::Log`]).
-    pub const LOG: u32 = LogKind::Log as u32;
-    /// Kind: event JSON ([`LogKind::Event`]).
-    pub const EVENT: u32 = LogKind::Event as u32;
-
     /// The kind, typed.
     pub fn kind(&self) -> Result<LogKind, UnknownKind> {
         LogKind::try_from(self.kind)
