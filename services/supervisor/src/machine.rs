@@ -7,7 +7,8 @@
 use crate::ports::{ChildProc, Children, Clock, ExitHow, Outbox, SpawnRequest};
 use crate::slot::{Slot, SlotState};
 use crate::swap::{close_window, precheck, OldInstance, Swap, SwapPhase, SwapRefused, SwapStep, SwapWindow, WINDOW_AFTER_NS};
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Mode;
+use rt_pipeline::Pipeline;
 use serde_json::{json, Value};
 use shared_types::{control_kind, ctl_kind, pd_stage, service_kind, CtlRequest, PdStatus, ServiceStatus};
 use std::collections::BTreeMap;
@@ -557,7 +558,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         let sets: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
         let mut value = self.cfg.base_toml.clone();
         for s in &sets {
-            rt_common::config::apply_set(&mut value, s).map_err(SwapRefused::Config)?;
+            rt_pipeline::apply_set(&mut value, s).map_err(SwapRefused::Config)?;
         }
         let label = format!("swap {service} --set {}", sets.join(" "));
         let pl: Pipeline =

@@ -115,7 +115,8 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     let pipeline_file = run_dir.join("pipeline.resolved.toml");
     std::fs::write(&pipeline_file, &r.text)?;
     let record = cli.record.map(|p| if p.is_absolute() { p } else { root.join(p) });
-    let spec = supervise::RunSpec { run_id, run_dir: run_dir.clone(), pipeline_file, pipeline: r.pipeline, record, bin_dir, t0_ns };
+    let spec =
+        supervise::RunSpec { run_id, run_dir: run_dir.clone(), pipeline_file, pipeline: r.pipeline, top: r.top, record, bin_dir, t0_ns };
     eprintln!("supervisor: run {} → {}", spec.run_id, run_dir.display());
     let result = supervise::run(&spec);
     // Every process of the run has exited and the supervisor's node is dropped: leave nothing of

@@ -1,7 +1,8 @@
 //! Resolving what the user typed into one validated pipeline: name or path → file → `--set`,
 //! `--duration`, `--lockstep/--realtime` applied → schema-checked [`Pipeline`].
 
-use rt_common::config::{apply_set, from_value, Mode, Pipeline};
+use rt_common::config::{from_value, Mode};
+use rt_pipeline::{apply_set, Pipeline};
 use std::path::{Path, PathBuf};
 
 /// The resolved pipeline and where it came from.
@@ -12,6 +13,8 @@ pub struct Resolved {
     pub pipeline: Pipeline,
     /// The resolved TOML text (what every service reads).
     pub text: String,
+    /// The top layer's effective settings (`[task]` merged with its VLM file), for pipelines with `[task]`.
+    pub top: Option<rt_top_config::TopConfig>,
 }
 
 /// Finds a pipeline file: a path to a `.toml`, or a name in `config/pipelines/`.
@@ -48,13 +51,19 @@ pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Optio
     if let Some(m) = mode {
         apply_set(&mut value, &format!("mode=\"{}\"", m.as_str()))?;
     }
-    crate::top::resolve(&mut value, root)?;
     resolve_skills_backend(&mut value, root)?;
     let label = if sets.is_empty() { path.display().to_string() } else { format!("{} (with --set {})", path.display(), sets.join(" ")) };
-    let pipeline: Pipeline = from_value(Path::new(&label), value.clone()).map_err(|e| e.to_string())?;
+    let mut pipeline: Pipeline = from_value(Path::new(&label), value.clone()).map_err(|e| e.to_string())?;
     pipeline.validate(Path::new(&label)).map_err(|e| e.to_string())?;
+    // The top layer's one merge: [task] over its VLM file. The resolved pipeline shows the effective values.
+    let top = crate::top::resolve(&pipeline, root)?;
+    if let Some(t) = &top {
+        pipeline.task = Some(t.task.clone());
+        let task = toml::Value::try_from(&t.task).map_err(|e| format!("cannot serialise the resolved [task]: {e}"))?;
+        value.as_table_mut().ok_or("the pipeline file is not a table")?.insert("task".into(), task);
+    }
     let text = toml::to_string_pretty(&value).map_err(|e| format!("cannot serialise the resolved pipeline: {e}"))?;
-    Ok(Resolved { path, pipeline, text })
+    Ok(Resolved { path, pipeline, text, top })
 }
 
 /// `skills.backend = "hit"`: every `[hit] skills` entry becomes the ONNX model

@@ -12,7 +12,7 @@
 //!              └──────▶ Starting                                                  └──────▶ Failed
 //! ```
 
-use rt_common::config::SupervisorConfig;
+use rt_pipeline::SupervisorConfig;
 use shared_types::service_state;
 use std::path::PathBuf;
 

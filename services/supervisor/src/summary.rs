@@ -260,6 +260,7 @@ mod tests {
             pipeline_file: run_dir.join("pipeline.resolved.toml"),
             run_dir,
             pipeline: r.pipeline,
+            top: r.top,
             record: None,
             bin_dir: PathBuf::from("/nowhere"),
             t0_ns: 1_000_000_000,

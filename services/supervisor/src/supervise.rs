@@ -7,8 +7,8 @@ use crate::ports::{Outbox, SystemClock};
 use crate::spawn::ProcessChildren;
 use crate::top::{TopLayer, TopMsg};
 use crate::{summary, Logger};
-use rt_common::config::Pipeline;
 use rt_common::ipc::{self, Pub, Qos, Sub};
+use rt_pipeline::Pipeline;
 use shared_types::{names, Control, CtlRequest, CtlResponse, Payload, PdStatus, ServiceStatus};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -23,6 +23,8 @@ pub struct RunSpec {
     pub pipeline_file: PathBuf,
     /// The pipeline.
     pub pipeline: Pipeline,
+    /// The top layer's effective settings (pipelines with `[task]`).
+    pub top: Option<rt_top_config::TopConfig>,
     /// Record to this MCAP.
     pub record: Option<PathBuf>,
     /// Directory of the service binaries.
@@ -206,7 +208,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         .map_err(|e| anyhow::anyhow!("another supervisor already runs in namespace '{run}' ({e:?})"))?;
     let mut log = Logger::new(Some(Pub::new(&node, &names::supervisor_log(run), Qos::STATUS, 1)?), &spec.run_dir);
     // The top layer's settings, checked before any process starts.
-    let top = crate::top::prepare(&spec.pipeline)?;
+    let top = crate::top::prepare(&spec.pipeline, spec.top.as_ref())?;
     let control: Pub<Control> = Pub::new(&node, &names::control(run), Qos::STATUS, 1)?;
     let inputs = Inputs {
         status: Sub::new(&node, &names::service_status(run), Qos::STATUS, 64)?,

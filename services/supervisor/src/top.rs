@@ -5,7 +5,8 @@
 //! compiled with the `top` feature (default on); without it, a pipeline with `[task]` is refused when it
 //! is resolved, before anything starts, and this binary links no HTTP stack.
 
-use rt_common::config::Pipeline;
+use rt_pipeline::Pipeline;
+use rt_top_config::TopConfig;
 use serde_json::Value;
 use std::path::Path;
 
@@ -49,32 +50,25 @@ pub enum TopError {
     },
 }
 
-/// Completes a pipeline's `[task]` at resolve time (the monitor rate from the VLM config, so the sim's
-/// task gate ticks at it). Without the `top` feature a pipeline with `[task]` fails here.
-pub fn resolve(value: &mut toml::Value, root: &Path) -> Result<(), String> {
-    if value.get("task").is_none() {
-        return Ok(());
-    }
-    #[cfg(feature = "top")]
-    {
-        rt_top_host::resolve_rate(value, root)
-    }
-    #[cfg(not(feature = "top"))]
-    {
-        let _ = root;
-        let pipeline = value.get("name").and_then(|n| n.as_str()).unwrap_or("?").to_string();
-        Err(TopError::NotBuiltIn { pipeline }.to_string())
+/// The top layer's effective settings at resolve time: the pipeline's `[task]` merged with the VLM file it
+/// names (`rt_top_config::TopConfig::resolve`, the one merge); `None` without `[task]`. Without the `top`
+/// feature a pipeline with `[task]` fails here.
+pub fn resolve(p: &Pipeline, root: &Path) -> Result<Option<TopConfig>, String> {
+    let Some(task) = &p.task else { return Ok(None) };
+    if cfg!(feature = "top") {
+        TopConfig::resolve(task, root).map(Some).map_err(|e| format!("task.vlm_config: {e}"))
+    } else {
+        Err(TopError::NotBuiltIn { pipeline: p.name.clone() }.to_string())
     }
 }
 
 /// The pipeline's top layer, checked (files, backends, skill map, conditions); `None` without `[task]`.
-pub fn prepare(p: &Pipeline) -> anyhow::Result<Option<Box<dyn TopSetup>>> {
-    if p.task.is_none() {
-        return Ok(None);
-    }
+/// `top`: its settings as [`resolve`] gave them.
+pub fn prepare(p: &Pipeline, top: Option<&TopConfig>) -> anyhow::Result<Option<Box<dyn TopSetup>>> {
+    let Some(top) = top else { return Ok(None) };
     #[cfg(feature = "top")]
     {
-        Ok(Some(Box::new(rt_top_host::TaskSetup::new(p)?)))
+        Ok(Some(Box::new(rt_top_host::TaskSetup::new(p, top)?)))
     }
     #[cfg(not(feature = "top"))]
     {
@@ -120,18 +114,34 @@ mod host {
 mod tests {
     use super::*;
 
+    fn pipeline(extra: &str) -> Pipeline {
+        let text = format!(
+            "name = \"vlm-hit-g1\"\nduration_s = 1.0\n[sim]\nrobot = \"r.toml\"\ntimestep_s = 0.002\n[pd]\n[tracker]\npolicy = \"p.toml\"\ndecimation = 10\n{extra}"
+        );
+        rt_common::config::parse_toml(Path::new("x.toml"), &text).expect("a minimal pipeline")
+    }
+
     #[test]
     fn a_pipeline_without_task_needs_no_top_layer() {
-        let mut v: toml::Value = toml::from_str("name = \"walk-g1\"\n").expect("toml");
-        resolve(&mut v, Path::new("/nonexistent")).expect("no [task]: nothing to resolve");
-        assert!(v.get("task").is_none());
+        let top = resolve(&pipeline(""), Path::new("/nonexistent")).expect("no [task]: nothing to resolve");
+        assert!(top.is_none());
+    }
+
+    #[cfg(feature = "top")]
+    #[test]
+    fn a_task_pipeline_resolves_its_vlm_file_once_with_the_overrides_applied() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let top = resolve(&pipeline("[task]\nsentence = \"x\"\nmonitor_rate_hz = 3.0\n"), &root).expect("resolves").expect("has [task]");
+        assert_eq!(top.rate_hz(), 3.0);
+        assert_eq!(top.task.monitor_rate_hz, Some(3.0));
+        let e = resolve(&pipeline("[task]\nvlm_config = \"nope.toml\"\n"), &root).expect_err("missing VLM file");
+        assert!(e.contains("task.vlm_config") && e.contains("nope.toml"), "{e}");
     }
 
     #[cfg(not(feature = "top"))]
     #[test]
     fn without_the_top_feature_a_task_pipeline_fails_at_resolve_naming_the_feature() {
-        let mut v: toml::Value = toml::from_str("name = \"vlm-hit-g1\"\n[task]\nsentence = \"x\"\n").expect("toml");
-        let e = resolve(&mut v, Path::new("/nonexistent")).expect_err("refused");
+        let e = resolve(&pipeline("[task]\nsentence = \"x\"\n"), Path::new("/nonexistent")).expect_err("refused");
         assert!(e.contains("vlm-hit-g1") && e.contains("built without the top layer") && e.contains("--features top"), "{e}");
     }
 }

@@ -1,4 +1,4 @@
-//! Plumbing shared by every service of the runtime: the pipeline config schema, iceoryx2 node and
+//! Plumbing shared by every service of the runtime: config parsing and the robot file, iceoryx2 node and
 //! service setup with one QoS table, absolute-deadline timing, waiting strategies, and the small
 //! JSON reports each service leaves in the run folder for the supervisor's summary.
 

@@ -4,7 +4,7 @@
 
 use crate::flow::AckTracker;
 use crate::writer::{level, JointTopic, JointValues, McapFile, WallClock};
-use rt_common::config::RecorderConfig;
+use rt_io_config::RecorderConfig;
 use shared_types::{pd_stage, state_flags, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus, RobotInfo, RobotState};
 
 /// Counts the recorder reports.

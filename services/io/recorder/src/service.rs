@@ -8,9 +8,9 @@
 
 use crate::record::Recorder;
 use crate::writer::{level, McapFile, RunMetadata};
-use rt_common::config::Pipeline;
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::ServiceArgs;
+use rt_pipeline::Pipeline;
 use shared_types::{
     control_kind, names, service_kind, service_state, Control, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus,
     RecorderAck, RobotInfo, RobotState,

@@ -3,7 +3,7 @@
 mod common;
 
 use common::*;
-use rt_common::config::RecorderConfig;
+use rt_io_config::RecorderConfig;
 use rt_recorder::reader;
 use rt_recorder::record::Recorder;
 use rt_recorder::writer::{metadata_names, topics, McapFile, RunMetadata};

@@ -16,7 +16,8 @@ pub mod run;
 pub mod scene;
 
 use mujoco_rs::prelude::*;
-use rt_common::config::{ConfigError, Pipeline, RobotConfig};
+use rt_common::config::{ConfigError, RobotConfig};
+use rt_pipeline::Pipeline;
 use shared_types::{name_to_bytes, state_flags, Payload, RobotInfo, RobotState, MAX_JOINTS};
 use std::path::{Path, PathBuf};
 

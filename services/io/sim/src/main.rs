@@ -3,7 +3,7 @@ fn main() {
     rt_common::service_main(
         "sim",
         |a| {
-            let p = rt_common::config::Pipeline::load(&a.pipeline).map_err(|e| e.to_string())?;
+            let p = rt_pipeline::Pipeline::load(&a.pipeline).map_err(|e| e.to_string())?;
             let core = rt_sim::SimCore::from_pipeline(&p).map_err(|e| e.to_string())?;
             let mut msg = format!("sim: {} joints, torque limits {:?}", core.n_joints(), core.joints.tau_max_nm);
             if let Some(c) = p.cameras.as_ref().filter(|c| c.enabled) {

@@ -5,10 +5,11 @@ use crate::camera::{CameraReport, Cameras};
 use crate::gates::{Gate, LockstepGates, Needs, Peers, Verdict};
 use crate::SimCore;
 use iceoryx2::prelude::ZeroCopySend;
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Mode;
 use rt_common::ipc::{self, Heartbeat, IpcError, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
+use rt_pipeline::Pipeline;
 use serde::Serialize;
 use shared_types::{
     control_kind, names, service_kind, service_state, state_flags, Control, MotorCommand, Payload, RecorderAck, RobotState, TaskAck,
@@ -342,8 +343,8 @@ fn flags_for(p: &Pipeline, n: u64, lockstep: bool) -> u32 {
     f
 }
 
-/// Physics steps between task-layer checks (`task.monitor_rate_hz`, which the supervisor resolves
-/// from the VLM config; 1 Hz if absent), or None without `[task]`.
+/// Physics steps between task-layer checks (`task.monitor_rate_hz`, which the supervisor's resolve
+/// sets to the top layer's effective rate; 1 Hz if absent), or None without `[task]`.
 fn task_tick_steps(p: &Pipeline) -> Option<u64> {
     let t = p.task.as_ref()?;
     let rate_hz = t.monitor_rate_hz.unwrap_or(1.0);

@@ -24,8 +24,9 @@
 
 use crate::SimError;
 use mujoco_rs::prelude::*;
-use rt_common::config::{ConfigError, SceneConfig};
+use rt_common::config::ConfigError;
 use rt_common::ipc::{IpcError, Pub, Qos, RtNode};
+use rt_io_config::SceneConfig;
 use serde::Serialize;
 use shared_types::{object_name_to_bytes, ObjectStates, Payload, MAX_CONTACT_PAIRS, MAX_OBJECTS};
 use std::collections::BTreeMap;

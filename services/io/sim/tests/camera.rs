@@ -1,8 +1,9 @@
 //! The head cameras in one process: the render model (decimated meshes, two cameras on the mount
 //! body), a lockstep frame rendered by the camera thread straight into the iceoryx2 loan, and
 //! received through `FrameSub` with the header checked and the image visibly not uniform.
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Mode;
 use rt_common::frames::FrameSub;
+use rt_pipeline::Pipeline;
 use rt_sim::camera::Cameras;
 use rt_sim::SimCore;
 use shared_types::frame::encoding;

@@ -1,5 +1,6 @@
 //! Loading the shipped robots: joint order checked against the MJCF, limits read from it.
-use rt_common::config::{Pipeline, RobotConfig};
+use rt_common::config::RobotConfig;
+use rt_pipeline::Pipeline;
 use rt_sim::SimCore;
 use std::path::{Path, PathBuf};
 

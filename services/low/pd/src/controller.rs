@@ -3,7 +3,7 @@
 //! Guarantee: whatever arrives, every torque [`PdController::compute`] writes is finite and within
 //! ±`tau_max_nm` of its joint, and every position target it uses is finite and within the joint range.
 
-use rt_common::config::WatchdogConfig;
+use rt_low_config::WatchdogConfig;
 use shared_types::{pd_stage, JointTargets, MotorCommand, RobotInfo, RobotState, MAX_JOINTS};
 
 /// Why a targets message was rejected (the last good targets hold).

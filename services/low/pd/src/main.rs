@@ -2,7 +2,7 @@
 fn main() {
     rt_common::service_main(
         "pd",
-        |a| rt_common::config::Pipeline::load(&a.pipeline).map(|_| String::new()).map_err(|e| e.to_string()),
+        |a| rt_pipeline::Pipeline::load(&a.pipeline).map(|_| String::new()).map_err(|e| e.to_string()),
         |a| rt_pd::run::run(a).map_err(|e| format!("{e:#}")),
     );
 }

@@ -2,10 +2,11 @@
 
 use crate::controller::{Limits, PdController, Timing, Transition};
 use hdrhistogram::Histogram;
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Mode;
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::{signals, ServiceArgs};
+use rt_pipeline::Pipeline;
 use serde::Serialize;
 use shared_types::{
     control_kind, names, pd_stage, service_kind, service_state, state_flags, Control, JointTargets, MotorCommand, Payload, PdStatus,

@@ -1,6 +1,6 @@
 //! The PD law, clamps, target rejection and the watchdog stages, on plain values.
 use proptest::prelude::*;
-use rt_common::config::WatchdogConfig;
+use rt_low_config::WatchdogConfig;
 use rt_pd::controller::{Limits, PdController, Reject, Timing};
 use shared_types::{pd_stage, JointTargets, MotorCommand, Payload, RobotInfo, RobotState, MAX_JOINTS};
 

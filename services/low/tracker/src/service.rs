@@ -3,10 +3,12 @@
 use crate::stats::LatencyHist;
 use crate::{Policy, PolicySpec, Tracker, TrackerOptions};
 use anyhow::{bail, Context};
-use rt_common::config::{CommandSource, Mode, Pipeline};
+use rt_common::config::Mode;
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff};
 use rt_common::ServiceArgs;
+use rt_low_config::CommandSource;
+use rt_pipeline::Pipeline;
 use shared_types::{
     control_kind, names, service_kind, service_state, state_flags, Control, JointGains, JointTargets, MotionGoal, RobotInfo, RobotState,
 };
@@ -301,7 +303,7 @@ impl TickLoop<'_> {
 }
 
 /// Waits for the sim's robot description and binds the policy to its joints.
-fn bind_to_robot(node: &ipc::RtNode, run: &str, policy: Policy, tc: &rt_common::config::TrackerConfig) -> anyhow::Result<Tracker> {
+fn bind_to_robot(node: &ipc::RtNode, run: &str, policy: Policy, tc: &rt_low_config::TrackerConfig) -> anyhow::Result<Tracker> {
     let info_sub = Sub::<RobotInfo>::new(node, &names::robot_info(run), Qos::LATCHED, 1)?;
     let info = ipc::wait_latched(&info_sub, ipc::ROBOT_INFO_WAIT, ipc::ROBOT_INFO_HINT)?;
     let n_robot = info.n_joints as usize;

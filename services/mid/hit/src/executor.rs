@@ -21,7 +21,7 @@
 //! until the new skill's first chunk arrives, then fade from the held q_ref over
 //! `switch_blend_steps` in every mode.
 
-pub use rt_common::config::ChunkMode;
+pub use rt_mid_config::ChunkMode;
 
 /// Executor settings.
 #[derive(Debug, Clone, Copy)]

@@ -4,7 +4,7 @@ fn main() {
     rt_common::service_main(
         "hit",
         |args| {
-            let p = rt_common::config::Pipeline::load(&args.pipeline).map_err(|e| format!("{e:#}"))?;
+            let p = rt_pipeline::Pipeline::load(&args.pipeline).map_err(|e| format!("{e:#}"))?;
             let hc = p.hit.as_ref().ok_or("the pipeline has no [hit] section")?;
             let robot = rt_common::config::load_toml::<rt_common::config::RobotConfig>(&p.sim.robot).map_err(|e| format!("{e:#}"))?;
             let skills =

@@ -28,9 +28,9 @@ pub mod params;
 use crate::skill::Skill;
 use anyhow::{bail, Context};
 use params::{Common, PickParams, PlaceParams, PushParams, Walk};
-use rt_common::config::SkillConfig;
 use rt_kinematics::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rt_kinematics::{ArmIk, ArmSide, IkConfig, IkTarget, JointMap, Model};
+use rt_mid_config::SkillConfig;
 use shared_types::{ObjectStates, RobotState};
 
 /// A position, m (frame in the name of the variable holding it).

@@ -18,10 +18,12 @@ use crate::scripted::ScriptedSkill;
 use crate::skill::{OnnxSkill, Skill};
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, Sender};
-use rt_common::config::{HitConfig, Mode, Pipeline, RobotConfig, SkillBackend};
+use rt_common::config::{Mode, RobotConfig};
 use rt_common::ipc::{self, Heartbeat, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::ServiceArgs;
+use rt_mid_config::{HitConfig, SkillBackend};
+use rt_pipeline::Pipeline;
 use shared_types::{
     names, service_kind, service_state, state_flags, Control, JointGains, MotionGoal, ObjectStates, RobotInfo, RobotState, MAX_JOINTS,
 };

@@ -139,9 +139,8 @@ fn frames_reach_the_input_tensor_with_exactly_one_copy() {
 #[test]
 fn arm_gains_map_to_robot_joints_for_any_backend() {
     let rj = robot_joints();
-    let toml = |extra: &str| -> rt_common::config::SkillConfig {
-        toml::from_str(&format!("name = \"pick\"\nmodel = \"x.onnx\"\n{extra}")).unwrap()
-    };
+    let toml =
+        |extra: &str| -> rt_mid_config::SkillConfig { toml::from_str(&format!("name = \"pick\"\nmodel = \"x.onnx\"\n{extra}")).unwrap() };
     let sc = toml("arm_kp_nm_rad = [100.0, 100.0, 60.0, 100.0, 20.0, 20.0, 20.0]\narm_kd_nm_s_rad = [3.0, 3.0, 2.0, 3.0, 1.0, 1.0, 1.0]");
     let g = rt_hit::scripted::arm_gains(&sc, &rj).unwrap().unwrap();
     assert_eq!(g.len(), 14);

@@ -8,4 +8,4 @@
 
 pub mod task;
 
-pub use task::{resolve_rate, RgbFrame, TaskMsg, TaskSetup, TaskThreads};
+pub use task::{RgbFrame, TaskMsg, TaskSetup, TaskThreads};

@@ -13,10 +13,12 @@
 //! backends' latency; the skill switch is stamped with the tick's sim time and the skill layer applies
 //! it at the first step after it. Realtime: nobody waits; checks follow the wall clock.
 
-use rt_common::config::{Mode, Pipeline, TaskConfig};
+use rt_common::config::Mode;
 use rt_common::frames::FrameSub;
 use rt_common::ipc::{self, Pub, Qos, Sub};
 use rt_common::time::monotonic_ns;
+use rt_pipeline::Pipeline;
+use rt_top_config::{TaskConfig, TopConfig};
 use rt_vlm::checks::{Conditions, SkillChecks, Truth, World};
 use rt_vlm::oracle::OracleWorld;
 use rt_vlm::plan::{Facts, State};
@@ -59,40 +61,18 @@ pub struct TaskSetup {
 }
 
 impl TaskSetup {
-    /// Loads the VLM config, library and facts, applies the pipeline's overrides, and checks that every
-    /// plan skill maps to a skill of the skill layer and every condition parses.
-    pub fn new(p: &Pipeline) -> anyhow::Result<TaskSetup> {
-        let cfg = p.task.clone().ok_or_else(|| anyhow::anyhow!("the pipeline has no [task]"))?;
+    /// Loads the library and facts of the top layer's settings `top` (the pipeline's `[task]` merged with
+    /// its VLM file when the pipeline was resolved) and checks that every plan skill maps to a skill of
+    /// the skill layer and every condition parses.
+    pub fn new(p: &Pipeline, top: &TopConfig) -> anyhow::Result<TaskSetup> {
+        let (cfg, vlm) = (top.task.clone(), top.vlm.clone());
         if cfg.sentence.trim().is_empty() {
             anyhow::bail!("task: no task sentence: give one with `scripts/start {} --task \"…\"` (or task.sentence)", p.name);
         }
-        let mut vlm = VlmConfig::load(&cfg.vlm_config)?;
-        if let Some(u) = &cfg.openai_base_url {
-            vlm.openai.base_url = u.clone();
-        }
-        if let Some(u) = &cfg.gemini_base_url {
-            vlm.gemini.base_url = u.clone();
-        }
-        if let Some(m) = &cfg.openai_model {
-            vlm.openai.model = m.clone();
-        }
-        if let Some(m) = &cfg.gemini_model {
-            vlm.gemini.model = m.clone();
-        }
-        if let Some(r) = cfg.monitor_rate_hz {
-            vlm.monitor.rate_hz = r;
-        }
-        if let Some(c) = cfg.confirmations {
-            vlm.monitor.confirmations = c;
-        }
-        if let Some(t) = cfg.step_timeout_s {
-            vlm.monitor.step_timeout_s = t;
-        }
-        let library_path = cfg.library.clone().unwrap_or_else(|| vlm.planner.library.clone().into());
-        let library = Arc::new(Library::load(&library_path)?);
+        let library = Arc::new(Library::load(Path::new(&vlm.planner.library))?);
         let facts = cfg.facts.as_ref().map(|f| Facts::load(f).map_err(|e| anyhow::anyhow!(e))).transpose()?;
-        let planner_backend = cfg.planner_backend.clone().unwrap_or_else(|| vlm.planner.backend.clone());
-        let monitor_backend = cfg.monitor_backend.clone().unwrap_or_else(|| vlm.monitor.backend.clone());
+        let planner_backend = vlm.planner.backend.clone();
+        let monitor_backend = vlm.monitor.backend.clone();
         if planner_backend == "oracle" && facts.is_none() {
             anyhow::bail!("task: the oracle planner needs scene facts: set task.facts to a facts file (types, init, goal)");
         }
@@ -146,19 +126,6 @@ impl TaskSetup {
             mode: p.mode,
         })
     }
-}
-
-/// Fills `task.monitor_rate_hz` from the VLM config when the pipeline leaves it out, so the sim's task
-/// gate (which does not read the VLM config) ticks at the monitor's rate.
-pub fn resolve_rate(value: &mut toml::Value, root: &Path) -> Result<(), String> {
-    let Some(task) = value.get_mut("task").and_then(|t| t.as_table_mut()) else { return Ok(()) };
-    if task.contains_key("monitor_rate_hz") {
-        return Ok(());
-    }
-    let path = task.get("vlm_config").and_then(|v| v.as_str()).unwrap_or("config/vlm.toml").to_string();
-    let vlm = VlmConfig::load(&root.join(&path)).map_err(|e| e.to_string())?;
-    task.insert("monitor_rate_hz".into(), toml::Value::Float(vlm.monitor.rate_hz));
-    Ok(())
 }
 
 /// What the task thread tells the supervisor's loop.
@@ -845,27 +812,6 @@ fn world_of(o: &shared_types::ObjectStates) -> World {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn root() -> std::path::PathBuf {
-        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../..")
-    }
-
-    #[test]
-    fn resolve_rate_fills_the_monitor_rate_from_the_vlm_config_only_when_missing() {
-        let vlm = VlmConfig::load(&root().join("config/vlm.toml")).expect("config/vlm.toml");
-        let mut v: toml::Value = toml::from_str("[task]\nsentence = \"x\"\n").expect("toml");
-        resolve_rate(&mut v, &root()).expect("resolves");
-        assert_eq!(v["task"]["monitor_rate_hz"].as_float(), Some(vlm.monitor.rate_hz));
-        let mut v: toml::Value = toml::from_str("[task]\nmonitor_rate_hz = 4.0\n").expect("toml");
-        resolve_rate(&mut v, &root()).expect("resolves");
-        assert_eq!(v["task"]["monitor_rate_hz"].as_float(), Some(4.0));
-        let mut v: toml::Value = toml::from_str("name = \"walk\"\n").expect("toml");
-        resolve_rate(&mut v, &root()).expect("no [task]: nothing to do");
-        assert!(v.get("task").is_none());
-        let mut v: toml::Value = toml::from_str("[task]\nvlm_config = \"no/such/vlm.toml\"\n").expect("toml");
-        let e = resolve_rate(&mut v, &root()).expect_err("a missing VLM config is an error");
-        assert!(e.contains("no/such/vlm.toml"), "{e}");
-    }
 
     #[test]
     fn world_of_copies_the_used_bodies_and_pairs_only() {

@@ -28,9 +28,9 @@ fn run() -> anyhow::Result<()> {
     let path = std::path::Path::new(&pos[0]);
     let mut v: toml::Value = toml::from_str(&std::fs::read_to_string(path)?)?;
     for s in &sets {
-        rt_common::config::apply_set(&mut v, s).map_err(|e| anyhow::anyhow!(e))?;
+        rt_pipeline::apply_set(&mut v, s).map_err(|e| anyhow::anyhow!(e))?;
     }
-    let p: rt_common::config::Pipeline = rt_common::config::from_value(path, v)?;
+    let p: rt_pipeline::Pipeline = rt_common::config::from_value(path, v)?;
     p.validate(path)?;
     let (imgs, ms, rep) = rt_sim::camera::snapshot(&p, None, repeats)?;
     let c = p.cameras.as_ref().expect("cameras");

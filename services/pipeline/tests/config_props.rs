@@ -1,7 +1,8 @@
 //! Property tests of pipeline parsing: any unknown key or wrong-typed value is an error that names
 //! the file and the dotted key; any valid override round-trips.
 use proptest::prelude::*;
-use rt_common::config::{apply_set, from_value, Pipeline};
+use rt_common::config::from_value;
+use rt_pipeline::{apply_set, Pipeline};
 use std::path::Path;
 
 const BASE: &str = r#"

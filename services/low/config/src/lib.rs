@@ -1,0 +1,271 @@
+//! The low layer's sections of the pipeline file: `[pd]` (the 200 Hz PD controller and its watchdog),
+//! `[tracker]` (the 50 Hz RL tracking policy) and `[command]` (the velocity command schedule the tracker
+//! follows). The pipeline (crate `rt-pipeline`) embeds these structs as they are; each rejects unknown keys.
+
+#![warn(missing_docs)]
+
+use rt_common::config::ConfigError;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+fn one() -> u32 {
+    1
+}
+fn yes() -> bool {
+    true
+}
+
+/// `[pd]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdConfig {
+    /// Physics steps per PD tick (1 = PD at every physics step).
+    #[serde(default = "one")]
+    pub decimation: u32,
+    /// Start-up ramp from the measured pose to the first targets, s (Unitree deploy: 2 s on hardware; 0 in sim).
+    #[serde(default)]
+    pub start_ramp_s: f64,
+    /// Watchdog.
+    #[serde(default)]
+    pub watchdog: WatchdogConfig,
+    /// Lockstep: how long to wait for a missing tracker answer before treating the targets as stale, ms (wall).
+    #[serde(default = "default_lockstep_wait")]
+    pub lockstep_wait_ms: u64,
+    /// Realtime: SCHED_FIFO where permitted.
+    #[serde(default = "yes")]
+    pub sched_fifo: bool,
+    /// Realtime: SCHED_FIFO priority.
+    #[serde(default = "default_prio")]
+    pub priority: i32,
+    /// Realtime: pin to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Realtime: hold `/dev/cpu_dma_latency` at 0 while running (where permitted).
+    #[serde(default = "yes")]
+    pub cpu_dma_latency_zero: bool,
+    /// Publish a status message every this many ticks (and on every stage change).
+    #[serde(default = "default_status_every")]
+    pub status_every: u32,
+}
+
+fn default_prio() -> i32 {
+    80
+}
+fn default_lockstep_wait() -> u64 {
+    2000
+}
+fn default_status_every() -> u32 {
+    20
+}
+/// `[pd.watchdog]`: the two stages.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WatchdogConfig {
+    /// Targets older than this → hold the last good targets, ms.
+    #[serde(default = "default_hold")]
+    pub hold_ms: f64,
+    /// Targets older than this → damping (kp 0, kd `damp_kd`), ms.
+    #[serde(default = "default_damp")]
+    pub damp_ms: f64,
+    /// Damping gain, N·m·s/rad (Unitree deploy: 8).
+    #[serde(default = "default_damp_kd")]
+    pub damp_kd_nm_s_rad: f64,
+    /// Ramp from the held/damping command back to fresh targets, ms.
+    #[serde(default = "default_ramp")]
+    pub ramp_ms: f64,
+}
+
+fn default_hold() -> f64 {
+    50.0
+}
+fn default_damp() -> f64 {
+    1500.0
+}
+fn default_damp_kd() -> f64 {
+    8.0
+}
+fn default_ramp() -> f64 {
+    200.0
+}
+
+impl Default for WatchdogConfig {
+    fn default() -> Self {
+        Self { hold_ms: default_hold(), damp_ms: default_damp(), damp_kd_nm_s_rad: default_damp_kd(), ramp_ms: default_ramp() }
+    }
+}
+
+/// `[tracker]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Policy spec (`config/policies/*.toml`).
+    pub policy: PathBuf,
+    /// Physics steps per policy tick.
+    pub decimation: u32,
+    /// Run the policy on the very first state (step 0). When false, the first targets are the
+    /// policy's default pose (zero action) and the policy first runs at step `decimation`, as
+    /// unitree_rl_gym's deploy loop does.
+    #[serde(default = "yes")]
+    pub run_at_start: bool,
+    /// Override the ONNX file of the policy spec.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// Realtime: pin to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Realtime: run the policy loop SCHED_FIFO where permitted. Set after the model is loaded and
+    /// warmed up, so a swapped-in instance loads at normal priority and the running one (already
+    /// real-time) keeps its 50 Hz while the new one starts.
+    #[serde(default = "yes")]
+    pub sched_fifo: bool,
+    /// Realtime: SCHED_FIFO priority of the policy loop (below the sim's and the PD's).
+    #[serde(default = "default_tracker_prio")]
+    pub priority: i32,
+    /// Joints (robot names) whose targets come from an external motion goal instead of the policy
+    /// (decoupled upper body).
+    #[serde(default)]
+    pub external_joints: Vec<String>,
+    /// Where the velocity command comes from: `schedule` (`[command] schedule`, the default) or
+    /// `skill` (the skill layer's q_ref `MotionGoal` vx/vy/yaw rate; zero until its first q_ref).
+    /// `SET_COMMAND` overrides either. The policy spec's `[command] clamp` applies to both.
+    #[serde(default)]
+    pub command_source: CommandSource,
+    /// For `external_joints`, give the policy its own last target as `dof_pos` and zero `dof_vel`
+    /// instead of the measured arm (default false: measured). Arms held far from the policy's
+    /// default pose are out of its training distribution; with this they look nominal to it and
+    /// their load is a disturbance it balances against.
+    #[serde(default)]
+    pub external_obs_nominal: bool,
+}
+
+/// `tracker.command_source`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandSource {
+    /// `[command] schedule`.
+    #[default]
+    Schedule,
+    /// The skill layer's q_ref (`/hit/q_ref` MotionGoal vx_m_s, vy_m_s, yaw_rate_rad_s).
+    Skill,
+}
+
+/// `[command]`: the velocity command.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandConfig {
+    /// `[t_s, vx_m_s, vy_m_s, yaw_rate_rad_s]` rows, sorted by time; after the last row its command holds.
+    #[serde(default)]
+    pub schedule: Vec<[f64; 4]>,
+}
+
+impl CommandConfig {
+    /// The command at sim time `t_s` (zero before the first row).
+    pub fn at(&self, t_s: f64) -> [f64; 3] {
+        let mut out = [0.0; 3];
+        for row in &self.schedule {
+            if row[0] <= t_s + 1e-12 {
+                out = [row[1], row[2], row[3]];
+            } else {
+                break;
+            }
+        }
+        out
+    }
+}
+
+fn default_tracker_prio() -> i32 {
+    60
+}
+
+fn bad(path: &Path, key: &str, message: String) -> ConfigError {
+    ConfigError::Invalid { path: path.into(), key: key.into(), message }
+}
+
+impl PdConfig {
+    /// Value checks of `[pd]` and `[pd.watchdog]`.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        if self.decimation == 0 {
+            return Err(bad(path, "pd.decimation", "must be ≥ 1".into()));
+        }
+        let w = &self.watchdog;
+        if !(w.hold_ms > 0.0 && w.damp_ms > w.hold_ms) {
+            return Err(bad(
+                path,
+                "pd.watchdog.damp_ms",
+                format!("must exceed pd.watchdog.hold_ms ({} ms), found {} ms", w.hold_ms, w.damp_ms),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl TrackerConfig {
+    /// Value checks of `[tracker]`: a policy tick is a whole number of PD ticks (`pd_decimation`).
+    pub fn validate(&self, path: &Path, pd_decimation: u32) -> Result<(), ConfigError> {
+        if self.decimation == 0 || pd_decimation == 0 || self.decimation % pd_decimation != 0 {
+            return Err(bad(
+                path,
+                "tracker.decimation",
+                format!("must be a positive multiple of pd.decimation ({pd_decimation}), found {}", self.decimation),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl CommandConfig {
+    /// Value checks of `[command]`: finite rows, times non-decreasing.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let mut last = f64::NEG_INFINITY;
+        for (i, row) in self.schedule.iter().enumerate() {
+            if row.iter().any(|v| !v.is_finite()) || row[0] < last {
+                return Err(bad(
+                    path,
+                    "command.schedule",
+                    format!("row {i} must be finite [t_s, vx, vy, yaw_rate] with t_s non-decreasing"),
+                ));
+            }
+            last = row[0];
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_holds_last_row() {
+        let c = CommandConfig { schedule: vec![[0.0, 0.0, 0.0, 0.0], [5.0, 0.5, 0.0, 0.0]] };
+        assert_eq!(c.at(4.99), [0.0; 3]);
+        assert_eq!(c.at(5.0), [0.5, 0.0, 0.0]);
+        assert_eq!(c.at(100.0), [0.5, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_schedule_going_back_in_time_names_its_row() {
+        let c = CommandConfig { schedule: vec![[1.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.0, 0.0]] };
+        let e = c.validate(Path::new("x.toml")).unwrap_err().to_string();
+        assert!(e.contains("command.schedule") && e.contains("row 1"), "{e}");
+    }
+
+    #[test]
+    fn tracker_decimation_must_be_a_multiple_of_the_pd_s() {
+        let t = TrackerConfig {
+            policy: "p.toml".into(),
+            decimation: 10,
+            run_at_start: true,
+            model: None,
+            cpu: None,
+            sched_fifo: true,
+            priority: 60,
+            external_joints: vec![],
+            command_source: CommandSource::Schedule,
+            external_obs_nominal: false,
+        };
+        t.validate(Path::new("x"), 5).unwrap();
+        let e = t.validate(Path::new("x"), 3).unwrap_err().to_string();
+        assert!(e.contains("tracker.decimation") && e.contains("(3)"), "{e}");
+    }
+}

@@ -1,0 +1,305 @@
+//! The pipeline file (`config/pipelines/NAME.toml`): one section per layer, each the layer's own config
+//! struct embedded as it is — `[sim]`, `[cameras]`, `[scene]`, `[recorder]` (io layer, `rt-io-config`),
+//! `[pd]`, `[tracker]`, `[command]` (low layer, `rt-low-config`), `[hit]`, `[skills]` (mid layer,
+//! `rt-mid-config`), `[task]` (top layer, `rt-top-config`) — plus `[supervisor]` (process management,
+//! here), the checks that span sections, and `--set`.
+//!
+//! Every table rejects unknown keys; errors name the file, the dotted key and what was expected.
+//! Relative paths are relative to the repository root (the working directory of `scripts/start`).
+
+#![warn(missing_docs)]
+
+use rt_common::config::{load_toml, ConfigError, Mode, RobotConfig};
+use rt_io_config::{CamerasConfig, RecorderConfig, SceneConfig, SimConfig};
+use rt_low_config::{CommandConfig, PdConfig, TrackerConfig};
+use rt_mid_config::{HitConfig, SkillsSelect};
+use rt_top_config::TaskConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The services a pipeline can start.
+pub const SERVICES: [&str; 5] = ["sim", "pd", "tracker", "recorder", "hit"];
+
+/// A whole pipeline file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pipeline {
+    /// Pipeline name.
+    pub name: String,
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// Clocking.
+    #[serde(default = "default_mode")]
+    pub mode: Mode,
+    /// Sim seconds to run.
+    pub duration_s: f64,
+    /// Simulator.
+    pub sim: SimConfig,
+    /// PD controller.
+    pub pd: PdConfig,
+    /// Tracking policy.
+    pub tracker: TrackerConfig,
+    /// Velocity command schedule.
+    #[serde(default)]
+    pub command: CommandConfig,
+    /// Recorder (used when recording).
+    #[serde(default)]
+    pub recorder: RecorderConfig,
+    /// Process management.
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
+    /// Head cameras rendered by the sim (none when absent).
+    #[serde(default)]
+    pub cameras: Option<CamerasConfig>,
+    /// Task scene composed with the robot by the sim: objects, seeded randomization, published
+    /// object states (none when absent).
+    #[serde(default)]
+    pub scene: Option<SceneConfig>,
+    /// Skill layer (no `hit` process when absent).
+    #[serde(default)]
+    pub hit: Option<HitConfig>,
+    /// The top layer: planner, monitor and skill selector hosted by the supervisor (none when absent).
+    #[serde(default)]
+    pub task: Option<TaskConfig>,
+    /// Which implementation the `[hit]` skills use (`--set skills.backend=hit`); the supervisor resolves it.
+    #[serde(default)]
+    pub skills: Option<SkillsSelect>,
+}
+
+fn default_mode() -> Mode {
+    Mode::Lockstep
+}
+
+/// `[supervisor]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Start order (the recorder is added first when recording).
+    #[serde(default = "default_order")]
+    pub start_order: Vec<String>,
+    /// Seconds to wait for every service to be ready.
+    #[serde(default = "default_ready")]
+    pub ready_timeout_s: f64,
+    /// Restarts per service before it is given up.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Delay before restarting a crashed service that had been running for more than 10 s, ms.
+    #[serde(default)]
+    pub first_restart_delay_ms: u64,
+    /// Restart delay of a service that crashes again within 10 s of its start, ms (doubles per crash
+    /// in a row, up to `restart_backoff_max_ms`).
+    #[serde(default = "default_backoff")]
+    pub restart_backoff_ms: u64,
+    /// Largest restart delay, ms.
+    #[serde(default = "default_backoff_max")]
+    pub restart_backoff_max_ms: u64,
+    /// Per-service binary overrides (service name → executable), e.g. for `scripts/ctl swap tracker
+    /// --set supervisor.binaries.tracker="/opt/rt-tracker-v2"`. Default: `rt-<service>` beside the supervisor.
+    #[serde(default)]
+    pub binaries: std::collections::BTreeMap<String, PathBuf>,
+}
+
+fn default_order() -> Vec<String> {
+    vec!["sim".into(), "pd".into(), "tracker".into()]
+}
+fn default_ready() -> f64 {
+    60.0
+}
+fn default_max_restarts() -> u32 {
+    5
+}
+fn default_backoff() -> u64 {
+    50
+}
+fn default_backoff_max() -> u64 {
+    2000
+}
+
+impl SupervisorConfig {
+    /// Value checks of `[supervisor]`.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        for s in &self.start_order {
+            if !SERVICES.contains(&s.as_str()) {
+                return Err(ConfigError::Invalid {
+                    path: path.into(),
+                    key: "supervisor.start_order".into(),
+                    message: format!("unknown service '{s}' (known: {})", SERVICES.join(", ")),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            start_order: default_order(),
+            ready_timeout_s: default_ready(),
+            max_restarts: default_max_restarts(),
+            first_restart_delay_ms: 0,
+            restart_backoff_ms: default_backoff(),
+            restart_backoff_max_ms: default_backoff_max(),
+            binaries: Default::default(),
+        }
+    }
+}
+impl Pipeline {
+    /// Loads a pipeline file and checks values that parse but make no sense.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let p: Pipeline = load_toml(path)?;
+        p.validate(path)?;
+        Ok(p)
+    }
+
+    /// Value checks: each section's own, then those that span sections.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
+            return Err(ConfigError::Invalid {
+                path: path.into(),
+                key: "duration_s".into(),
+                message: format!("must be a positive number of seconds, found {}", self.duration_s),
+            });
+        }
+        self.sim.validate(path)?;
+        self.pd.validate(path)?;
+        self.tracker.validate(path, self.pd.decimation)?;
+        self.command.validate(path)?;
+        if let Some(sc) = &self.scene {
+            sc.validate(path)?;
+        }
+        if let Some(c) = &self.cameras {
+            c.validate(path, self.sim.physics_rate_hz())?;
+        }
+        if let Some(t) = &self.task {
+            t.validate(path, self.duration_s, self.cameras.as_ref().map(|c| c.names.len()))?;
+        }
+        self.supervisor.validate(path)
+    }
+
+    /// Physics timestep, ns.
+    pub fn physics_dt_ns(&self) -> u64 {
+        (self.sim.timestep_s * 1e9).round() as u64
+    }
+
+    /// The robot file.
+    pub fn robot(&self) -> Result<RobotConfig, ConfigError> {
+        load_toml(&self.sim.robot)
+    }
+
+    /// The scene MJCF.
+    pub fn mjcf(&self, robot: &RobotConfig) -> PathBuf {
+        self.sim.mjcf.clone().unwrap_or_else(|| robot.mjcf.clone())
+    }
+}
+
+/// Applies `--set KEY=VALUE` (VALUE as TOML) to a parsed pipeline table. An unknown key is an error:
+/// the key's table must exist and the key must be known to the schema (checked when the result is
+/// deserialized with `deny_unknown_fields`).
+pub fn apply_set(root: &mut toml::Value, assignment: &str) -> Result<(), String> {
+    let (key, value) = assignment.split_once('=').ok_or_else(|| format!("--set '{assignment}': expected KEY=VALUE"))?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err(format!("--set '{assignment}': empty key"));
+    }
+    // Parse VALUE as a TOML value; a bare word that is not TOML is taken as a string.
+    let parsed: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+        Ok(mut t) => t.remove("v").expect("key v"),
+        Err(_) => toml::Value::String(value.to_string()),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut cur = root;
+    for (i, part) in parts.iter().enumerate() {
+        let last = i + 1 == parts.len();
+        // An array of tables (`[[hit.skills]]`) is indexed by position: `hit.skills.1.params.x=…`.
+        if cur.is_array() {
+            let arr = cur.as_array_mut().expect("is an array");
+            let n = arr.len();
+            let idx: usize = part.parse().map_err(|_| {
+                format!("--set {key}: '{}' is an array; index it by position (0 … {})", parts[..i].join("."), n.saturating_sub(1))
+            })?;
+            let slot = arr
+                .get_mut(idx)
+                .ok_or_else(|| format!("--set {key}: index {idx} is past the end of '{}' ({n} entries)", parts[..i].join(".")))?;
+            if last {
+                *slot = parsed;
+                return Ok(());
+            }
+            cur = slot;
+            continue;
+        }
+        let table = cur.as_table_mut().ok_or_else(|| format!("--set {key}: '{}' is not a table", parts[..i].join(".")))?;
+        if last {
+            table.insert((*part).to_string(), parsed);
+            return Ok(());
+        }
+        cur = table.entry((*part).to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
+    }
+    unreachable!()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rt_common::config::{from_value, parse_toml};
+
+    const MIN: &str = r#"
+name = "t"
+duration_s = 1.0
+[sim]
+robot = "r.toml"
+timestep_s = 0.002
+[pd]
+[tracker]
+policy = "p.toml"
+decimation = 10
+"#;
+
+    #[test]
+    fn minimal_pipeline_parses_with_defaults() {
+        let p: Pipeline = parse_toml(Path::new("x.toml"), MIN).unwrap();
+        p.validate(Path::new("x.toml")).unwrap();
+        assert_eq!(p.pd.watchdog.hold_ms, 50.0);
+        assert_eq!(p.pd.watchdog.damp_ms, 1500.0);
+        assert_eq!(p.mode, Mode::Lockstep);
+    }
+
+    #[test]
+    fn set_indexes_arrays_of_tables() {
+        let mut v: toml::Value = toml::from_str("[[s]]\nname = \"a\"\n[[s]]\nname = \"b\"\n").unwrap();
+        apply_set(&mut v, "s.1.params.k=2.5").unwrap();
+        assert_eq!(v["s"][1]["params"]["k"].as_float(), Some(2.5));
+        assert_eq!(v["s"][0].get("params"), None);
+        let e = apply_set(&mut v, "s.2.name=\"c\"").unwrap_err();
+        assert!(e.contains("index 2") && e.contains("2 entries"), "{e}");
+        let e = apply_set(&mut v, "s.x=1").unwrap_err();
+        assert!(e.contains("is an array"), "{e}");
+    }
+
+    #[test]
+    fn unknown_key_names_file_and_key() {
+        let text = MIN.replace("[pd]", "[pd]\nwatchdgo = 3");
+        let e = parse_toml::<Pipeline>(Path::new("x.toml"), &text).unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("pd") && e.contains("watchdgo"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_key_and_expected_type() {
+        let text = MIN.replace("timestep_s = 0.002", "timestep_s = \"fast\"");
+        let e = parse_toml::<Pipeline>(Path::new("x.toml"), &text).unwrap_err().to_string();
+        assert!(e.contains("sim.timestep_s") && e.contains("f64"), "{e}");
+    }
+
+    #[test]
+    fn set_overrides_nested_keys_and_unknown_keys_fail() {
+        let mut v: toml::Value = toml::from_str(MIN).unwrap();
+        apply_set(&mut v, "pd.watchdog.hold_ms=20").unwrap();
+        apply_set(&mut v, "command.schedule=[[0.0, 0.5, 0.0, 0.0]]").unwrap();
+        let p: Pipeline = from_value(Path::new("x"), v.clone()).unwrap();
+        assert_eq!(p.pd.watchdog.hold_ms, 20.0);
+        assert_eq!(p.command.at(3.0), [0.5, 0.0, 0.0]);
+        apply_set(&mut v, "pd.watchdog.hold_mss=20").unwrap();
+        assert!(from_value::<Pipeline>(Path::new("x"), v).unwrap_err().to_string().contains("hold_mss"));
+    }
+}
