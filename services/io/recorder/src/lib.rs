@@ -8,8 +8,6 @@
 //! * [`reader`] — reading files back (also unfinished ones), used by `rt-mcap` and the tests.
 
 #![warn(missing_docs)]
-// `x % n == 0` stays: `is_multiple_of` needs Rust 1.87, the workspace declares 1.85.
-#![allow(unknown_lints, clippy::manual_is_multiple_of)]
 
 pub mod flow;
 pub mod reader;
