@@ -809,7 +809,8 @@ mod tests {
 
     #[test]
     fn capacity_and_type_names() {
-        assert!(MAX_JOINTS >= 43);
+        // Checked at compile time: the G1 with hands has 43 joints.
+        const _: () = assert!(MAX_JOINTS >= 43);
         // SAFETY: type_name only reads a static string.
         unsafe {
             assert_eq!(<RobotState as ZeroCopySend>::type_name(), "g1rt.RobotState.v1");

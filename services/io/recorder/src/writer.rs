@@ -304,18 +304,6 @@ impl JointTopic {
     }
 }
 
-#[cfg(test)]
-mod joint_topic_tests {
-    use super::*;
-
-    #[test]
-    fn count_index_is_the_topics_place_in_all() {
-        for t in [JointTopic::Measured, JointTopic::Targets, JointTopic::MotionGoal, JointTopic::Torques, JointTopic::HitQRef] {
-            assert_eq!(topics::ALL[t.count_index()], t.topic());
-        }
-    }
-}
-
 impl McapFile {
     /// Creates (truncates) `path` and writes the metadata records.
     pub fn create(path: &Path, meta: &RunMetadata) -> anyhow::Result<Self> {
@@ -424,7 +412,10 @@ impl McapFile {
 
     /// A camera frame as foxglove.RawImage (`timestamp` = sim time, `step` = stride). Copies the
     /// pixels once, into the message being encoded.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "one argument per part of the frame the IPC header carries (camera, times, size, encoding, stride, pixels): a struct would only rename them"
+    )]
     pub fn camera_frame(
         &mut self,
         camera_id: u32,
@@ -596,4 +587,16 @@ fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
     // v + 2 w (u × v) + 2 u × (u × v), u = (x, y, z)
     let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
     [v[0] + w * t[0] + (y * t[2] - z * t[1]), v[1] + w * t[1] + (z * t[0] - x * t[2]), v[2] + w * t[2] + (x * t[1] - y * t[0])]
+}
+
+#[cfg(test)]
+mod joint_topic_tests {
+    use super::*;
+
+    #[test]
+    fn count_index_is_the_topics_place_in_all() {
+        for t in [JointTopic::Measured, JointTopic::Targets, JointTopic::MotionGoal, JointTopic::Torques, JointTopic::HitQRef] {
+            assert_eq!(topics::ALL[t.count_index()], t.topic());
+        }
+    }
 }

@@ -1,6 +1,7 @@
 //! Two processes: this test publishes RobotInfo, RobotStates and MotorCommands over iceoryx2 in its
 //! own run namespace (with the sim's lockstep flow control: wait while more than half the recorder's
 //! buffer is unacked); the `rt-recorder` process records them.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 mod common;
 

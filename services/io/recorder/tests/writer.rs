@@ -1,4 +1,5 @@
 //! The writer and reader without processes: a fake run fed through `Recorder`, read back.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 mod common;
 

@@ -220,6 +220,9 @@ pub struct RenderModelInfo {
 /// Geom group the render model moves duplicate visual geoms to (not drawn: MuJoCo draws groups 0–2).
 pub const HIDDEN_GROUP: i32 = 5;
 
+/// What makes two visual geoms duplicates: mesh name, position (m), orientation quaternion (w, x, y, z), material, group.
+type GeomKey = (String, [f64; 3], [f64; 4], String, i32);
+
 /// Builds the render-only model: decimated meshes, duplicates hidden, the two cameras added.
 pub fn render_model(mjcf: &Path, c: &CamerasConfig) -> anyhow::Result<(MjModel, RenderModelInfo)> {
     let mut spec = MjSpec::from_xml(mjcf).map_err(|e| anyhow::anyhow!("cameras: MuJoCo could not parse {}: {e}", mjcf.display()))?;
@@ -251,7 +254,7 @@ pub fn render_model(mjcf: &Path, c: &CamerasConfig) -> anyhow::Result<(MjModel, 
         }
     }
     // Hide exact duplicates (same mesh, pose, material, group) among the last few geoms seen.
-    let mut recent: Vec<(String, [f64; 3], [f64; 4], String, i32)> = Vec::new();
+    let mut recent: Vec<GeomKey> = Vec::new();
     for g in spec.geom_iter_mut() {
         let key = (g.meshname().to_string(), *g.pos(), *g.quat(), g.material().to_string(), g.group());
         if key.0.is_empty() || key.4 >= 3 {
@@ -724,7 +727,7 @@ fn init_renderer(job: &RenderJob, node: &rt_common::ipc::RtNode, rep: &mut Camer
     rep.decimated_meshes = info.decimated;
     rep.full_res_meshes = info.full_res;
     rep.duplicate_geoms_hidden = info.duplicates_hidden;
-    let _ = r.data.forward();
+    r.data.forward();
     for i in 0..2 {
         r.draw(i);
     }
@@ -831,6 +834,15 @@ fn render_realtime(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &
     rep.state_age_ms_mean = if pairs > 0 { age_sum_ns / pairs as f64 * 1e-6 } else { 0.0 };
 }
 
+impl Drop for Cameras {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -861,14 +873,5 @@ mod tests {
         s.write(5, 7, &[1.0, 2.0, 3.0]);
         let (t, n, _) = s.read(&mut q).unwrap();
         assert_eq!((t, n, q), (5, 7, [1.0, 2.0, 3.0]));
-    }
-}
-
-impl Drop for Cameras {
-    fn drop(&mut self) {
-        self.shared.stop.store(true, Ordering::Release);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }

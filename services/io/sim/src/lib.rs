@@ -114,7 +114,7 @@ fn joint_map(m: &MjModel, mjcf: &Path, robot_path: &Path, robot: &RobotConfig) -
             tau = sym(m.actuator_ctrlrange()[i]) * m.actuator_gear()[i][0].abs();
         }
         if let Some(&lower) = robot.torque_limits_nm.get(want) {
-            if !(lower > 0.0) || lower > tau {
+            if lower.is_nan() || lower <= 0.0 || lower > tau {
                 return Err(SimError::Config(ConfigError::Invalid {
                     path: robot_path.into(),
                     key: format!("torque_limits_nm.{want}"),

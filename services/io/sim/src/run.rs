@@ -397,11 +397,8 @@ fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut 
             continue;
         }
         match c.kind {
-            control_kind::STOP => {
-                if ports.stop_now(&c) {
-                    return Ok(true);
-                }
-            }
+            // A timed STOP (`stop_now` false) only arms the stop time.
+            control_kind::STOP if ports.stop_now(&c) => return Ok(true),
             control_kind::RESET => {
                 core.reset();
                 *n = 0;
@@ -556,7 +553,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
         n += 1;
         t.after_step(core, now);
     }
-    if let Some(c) = cams.as_deref_mut() {
+    if let Some(c) = cams {
         // Every requested frame is published before END (the recorder drains them).
         c.drain();
     }

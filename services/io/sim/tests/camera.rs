@@ -1,6 +1,7 @@
 //! The head cameras in one process: the render model (decimated meshes, two cameras on the mount
 //! body), a lockstep frame rendered by the camera thread straight into the iceoryx2 loan, and
 //! received through `FrameSub` with the header checked and the image visibly not uniform.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 use rt_common::config::{Mode, Pipeline};
 use rt_common::frames::FrameSub;
 use rt_sim::camera::Cameras;

@@ -1,4 +1,5 @@
 //! Loading the shipped robots: joint order checked against the MJCF, limits read from it.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 use rt_common::config::{Pipeline, RobotConfig};
 use rt_sim::SimCore;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,7 @@
 //! The task scene (`scene-g1`, config/scenes/task-g1): robot + scene composed into one model, seeded
 //! initial poses (deterministic, within the documented ranges, re-applied at reset, carried through a
 //! checkpoint), objects at rest on their tables, contact forces, name errors, rendered frames.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 use rt_common::config::Pipeline;
 use rt_sim::SimCore;
 use shared_types::{Payload, RobotState};

@@ -211,10 +211,8 @@ impl TickLoop<'_> {
         if s.flags & state_flags::RESET != 0 {
             self.tracker.reset();
         }
-        if s.flags & state_flags::POLICY_TICK != 0 {
-            if self.policy_tick(ports, s)?.is_break() {
-                return Ok(Flow::Break(()));
-            }
+        if s.flags & state_flags::POLICY_TICK != 0 && self.policy_tick(ports, s)?.is_break() {
+            return Ok(Flow::Break(()));
         }
         if s.flags & state_flags::END != 0 {
             self.stats.stop_reason = "end_of_run";
@@ -228,7 +226,7 @@ impl TickLoop<'_> {
     fn wait_for_goal(&mut self, ports: &Ports, sim_ns: u64) -> anyhow::Result<Flow> {
         let step_ns = hit_step_start_ns(sim_ns);
         let t0 = std::time::Instant::now();
-        while self.last_goal.map_or(true, |g| g.header.sim_time_ns < step_ns) {
+        while self.last_goal.is_none_or(|g| g.header.sim_time_ns < step_ns) {
             if let Some(g) = ports.goal.latest()? {
                 self.last_goal = Some(g);
                 continue;
@@ -251,11 +249,9 @@ impl TickLoop<'_> {
     /// A policy tick: external goal and gains, command, inference, targets and motion goal out, counters.
     fn policy_tick(&mut self, ports: &mut Ports, s: &RobotState) -> anyhow::Result<Flow> {
         let t_s = s.header.sim_time_ns as f64 * 1e-9;
-        if self.wait_goal {
-            if self.wait_for_goal(ports, s.header.sim_time_ns)?.is_break() {
-                // The signal ends the loop; its reason is already "signal".
-                return Ok(Flow::Break(()));
-            }
+        if self.wait_goal && self.wait_for_goal(ports, s.header.sim_time_ns)?.is_break() {
+            // The signal ends the loop; its reason is already "signal".
+            return Ok(Flow::Break(()));
         }
         if let Some(g) = self.last_goal.as_ref() {
             self.tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);

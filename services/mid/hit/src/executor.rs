@@ -522,7 +522,7 @@ mod tests {
         e.output(10, &mut out);
         assert!((out[0] - (t + 0.2).sin() - 0.5).abs() < 1e-12, "half-way at 5 of 10 steps");
         e.output(15, &mut out);
-        assert!((out[0] - ((15.0 * 0.04) as f64).sin() - 1.0).abs() < 1e-12, "faded out");
+        assert!((out[0] - (15.0_f64 * 0.04).sin() - 1.0).abs() < 1e-12, "faded out");
     }
 
     #[test]
@@ -539,7 +539,7 @@ mod tests {
         e.output(10, &mut out);
         assert!((out[0] - held[0]).abs() < 1e-12, "first step after the switch starts at the held q_ref");
         e.output(20, &mut out);
-        assert!((out[0] - ((20.0 * 0.04) as f64).sin() - 5.0).abs() < 1e-12);
+        assert!((out[0] - (20.0_f64 * 0.04).sin() - 5.0).abs() < 1e-12);
     }
 
     #[test]

@@ -121,7 +121,7 @@ mod tests {
         h.encoding = encoding::MONO8;
         let e = frame_into_chw(&h, &vec![0; 960 * 240], 320, 240, &mut out).unwrap_err().to_string();
         assert!(e.contains("mono8") && e.contains("rgb8"), "{e}");
-        let e = frame_into_chw(&hdr(320, 240, 960), &vec![0; 100], 320, 240, &mut out).unwrap_err().to_string();
+        let e = frame_into_chw(&hdr(320, 240, 960), &[0; 100], 320, 240, &mut out).unwrap_err().to_string();
         assert!(e.contains("100 bytes"), "{e}");
     }
 }

@@ -812,10 +812,13 @@ mod tests {
         }
     }
 
-    /// Every published step: (step, active, q_ref, q_ref_next, command) and the MotionGoal it makes.
+    /// One published step: (step, active skill, q_ref, q_ref_next, command).
+    type Published = (u64, Option<usize>, Vec<f64>, Vec<f64>, [f64; 3]);
+
+    /// Every published step and the MotionGoal it makes.
     #[derive(Default)]
     struct Recorder {
-        steps: Vec<(u64, Option<usize>, Vec<f64>, Vec<f64>, [f64; 3])>,
+        steps: Vec<Published>,
         goals: Vec<MotionGoal>,
     }
 
@@ -1013,7 +1016,7 @@ mod tests {
         assert_eq!(out.steps[50].1, Some(1));
         assert_eq!((out.steps[51].1, out.steps[51].2.clone()), (None, out.steps[50].2.clone()));
         assert_eq!(layer.stats().switches, 2);
-        let e = sequence_controls(&[(1.0, "c".into())], &names).err().expect("refused").to_string();
+        let e = sequence_controls(&[(1.0, "c".into())], &names).expect_err("refused").to_string();
         assert!(e.contains("'c'") && e.contains("[\"a\", \"b\"]"), "{e}");
     }
 

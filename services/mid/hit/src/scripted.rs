@@ -218,10 +218,10 @@ impl Pose {
         let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
         Self { p: V3::from(p), r: *uq.to_rotation_matrix().matrix() }
     }
-    fn to_world(&self, v: &V3) -> V3 {
+    fn to_world(self, v: &V3) -> V3 {
         self.p + self.r * v
     }
-    fn to_local(&self, w: &V3) -> V3 {
+    fn to_local(self, w: &V3) -> V3 {
         self.r.transpose() * (w - self.p)
     }
     fn yaw(&self) -> f64 {
@@ -980,9 +980,9 @@ impl ScriptedSkill {
             }
             self.hold_quat = Some(hq);
         }
-        for a in 0..2 {
+        for (a, m_a) in m.iter().enumerate() {
             let Some(tg) = self.target_at(t, a, Frame::Pelvis, pel) else { continue };
-            let e = tg - m[a];
+            let e = tg - m_a;
             for i in 0..3 {
                 if i == 1 && gripping {
                     continue;
@@ -1189,8 +1189,8 @@ mod tests {
         let t = k as f64 * DT_S;
         let pel = Pose::from_wxyz(s.base_pos_in_world_m, s.base_quat_wxyz_in_world);
         let grip = h.grip_targets_in_pelvis_m.expect("gripping");
-        for a in 0..2 {
-            assert_eq!(Some(grip[a]), pick.target_at(t, a, Frame::Pelvis, &pel), "arm {a}: pick's planned target at its last step");
+        for (a, g) in grip.iter().enumerate() {
+            assert_eq!(Some(*g), pick.target_at(t, a, Frame::Pelvis, &pel), "arm {a}: pick's planned target at its last step");
         }
         assert_eq!(h.bias_in_pelvis_m, pick.bias);
         assert!(
@@ -1205,8 +1205,8 @@ mod tests {
         Skill::activate(&mut place, Some(h));
         place.step(k + 1, &s, &o, None).unwrap_or_else(|e| panic!("{e:#}"));
         assert_eq!(place.bias, h.bias_in_pelvis_m);
-        for a in 0..2 {
-            assert_eq!(place.segs[0].arms[a].from, grip[a], "arm {a}: the carry move starts at pick's grip");
+        for (a, g) in grip.iter().enumerate() {
+            assert_eq!(place.segs[0].arms[a].from, *g, "arm {a}: the carry move starts at pick's grip");
             assert_eq!(place.segs[0].arms[a].frame, Frame::Pelvis);
         }
         assert_eq!(place.phase_log.iter().map(|p| p.1).collect::<Vec<_>>(), ["start", "carry_pose"]);

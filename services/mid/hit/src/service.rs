@@ -34,8 +34,8 @@ pub use crate::layer::{cams_due_ns, STEP_NS};
 
 /// A loaded skill: an ONNX HIT model or a scripted expert ([`crate::scripted`]).
 pub enum AnySkill {
-    /// HIT.
-    Onnx(OnnxSkill),
+    /// HIT (boxed like the scripted one: the enum stays pointer-sized).
+    Onnx(Box<OnnxSkill>),
     /// Scripted (privileged object poses, IK).
     Scripted(Box<ScriptedSkill>),
 }
@@ -79,7 +79,7 @@ impl AnySkill {
     /// The skill behind the [`Skill`] trait.
     pub fn into_skill(self) -> Box<dyn Skill> {
         match self {
-            AnySkill::Onnx(s) => Box::new(s),
+            AnySkill::Onnx(s) => s,
             AnySkill::Scripted(s) => s,
         }
     }
@@ -138,7 +138,7 @@ pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String],
                         s.contract.rate_hz
                     );
                 }
-                AnySkill::Onnx(s)
+                AnySkill::Onnx(Box::new(s))
             }
             SkillBackend::Scripted => {
                 let mjcf = match &robot_mjcf {

@@ -181,7 +181,7 @@ mod tests {
     fn world(done: bool) -> OracleWorld {
         let l = Literal::parse("bag_held").unwrap();
         OracleWorld {
-            state: if done { State::from_literals(&[l.clone()]) } else { State::default() },
+            state: if done { State::from_literals(std::slice::from_ref(&l)) } else { State::default() },
             expect: Some(vec![l]),
             failure: Some(vec![]),
         }

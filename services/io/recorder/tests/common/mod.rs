@@ -1,6 +1,6 @@
 //! Helpers shared by the recorder's tests: made-up payloads and scratch folders.
-#![allow(unknown_lints, clippy::manual_is_multiple_of)]
-#![allow(dead_code)]
+#![allow(dead_code, reason = "each test binary that includes this module uses only some of the helpers")]
+#![allow(clippy::unwrap_used, reason = "test helpers: a failed unwrap fails the calling test with its location")]
 
 use shared_types::{name_to_bytes, state_flags, MotorCommand, Payload, RobotInfo, RobotState};
 use std::path::PathBuf;
