@@ -242,8 +242,10 @@ pub fn pd_row_json(r: &Row) -> Value {
         "p50_ns": m(r.p50_ns), "p99_ns": m(r.p99_ns), "max_ns": m(r.max_ns), "missed": m(r.missed)})
 }
 
-// Each argument is one axis of the row (timing, scheduling, load, length, CPUs, PM QoS): a struct would only rename them.
-#[allow(clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "each argument is one axis of the row (timing, scheduling, load, length, CPUs, PM QoS): a struct would only rename them"
+)]
 fn pd_row(
     exe: &Path,
     absolute: bool,

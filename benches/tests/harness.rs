@@ -1,8 +1,9 @@
 //! Runs the bench harness briefly (a few hundred samples per IPC case, two short pd_loop rows'
 //! worth of every row) into a temporary folder and checks the JSON is complete and sane. Never
 //! asserts on speed.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::Value;
@@ -13,7 +14,7 @@ fn out_dir(tag: &str) -> PathBuf {
     d
 }
 
-fn bench(args: &[&str], out: &PathBuf) -> std::process::Output {
+fn bench(args: &[&str], out: &Path) -> std::process::Output {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     Command::new(env!("CARGO_BIN_EXE_rt-bench"))
         .arg("run")

@@ -22,7 +22,7 @@ macro_rules! layout {
         // all-zero bit pattern is a valid value.
         let v: $t = unsafe { core::mem::zeroed() };
         // Exhaustive: a field missing from the list is a compile error here.
-        #[allow(unused_variables)] // the pattern exists only to force the field list to be complete
+        #[allow(unused_variables, reason = "the pattern exists only to force the field list to be complete")]
         let $t { $($f),+ } = v;
         // SAFETY: type_name only returns the static string given in #[type_name].
         let type_name = unsafe { <$t as ZeroCopySend>::type_name() };

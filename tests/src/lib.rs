@@ -1,5 +1,6 @@
 //! Helpers of the end-to-end tests: run `scripts/start`, parse its summary, read MCAP files with
 //! `rt-mcap`.
+#![allow(clippy::unwrap_used, reason = "support library of the end-to-end tests: a failed unwrap fails the calling test with its location")]
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,7 @@
 //! End-to-end: the head cameras of `walk-g1-cameras` (sim renders, recorder records RawImage),
 //! judged by numbers: lossless and bitwise-identical frames across two lockstep runs, the
 //! decimated render meshes, and realtime physics that the renderer does not delay.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_tests::*;
 use serde_json::Value;

@@ -1,5 +1,6 @@
 //! The skill layer end to end: hit-g1 (cameras → HIT → tracker arms, locomotion policy balancing)
 //! in lockstep and in realtime with inference slower than a 40 ms tick.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_tests::*;
 use serde_json::Value;

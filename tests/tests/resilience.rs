@@ -1,4 +1,5 @@
 //! Live swap, crash recovery, supervisor death and leftovers — with the robot's state as the judge.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_tests::*;
 use serde_json::Value;

@@ -3,6 +3,7 @@
 //! the summary's `scene` carries the seed's initial poses (same seed → same, other seed → other,
 //! inside config/scenes/task-g1/README.md's ranges), the objects stay on table A, and the recording
 //! has `/sim/objects` at the policy rate.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_tests::*;
 use serde_json::Value;

@@ -4,6 +4,7 @@
 //! retry, the step sequence and timing, what each request carried (images, the rejection reason, the
 //! key), the events in the run folder and the recording, replanning after `failed`, the step timeout,
 //! and that the API key appears nowhere in the run folder or the MCAP.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_tests::{root, start_raw, summary_of, tmp};
 use rt_vlm::fixture::{FixtureReply, FixtureServer, RecordedRequest, Replay};

@@ -1,5 +1,6 @@
 //! Property tests of pipeline parsing: any unknown key or wrong-typed value is an error that names
 //! the file and the dotted key; any valid override round-trips.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 use proptest::prelude::*;
 use rt_common::config::{apply_set, from_value, Pipeline};
 use std::path::Path;

@@ -25,8 +25,8 @@ fn timing() -> Timing {
 fn targets(q: [f64; N], kp: f64, kd: f64) -> JointTargets {
     let mut t = JointTargets::zeroed();
     t.n_joints = N as u32;
-    for i in 0..N {
-        t.q_rad[i] = q[i];
+    for (i, &q_i) in q.iter().enumerate() {
+        t.q_rad[i] = q_i;
         t.kp_nm_rad[i] = kp;
         t.kd_nm_s_rad[i] = kd;
         t.mask[i] = 1;
@@ -166,9 +166,9 @@ proptest! {
         let mut out = MotorCommand::zeroed();
         pd.compute(&state(sq, sdq), t_ms * MS, &mut out);
         let lim = [88.0, 139.0, 5.0];
-        for i in 0..N {
+        for (i, &lim_i) in lim.iter().enumerate() {
             prop_assert!(out.tau_nm[i].is_finite());
-            prop_assert!(out.tau_nm[i].abs() <= lim[i]);
+            prop_assert!(out.tau_nm[i].abs() <= lim_i);
         }
         for i in N..MAX_JOINTS {
             prop_assert_eq!(out.tau_nm[i], 0.0);

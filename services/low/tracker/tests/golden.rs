@@ -1,6 +1,7 @@
 //! Golden tests: the Python reference loops (scripts/reference/) dumped ~100 policy ticks of state inputs, the
 //! observation they built and the targets they sent; the tracker, fed the same inputs through its spec, must
 //! reproduce them within 1e-5. Also shows that a swapped term or a wrong joint map is caught.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 mod common;
 use common::*;
@@ -94,7 +95,7 @@ fn shuffled_joint_names_fail_golden() {
 
 /// The robot's joint order may differ from the policy's: mapping by name gives the same targets per joint.
 #[test]
-#[allow(clippy::needless_range_loop)]
+#[allow(clippy::needless_range_loop, reason = "the reversed index `11 - j` is what the test permutes; iterators would hide it")]
 fn permuted_robot_order_is_mapped_by_name() {
     let g = golden("rlgym_walk.json");
     let p = policy_from("a.toml", &spec_text("unitree_rlgym_g1_walk.toml")).unwrap();

@@ -92,8 +92,8 @@ schedule = [[0.0, 0.5, 0.0, 0.0]]
         assert_eq!(jt.n_joints, 12);
         assert_eq!(jt.header.epoch, 3);
         let want = f64s(&t["target"]);
-        for j in 0..12 {
-            assert!((jt.q_rad[j] - want[j]).abs() < 1e-5, "state {seq} joint {j}: {} vs {}", jt.q_rad[j], want[j]);
+        for (j, &w) in want.iter().enumerate().take(12) {
+            assert!((jt.q_rad[j] - w).abs() < 1e-5, "state {seq} joint {j}: {} vs {}", jt.q_rad[j], w);
             assert_eq!(jt.mask[j], 1);
             assert_eq!(jt.dq_rad_s[j], 0.0);
         }

@@ -1,6 +1,7 @@
 //! The skill models in config/skills: the tiny test skill loads and runs; every contract-mismatch
 //! model is refused with a message naming what was expected and found; frames reach the input
 //! tensor with exactly one copy after rendering.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_common::frames::{FramePub, FrameSub};
 use rt_hit::frames::frame_into_chw;

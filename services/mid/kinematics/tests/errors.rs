@@ -1,4 +1,5 @@
 //! Errors name what is wrong: the file (and line), the element and its name, the attribute and its value.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 mod common;
 use common::{robot, G1_29DOF};
 use rt_kinematics::{JointMap, KeypointSet, KinError, Model, Poses};

@@ -1,6 +1,7 @@
 //! FK against MuJoCo's own `mj_kinematics`: the same model structure (bodies, parents, joints, qpos
 //! layout, ranges, qpos0) and, for random configurations, every body's xpos/xquat/xmat, every joint's
 //! xanchor/xaxis and every site's site_xpos/site_xmat. Run with `--nocapture` for the figures.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 mod common;
 use common::{random_qpos, robot, Rng, G1_12DOF, G1_29DOF};
 use mujoco_rs::prelude::*;

@@ -1,5 +1,6 @@
 //! Point Jacobians against finite differences, and the arm IK on reachable targets (FK of random arm
 //! configurations) from the default pose. Run with `--nocapture` for the figures.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 mod common;
 use common::{random_qpos, robot, Rng, G1_29DOF};
 use rt_kinematics::ik::G1_ARM_JOINTS;

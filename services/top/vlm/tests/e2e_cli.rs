@@ -1,5 +1,6 @@
 //! The real `rt-vlm` binary against the real `rt-vlm fixture-server` (the acceptance commands), plus the
 //! oracle and failure exits. The API key given in the environment must never appear in any output.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};

@@ -1,5 +1,6 @@
 //! The OpenAI and Gemini backends, the planner's re-prompting and the monitor's verdicts against the
 //! in-process fixture server replaying hand-written wire-format replies (tests/fixtures/README.md).
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_vlm::backend::VlmError;
 use rt_vlm::fixture::{FixtureReply, FixtureServer, RecordedRequest, Replay};

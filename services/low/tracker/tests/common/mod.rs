@@ -1,5 +1,6 @@
 //! Helpers shared by the tracker's integration tests (they need libonnxruntime: `source scripts/env.sh`).
-#![allow(dead_code)]
+#![allow(dead_code, reason = "each test binary that includes this module uses only some of the helpers")]
+#![allow(clippy::unwrap_used, reason = "test helpers: a failed unwrap fails the calling test with its location")]
 
 use rt_tracker::{Policy, PolicySpec, Tracker, TrackerOptions};
 use serde_json::Value;

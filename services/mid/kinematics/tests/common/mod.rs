@@ -1,5 +1,6 @@
 //! Shared by the integration tests: repository paths, the robot configs, a seeded RNG, random qpos.
-#![allow(dead_code)]
+#![allow(dead_code, reason = "each test binary that includes this module uses only some of the helpers")]
+#![allow(clippy::unwrap_used, reason = "test helpers: a failed unwrap fails the calling test with its location")]
 use rt_kinematics::{JointKind, Model};
 use std::path::PathBuf;
 
