@@ -5,13 +5,17 @@ use crate::math::{self, Quat, Vec3};
 use crate::{JointKind, KinError, Model, Poses};
 use nalgebra::{Matrix6, Vector6};
 
+/// Which arm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ArmSide {
+    /// The left arm (`left_*` joints).
     Left,
+    /// The right arm (`right_*` joints).
     Right,
 }
 
 impl ArmSide {
+    /// The joint and link name prefix: `left` or `right`.
     pub fn prefix(self) -> &'static str {
         match self {
             ArmSide::Left => "left",
@@ -27,10 +31,12 @@ pub const G1_ARM_JOINTS: [&str; 7] = ["shoulder_pitch", "shoulder_roll", "should
 /// (holosoma's `left_palm`/`right_palm` sites).
 pub const G1_PALM_IN_WRIST_YAW_LINK_M: Vec3 = [0.08, 0.0, 0.0];
 
+/// Solver settings of [`ArmIk`].
 #[derive(Debug, Clone, Copy)]
 pub struct IkConfig {
     /// λ of the damped least squares (m): larger is more robust near singularities, slower near the target.
     pub damping: f64,
+    /// Iterations per attempt (the seed and each restart).
     pub max_iterations: usize,
     /// Largest change of any joint per iteration (rad).
     pub max_step_rad: f64,
@@ -62,17 +68,20 @@ impl Default for IkConfig {
 /// Where the end-effector point should be, in the IK's frame body (pelvis or torso).
 #[derive(Debug, Clone, Copy)]
 pub struct IkTarget {
+    /// Desired end-effector point position in the frame body (m).
     pub pos_in_frame_m: Vec3,
     /// Desired end-effector body orientation in the frame body (wxyz); `None` for position only.
     pub quat_in_frame_wxyz: Option<Quat>,
 }
 
 impl IkTarget {
+    /// A position-only target.
     pub fn position(pos_in_frame_m: Vec3) -> Self {
         Self { pos_in_frame_m, quat_in_frame_wxyz: None }
     }
 }
 
+/// What [`ArmIk::solve`] found: the best joint positions over all attempts and how close they come.
 #[derive(Debug, Clone)]
 pub struct IkSolution {
     /// Chain joint positions (rad), shoulder to wrist; always within the joint ranges.
@@ -85,6 +94,7 @@ pub struct IkSolution {
     pub iterations: usize,
     /// 1 + the restarts used.
     pub attempts: usize,
+    /// Whether the errors are within [`IkConfig::tolerance_m`] and [`IkConfig::tolerance_rad`].
     pub converged: bool,
 }
 
@@ -98,6 +108,7 @@ pub struct ArmIk {
     ee_body: usize,
     ee_offset_in_body_m: Vec3,
     frame_body: usize,
+    /// Solver settings; may be changed between solves.
     pub config: IkConfig,
     poses: Poses,
     qpos: Vec<f64>,

@@ -39,9 +39,11 @@ impl JointMap {
         Ok(m)
     }
 
+    /// Number of joints in robot order.
     pub fn len(&self) -> usize {
         self.joints.len()
     }
+    /// Whether the map has no joints.
     pub fn is_empty(&self) -> bool {
         self.joints.is_empty()
     }

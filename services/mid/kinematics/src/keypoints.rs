@@ -38,15 +38,20 @@ pub const G1_DEFAULT_KEYPOINTS: &[&str] = &[
 /// A point fixed in a body: a body's origin, or a site.
 #[derive(Debug, Clone)]
 pub struct Keypoint {
+    /// The body's or site's name.
     pub name: String,
+    /// The body the point is fixed in.
     pub body: usize,
+    /// The point in that body's frame (m): zero for a body origin, `site_pos` for a site.
     pub offset_in_body_m: Vec3,
 }
 
 /// An ordered set of keypoints and the body whose frame [`KeypointSet::in_frame`] reports in.
 #[derive(Debug, Clone)]
 pub struct KeypointSet {
+    /// The keypoints, in output order.
     pub keypoints: Vec<Keypoint>,
+    /// The body whose frame [`KeypointSet::in_frame`] reports in (default: the root body).
     pub frame_body: usize,
 }
 
@@ -84,9 +89,11 @@ impl KeypointSet {
         Ok(self)
     }
 
+    /// Number of keypoints.
     pub fn len(&self) -> usize {
         self.keypoints.len()
     }
+    /// Whether the set has no keypoints.
     pub fn is_empty(&self) -> bool {
         self.keypoints.is_empty()
     }

@@ -67,6 +67,7 @@ impl JointKind {
             JointKind::Slide | JointKind::Hinge => 1,
         }
     }
+    /// The MJCF `type` keyword: `free`, `ball`, `slide` or `hinge`.
     pub fn as_str(self) -> &'static str {
         match self {
             JointKind::Free => "free",
@@ -97,10 +98,13 @@ pub struct Body {
 pub struct Joint {
     /// Empty for an unnamed joint.
     pub name: String,
+    /// Free, ball, slide or hinge.
     pub kind: JointKind,
     /// The body it moves.
     pub body: usize,
+    /// Index of its first value in `qpos` (`jnt_qposadr`).
     pub qpos_adr: usize,
+    /// Index of its first DoF in `qvel` (`jnt_dofadr`).
     pub dof_adr: usize,
     /// Unit axis in the body frame (hinge, slide).
     pub axis_in_body: Vec3,
@@ -115,9 +119,13 @@ pub struct Joint {
 /// A site (MuJoCo's `site_*` arrays).
 #[derive(Debug, Clone)]
 pub struct Site {
+    /// Empty for an unnamed site.
     pub name: String,
+    /// The body it is attached to.
     pub body: usize,
+    /// Position in the body frame (`site_pos`).
     pub pos_in_body_m: Vec3,
+    /// Orientation in the body frame (`site_quat`), unit.
     pub quat_in_body_wxyz: Quat,
 }
 
@@ -205,6 +213,7 @@ impl Model {
     pub fn joints(&self) -> &[Joint] {
         &self.joints
     }
+    /// Sites in MJCF order.
     pub fn sites(&self) -> &[Site] {
         &self.sites
     }
@@ -225,6 +234,7 @@ impl Model {
     pub fn joint_names(&self) -> impl Iterator<Item = &str> {
         self.joints.iter().map(|j| j.name.as_str())
     }
+    /// Body names in MuJoCo order (`"world"` first; unnamed bodies are empty).
     pub fn body_names(&self) -> impl Iterator<Item = &str> {
         self.bodies.iter().map(|b| b.name.as_str())
     }
@@ -237,6 +247,7 @@ impl Model {
         self.bodies.iter().position(|b| b.parent == Some(0))
     }
 
+    /// Index of the body named `name`; the error lists the model's bodies.
     pub fn body_index(&self, name: &str) -> Result<usize, KinError> {
         self.bodies.iter().position(|b| b.name == name).ok_or_else(|| KinError::UnknownBody {
             name: name.into(),
@@ -244,6 +255,7 @@ impl Model {
             known: list(self.bodies.iter().skip(1).map(|b| b.name.as_str())),
         })
     }
+    /// Index of the joint named `name` in [`Model::joints`]; the error lists the model's joints.
     pub fn joint_index(&self, name: &str) -> Result<usize, KinError> {
         self.joints.iter().position(|j| j.name == name).ok_or_else(|| KinError::UnknownJoint {
             name: name.into(),
@@ -251,6 +263,7 @@ impl Model {
             known: list(self.joints.iter().map(|j| j.name.as_str())),
         })
     }
+    /// Index of the site named `name` in [`Model::sites`], if there is one.
     pub fn site_index(&self, name: &str) -> Option<usize> {
         self.sites.iter().position(|s| s.name == name)
     }

@@ -2,10 +2,14 @@
 //! so that FK reproduces `mj_kinematics` to rounding (~1e-15), not merely to tolerance.
 //! Quaternions are `[w, x, y, z]`; matrices are row-major `[f64; 9]`.
 
+/// A quaternion `[w, x, y, z]` (unit where it is an orientation).
 pub type Quat = [f64; 4];
+/// A 3-vector (a position in m, an axis, an angular velocity...).
 pub type Vec3 = [f64; 3];
+/// A 3×3 matrix, row-major.
 pub type Mat3 = [f64; 9];
 
+/// The identity rotation.
 pub const QUAT_IDENTITY: Quat = [1.0, 0.0, 0.0, 0.0];
 
 /// `mju_mulQuat`: `q1 * q2`.
@@ -101,21 +105,25 @@ pub fn mul_mat_t_vec(m: &Mat3, v: &Vec3) -> Vec3 {
     [m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2], m[2] * v[0] + m[5] * v[1] + m[8] * v[2]]
 }
 
+/// `a + b`.
 #[inline]
 pub fn add(a: &Vec3, b: &Vec3) -> Vec3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
+/// `a − b`.
 #[inline]
 pub fn sub(a: &Vec3, b: &Vec3) -> Vec3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
+/// The cross product `a × b`.
 #[inline]
 pub fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
+/// The Euclidean length of `a`.
 #[inline]
 pub fn norm(a: &Vec3) -> f64 {
     (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
@@ -157,6 +165,7 @@ pub fn quat_to_rotvec(q: &Quat) -> Vec3 {
     [v[0] / s * angle, v[1] / s * angle, v[2] / s * angle]
 }
 
+/// The conjugate of `q` (the inverse rotation of a unit quaternion).
 #[inline]
 pub fn conj(q: &Quat) -> Quat {
     [q[0], -q[1], -q[2], -q[3]]
