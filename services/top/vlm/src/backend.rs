@@ -9,22 +9,80 @@ use crate::frames::Jpeg;
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
 
+/// Why a VLM request failed; texts never contain the API key.
 #[derive(Debug, thiserror::Error)]
 pub enum VlmError {
+    /// A non-2xx status: at once for a client error, after the retries for 429 and 5xx.
     #[error("{backend}: POST {url}: HTTP {status} after {tries} tries: {body_excerpt}")]
-    Http { backend: &'static str, url: String, status: u16, tries: u32, body_excerpt: String },
+    Http {
+        /// `openai` | `gemini`.
+        backend: &'static str,
+        /// The endpoint posted to.
+        url: String,
+        /// The HTTP status of the last try.
+        status: u16,
+        /// Tries made, the first included.
+        tries: u32,
+        /// The start of the reply body (at most 300 characters).
+        body_excerpt: String,
+    },
+    /// No reply within the timeout, on the last try.
     #[error("{backend}: POST {url}: no reply within {timeout_ms} ms ({tries} tries)")]
-    Timeout { backend: &'static str, url: String, timeout_ms: u64, tries: u32 },
+    Timeout {
+        /// `openai` | `gemini`.
+        backend: &'static str,
+        /// The endpoint posted to.
+        url: String,
+        /// The per-try timeout (`[http] timeout_ms`).
+        timeout_ms: u64,
+        /// Tries made, the first included.
+        tries: u32,
+    },
+    /// A connection or request error (DNS, refused, TLS, ...), with its source chain.
     #[error("{backend}: POST {url}: {message} ({tries} tries)")]
-    Transport { backend: &'static str, url: String, message: String, tries: u32 },
+    Transport {
+        /// `openai` | `gemini`.
+        backend: &'static str,
+        /// The endpoint posted to.
+        url: String,
+        /// The error and its sources.
+        message: String,
+        /// Tries made, the first included.
+        tries: u32,
+    },
+    /// A 2xx reply that is not the API's JSON (no choices, no candidates, an error object, not JSON...).
     #[error("{backend}: reply is not in the {backend} wire format: {message}")]
-    WireFormat { backend: &'static str, message: String },
+    WireFormat {
+        /// `openai` | `gemini`.
+        backend: &'static str,
+        /// What is missing or wrong.
+        message: String,
+    },
+    /// The model declined: an OpenAI `refusal`, a blocked Gemini prompt or a safety stop.
     #[error("{backend}: the model refused: {text}")]
-    Refusal { backend: &'static str, text: String },
+    Refusal {
+        /// `openai` | `gemini`.
+        backend: &'static str,
+        /// The refusal text or the block reason.
+        text: String,
+    },
+    /// Reply text that does not parse as the schema's JSON or breaks its rules.
     #[error("{backend}: reply content rejected: {message}")]
-    BadContent { backend: &'static str, message: String },
+    BadContent {
+        /// `openai` | `gemini` | `oracle`.
+        backend: &'static str,
+        /// Why the content was rejected.
+        message: String,
+    },
+    /// The backend could not be set up (unknown name, HTTP client construction).
     #[error("{backend}: {message}")]
-    Setup { backend: &'static str, message: String },
+    Setup {
+        /// `openai` | `gemini` (`vlm`: no backend has that name).
+        backend: &'static str,
+        /// What went wrong.
+        message: String,
+    },
+    /// The oracle cannot answer (no scene facts, no plan found, no world state for a verdict).
     #[error("oracle: {0}")]
     Oracle(String),
 }
@@ -39,13 +97,22 @@ impl VlmError {
 /// What a request is for: the oracle answers from this instead of the prompt text.
 #[derive(Debug, Clone)]
 pub enum Purpose {
-    Plan { task: String },
-    Verdict { question: String },
+    /// A plan for the task.
+    Plan {
+        /// The task, as the operator gave it.
+        task: String,
+    },
+    /// A monitor verdict on a skill step.
+    Verdict {
+        /// The step's question (its success check).
+        question: String,
+    },
 }
 
 /// Which structured-output schema a request asks for.
 #[derive(Debug, Clone)]
 pub struct OutputSchema {
+    /// The schema's name (OpenAI's `json_schema.name`).
     pub name: &'static str,
     /// JSON Schema (OpenAI strict json_schema).
     pub json_schema: Value,
@@ -53,15 +120,22 @@ pub struct OutputSchema {
     pub gemini_schema: Value,
 }
 
+/// One request to a VLM: prompts, images and the structured output asked for.
 #[derive(Debug, Clone)]
 pub struct VlmRequest {
+    /// What it is for (the oracle answers from this).
     pub purpose: Purpose,
+    /// The system prompt (role and rules).
     pub system_prompt: String,
+    /// The user prompt (task or question, and context).
     pub user_prompt: String,
+    /// Camera frames or scene images, in order.
     pub images: Vec<Jpeg>,
+    /// The JSON the reply must be.
     pub schema: OutputSchema,
 }
 
+/// A backend's answer to a [`VlmRequest`].
 #[derive(Debug, Clone)]
 pub struct VlmReply {
     /// The model's text (should be the JSON the schema asks for).
@@ -74,10 +148,13 @@ pub struct VlmReply {
     pub privileged_state: bool,
 }
 
+/// A VLM that answers [`VlmRequest`]s: a remote API or the oracle.
 pub trait VlmBackend: Send + Sync {
     /// `openai` | `gemini` | `oracle`.
     fn name(&self) -> &'static str;
+    /// The model name as configured (events and reports).
     fn model(&self) -> String;
+    /// Sends the request and waits for the reply (blocking; HTTP retries included).
     fn complete(&self, req: &VlmRequest) -> Result<VlmReply, VlmError>;
 }
 
@@ -101,6 +178,7 @@ pub struct HttpClient {
 }
 
 impl HttpClient {
+    /// A client with the config's timeouts; `backend` names it in errors and retry messages.
     pub fn new(cfg: &HttpConfig, backend: &'static str) -> Result<HttpClient, VlmError> {
         let client = reqwest::blocking::Client::builder()
             .timeout(Duration::from_millis(cfg.timeout_ms))
@@ -205,14 +283,17 @@ pub struct OpenAiBackend {
 }
 
 impl OpenAiBackend {
+    /// A backend for `cfg`; the API key is read from `cfg.api_key_env` (none: no auth header, for local servers).
     pub fn new(cfg: &OpenAiConfig, http: &HttpConfig) -> Result<Self, VlmError> {
         Ok(OpenAiBackend { http: HttpClient::new(http, "openai")?, cfg: cfg.clone(), key: key_from_env(&cfg.api_key_env) })
     }
 
+    /// The Chat Completions endpoint: `{base_url}/chat/completions`.
     pub fn url(&self) -> String {
         format!("{}/chat/completions", self.cfg.base_url.trim_end_matches('/'))
     }
 
+    /// The Chat Completions request JSON: system and user messages, images as data URLs, strict json_schema.
     pub fn request_body(&self, req: &VlmRequest) -> Value {
         let mut content = vec![json!({"type": "text", "text": req.user_prompt})];
         for img in &req.images {
@@ -291,14 +372,17 @@ pub struct GeminiBackend {
 }
 
 impl GeminiBackend {
+    /// A backend for `cfg`; the API key is read from `cfg.api_key_env` (none: no key header).
     pub fn new(cfg: &GeminiConfig, http: &HttpConfig) -> Result<Self, VlmError> {
         Ok(GeminiBackend { http: HttpClient::new(http, "gemini")?, cfg: cfg.clone(), key: key_from_env(&cfg.api_key_env) })
     }
 
+    /// The generateContent endpoint: `{base_url}/v1beta/models/{model}:generateContent`.
     pub fn url(&self) -> String {
         format!("{}/v1beta/models/{}:generateContent", self.cfg.base_url.trim_end_matches('/'), self.cfg.model)
     }
 
+    /// The generateContent request JSON: system instruction, user parts with inline JPEGs, responseSchema.
     pub fn request_body(&self, req: &VlmRequest) -> Value {
         let mut parts = vec![json!({"text": req.user_prompt})];
         for img in &req.images {

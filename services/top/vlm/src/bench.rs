@@ -11,8 +11,11 @@ use crate::skills::{Library, Literal};
 use serde_json::{json, Value};
 use std::time::Instant;
 
+/// Frames per monitor check.
 pub const FRAMES: usize = 12;
+/// Width of each test frame (px).
 pub const WIDTH_PX: u32 = 320;
+/// Height of each test frame (px).
 pub const HEIGHT_PX: u32 = 240;
 
 fn percentile_ms(sorted: &[f64], p: f64) -> f64 {
@@ -56,15 +59,16 @@ fn frames_rgb(seed: usize) -> Vec<Vec<u8>> {
 /// `detail` object per row (JPEG encode p50, request bytes, errors).
 pub fn monitor_rows(samples: usize) -> Value {
     let mut v = monitor_rows_detailed(samples);
-    for r in v.as_array_mut().expect("array") {
+    for r in v.as_array_mut().expect("monitor_rows_detailed returns an array") {
         if let Some(e) = r["detail"]["error"].as_str() {
             eprintln!("bench monitor {}: {e}", r["backend"]);
         }
-        r.as_object_mut().expect("object").remove("detail");
+        r.as_object_mut().expect("every row is an object").remove("detail");
     }
     v
 }
 
+/// [`monitor_rows`] with each row's `detail` object kept (JPEG encode p50, request bytes, errors).
 pub fn monitor_rows_detailed(samples: usize) -> Value {
     let samples = samples.max(1);
     let lib = Library::builtin();

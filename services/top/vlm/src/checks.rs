@@ -22,9 +22,13 @@ use std::collections::BTreeMap;
 /// One body of the world snapshot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BodyState {
+    /// The body's MJCF name.
     pub name: String,
+    /// Centre position in the world frame (m).
     pub pos_in_world_m: [f64; 3],
+    /// Orientation in the world frame, unit quaternion (w, x, y, z).
     pub quat_wxyz: [f64; 4],
+    /// Linear velocity of the centre in the world frame (m/s).
     pub lin_vel_in_world_m_s: [f64; 3],
     /// Half sizes of the body's box (0 if none), body frame.
     pub half_extents_m: [f64; 3],
@@ -33,33 +37,76 @@ pub struct BodyState {
 /// The sim's privileged state at one instant.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct World {
+    /// Sim time of the snapshot (s).
     pub sim_time_s: f64,
+    /// The sim's tracked bodies.
     pub bodies: Vec<BodyState>,
     /// (a, b, summed normal force N).
     pub contacts: Vec<(String, String, f64)>,
 }
 
 impl World {
+    /// The tracked body named `name`.
     pub fn body(&self, name: &str) -> Option<&BodyState> {
         self.bodies.iter().find(|b| b.name == name)
     }
+    /// The summed normal force between bodies `a` and `b` (N, either order); `None` when the pair is not tracked.
     pub fn contact_n(&self, a: &str, b: &str) -> Option<f64> {
         self.contacts.iter().find(|(x, y, _)| (x == a && y == b) || (x == b && y == a)).map(|c| c.2)
     }
 }
 
+/// A condition table or skill check that cannot be used; the message names the condition.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CheckError {
+    /// A condition string that does not parse, or a name that is not an identifier or not in the table.
     #[error("condition `{cond}`: {message}")]
-    Syntax { cond: String, message: String },
+    Syntax {
+        /// The condition as written.
+        cond: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A condition names a body the sim does not track.
     #[error("condition `{cond}`: no body `{body}` in the sim's tracked bodies ({known})")]
-    UnknownBody { cond: String, body: String, known: String },
+    UnknownBody {
+        /// The condition as written.
+        cond: String,
+        /// The unknown body.
+        body: String,
+        /// The tracked bodies, comma-separated.
+        known: String,
+    },
+    /// A `contact(a, b)` whose pair is not one of the sim's `scene.contact_pairs`.
     #[error("condition `{cond}`: the pair ({a}, {b}) is not one of the sim's contact pairs ({known})")]
-    UnknownPair { cond: String, a: String, b: String, known: String },
+    UnknownPair {
+        /// The condition as written.
+        cond: String,
+        /// The pair's first body.
+        a: String,
+        /// The pair's second body.
+        b: String,
+        /// The sim's contact pairs, comma-separated.
+        known: String,
+    },
+    /// Named conditions that refer to each other in a cycle.
     #[error("condition `{name}` refers to itself through {path}")]
-    Cycle { name: String, path: String },
+    Cycle {
+        /// The condition the cycle starts at.
+        name: String,
+        /// The chain of names, `a → b → a`.
+        path: String,
+    },
+    /// A skill check or atom names a condition that `[task.conditions]` does not define.
     #[error("skill check `{skill}`: `{cond}` is not a condition of [task.conditions] ({known})")]
-    UnknownName { skill: String, cond: String, known: String },
+    UnknownName {
+        /// The skill (or `atom NAME`) whose check it is.
+        skill: String,
+        /// The unknown condition name.
+        cond: String,
+        /// The defined condition names, comma-separated.
+        known: String,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -221,9 +268,11 @@ impl Conditions {
         Ok(())
     }
 
+    /// The condition names, sorted.
     pub fn names(&self) -> Vec<String> {
         self.named.keys().cloned().collect()
     }
+    /// Whether a condition is named `name`.
     pub fn contains(&self, name: &str) -> bool {
         self.named.contains_key(name)
     }
@@ -310,12 +359,16 @@ impl Conditions {
 /// What ground truth says about a skill now.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Truth {
+    /// Every done condition holds (and no failed one).
     Done,
+    /// A failed condition holds.
     Failed,
+    /// Neither: the skill is still running.
     NotYet,
 }
 
 impl Truth {
+    /// The monitor verdict it corresponds to: `completed` | `failed` | `in_progress`.
     pub fn as_str(self) -> &'static str {
         match self {
             Truth::Done => "completed",
@@ -328,14 +381,18 @@ impl Truth {
 /// Per skill: the conditions that mean done (all) and failed (any).
 #[derive(Debug, Clone, Default)]
 pub struct SkillChecks {
+    /// The named conditions (`[task.conditions]`).
     pub conditions: Conditions,
+    /// Skill → the condition names that all hold when it is done.
     pub done: BTreeMap<String, Vec<String>>,
+    /// Skill → the condition names any of which means it failed.
     pub failed: BTreeMap<String, Vec<String>>,
     /// Symbolic atom (`holding(bag)`) → condition name: the state the oracle planner replans from.
     pub atoms: BTreeMap<String, String>,
 }
 
 impl SkillChecks {
+    /// Checks that every name in `done`, `failed` and `atoms` is one of `conditions`.
     pub fn new(
         conditions: Conditions,
         done: BTreeMap<String, Vec<String>>,
@@ -356,6 +413,7 @@ impl SkillChecks {
         Ok(SkillChecks { conditions, done, failed, atoms })
     }
 
+    /// Whether `skill` has a done check configured.
     pub fn has_skill(&self, skill: &str) -> bool {
         self.done.contains_key(skill)
     }

@@ -31,18 +31,25 @@ fn ok() -> u16 {
     200
 }
 
+/// One reply the server sends: status, extra headers, body, after an optional delay.
 #[derive(Debug, Clone)]
 pub struct FixtureReply {
+    /// HTTP status code.
     pub status: u16,
+    /// Wait before replying (ms): for timeout tests.
     pub delay_ms: u64,
+    /// Extra headers (name, value), e.g. `retry-after`.
     pub headers: Vec<(String, String)>,
+    /// The body, sent as `application/json`.
     pub body: Vec<u8>,
 }
 
 impl FixtureReply {
+    /// A reply with `body` as its JSON, no delay, no extra headers.
     pub fn json(status: u16, body: &serde_json::Value) -> Self {
         FixtureReply { status, delay_ms: 0, headers: Vec::new(), body: body.to_string().into_bytes() }
     }
+    /// Parses a fixture file's JSON; `name` names it in errors.
     pub fn parse(text: &str, name: &str) -> Result<Self, String> {
         let r: RawFixture = serde_json::from_str(text).map_err(|e| format!("fixture {name}: {e}"))?;
         let body = match (r.body, r.body_text) {
@@ -52,6 +59,7 @@ impl FixtureReply {
         };
         Ok(FixtureReply { status: r.status, delay_ms: r.delay_ms, headers: r.headers.into_iter().collect(), body })
     }
+    /// Reads and parses the fixture file at `path`.
     pub fn load(path: &Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("fixture {}: {e}", path.display()))?;
         Self::parse(&text, &path.display().to_string())
@@ -71,20 +79,26 @@ impl FixtureReply {
     }
 }
 
+/// A request the server received, as read off the wire.
 #[derive(Debug, Clone)]
 pub struct RecordedRequest {
+    /// The HTTP method (`POST`).
     pub method: String,
+    /// The request path with its query, e.g. `/v1/chat/completions`.
     pub path: String,
     /// Header names lower-cased.
     pub headers: Vec<(String, String)>,
+    /// The body (`content-length` bytes).
     pub body: Vec<u8>,
 }
 
 impl RecordedRequest {
+    /// The value of header `name` (any case).
     pub fn header(&self, name: &str) -> Option<&str> {
         let n = name.to_ascii_lowercase();
         self.headers.iter().find(|(k, _)| *k == n).map(|(_, v)| v.as_str())
     }
+    /// The body parsed as JSON; `None` when it is not JSON.
     pub fn json(&self) -> Option<serde_json::Value> {
         serde_json::from_slice(&self.body).ok()
     }
@@ -93,13 +107,19 @@ impl RecordedRequest {
 /// After the last fixture: `Cycle` starts over, `Last` repeats the last one, `Exhausted` answers 500.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Replay {
+    /// Start over at the first fixture.
     Cycle,
+    /// Repeat the last fixture.
     Last,
+    /// Answer HTTP 500 (`replies exhausted`).
     Exhausted,
 }
 
+/// The running server: a listener thread and one thread per connection; stops when dropped.
 pub struct FixtureServer {
+    /// The port it listens on (127.0.0.1).
     pub port: u16,
+    /// Every request received so far, in arrival order.
     pub requests: Arc<Mutex<Vec<RecordedRequest>>>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -143,6 +163,7 @@ impl FixtureServer {
     pub fn gemini_base_url(&self) -> String {
         format!("http://127.0.0.1:{}", self.port)
     }
+    /// A copy of the requests received so far.
     pub fn recorded(&self) -> Vec<RecordedRequest> {
         self.requests.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
@@ -158,6 +179,7 @@ impl Drop for FixtureServer {
     }
 }
 
+/// Called with each request before its reply goes out ([`FixtureServer::start_with_hook`]).
 pub type Hook = Arc<dyn Fn(&RecordedRequest) + Send + Sync>;
 
 fn serve(

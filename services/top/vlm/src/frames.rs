@@ -5,27 +5,55 @@ use base64::Engine;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
+/// An image that cannot be encoded or loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
+    /// An RGB8 buffer whose length is not width × height × 3.
     #[error("frame {width_px}x{height_px}: RGB8 buffer has {got} bytes, expected {expected}")]
-    Size { width_px: u32, height_px: u32, got: usize, expected: usize },
+    Size {
+        /// Frame width (px).
+        width_px: u32,
+        /// Frame height (px).
+        height_px: u32,
+        /// The buffer's length (bytes).
+        got: usize,
+        /// width × height × 3 (bytes).
+        expected: usize,
+    },
+    /// The JPEG encoder failed (its message).
     #[error("JPEG encoding failed: {0}")]
     Encode(String),
+    /// An image file that cannot be read or decoded.
     #[error("image {path}: {message}")]
-    File { path: PathBuf, message: String },
+    File {
+        /// The image file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A frames folder that cannot be read or holds no images.
     #[error("frames folder {path}: {message}")]
-    Dir { path: PathBuf, message: String },
+    Dir {
+        /// The folder.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
 }
 
 /// A JPEG-encoded image, as sent to the APIs.
 #[derive(Debug, Clone)]
 pub struct Jpeg {
+    /// The JPEG file's bytes.
     pub bytes: Vec<u8>,
+    /// Image width (px).
     pub width_px: u32,
+    /// Image height (px).
     pub height_px: u32,
 }
 
 impl Jpeg {
+    /// The MIME type sent with it.
     pub const MIME: &'static str = "image/jpeg";
 
     /// Encode an RGB8 frame (row-major, 3 bytes a pixel). `quality` 1–100.
@@ -72,10 +100,12 @@ impl Jpeg {
         Jpeg::from_rgb8(rgb.as_raw(), w, h, quality).map_err(|e| ferr(e.to_string()))
     }
 
+    /// The bytes in standard base64 (Gemini's `inline_data`).
     pub fn base64(&self) -> String {
         base64::engine::general_purpose::STANDARD.encode(&self.bytes)
     }
 
+    /// A `data:image/jpeg;base64,…` URL (OpenAI's `image_url`).
     pub fn data_url(&self) -> String {
         format!("data:{};base64,{}", Self::MIME, self.base64())
     }
@@ -118,7 +148,9 @@ pub fn load_frames_dir(dir: &Path, max_n: usize, quality: u8) -> Result<Vec<Jpeg
 /// A frame with its capture time.
 #[derive(Debug, Clone)]
 pub struct TimedFrame<T> {
+    /// Capture time (ns).
     pub stamp_ns: u64,
+    /// The frame.
     pub frame: T,
 }
 
@@ -159,10 +191,12 @@ pub fn sample_even<T>(ring: &[TimedFrame<T>], window_s: f64, n: usize) -> Vec<&T
 #[derive(Debug)]
 pub struct FrameRing<T> {
     frames: VecDeque<TimedFrame<T>>,
+    /// How far back from the newest frame frames are kept (ns).
     pub horizon_ns: u64,
 }
 
 impl<T> FrameRing<T> {
+    /// An empty ring keeping the last `horizon_s` seconds.
     pub fn new(horizon_s: f64) -> Self {
         FrameRing { frames: VecDeque::new(), horizon_ns: (horizon_s * 1e9) as u64 }
     }
@@ -177,9 +211,11 @@ impl<T> FrameRing<T> {
             self.frames.pop_front();
         }
     }
+    /// Number of frames held.
     pub fn len(&self) -> usize {
         self.frames.len()
     }
+    /// Whether it holds no frames.
     pub fn is_empty(&self) -> bool {
         self.frames.is_empty()
     }
@@ -187,6 +223,7 @@ impl<T> FrameRing<T> {
     pub fn newest(&self) -> Option<&TimedFrame<T>> {
         self.frames.back()
     }
+    /// [`sample_even`] over the frames held.
     pub fn sample_even(&mut self, window_s: f64, n: usize) -> Vec<&TimedFrame<T>> {
         sample_even(self.frames.make_contiguous(), window_s, n)
     }

@@ -9,16 +9,22 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::time::Instant;
 
+/// The monitor's answer about the active step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
+    /// The step has achieved its outcome.
     Completed,
+    /// Not yet, and nothing has gone wrong.
     InProgress,
+    /// The step can no longer succeed.
     Failed,
 }
 
 impl Verdict {
+    /// The wire labels, in variant order (the schema's `enum`).
     pub const LABELS: [&'static str; 3] = ["completed", "in_progress", "failed"];
+    /// The wire label: `completed` | `in_progress` | `failed`.
     pub fn as_str(self) -> &'static str {
         match self {
             Verdict::Completed => "completed",
@@ -26,6 +32,7 @@ impl Verdict {
             Verdict::Failed => "failed",
         }
     }
+    /// The verdict with wire label `s` (surrounding whitespace ignored).
     pub fn parse(s: &str) -> Option<Verdict> {
         match s.trim() {
             "completed" => Some(Verdict::Completed),
@@ -36,17 +43,22 @@ impl Verdict {
     }
 }
 
+/// One check's result: the verdict, why, how long it took, and its event.
 #[derive(Debug, Clone)]
 pub struct VerdictOutcome {
+    /// The verdict.
     pub verdict: Verdict,
+    /// The model's reason for it.
     pub reason: String,
     /// From building the request to the parsed verdict (HTTP retries included).
     pub latency_ms: f64,
+    /// The verdict came from simulator ground truth (the oracle), not from the frames.
     pub privileged_state: bool,
     /// `{"event":"verdict", question, verdict, reason, latency_ms, backend, model, frames, reply, …}`.
     pub event: Value,
 }
 
+/// The structured output a verdict request asks for (`skill_verdict`: verdict and reason).
 pub fn verdict_schema() -> OutputSchema {
     OutputSchema {
         name: "skill_verdict",

@@ -14,8 +14,11 @@ use std::time::Instant;
 /// step must achieve (otherwise recovered from the question the oracle planner wrote).
 #[derive(Debug, Clone, Default)]
 pub struct OracleWorld {
+    /// The atoms true in the simulator now.
     pub state: State,
+    /// What the step must achieve (all must hold for `completed`); `None`: the effects of the skill its question names.
     pub expect: Option<Vec<Literal>>,
+    /// States in which the step has failed (any holding: `failed`); `None`: the skill's `failure` list.
     pub failure: Option<Vec<Literal>>,
 }
 
@@ -26,13 +29,16 @@ pub struct OracleWorld {
 pub struct PredicatesFile {
     /// Atoms true now (from the simulator).
     pub state: Vec<String>,
+    /// [`OracleWorld::expect`], as literal strings.
     #[serde(default)]
     pub expect: Option<Vec<String>>,
+    /// [`OracleWorld::failure`], as literal strings.
     #[serde(default)]
     pub failure: Option<Vec<String>>,
 }
 
 impl PredicatesFile {
+    /// Reads a predicates file: JSON for `.json`, TOML otherwise.
     pub fn load(path: &std::path::Path) -> Result<PredicatesFile, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("predicates {}: cannot read: {e}", path.display()))?;
         if path.extension().is_some_and(|e| e == "json") {
@@ -41,6 +47,7 @@ impl PredicatesFile {
             toml::from_str(&text).map_err(|e| format!("predicates {}: {e}", path.display()))
         }
     }
+    /// The file's literals parsed into an [`OracleWorld`].
     pub fn world(&self) -> Result<OracleWorld, String> {
         let parse = |v: &Vec<String>| v.iter().map(|s| Literal::parse(s)).collect::<Result<Vec<_>, _>>();
         Ok(OracleWorld {
@@ -51,6 +58,7 @@ impl PredicatesFile {
     }
 }
 
+/// The offline backend: plans by search over the library and answers verdicts from predicates.
 pub struct OracleBackend {
     library: Library,
     facts: Mutex<Option<Facts>>,
@@ -77,6 +85,8 @@ fn splitmix64(x: &mut u64) -> u64 {
 }
 
 impl OracleBackend {
+    /// An oracle over `library`; `facts` for the first plan (or later [`OracleBackend::set_facts`]), plans of at
+    /// most `max_steps` steps.
     pub fn new(library: Library, facts: Option<Facts>, max_steps: usize) -> Self {
         OracleBackend {
             library,

@@ -7,14 +7,21 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::collections::{BTreeSet, HashMap, VecDeque};
 
+/// The fields of a plan step, in schema order.
 pub const STEP_FIELDS: [&str; 5] = ["skill_name", "description", "preconditions", "effects", "question"];
 
+/// One step of a plan, the paper's fields (all text, as the VLM wrote them).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PlanStep {
+    /// The skill's name as in the library.
     pub skill_name: String,
+    /// This specific action in a short sentence ("Pick up the bag from the box.").
     pub description: String,
+    /// The state required just before the action, grounded to the objects involved.
     pub preconditions: String,
+    /// The state the action leaves, grounded to the objects involved.
     pub effects: String,
+    /// The yes/no verification question the monitor is asked.
     pub question: String,
 }
 
@@ -206,6 +213,7 @@ pub fn validate_plan(plan: &[PlanStep], lib: &Library) -> Result<(), String> {
 pub struct State(pub BTreeSet<(String, Vec<String>)>);
 
 impl State {
+    /// The state that [`State::apply`]ing `lits` in order to the empty state gives.
     pub fn from_literals(lits: &[Literal]) -> State {
         let mut s = State::default();
         for l in lits {
@@ -213,6 +221,7 @@ impl State {
         }
         s
     }
+    /// Whether `l` holds: a matching atom is present (positive) or none is (`not`); [`ANY`] matches every argument.
     pub fn holds(&self, l: &Literal) -> bool {
         let any_match =
             self.0.iter().any(|(n, a)| n == &l.name && a.len() == l.args.len() && a.iter().zip(&l.args).all(|(x, y)| y == ANY || x == y));
@@ -222,6 +231,7 @@ impl State {
             !any_match
         }
     }
+    /// Makes `l` true: adds the atom, or for `not` removes every matching atom.
     pub fn apply(&mut self, l: &Literal) {
         if l.positive {
             self.0.insert((l.name.clone(), l.args.clone()));
@@ -229,6 +239,7 @@ impl State {
             self.0.retain(|(n, a)| !(n == &l.name && a.len() == l.args.len() && a.iter().zip(&l.args).all(|(x, y)| y == ANY || x == y)));
         }
     }
+    /// The true atoms as text (`on(bag, box)`, `hand_empty`), sorted.
     pub fn atoms(&self) -> Vec<String> {
         self.0.iter().map(|(n, a)| if a.is_empty() { n.clone() } else { format!("{n}({})", a.join(", ")) }).collect()
     }
@@ -250,6 +261,7 @@ pub struct Facts {
 }
 
 impl Facts {
+    /// Reads a facts file: JSON for `.json`, TOML otherwise.
     pub fn load(path: &std::path::Path) -> Result<Facts, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("facts {}: cannot read: {e}", path.display()))?;
         let is_json = path.extension().is_some_and(|e| e == "json");
@@ -259,6 +271,7 @@ impl Facts {
             toml::from_str(&text).map_err(|e| format!("facts {}: {e}", path.display()))
         }
     }
+    /// The library's `[initial] assume` with the facts' `init` applied on top.
     pub fn initial_state(&self, lib: &Library) -> Result<State, String> {
         let mut s = State::from_literals(&lib.assume);
         for a in &self.init {
@@ -266,6 +279,7 @@ impl Facts {
         }
         Ok(s)
     }
+    /// The goal, parsed.
     pub fn goal_literals(&self) -> Result<Vec<Literal>, String> {
         self.goal.iter().map(|g| Literal::parse(g).map_err(|e| format!("facts goal: {e}"))).collect()
     }
@@ -274,7 +288,9 @@ impl Facts {
 /// One grounded action: a skill and its parameter values.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Grounded {
+    /// The skill's name.
     pub skill: String,
+    /// Its parameter values, in the skill's parameter order.
     pub values: Vec<String>,
 }
 

@@ -9,12 +9,15 @@ use crate::skills::Library;
 use serde_json::{json, Value};
 use std::sync::Arc;
 
+/// The structured output a plan request asks for (`skill_plan`).
 pub fn plan_schema() -> OutputSchema {
     OutputSchema { name: "skill_plan", json_schema: plan_json_schema(), gemini_schema: plan_gemini_schema() }
 }
 
+/// A valid plan and how it was obtained.
 #[derive(Debug, Clone)]
 pub struct PlanOutcome {
+    /// The validated steps, in order.
     pub plan: Vec<PlanStep>,
     /// Requests sent, the first included.
     pub attempts: u32,
@@ -22,20 +25,39 @@ pub struct PlanOutcome {
     pub transcript: Vec<Value>,
 }
 
+/// Why the planner gave up; both carry the transcript so far.
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
+    /// Every attempt's reply was unparsable, refused or invalid.
     #[error("planner: no valid plan after {attempts} attempts; last reply rejected: {last_reason}")]
-    Rejected { attempts: u32, last_reason: String, transcript: Vec<Value> },
+    Rejected {
+        /// Requests sent.
+        attempts: u32,
+        /// Why the last reply was rejected.
+        last_reason: String,
+        /// The events up to the failure.
+        transcript: Vec<Value>,
+    },
+    /// A backend error not about the reply's content (transport after the HTTP retries, setup, oracle).
     #[error("planner: request {attempt} failed: {source}")]
-    Backend { attempt: u32, source: VlmError, transcript: Vec<Value> },
+    Backend {
+        /// The attempt that failed (1-based).
+        attempt: u32,
+        /// The backend's error.
+        source: VlmError,
+        /// The events up to the failure.
+        transcript: Vec<Value>,
+    },
 }
 
 impl PlannerError {
+    /// The `vlm_request` / `vlm_reply` events up to the failure.
     pub fn transcript(&self) -> &[Value] {
         match self {
             PlannerError::Rejected { transcript, .. } | PlannerError::Backend { transcript, .. } => transcript,
         }
     }
+    /// Requests sent, the failed one included.
     pub fn attempts(&self) -> u32 {
         match self {
             PlannerError::Rejected { attempts, .. } => *attempts,
@@ -44,13 +66,18 @@ impl PlannerError {
     }
 }
 
+/// The VLM planner: a backend, the skill library it plans with, and its re-prompt bound.
 pub struct Planner {
+    /// The VLM asked.
     pub backend: Arc<dyn VlmBackend>,
+    /// The skills plans may use (prompt and validation).
     pub library: Arc<Library>,
+    /// Requests per plan, the first included (≥ 1).
     pub max_attempts: u32,
 }
 
 impl Planner {
+    /// A planner; `max_attempts` is raised to at least 1.
     pub fn new(backend: Arc<dyn VlmBackend>, library: Arc<Library>, max_attempts: u32) -> Self {
         Planner { backend, library, max_attempts: max_attempts.max(1) }
     }

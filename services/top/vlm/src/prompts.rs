@@ -88,6 +88,7 @@ pub fn planner_user(lib: &Library, task: &str, n_images: usize, retry: Option<(&
     s
 }
 
+/// The monitor's user prompt: the step's question and how the `n_frames` attached frames are ordered.
 pub fn monitor_user(question: &str, n_frames: usize) -> String {
     format!(
         "Question: {question}\n\nThe {n_frames} attached frames are in time order (oldest first, the last is now). \

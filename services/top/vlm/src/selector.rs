@@ -9,6 +9,7 @@ use crate::monitor::Verdict;
 use crate::plan::PlanStep;
 use serde::Serialize;
 
+/// How the selector confirms steps, times them out and replans (from the VLM config's `[monitor]` and the pipeline's `[task]`).
 #[derive(Debug, Clone)]
 pub struct SelectorConfig {
     /// Consecutive `completed` verdicts before a step counts as done (≥ 1).
@@ -34,43 +35,69 @@ pub enum Action {
     /// Nothing new.
     Wait,
     /// Make step `index` (of the current plan) the active skill.
-    Start { index: usize, skill: String },
+    Start {
+        /// The step's index in the plan (0-based).
+        index: usize,
+        /// The step's skill name.
+        skill: String,
+    },
     /// Ask the planner again from the current scene.
-    Replan { reason: String },
+    Replan {
+        /// Why (the failed or timed-out step).
+        reason: String,
+    },
     /// The task is over.
-    Finish { success: bool, reason: String },
+    Finish {
+        /// Whether every step completed.
+        success: bool,
+        /// Why it ended.
+        reason: String,
+    },
 }
 
 /// How a step ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StepEnd {
+    /// The monitor confirmed `completed`.
     Completed,
+    /// The monitor said `failed`.
     Failed,
+    /// No confirmed `completed` within the step timeout.
     Timeout,
     /// The run ended while it was active.
     Unfinished,
 }
 
+/// One step as it ran, for the end-of-task report.
 #[derive(Debug, Clone, Serialize)]
 pub struct StepRecord {
     /// 1 = the first plan, 2 = the first replan, …
     pub plan: u32,
+    /// The step's index in its plan (0-based).
     pub index: usize,
+    /// The step's skill name.
     pub skill: String,
+    /// The step's verification question.
     pub question: String,
+    /// Sim time the step started (s).
     pub started_s: f64,
+    /// Sim time it ended (s); `None` while active.
     pub ended_s: Option<f64>,
     /// The monitor's decision for the step (`completed` | `failed` | `timeout` | `unfinished`).
     pub verdict: StepEnd,
     /// Ground truth (privileged sim checks) when the step ended: `completed` | `in_progress` | `failed`;
     /// None when the pipeline configures no check for the skill.
     pub ground_truth: Option<&'static str>,
+    /// Monitor verdicts received for the step.
     pub verdicts: u32,
+    /// `ended_s − started_s` (s); `None` while active.
     pub duration_s: Option<f64>,
 }
 
+/// The skill selector's state: the current plan, its active step, the records so far.
 pub struct Selector {
+    /// Its settings (`confirmations` at least 1).
     pub cfg: SelectorConfig,
     plan: Vec<PlanStep>,
     plans: u32,
@@ -78,12 +105,15 @@ pub struct Selector {
     started_s: f64,
     consecutive: u32,
     verdicts: u32,
+    /// Every step started so far, in order, over all plans.
     pub records: Vec<StepRecord>,
+    /// Replans asked for so far.
     pub replans: u32,
     finished: Option<bool>,
 }
 
 impl Selector {
+    /// A selector waiting for its first plan.
     pub fn new(cfg: SelectorConfig) -> Self {
         Selector {
             cfg: SelectorConfig { confirmations: cfg.confirmations.max(1), ..cfg },
@@ -99,12 +129,15 @@ impl Selector {
         }
     }
 
+    /// The current plan's steps.
     pub fn plan(&self) -> &[PlanStep] {
         &self.plan
     }
+    /// Plans received so far (the first plan and every replan).
     pub fn plans(&self) -> u32 {
         self.plans
     }
+    /// `Some(success)` once the task is over.
     pub fn finished(&self) -> Option<bool> {
         self.finished
     }

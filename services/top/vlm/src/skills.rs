@@ -8,27 +8,58 @@ use std::path::{Path, PathBuf};
 /// The wildcard argument: `not holding(any)` = no instance of `holding` is true.
 pub const ANY: &str = "any";
 
+/// A skill library that cannot be used; the message names the file (and the skill).
 #[derive(Debug, thiserror::Error)]
 pub enum LibraryError {
+    /// The file could not be read.
     #[error("skill library {path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        /// The library file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, or a key the schema does not have.
     #[error("skill library {path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    Parse {
+        /// The library file.
+        path: PathBuf,
+        /// The TOML parser's message.
+        message: String,
+    },
+    /// One skill's entry is invalid (name, description, effects, questions, predicates, `<param>`s).
     #[error("skill library {path}: skill `{skill}`: {message}")]
-    Skill { path: PathBuf, skill: String, message: String },
+    Skill {
+        /// The library file.
+        path: PathBuf,
+        /// The skill's name.
+        skill: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The library as a whole is invalid (no skills, a bad `[initial] assume`).
     #[error("skill library {path}: {message}")]
-    Invalid { path: PathBuf, message: String },
+    Invalid {
+        /// The library file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 /// `name(arg, …)` or `not name(arg, …)`.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct Literal {
+    /// False for `not name(…)`.
     pub positive: bool,
+    /// The predicate's name (`holding`, `on`, ...).
     pub name: String,
+    /// Its arguments: parameter names, constants or [`ANY`]; empty for a 0-ary predicate.
     pub args: Vec<String>,
 }
 
 impl Literal {
+    /// Parses `name`, `name(a, b)` or `not name(a, b)`; the error text names the predicate.
     pub fn parse(s: &str) -> Result<Literal, String> {
         let s = s.trim();
         let (positive, rest) = match s.strip_prefix("not ") {
@@ -65,6 +96,7 @@ impl Literal {
         Literal { positive: self.positive, name: self.name.clone(), args }
     }
 
+    /// The same literal with the opposite sign.
     pub fn negated(&self) -> Literal {
         Literal { positive: !self.positive, ..self.clone() }
     }
@@ -125,20 +157,32 @@ struct RawLibrary {
 /// A precondition, effect or failure state: the sentence the VLM reads and, optionally, its predicate.
 #[derive(Debug, Clone)]
 pub struct Condition {
+    /// The sentence shown to the VLM (`<param>` names a parameter).
     pub text: String,
+    /// The predicate the plan validator and the oracle use; `None` for text-only conditions.
     pub pred: Option<Literal>,
 }
 
+/// One skill of the library, as the planner and monitor are told about it.
 #[derive(Debug, Clone)]
 pub struct Skill {
+    /// One word (`pick`, `place`, `push`): the plan's `skill` field.
     pub name: String,
+    /// One sentence on what it does.
     pub description: String,
+    /// Parameter names (`obj`, `surface`), in argument order.
     pub parameters: Vec<String>,
+    /// What must hold before it runs.
     pub preconditions: Vec<Condition>,
+    /// What holds after it succeeded.
     pub effects: Vec<Condition>,
+    /// Example verification questions (at least one).
     pub example_questions: Vec<String>,
+    /// The step description the oracle planner writes (`<param>`s filled in).
     pub step_template: String,
+    /// The verification question the oracle planner writes (`<param>`s filled in).
     pub question_template: String,
+    /// States in which the skill has failed (the oracle monitor answers `failed`).
     pub failure: Vec<Condition>,
 }
 
@@ -155,15 +199,19 @@ impl Skill {
     }
 }
 
+/// The skill library: every skill the planner may use and what holds before the first step.
 #[derive(Debug, Clone)]
 pub struct Library {
+    /// The file it was loaded from.
     pub path: PathBuf,
+    /// The skills, in file order.
     pub skills: Vec<Skill>,
     /// What holds before the first step unless the scene facts say otherwise.
     pub assume: Vec<Literal>,
 }
 
 impl Library {
+    /// Reads and validates the library at `path`.
     pub fn load(path: &Path) -> Result<Library, LibraryError> {
         let text = std::fs::read_to_string(path).map_err(|source| LibraryError::Read { path: path.to_path_buf(), source })?;
         Library::parse(&text, path)
@@ -175,6 +223,7 @@ impl Library {
             .expect("config/skills/library.toml is valid (unit-tested)")
     }
 
+    /// Parses and validates library TOML; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Library, LibraryError> {
         let p = || path.to_path_buf();
         let raw: RawLibrary = toml::from_str(text).map_err(|e| LibraryError::Parse { path: p(), message: e.to_string() })?;
@@ -256,10 +305,12 @@ impl Library {
         Ok(Library { path: path.to_path_buf(), skills, assume })
     }
 
+    /// The skill named `name`.
     pub fn get(&self, name: &str) -> Option<&Skill> {
         self.skills.iter().find(|s| s.name == name)
     }
 
+    /// The skill names, in file order.
     pub fn names(&self) -> Vec<&str> {
         self.skills.iter().map(|s| s.name.as_str()).collect()
     }
