@@ -1,4 +1,4 @@
-//! The MCAP writer: Foxglove protobuf schemas through the `foxglove` crate's [`McapWriter`], one
+//! The MCAP writer: Foxglove protobuf schemas through the `foxglove` crate's [`McapWriter`](foxglove::McapWriter), one
 //! private [`Context`] per file (so two writers in one process never see each other's channels).
 //!
 //! Every message gets `log_time` = wall time (`CLOCK_REALTIME`, ns) and its own `timestamp` = sim

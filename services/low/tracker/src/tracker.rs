@@ -2,7 +2,7 @@
 //! robot's joints becomes a [`Tracker`], which turns a [`RobotState`] and a velocity command into joint targets.
 //!
 //! Everything the tick needs is resolved once, at load: the observation terms with their offsets and scales,
-//! and the model's tensor indices ([`Tensors`], with the clip outputs present exactly when the spec's motion
+//! and the model's tensor indices (`Tensors`, with the clip outputs present exactly when the spec's motion
 //! reference is a clip). The tick path looks nothing up and cannot fail on what load validated.
 
 use crate::math;

@@ -1,5 +1,5 @@
 //! `rt-camera-snapshot PIPELINE.toml OUT_DIR [--repeats N] [--set KEY=VALUE]...`: renders the
-//! pipeline's two head cameras at its initial state into OUT_DIR/<camera name>.png (no other
+//! pipeline's two head cameras at its initial state into `OUT_DIR/<camera name>.png` (no other
 //! process needed) and prints `{"render_ms_mean", "render_triangles", ...}`. For checking a camera
 //! mount and for timing the renderer alone.
 use mujoco_rs::renderer::png;
