@@ -317,7 +317,7 @@ impl Scene {
         let offsets = draw(sc);
         let mut statics = Vec::new();
         for (name, o) in &offsets {
-            let b = body_id(m, name).expect("checked");
+            let b = body_id(m, name).ok_or_else(|| scene_err(&cfg_path, "scene.randomize", format!("no body '{name}'")))?;
             let jnum = m.body_jntnum()[b] as usize;
             let jadr = m.body_jntadr()[b];
             let is_free = jnum == 1 && m.jnt_type()[jadr as usize] as i32 == MjtJoint::mjJNT_FREE as i32;
@@ -350,7 +350,7 @@ impl Scene {
         let mut free_dof = Vec::new();
         let (gtype, gsize, gpos) = (m.geom_type(), m.geom_size(), m.geom_pos());
         for (i, n) in sc.tracked_bodies.iter().enumerate() {
-            let b = body_id(m, n).expect("checked");
+            let b = body_id(m, n).ok_or_else(|| scene_err(&cfg_path, "scene.tracked_bodies", format!("no body '{n}'")))?;
             bodies.push(b);
             let jadr = m.body_jntadr()[b];
             free_dof.push(
@@ -369,7 +369,9 @@ impl Scene {
         msg.n_objects = bodies.len() as u32;
         let mut pairs = Vec::new();
         for (k, [a, b]) in sc.contact_pairs.iter().enumerate() {
-            pairs.push([side(m, a).expect("checked"), side(m, b).expect("checked")]);
+            let side_of =
+                |n: &str| side(m, n).ok_or_else(|| scene_err(&cfg_path, "scene.contact_pairs", format!("no body or world geom '{n}'")));
+            pairs.push([side_of(a)?, side_of(b)?]);
             msg.pair_names[k] = [
                 object_name_to_bytes(a).map_err(|e| scene_err(&cfg_path, "scene.contact_pairs", e))?,
                 object_name_to_bytes(b).map_err(|e| scene_err(&cfg_path, "scene.contact_pairs", e))?,

@@ -651,10 +651,12 @@ impl ScriptedSkill {
         Ok(())
     }
 
-    /// Palm target of `arm` at `t` in `frame`: a started skill always has one (its first segment is
-    /// laid at its first step).
-    fn started_target(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> V3 {
-        self.target_at(t, arm, frame, pel).expect("a started skill has a segment (laid at its first step)")
+    /// Palm target of `arm` at `t` in `frame`: a started skill has one (its first segment is laid at its
+    /// first step); a phase reached without one is an error naming the skill, not a panic.
+    fn started_target(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> anyhow::Result<V3> {
+        self.target_at(t, arm, frame, pel).ok_or_else(|| {
+            anyhow::anyhow!("scripted skill '{}': no palm path for arm {arm} at t = {t:.3} s (no segment laid yet)", self.name)
+        })
     }
 
     fn pick(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PickParams, phase: PickPhase) -> anyhow::Result<PickPhase> {
@@ -807,7 +809,7 @@ impl ScriptedSkill {
         // place_reach_m: the arms make it, the feet stay.
         let shift = place_shift(&tb, &bag, p.place_inset_m, p.place_reach_m);
         // Hands fixed in the world from here on.
-        let now = [0, 1].map(|a| self.started_target(t, a, Frame::World, pel));
+        let now = [self.started_target(t, 0, Frame::World, pel)?, self.started_target(t, 1, Frame::World, pel)?];
         let over = now.map(|v| (Frame::World, v + shift));
         let t0 = self.move_to(t, Some(p.reach_s), over, pel);
         let lowered = over.map(|(f, v)| (f, v + V3::new(0.0, 0.0, dz)));
@@ -930,7 +932,7 @@ impl ScriptedSkill {
                 end = pel.to_world(&e);
             }
         }
-        let hold = (Frame::Pelvis, self.started_target(t, other, Frame::Pelvis, pel));
+        let hold = (Frame::Pelvis, self.started_target(t, other, Frame::Pelvis, pel)?);
         let mk = |v: (Frame, V3)| {
             let mut a = [hold, hold];
             a[arm] = v;
