@@ -8,10 +8,10 @@
 
 use crate::record::Recorder;
 use crate::writer::{level, McapFile, RunMetadata};
-use rt_common::config::Pipeline;
 use rt_common::ipc::{self, Heartbeat, Pub, Sub};
 use rt_common::topics;
 use rt_common::ServiceArgs;
+use rt_pipeline::Pipeline;
 use shared_types::{
     Control, ControlKind, Header, JointTargets, LogLine, MotionGoal, MotorCommand, PdStatus, RecorderAck, RobotInfo, RobotState,
     ServiceKind, ServiceState,

@@ -1,9 +1,10 @@
 //! The writer and reader without processes: a fake run fed through `Recorder`, read back.
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 mod common;
 
 use common::*;
-use rt_common::config::RecorderConfig;
+use rt_io_config::RecorderConfig;
 use rt_recorder::reader;
 use rt_recorder::record::Recorder;
 use rt_recorder::writer::{metadata_names, topics, McapFile, RunMetadata};

@@ -16,7 +16,8 @@ pub mod run;
 pub mod scene;
 
 use mujoco_rs::prelude::*;
-use rt_common::config::{ConfigError, Pipeline, RobotConfig};
+use rt_common::config::{ConfigError, RobotConfig};
+use rt_pipeline::Pipeline;
 use shared_types::{name_to_bytes, state_flags, Payload, RobotInfo, RobotState, MAX_JOINTS};
 use std::path::{Path, PathBuf};
 
@@ -114,7 +115,7 @@ fn joint_map(m: &MjModel, mjcf: &Path, robot_path: &Path, robot: &RobotConfig) -
             tau = sym(m.actuator_ctrlrange()[i]) * m.actuator_gear()[i][0].abs();
         }
         if let Some(&lower) = robot.torque_limits_nm.get(want) {
-            if !(lower > 0.0) || lower > tau {
+            if lower.is_nan() || lower <= 0.0 || lower > tau {
                 return Err(SimError::Config(ConfigError::Invalid {
                     path: robot_path.into(),
                     key: format!("torque_limits_nm.{want}"),

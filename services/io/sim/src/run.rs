@@ -5,11 +5,12 @@ use crate::camera::{CameraReport, Cameras};
 use crate::gates::{Gate, LockstepGates, Needs, Peers, Verdict};
 use crate::SimCore;
 use iceoryx2::prelude::ZeroCopySend;
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Mode;
 use rt_common::ipc::{self, Heartbeat, IpcError, Pub, Qos, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::topics;
 use rt_common::{signals, ServiceArgs};
+use rt_pipeline::Pipeline;
 use serde::Serialize;
 use shared_types::{state_flags, Control, ControlKind, MotorCommand, Payload, RecorderAck, RobotState, ServiceKind, ServiceState, TaskAck};
 
@@ -348,8 +349,8 @@ fn flags_for(p: &Pipeline, n: u64, lockstep: bool) -> u32 {
     f
 }
 
-/// Physics steps between task-layer checks (`task.monitor_rate_hz`, which the supervisor resolves
-/// from the VLM config; 1 Hz if absent), or None without `[task]`.
+/// Physics steps between task-layer checks (`task.monitor_rate_hz`, which the supervisor's resolve
+/// sets to the top layer's effective rate; 1 Hz if absent), or None without `[task]`.
 fn task_tick_steps(p: &Pipeline) -> Option<u64> {
     let t = p.task.as_ref()?;
     let rate_hz = t.monitor_rate_hz.unwrap_or(1.0);
@@ -403,11 +404,8 @@ fn handle_control(core: &mut SimCore, ports: &mut Ports, t: &mut Track, n: &mut 
             continue;
         }
         match c.kind() {
-            Ok(ControlKind::Stop) => {
-                if ports.stop_now(&c) {
-                    return Ok(true);
-                }
-            }
+            // A timed STOP (`stop_now` false) only arms the stop time.
+            Ok(ControlKind::Stop) if ports.stop_now(&c) => return Ok(true),
             Ok(ControlKind::Reset) => {
                 core.reset();
                 *n = 0;
@@ -563,7 +561,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
         n += 1;
         t.after_step(core, now);
     }
-    if let Some(c) = cams.as_deref_mut() {
+    if let Some(c) = cams {
         // Every requested frame is published before END (the recorder drains them).
         c.drain();
     }

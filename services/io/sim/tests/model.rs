@@ -1,5 +1,7 @@
 //! Loading the shipped robots: joint order checked against the MJCF, limits read from it.
-use rt_common::config::{Pipeline, RobotConfig};
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
+use rt_common::config::RobotConfig;
+use rt_pipeline::Pipeline;
 use rt_sim::SimCore;
 use std::path::{Path, PathBuf};
 

@@ -2,11 +2,12 @@
 
 use crate::controller::{Limits, PdController, Timing, Transition};
 use hdrhistogram::Histogram;
-use rt_common::config::{Mode, Pipeline};
+use rt_common::config::Mode;
 use rt_common::ipc::{self, Heartbeat, Pub, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::topics;
 use rt_common::{signals, ServiceArgs};
+use rt_pipeline::Pipeline;
 use serde::Serialize;
 use shared_types::{
     state_flags, Control, ControlKind, JointTargets, MotorCommand, Payload, PdStage, PdStatus, RobotInfo, RobotState, ServiceKind,

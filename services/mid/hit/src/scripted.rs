@@ -28,9 +28,9 @@ pub mod params;
 use crate::skill::Skill;
 use anyhow::{bail, Context};
 use params::{Common, PickParams, PlaceParams, PushParams, Walk};
-use rt_common::config::SkillConfig;
 use rt_kinematics::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rt_kinematics::{ArmIk, ArmSide, IkConfig, IkTarget, JointMap, Model};
+use rt_mid_config::SkillConfig;
 use shared_types::{ObjectStates, RobotState};
 
 /// A position, m (frame in the name of the variable holding it).
@@ -218,10 +218,10 @@ impl Pose {
         let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
         Self { p: V3::from(p), r: *uq.to_rotation_matrix().matrix() }
     }
-    fn to_world(&self, v: &V3) -> V3 {
+    fn to_world(self, v: &V3) -> V3 {
         self.p + self.r * v
     }
-    fn to_local(&self, w: &V3) -> V3 {
+    fn to_local(self, w: &V3) -> V3 {
         self.r.transpose() * (w - self.p)
     }
     fn yaw(&self) -> f64 {
@@ -651,10 +651,12 @@ impl ScriptedSkill {
         Ok(())
     }
 
-    /// Palm target of `arm` at `t` in `frame`: a started skill always has one (its first segment is
-    /// laid at its first step).
-    fn started_target(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> V3 {
-        self.target_at(t, arm, frame, pel).expect("a started skill has a segment (laid at its first step)")
+    /// Palm target of `arm` at `t` in `frame`: a started skill has one (its first segment is laid at its
+    /// first step); a phase reached without one is an error naming the skill, not a panic.
+    fn started_target(&self, t: f64, arm: usize, frame: Frame, pel: &Pose) -> anyhow::Result<V3> {
+        self.target_at(t, arm, frame, pel).ok_or_else(|| {
+            anyhow::anyhow!("scripted skill '{}': no palm path for arm {arm} at t = {t:.3} s (no segment laid yet)", self.name)
+        })
     }
 
     fn pick(&mut self, t: f64, pel: &Pose, o: &ObjectStates, p: &PickParams, phase: PickPhase) -> anyhow::Result<PickPhase> {
@@ -807,7 +809,7 @@ impl ScriptedSkill {
         // place_reach_m: the arms make it, the feet stay.
         let shift = place_shift(&tb, &bag, p.place_inset_m, p.place_reach_m);
         // Hands fixed in the world from here on.
-        let now = [0, 1].map(|a| self.started_target(t, a, Frame::World, pel));
+        let now = [self.started_target(t, 0, Frame::World, pel)?, self.started_target(t, 1, Frame::World, pel)?];
         let over = now.map(|v| (Frame::World, v + shift));
         let t0 = self.move_to(t, Some(p.reach_s), over, pel);
         let lowered = over.map(|(f, v)| (f, v + V3::new(0.0, 0.0, dz)));
@@ -930,7 +932,7 @@ impl ScriptedSkill {
                 end = pel.to_world(&e);
             }
         }
-        let hold = (Frame::Pelvis, self.started_target(t, other, Frame::Pelvis, pel));
+        let hold = (Frame::Pelvis, self.started_target(t, other, Frame::Pelvis, pel)?);
         let mk = |v: (Frame, V3)| {
             let mut a = [hold, hold];
             a[arm] = v;
@@ -980,9 +982,9 @@ impl ScriptedSkill {
             }
             self.hold_quat = Some(hq);
         }
-        for a in 0..2 {
+        for (a, m_a) in m.iter().enumerate() {
             let Some(tg) = self.target_at(t, a, Frame::Pelvis, pel) else { continue };
-            let e = tg - m[a];
+            let e = tg - m_a;
             for i in 0..3 {
                 if i == 1 && gripping {
                     continue;
@@ -1189,8 +1191,8 @@ mod tests {
         let t = k as f64 * DT_S;
         let pel = Pose::from_wxyz(s.base_pos_in_world_m, s.base_quat_wxyz_in_world);
         let grip = h.grip_targets_in_pelvis_m.expect("gripping");
-        for a in 0..2 {
-            assert_eq!(Some(grip[a]), pick.target_at(t, a, Frame::Pelvis, &pel), "arm {a}: pick's planned target at its last step");
+        for (a, g) in grip.iter().enumerate() {
+            assert_eq!(Some(*g), pick.target_at(t, a, Frame::Pelvis, &pel), "arm {a}: pick's planned target at its last step");
         }
         assert_eq!(h.bias_in_pelvis_m, pick.bias);
         assert!(
@@ -1205,8 +1207,8 @@ mod tests {
         Skill::activate(&mut place, Some(h));
         place.step(k + 1, &s, &o, None).unwrap_or_else(|e| panic!("{e:#}"));
         assert_eq!(place.bias, h.bias_in_pelvis_m);
-        for a in 0..2 {
-            assert_eq!(place.segs[0].arms[a].from, grip[a], "arm {a}: the carry move starts at pick's grip");
+        for (a, g) in grip.iter().enumerate() {
+            assert_eq!(place.segs[0].arms[a].from, *g, "arm {a}: the carry move starts at pick's grip");
             assert_eq!(place.segs[0].arms[a].frame, Frame::Pelvis);
         }
         assert_eq!(place.phase_log.iter().map(|p| p.1).collect::<Vec<_>>(), ["start", "carry_pose"]);

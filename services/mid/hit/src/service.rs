@@ -18,11 +18,13 @@ use crate::scripted::ScriptedSkill;
 use crate::skill::{OnnxSkill, Skill};
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, Sender};
-use rt_common::config::{HitConfig, Mode, Pipeline, RobotConfig, SkillBackend};
+use rt_common::config::{Mode, RobotConfig};
 use rt_common::ipc::{self, Heartbeat, Pub, Sub};
 use rt_common::time::{monotonic_ns, Backoff, Periodic};
 use rt_common::topics;
 use rt_common::ServiceArgs;
+use rt_mid_config::{HitConfig, SkillBackend};
+use rt_pipeline::Pipeline;
 use shared_types::{
     state_flags, Control, JointGains, MotionGoal, ObjectStates, RobotInfo, RobotState, ServiceKind, ServiceState, MAX_JOINTS,
 };
@@ -35,8 +37,8 @@ pub use crate::layer::{cams_due_ns, STEP_NS};
 
 /// A loaded skill: an ONNX HIT model or a scripted expert ([`crate::scripted`]).
 pub enum AnySkill {
-    /// HIT.
-    Onnx(OnnxSkill),
+    /// HIT (boxed like the scripted one: the enum stays pointer-sized).
+    Onnx(Box<OnnxSkill>),
     /// Scripted (privileged object poses, IK).
     Scripted(Box<ScriptedSkill>),
 }
@@ -80,7 +82,7 @@ impl AnySkill {
     /// The skill behind the [`Skill`] trait.
     pub fn into_skill(self) -> Box<dyn Skill> {
         match self {
-            AnySkill::Onnx(s) => Box::new(s),
+            AnySkill::Onnx(s) => s,
             AnySkill::Scripted(s) => s,
         }
     }
@@ -139,7 +141,7 @@ pub fn load_skills(hc: &HitConfig, pipeline: &Pipeline, robot_joints: &[String],
                         s.contract.rate_hz
                     );
                 }
-                AnySkill::Onnx(s)
+                AnySkill::Onnx(Box::new(s))
             }
             SkillBackend::Scripted => {
                 let mjcf = match &robot_mjcf {
