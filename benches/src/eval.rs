@@ -21,8 +21,10 @@ pub struct Trial {
     pub failure: Option<String>,
     /// (skill, ground truth completed at the step's end)
     pub attempts: Vec<(String, bool)>,
-    pub fell: bool,
-    pub sim_time_s: f64,
+    /// The sim's fall verdict; `None` (JSON `null`) when the summary has none (the sim's report is missing).
+    pub fell: Option<bool>,
+    /// Sim time the run reached; `None` when the summary has none.
+    pub sim_time_s: Option<f64>,
     pub wall_s: f64,
     pub run_dir: String,
     pub reason: String,
@@ -48,8 +50,8 @@ impl Trial {
             success: t["success"].as_bool().unwrap_or(false),
             failure: t["failure"].as_str().map(String::from),
             attempts,
-            fell: s["fell"].as_bool().unwrap_or(false),
-            sim_time_s: s["sim_time_s"].as_f64().unwrap_or(0.0),
+            fell: s["fell"].as_bool(),
+            sim_time_s: s["sim_time_s"].as_f64(),
             wall_s,
             run_dir: s["run_dir"].as_str().unwrap_or("").to_string(),
             reason: t["reason"].as_str().unwrap_or("").to_string(),
@@ -58,12 +60,14 @@ impl Trial {
     }
 }
 
-fn rate(k: u64, n: u64) -> f64 {
-    if n == 0 {
-        0.0
-    } else {
-        k as f64 / n as f64
-    }
+/// `k / n`; `None` (JSON `null`: not measured) without trials.
+fn rate(k: u64, n: u64) -> Option<f64> {
+    (n > 0).then(|| k as f64 / n as f64)
+}
+
+/// A rate as a percentage for the table, "—" where it is null.
+fn percent(v: &Value) -> String {
+    v.as_f64().map_or_else(|| "—".to_string(), |r| format!("{:.1} %", r * 100.0))
 }
 
 /// The result object of interfaces.md (`scripts/eval`), plus the per-trial rows.
@@ -96,7 +100,8 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "task": {"success": ok, "rate": rate(ok, n)},
         "skills": skills.iter().map(|(k, (s, a))| (k.clone(), json!({"success": s, "trials": a, "rate": rate(*s, *a)}))).collect::<serde_json::Map<_, _>>(),
         "failures": failures,
-        "falls": trials.iter().filter(|t| t.fell).count(),
+        "falls": trials.iter().filter(|t| t.fell == Some(true)).count(),
+        "falls_unknown": trials.iter().filter(|t| t.fell.is_none()).count(),
         "wall_time_s": wall_time_s,
         "sets": sets,
         "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "success": t.success, "failure": t.failure,
@@ -115,21 +120,17 @@ pub fn markdown(r: &Value) -> String {
     );
     if let Some(sk) = r["skills"].as_object() {
         for (k, v) in sk {
-            s.push_str(&format!("| {k} | {} | {} | {:.1} % |\n", v["success"], v["trials"], v["rate"].as_f64().unwrap_or(0.0) * 100.0));
+            s.push_str(&format!("| {k} | {} | {} | {} |\n", v["success"], v["trials"], percent(&v["rate"])));
         }
     }
+    s.push_str(&format!("| **task** | {} | {} | {} |\n\n", r["task"]["success"], r["trials"], percent(&r["task"]["rate"])));
     s.push_str(&format!(
-        "| **task** | {} | {} | {:.1} % |\n\n",
-        r["task"]["success"],
-        r["trials"],
-        r["task"]["rate"].as_f64().unwrap_or(0.0) * 100.0
-    ));
-    s.push_str(&format!(
-        "Failures by layer: skill {}, monitor {}, planner {}. Falls: {}. Wall time {:.0} s.\n\n",
+        "Failures by layer: skill {}, monitor {}, planner {}. Falls: {} (unknown: {}). Wall time {:.0} s.\n\n",
         r["failures"]["skill"],
         r["failures"]["monitor"],
         r["failures"]["planner"],
         r["falls"],
+        r["falls_unknown"],
         r["wall_time_s"].as_f64().unwrap_or(0.0)
     ));
     s.push_str("Per-skill rows count every attempt of the skill (a step the selector started), success = ground truth `completed` when the step ended.\n");
@@ -252,12 +253,12 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
         if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             // No bar without a terminal (CI, logs): a line per trial.
             eprintln!(
-                "eval: trial {}/{} (seed {seed}): {} in {:.1} s wall ({:.1} s sim){}",
+                "eval: trial {}/{} (seed {seed}): {} in {:.1} s wall ({} sim){}",
                 i + 1,
                 a.trials,
                 if trial.success { "success" } else { "failure" },
                 trial.wall_s,
-                trial.sim_time_s,
+                trial.sim_time_s.map_or_else(|| "unknown".to_string(), |t| format!("{t:.1} s")),
                 trial.failure.as_deref().map(|l| format!(", {l} layer: {}", trial.reason)).unwrap_or_default()
             );
         }
@@ -317,5 +318,21 @@ mod tests {
         chart(&png, &r).unwrap();
         assert!(std::fs::metadata(&png).unwrap().len() > 1000);
         let _ = std::fs::remove_file(png);
+    }
+
+    #[test]
+    fn a_missing_sim_report_and_no_trials_are_null_not_zero() {
+        let mut s = summary(false, None, &[]);
+        s.as_object_mut().expect("an object").remove("fell");
+        s.as_object_mut().expect("an object").remove("sim_time_s");
+        let t = Trial::from_summary(0, 1, &s, 1.0).expect("a task summary");
+        assert_eq!((t.fell, t.sim_time_s), (None, None));
+        let r = aggregate("task-g1", 1, &[t], 1.0, &[]);
+        assert_eq!((r["falls"].clone(), r["falls_unknown"].clone()), (json!(0), json!(1)));
+        assert_eq!(r["per_trial"][0]["fell"], Value::Null);
+        assert_eq!(r["per_trial"][0]["sim_time_s"], Value::Null);
+        let empty = aggregate("task-g1", 1, &[], 0.0, &[]);
+        assert_eq!(empty["task"]["rate"], Value::Null);
+        assert!(markdown(&empty).contains("| **task** | 0 | 0 | — |"), "{}", markdown(&empty));
     }
 }

@@ -273,7 +273,7 @@ fn cpu_ticks(pid: u32) -> u64 {
 
 /// CPU the recorder takes while states come at 200 Hz for 3 s (printed; `--ignored` to run).
 #[test]
-#[ignore]
+#[ignore = "a measurement, not a check: prints the recorder's CPU share (scripts/bench has the figures); run with --ignored"]
 fn cpu_at_200_hz() {
     for mode in ["lockstep", "realtime"] {
         let mut run = start_with(&format!("cpu-{mode}"), &MIN_PIPELINE.replace("mode = \"lockstep\"", &format!("mode = \"{mode}\"")));

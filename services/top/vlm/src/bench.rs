@@ -18,12 +18,11 @@ pub const WIDTH_PX: u32 = 320;
 /// Height of each test frame (px).
 pub const HEIGHT_PX: u32 = 240;
 
-fn percentile_ms(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let i = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
-    (sorted[i.min(sorted.len() - 1)] * 1000.0).round() / 1000.0
+/// The `p`-th percentile of `sorted` (ms, rounded to µs); `None` (JSON `null`) without samples.
+fn percentile_ms(sorted: &[f64], p: f64) -> Option<f64> {
+    let last = sorted.len().checked_sub(1)?;
+    let i = ((p / 100.0) * last as f64).round() as usize;
+    Some((sorted[i.min(last)] * 1000.0).round() / 1000.0)
 }
 
 fn row(backend: &str, mut lat_ms: Vec<f64>, detail: Value) -> Value {

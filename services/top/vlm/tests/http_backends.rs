@@ -210,11 +210,11 @@ fn http_401_is_not_retried() {
 #[test]
 fn timeout_is_retried_and_bounded() {
     let s = serve(&["openai/timeout.json", "openai/plan_pick_place.json"]);
-    let t0 = Instant::now();
     let o = planner(openai(&cfg(&s, "RT_VLM_UNSET"))).plan(TASK, &[scene()]).unwrap();
     assert_eq!(o.attempts, 1, "a timeout is an HTTP retry, not a planner attempt");
+    // Two tries: the first gave up at the 400 ms timeout instead of waiting for the 1500 ms reply (which
+    // would have been a success in one try). No wall-clock bound: this VM's steal time makes those flake.
     assert_eq!(o.transcript[1]["http_tries"], 2);
-    assert!(t0.elapsed().as_secs_f64() < 1.4, "did not wait for the slow reply");
 
     let s = FixtureServer::start(0, vec![fx("gemini/timeout.json")], Replay::Last).unwrap();
     let mut c = cfg(&s, "RT_VLM_UNSET");
