@@ -17,6 +17,20 @@ use rt_top_config::TaskConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// The smallest valid pipeline (every other key has a default): the base of the config tests, and what a
+/// new pipeline file must at least say.
+pub const MINIMAL_TOML: &str = r#"
+name = "minimal"
+duration_s = 1.0
+[sim]
+robot = "r.toml"
+timestep_s = 0.002
+[pd]
+[tracker]
+policy = "p.toml"
+decimation = 10
+"#;
+
 /// The services a pipeline can start.
 pub const SERVICES: [&str; 5] = ["sim", "pd", "tracker", "recorder", "hit"];
 
@@ -244,17 +258,7 @@ mod tests {
     use super::*;
     use rt_common::config::{from_value, parse_toml};
 
-    const MIN: &str = r#"
-name = "t"
-duration_s = 1.0
-[sim]
-robot = "r.toml"
-timestep_s = 0.002
-[pd]
-[tracker]
-policy = "p.toml"
-decimation = 10
-"#;
+    const MIN: &str = MINIMAL_TOML;
 
     #[test]
     fn minimal_pipeline_parses_with_defaults() {

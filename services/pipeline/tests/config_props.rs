@@ -3,20 +3,8 @@
 #![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 use proptest::prelude::*;
 use rt_common::config::from_value;
-use rt_pipeline::{apply_set, Pipeline};
+use rt_pipeline::{apply_set, Pipeline, MINIMAL_TOML as BASE};
 use std::path::Path;
-
-const BASE: &str = r#"
-name = "t"
-duration_s = 1.0
-[sim]
-robot = "r.toml"
-timestep_s = 0.002
-[pd]
-[tracker]
-policy = "p.toml"
-decimation = 10
-"#;
 
 fn base() -> toml::Value {
     toml::from_str(BASE).unwrap()

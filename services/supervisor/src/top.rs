@@ -115,9 +115,7 @@ mod tests {
     use super::*;
 
     fn pipeline(extra: &str) -> Pipeline {
-        let text = format!(
-            "name = \"vlm-hit-g1\"\nduration_s = 1.0\n[sim]\nrobot = \"r.toml\"\ntimestep_s = 0.002\n[pd]\n[tracker]\npolicy = \"p.toml\"\ndecimation = 10\n{extra}"
-        );
+        let text = format!("{}{extra}", rt_pipeline::MINIMAL_TOML.replace("\"minimal\"", "\"vlm-hit-g1\""));
         rt_common::config::parse_toml(Path::new("x.toml"), &text).expect("a minimal pipeline")
     }
 

@@ -70,6 +70,17 @@ pub fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Confi
     parse_toml(path, &text)
 }
 
+/// Serde default `1` (decimations, every-N counters): `#[serde(default = "one")]` after
+/// `use rt_common::config::one`.
+pub fn one() -> u32 {
+    1
+}
+
+/// Serde default `true`.
+pub fn yes() -> bool {
+    true
+}
+
 /// How the processes are clocked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

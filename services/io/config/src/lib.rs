@@ -5,16 +5,9 @@
 
 #![warn(missing_docs)]
 
-use rt_common::config::ConfigError;
+use rt_common::config::{one, yes, ConfigError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-fn one() -> u32 {
-    1
-}
-fn yes() -> bool {
-    true
-}
 
 /// `[cameras]`: a binocular head camera pair rendered offscreen by the sim.
 #[derive(Debug, Clone, Serialize, Deserialize)]

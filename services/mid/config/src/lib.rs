@@ -4,15 +4,9 @@
 
 #![warn(missing_docs)]
 
+use rt_common::config::{one, yes};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-
-fn one() -> u32 {
-    1
-}
-fn yes() -> bool {
-    true
-}
 
 /// How consecutive action chunks are executed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

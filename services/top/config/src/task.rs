@@ -2,13 +2,9 @@
 //! conditions, the overrides of the VLM file).
 
 use crate::vlm::VlmConfig;
-use rt_common::config::ConfigError;
+use rt_common::config::{yes, ConfigError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-
-fn yes() -> bool {
-    true
-}
 
 /// `[task]`: the top layer (services/top, hosted by the supervisor). The VLM backends' settings come from
 /// `vlm_config`; the `Option` keys here override the few a pipeline or `--set` changes per run
