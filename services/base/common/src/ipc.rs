@@ -429,12 +429,19 @@ impl Heartbeat {
     /// progress). A failed send is ignored: the supervisor treats a silent service as stalled, which is
     /// the right reaction.
     pub fn beat(&mut self, state: ServiceState, counter: u64) {
+        self.beat_at(state, counter, 0);
+    }
+
+    /// [`Heartbeat::beat`] stamped with the sim time the service has reached (`sim_time_ns` in the
+    /// header; 0 = none), e.g. the recorder's last recorded state.
+    pub fn beat_at(&mut self, state: ServiceState, counter: u64, sim_time_ns: u64) {
         let kind = self.kind;
         let _ = self.publisher.send_with(|s| {
             s.set_kind(kind);
             s.set_state(state);
             s.pid = std::process::id();
             s.counter = counter;
+            s.header.sim_time_ns = sim_time_ns;
         });
     }
 }

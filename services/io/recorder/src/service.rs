@@ -354,7 +354,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         pr.ack(&mut rec, &mut ack_pub, pass.n_states < STATES_PER_PASS);
         if state == ServiceState::Ready && pr.first_state.is_some() {
             state = ServiceState::Running;
-            heartbeat.beat(state, rec.file.messages());
+            heartbeat.beat_at(state, rec.file.messages(), rec.sim_ns);
             last_hb = Instant::now();
         }
         let now = Instant::now();
@@ -363,7 +363,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
             last_flush = Instant::now();
         }
         if now.duration_since(last_hb) >= Duration::from_millis(500) {
-            heartbeat.beat(state, rec.file.messages());
+            heartbeat.beat_at(state, rec.file.messages(), rec.sim_ns);
             last_hb = now;
         }
         if rec.end_seen && end_at.is_none() {
@@ -385,7 +385,7 @@ pub fn run(args: &RecorderArgs) -> anyhow::Result<Report> {
         }
     };
     rec.counts.frames_rejected = inputs.frames.iter().map(|f| f.stats().rejected_total()).sum();
-    heartbeat.beat(ServiceState::Stopping, rec.file.messages());
+    heartbeat.beat_at(ServiceState::Stopping, rec.file.messages(), rec.sim_ns);
     Ok(finish(rec, reason, &pr, sa))
 }
 
