@@ -12,6 +12,62 @@ use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Which of the three disjoint seed blocks a seed is in (README, "Seed blocks"): demonstrations are
+/// recorded on `training`, anything is tuned on `tuning`, and the final table is measured on `held_out`,
+/// which nothing is tuned on. A seed outside the three is `unseen` data: labelled, never refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SeedBlock {
+    /// 1000–4999: expert demonstrations for training the learned skills.
+    Training,
+    /// 0–999 and 5000–5999: tuning and ablations (everything measured before the blocks existed was here).
+    Tuning,
+    /// 6000–6999: the held-out evaluation block.
+    HeldOut,
+    /// Any other seed.
+    Unseen,
+}
+
+impl SeedBlock {
+    /// The block of `seed`.
+    pub fn of(seed: u64) -> SeedBlock {
+        match seed {
+            1000..=4999 => SeedBlock::Training,
+            0..=999 | 5000..=5999 => SeedBlock::Tuning,
+            6000..=6999 => SeedBlock::HeldOut,
+            _ => SeedBlock::Unseen,
+        }
+    }
+
+    /// `training` | `tuning` | `held_out` | `unseen` (the JSON's labels).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SeedBlock::Training => "training",
+            SeedBlock::Tuning => "tuning",
+            SeedBlock::HeldOut => "held_out",
+            SeedBlock::Unseen => "unseen",
+        }
+    }
+
+    /// How the table names the block.
+    pub fn describe(self) -> &'static str {
+        match self {
+            SeedBlock::Training => "training block 1000–4999 (demonstrations)",
+            SeedBlock::Tuning => "tuning block 0–999 / 5000–5999",
+            SeedBlock::HeldOut => "held-out evaluation block 6000–6999",
+            SeedBlock::Unseen => "unseen seeds (outside the three blocks)",
+        }
+    }
+}
+
+/// The blocks of seeds `seed .. seed + n` with how many trials fall in each.
+pub fn seed_blocks(seed: u64, n: u64) -> BTreeMap<SeedBlock, u64> {
+    let mut m = BTreeMap::new();
+    for s in seed..seed.saturating_add(n) {
+        *m.entry(SeedBlock::of(s)).or_insert(0) += 1;
+    }
+    m
+}
+
 /// One trial's outcome, from its summary.
 #[derive(Debug, Clone)]
 pub struct Trial {
@@ -97,6 +153,7 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "pipeline": pipeline,
         "trials": n,
         "seed": seed,
+        "seed_blocks": seed_blocks(seed, n).iter().map(|(b, k)| (b.as_str().to_string(), json!(k))).collect::<serde_json::Map<_, _>>(),
         "task": {"success": ok, "rate": rate(ok, n)},
         "skills": skills.iter().map(|(k, (s, a))| (k.clone(), json!({"success": s, "trials": a, "rate": rate(*s, *a)}))).collect::<serde_json::Map<_, _>>(),
         "failures": failures,
@@ -104,7 +161,8 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "falls_unknown": trials.iter().filter(|t| t.fell.is_none()).count(),
         "wall_time_s": wall_time_s,
         "sets": sets,
-        "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "success": t.success, "failure": t.failure,
+        "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "seed_block": SeedBlock::of(t.seed).as_str(),
+            "success": t.success, "failure": t.failure,
             "steps": t.attempts.iter().map(|(s, d)| json!([s, d])).collect::<Vec<_>>(), "fell": t.fell, "sim_time_s": t.sim_time_s,
             "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir})).collect::<Vec<_>>(),
     })
@@ -112,11 +170,13 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
 
 /// `eval-results/latest.md`: the paper-style table.
 pub fn markdown(r: &Value) -> String {
+    let (seed, n) = (r["seed"].as_u64().unwrap_or(0), r["trials"].as_u64().unwrap_or(0));
+    let blocks: Vec<String> = seed_blocks(seed, n).iter().map(|(b, k)| format!("{k} on the {}", b.describe())).collect();
     let mut s = format!(
-        "# Evaluation: `{}` — {} trials, seed {}\n\n| | success | trials | rate |\n|---|---|---|---|\n",
+        "# Evaluation: `{}` — {n} trials, seeds {seed}–{} ({})\n\n| | success | trials | rate |\n|---|---|---|---|\n",
         r["pipeline"].as_str().unwrap_or(""),
-        r["trials"],
-        r["seed"]
+        (seed + n).saturating_sub(1),
+        blocks.join(", ")
     );
     if let Some(sk) = r["skills"].as_object() {
         for (k, v) in sk {
@@ -207,6 +267,8 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
             .progress_chars("=> "),
     );
     bar.set_prefix(format!("eval {}", a.pipeline));
+    let blocks: Vec<String> = seed_blocks(a.seed, a.trials as u64).iter().map(|(b, k)| format!("{k} on the {}", b.describe())).collect();
+    eprintln!("eval: seeds {}–{}: {}", a.seed, a.seed + a.trials as u64 - 1, blocks.join(", "));
     let mut trials = Vec::new();
     if let Some(d) = &a.record_demos {
         std::fs::create_dir_all(d).with_context(|| format!("--record-demos {}", d.display()))?;
@@ -318,6 +380,21 @@ mod tests {
         chart(&png, &r).unwrap();
         assert!(std::fs::metadata(&png).unwrap().len() > 1000);
         let _ = std::fs::remove_file(png);
+    }
+
+    #[test]
+    fn seeds_fall_in_three_disjoint_blocks_and_any_other_is_unseen() {
+        use SeedBlock::*;
+        let cases = [(0, Tuning), (999, Tuning), (1000, Training), (4999, Training), (5000, Tuning), (5999, Tuning), (6000, HeldOut)];
+        for (seed, block) in cases.into_iter().chain([(6999, HeldOut), (7000, Unseen), (u64::MAX, Unseen)]) {
+            assert_eq!(SeedBlock::of(seed), block, "seed {seed}");
+        }
+        assert_eq!(seed_blocks(5995, 10).into_iter().collect::<Vec<_>>(), vec![(Tuning, 5), (HeldOut, 5)]);
+        let ts: Vec<Trial> = (0..2).map(|i| Trial::from_summary(i, 6000 + i as u64, &summary(true, None, &[]), 1.0).unwrap()).collect();
+        let r = aggregate("task-g1", 6000, &ts, 1.0, &[]);
+        assert_eq!(r["seed_blocks"], json!({"held_out": 2}));
+        assert_eq!(r["per_trial"][1]["seed_block"], "held_out");
+        assert!(markdown(&r).contains("seeds 6000–6001 (2 on the held-out evaluation block 6000–6999)"), "{}", markdown(&r));
     }
 
     #[test]
