@@ -58,6 +58,12 @@ pub struct TaskConfig {
     /// completed / in_progress monitor, a timeout ends the task).
     #[serde(default = "yes")]
     pub use_failed_verdict: bool,
+    /// The final check: once every step is done, the monitor checks the whole task (question: the
+    /// task sentence; the oracle answers from `goal`) up to this many times; `confirmations` consecutive
+    /// `completed` verdicts end the task as done, otherwise the plan has failed and is replanned.
+    /// 0: none (the last step's `completed` ends the task, as the paper's selector does).
+    #[serde(default)]
+    pub final_checks: u32,
     /// Camera the planner and monitor look through (0 = left).
     #[serde(default)]
     pub camera: u32,

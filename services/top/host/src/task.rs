@@ -90,6 +90,12 @@ impl TaskSetup {
                     anyhow::bail!("task: the oracle monitor answers from [task.done_when]; skill `{s}` of the library has no entry there");
                 }
             }
+            if cfg.final_checks > 0 && cfg.goal.is_empty() {
+                anyhow::bail!(
+                    "task.final_checks = {}: the oracle monitor answers the final check from task.goal, which is empty",
+                    cfg.final_checks
+                );
+            }
         }
         for a in cfg.atoms.keys() {
             Literal::parse(a).map_err(|e| anyhow::anyhow!("task.atoms: {e}"))?;
@@ -111,6 +117,7 @@ impl TaskSetup {
             step_timeout_s: vlm.monitor.step_timeout_s,
             max_replans: cfg.max_replans,
             use_failed: cfg.use_failed_verdict,
+            final_checks: cfg.final_checks,
         };
         Ok(TaskSetup {
             rate_hz: vlm.monitor.rate_hz,
@@ -128,6 +135,9 @@ impl TaskSetup {
         })
     }
 }
+
+/// The monitor's "skill" name of the final check (events, the oracle's expectations).
+const FINAL_CHECK: &str = "final_check";
 
 /// What the task thread tells the supervisor's loop.
 pub enum TaskMsg {
@@ -500,6 +510,15 @@ impl Task {
         self.world.as_ref().and_then(|w| self.s.checks.truth(skill, w))
     }
 
+    /// Ground truth of the whole task (`task.goal`): done or not yet; None without a goal or a world.
+    fn goal_truth(&self) -> Option<Truth> {
+        if self.s.cfg.goal.is_empty() {
+            return None;
+        }
+        let w = self.world.as_ref()?;
+        Some(if self.s.cfg.goal.iter().all(|g| self.s.checks.conditions.holds(g, w)) { Truth::Done } else { Truth::NotYet })
+    }
+
     fn tick(&mut self, t_s: f64) {
         if !self.world_checked {
             if let Some(w) = &self.world {
@@ -519,6 +538,11 @@ impl Task {
             Phase::Waiting if t_s + 1e-9 >= self.s.cfg.start_after_s => {
                 self.phase = Phase::Running;
                 self.plan(t_s);
+            }
+            Phase::Running if self.sel.verifying() => {
+                let question = format!("Is this task complete: {}", self.s.cfg.sentence.trim());
+                let truth = self.goal_truth();
+                self.check(t_s, FINAL_CHECK, &question, truth);
             }
             Phase::Running => {
                 let Some((_, step)) = self.sel.active() else { return };
@@ -617,8 +641,10 @@ impl Task {
                 state: State::from_literals(
                     &holding.iter().map(|n| Literal { positive: true, name: n.clone(), args: vec![] }).collect::<Vec<_>>(),
                 ),
-                expect: lits(self.s.checks.done.get(skill)),
-                failure: Some(lits(self.s.checks.failed.get(skill)).unwrap_or_default()),
+                // The final check: done when the goal holds; no failure predicate, so a goal not yet met
+                // is `in_progress` and the noisy oracle can answer it prematurely like any step.
+                expect: if skill == FINAL_CHECK { lits(Some(&self.s.cfg.goal)) } else { lits(self.s.checks.done.get(skill)) },
+                failure: Some(if skill == FINAL_CHECK { Vec::new() } else { lits(self.s.checks.failed.get(skill)).unwrap_or_default() }),
             });
         }
         match ask_verdict(&*self.monitor, question, &jpegs) {
@@ -716,6 +742,11 @@ impl Task {
                 self.info(format!("task: replanning ({reason})"));
                 self.plan(t_s);
             }
+            Action::Verify => {
+                self.set_skill(None, t_s);
+                self.event(json!({"event": "final_check", "plan_no": self.sel.plans(), "sim_time_s": t_s}));
+                self.info(format!("task: every step done; checking the goal at t = {t_s:.2} s"));
+            }
             Action::Finish { success, reason } => {
                 self.set_skill(None, t_s);
                 self.reason = reason.clone();
@@ -772,6 +803,9 @@ impl Task {
             "planner_backend": self.s.planner_backend,
             "monitor_backend": self.s.monitor_backend,
             "use_failed_verdict": self.s.cfg.use_failed_verdict,
+            "final_checks": self.s.cfg.final_checks,
+            "final_check_verdicts": self.sel.final_verdicts,
+            "final_check_rejections": self.sel.final_rejections,
             "oracle_premature_rate": self.s.cfg.oracle_premature_rate,
             "premature_verdicts": self.oracle_monitor.as_ref().map(|o| o.premature_verdicts()),
             "verdicts": self.monitor_ms.len(),

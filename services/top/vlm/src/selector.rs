@@ -21,11 +21,15 @@ pub struct SelectorConfig {
     /// Act on `failed` verdicts and timeouts by replanning. Off: the paper's monitor — `failed` counts
     /// as `in_progress` and a timeout ends the task.
     pub use_failed: bool,
+    /// After the last step: checks of the whole task's goal before it counts as done (0 = none: the last
+    /// step's `completed` ends the task). The goal is confirmed by `confirmations` consecutive
+    /// `completed` verdicts within this many checks; otherwise the plan has failed (replan).
+    pub final_checks: u32,
 }
 
 impl Default for SelectorConfig {
     fn default() -> Self {
-        SelectorConfig { confirmations: 1, step_timeout_s: 60.0, max_replans: 2, use_failed: true }
+        SelectorConfig { confirmations: 1, step_timeout_s: 60.0, max_replans: 2, use_failed: true, final_checks: 0 }
     }
 }
 
@@ -46,6 +50,8 @@ pub enum Action {
         /// Why (the failed or timed-out step).
         reason: String,
     },
+    /// Every step completed: hold the skill layer and check the whole task's goal.
+    Verify,
     /// The task is over.
     Finish {
         /// Whether every step completed.
@@ -109,6 +115,12 @@ pub struct Selector {
     pub records: Vec<StepRecord>,
     /// Replans asked for so far.
     pub replans: u32,
+    /// Final-check verdicts so far (all plans), and how many of those checks ended a plan as failed.
+    pub final_verdicts: u32,
+    /// Plans whose every step completed but whose goal the final check did not confirm.
+    pub final_rejections: u32,
+    /// Checks of the current final check so far (`Some` while verifying).
+    verifying: Option<u32>,
     finished: Option<bool>,
 }
 
@@ -125,8 +137,16 @@ impl Selector {
             verdicts: 0,
             records: Vec::new(),
             replans: 0,
+            final_verdicts: 0,
+            final_rejections: 0,
+            verifying: None,
             finished: None,
         }
+    }
+
+    /// Whether the goal is being checked (every step of the current plan completed).
+    pub fn verifying(&self) -> bool {
+        self.finished.is_none() && self.verifying.is_some()
     }
 
     /// The current plan's steps.
@@ -154,6 +174,7 @@ impl Selector {
         self.plan = plan;
         self.plans += 1;
         self.index = 0;
+        self.verifying = None;
         if self.plan.is_empty() {
             return self.finish(true, "the plan has no steps: nothing to do".into());
         }
@@ -226,6 +247,9 @@ impl Selector {
 
     /// A verdict on the active step at sim time `t_s`; `truth` is the ground truth at the same instant.
     pub fn on_verdict(&mut self, t_s: f64, verdict: Verdict, truth: Option<Truth>) -> Action {
+        if self.verifying() {
+            return self.on_final_verdict(verdict);
+        }
         if self.active().is_none() {
             return Action::Wait;
         }
@@ -249,11 +273,41 @@ impl Selector {
                 self.end_step(t_s, StepEnd::Completed, truth);
                 self.index += 1;
                 if self.index >= self.plan.len() {
+                    if self.cfg.final_checks > 0 {
+                        self.verifying = Some(0);
+                        self.consecutive = 0;
+                        return Action::Verify;
+                    }
                     return self.finish(true, format!("all {} steps completed", self.plan.len()));
                 }
                 self.start(t_s)
             }
         }
+    }
+
+    /// A verdict of the final check on the task's goal.
+    fn on_final_verdict(&mut self, verdict: Verdict) -> Action {
+        self.final_verdicts += 1;
+        let checks = self.verifying.map_or(1, |c| c + 1);
+        self.verifying = Some(checks);
+        if verdict == Verdict::Completed {
+            self.consecutive += 1;
+            if self.consecutive >= self.cfg.confirmations {
+                return self.finish(true, format!("all {} steps completed and the final check confirmed the goal", self.plan.len()));
+            }
+        } else {
+            self.consecutive = 0;
+        }
+        let failed_now = verdict == Verdict::Failed && self.cfg.use_failed;
+        if failed_now || checks >= self.cfg.final_checks {
+            self.final_rejections += 1;
+            self.verifying = None;
+            return self.failure(format!(
+                "every step completed but the final check did not confirm the goal ({} after {checks} check(s))",
+                verdict.as_str()
+            ));
+        }
+        Action::Wait
     }
 
     /// The run ended (sim duration) with the task still going.
@@ -304,7 +358,40 @@ mod tests {
     }
 
     fn cfg(confirmations: u32, use_failed: bool) -> SelectorConfig {
-        SelectorConfig { confirmations, step_timeout_s: 10.0, max_replans: 1, use_failed }
+        SelectorConfig { confirmations, step_timeout_s: 10.0, max_replans: 1, use_failed, final_checks: 0 }
+    }
+
+    #[test]
+    fn the_final_check_confirms_the_goal_or_replans_after_its_checks() {
+        let mut s = Selector::new(SelectorConfig { final_checks: 2, ..cfg(1, true) });
+        s.set_plan(vec![step("pick")], 0.0);
+        assert_eq!(s.on_verdict(1.0, Verdict::Completed, Some(Truth::NotYet)), Action::Verify, "premature: the goal is checked");
+        assert!(s.verifying() && s.active().is_none());
+        assert_eq!(s.on_verdict(2.0, Verdict::InProgress, None), Action::Wait);
+        match s.on_verdict(3.0, Verdict::InProgress, None) {
+            Action::Replan { reason } => assert!(reason.contains("final check") && reason.contains("2 check(s)"), "{reason}"),
+            a => panic!("{a:?}"),
+        }
+        assert_eq!((s.final_verdicts, s.final_rejections, s.replans), (2, 1, 1));
+        assert!(!s.verifying());
+        assert_eq!(s.set_plan(vec![step("pick")], 4.0), Action::Start { index: 0, skill: "pick".into() });
+        assert_eq!(s.on_verdict(5.0, Verdict::Completed, Some(Truth::Done)), Action::Verify);
+        match s.on_verdict(6.0, Verdict::Completed, None) {
+            Action::Finish { success: true, reason } => assert!(reason.contains("final check confirmed"), "{reason}"),
+            a => panic!("{a:?}"),
+        }
+        assert_eq!(s.records.len(), 2, "the final check is not a step of the plan");
+    }
+
+    #[test]
+    fn a_failed_final_verdict_replans_at_once_and_without_checks_the_last_step_ends_the_task() {
+        let mut s = Selector::new(SelectorConfig { final_checks: 3, ..cfg(1, true) });
+        s.set_plan(vec![step("place")], 0.0);
+        s.on_verdict(1.0, Verdict::Completed, None);
+        assert!(matches!(s.on_verdict(2.0, Verdict::Failed, None), Action::Replan { .. }));
+        let mut s = Selector::new(cfg(1, true));
+        s.set_plan(vec![step("place")], 0.0);
+        assert!(matches!(s.on_verdict(1.0, Verdict::Completed, None), Action::Finish { success: true, .. }));
     }
 
     #[test]
