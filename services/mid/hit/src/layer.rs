@@ -36,7 +36,7 @@ impl Clock for MonotonicClock {
 }
 
 /// A request to the active skill: a step (and, with `chunk`, a chunk) at the current output step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Query {
     /// Skill index in the pipeline's `[hit] skills`.
     pub skill: usize,
@@ -45,6 +45,8 @@ pub struct Query {
     pub activation: u64,
     /// Whether a chunk is wanted (false: a skill that steps every tick, stepped between chunks).
     pub chunk: bool,
+    /// The command published at the previous step (a learned skill's `last_command` input).
+    pub last_command: [f64; 3],
 }
 
 /// A chunk the inference thread computed (realtime).
@@ -54,13 +56,14 @@ pub struct Done {
     pub skill: usize,
     /// Output step of the state it was computed from.
     pub query_step: u64,
-    /// The chunk (`chunk × action_dim`, step-major, rad); back to the pool with [`ChunkSource::recycle`].
+    /// The chunk (`chunk × action_dim`, step-major, rad, then `chunk × 3` commands for a skill whose
+    /// [`Skill::chunk_commands`]); back to the pool with [`ChunkSource::recycle`].
     pub buf: Vec<f64>,
     /// How long the skill took, ns.
     pub inference_ns: u64,
     /// Why there is no chunk.
     pub error: Option<String>,
-    /// Locomotion command of the skill (zero for HIT).
+    /// Locomotion command of the skill (zero for a skill whose chunk carries its commands).
     pub command: [f64; 3],
 }
 
@@ -155,13 +158,21 @@ pub struct SkillHost {
     skills: Vec<Box<dyn Skill>>,
     activation: Vec<Option<u64>>,
     handover: Option<Handover>,
+    /// Joint values of a chunk (`chunk × action_dim`): what a skill without chunk commands writes.
+    joint_values: usize,
 }
 
 impl SkillHost {
-    /// Hosts `skills` (pipeline order).
-    pub fn new(skills: Vec<Box<dyn Skill>>) -> Self {
+    /// Hosts `skills` (pipeline order) whose chunks hold `joint_values` joint values (`chunk ×
+    /// action_dim`; then `chunk × 3` commands from the skills whose [`Skill::chunk_commands`]).
+    pub fn new(skills: Vec<Box<dyn Skill>>, joint_values: usize) -> Self {
         let n = skills.len();
-        Self { skills, activation: vec![None; n], handover: None }
+        Self { skills, activation: vec![None; n], handover: None, joint_values }
+    }
+
+    /// Values of a whole chunk buffer: joints, then 3 commands per step.
+    pub fn chunk_values(&self, chunk_len: usize) -> usize {
+        self.joint_values + 3 * chunk_len
     }
 
     /// Skill `i`.
@@ -195,6 +206,12 @@ impl SkillHost {
             skill.activate(self.handover);
         }
         let k = state.header.sim_time_ns / STEP_NS;
+        skill.set_last_command(q.last_command);
+        let n = if skill.chunk_commands() { usize::MAX } else { self.joint_values };
+        let chunk = chunk.map(|c| {
+            let n = n.min(c.len());
+            &mut c[..n]
+        });
         let r = skill.step(k, state, objects, chunk);
         if let Some(h) = skill.handover() {
             self.handover = Some(h);
@@ -410,6 +427,8 @@ pub struct LayerConfig {
     pub names: Vec<String>,
     /// Per skill: whether it steps every tick ([`Skill::steps_every_tick`]).
     pub steps_every_tick: Vec<bool>,
+    /// Per skill: whether its chunks carry its commands ([`Skill::chunk_commands`]).
+    pub chunk_commands: Vec<bool>,
     /// The active skill at the start.
     pub active: Option<usize>,
     /// `[hit] sequence` ([`sequence_controls`]).
@@ -428,6 +447,9 @@ pub enum Stepped {
 /// The skill layer's state between steps (see the module docs).
 pub struct Layer {
     exec: Executor,
+    /// Plays the commands of chunks that carry them, as `exec` plays the joints.
+    cmd_exec: Executor,
+    chunk_commands: Vec<bool>,
     stats: Stats,
     names: Vec<String>,
     steps_every_tick: Vec<bool>,
@@ -458,8 +480,11 @@ impl Layer {
     /// A layer holding `cfg.hold` until the first chunk.
     pub fn new(cfg: LayerConfig, clock: Box<dyn Clock>) -> Self {
         let dim = cfg.exec.dim;
+        let cmd_cfg = ExecConfig { dim: 3, ..cfg.exec };
         Self {
             exec: Executor::new(cfg.exec, &cfg.hold),
+            cmd_exec: Executor::new(cmd_cfg, &[0.0; 3]),
+            chunk_commands: cfg.chunk_commands,
             stats: Stats::new(),
             names: cfg.names,
             steps_every_tick: cfg.steps_every_tick,
@@ -541,6 +566,7 @@ impl Layer {
         st.switch_window = SwitchWindow::AwaitingChunk;
         st.switch_blend_steps = self.exec.config().switch_blend_steps as u64;
         self.exec.switch_skill(step);
+        self.cmd_exec.switch_skill(step);
         let i = c.args[0];
         self.active = if c.args[1] == 0.0 && i >= 0.0 && (i as usize) < self.names.len() { Some(i as usize) } else { None };
         self.switch_at_ns = Some(self.clock.now_ns());
@@ -564,9 +590,14 @@ impl Layer {
         }
     }
 
-    /// A chunk of the active skill taken at output step `now_step`.
+    /// A chunk of the active skill taken at output step `now_step` (its joints, and its commands
+    /// when the active skill's chunks carry them).
     fn take_chunk(&mut self, query_step: u64, chunk: &[f64], now_step: u64, inference_ns: u64) {
-        self.exec.push(query_step, chunk, now_step);
+        let (l, nq) = (self.exec.config().chunk_len, self.exec.config().chunk_len * self.exec.config().dim);
+        self.exec.push(query_step, &chunk[..nq], now_step);
+        if self.active.is_some_and(|a| self.chunk_commands[a]) && chunk.len() >= nq + 3 * l {
+            self.cmd_exec.push(query_step, &chunk[nq..nq + 3 * l], now_step);
+        }
         let _ = self.stats.infer_hist.record(inference_ns.max(1));
         self.stats.chunks += 1;
         if let Some(t) = self.switch_at_ns.take() {
@@ -609,7 +640,7 @@ impl Layer {
             let inline = src.inline();
             let want = self.exec.wants_query(k, if inline { 0 } else { self.latency_steps });
             if (want && !self.busy && src.ready()) || (inline && self.steps_every_tick[a]) {
-                let q = Query { skill: a, activation: self.seen_switches, chunk: want };
+                let q = Query { skill: a, activation: self.seen_switches, chunk: want, last_command: self.command };
                 match src.query(q)? {
                     Answer::Sent => self.busy = true,
                     Answer::Refused => {}
@@ -630,12 +661,19 @@ impl Layer {
         Ok(Stepped::Published)
     }
 
-    /// Plays step `k` and publishes it.
+    /// Plays step `k` and publishes it. A skill whose chunks carry commands gets the chunk's
+    /// command of the step (zero while holding or starved: no chunk, no motion).
     fn emit(&mut self, k: u64, out: &mut dyn Outputs) -> anyhow::Result<()> {
-        match self.exec.output(k, &mut self.out) {
+        let src = self.exec.output(k, &mut self.out);
+        match src {
             Source::Hold => self.stats.hold_steps += 1,
             Source::Starved => self.stats.starved_steps += 1,
             Source::Chunk { .. } => {}
+        }
+        if self.active.is_some_and(|a| self.chunk_commands[a]) {
+            let mut c = [0.0; 3];
+            let playing = matches!(self.cmd_exec.output(k, &mut c), Source::Chunk { .. });
+            self.command = if playing && matches!(src, Source::Chunk { .. }) { c } else { [0.0; 3] };
         }
         self.exec.eval(k + 1, &mut self.next);
         if self.have_prev {
@@ -851,6 +889,7 @@ mod tests {
             hold: vec![-1.0, -2.0],
             names: names.iter().map(|s| s.to_string()).collect(),
             steps_every_tick: every.to_vec(),
+            chunk_commands: vec![false; names.len()],
             active,
             sequence,
         }
@@ -859,7 +898,7 @@ mod tests {
     /// Lockstep: the layer with an inline source over `skills`.
     fn lockstep(cfg: LayerConfig, skills: Vec<Box<dyn Skill>>, c: &FakeClock) -> (Layer, InlineSource<FakeInputs>) {
         let layer = Layer::new(cfg, Box::new(c.clone()));
-        let src = InlineSource::new(SkillHost::new(skills), FakeInputs::default(), L * D, 25.0, Box::new(c.clone()));
+        let src = InlineSource::new(SkillHost::new(skills, L * D), FakeInputs::default(), L * (D + 3), 25.0, Box::new(c.clone()));
         (layer, src)
     }
 
@@ -1251,18 +1290,80 @@ mod tests {
     fn the_host_activates_once_per_switch_and_hands_the_newest_handover_to_the_next_skill() {
         let (a, log_a) = fake("a", 0.0, true, [0.0; 3], 1.0);
         let (b, log_b) = fake("b", 0.0, true, [0.0; 3], 2.0);
-        let mut host = SkillHost::new(vec![a, b]);
+        let mut host = SkillHost::new(vec![a, b], L * D);
         let s = RobotState::zeroed();
         for _ in 0..3 {
-            host.answer(&Query { skill: 0, activation: 0, chunk: false }, &s, None, None).expect("a");
+            host.answer(&Query { skill: 0, activation: 0, chunk: false, last_command: [0.0; 3] }, &s, None, None).expect("a");
         }
         assert_eq!(log_a.lock().expect("log").activations, vec![None]);
         assert_eq!(host.handover().map(|h| h.bias_in_pelvis_m[0].x), Some(1.0));
-        host.answer(&Query { skill: 1, activation: 1, chunk: false }, &s, None, None).expect("b");
+        host.answer(&Query { skill: 1, activation: 1, chunk: false, last_command: [0.0; 3] }, &s, None, None).expect("b");
         assert_eq!(log_b.lock().expect("log").activations[0].map(|h| h.bias_in_pelvis_m[0].x), Some(1.0));
         assert_eq!(host.handover().map(|h| h.bias_in_pelvis_m[0].x), Some(2.0));
         // Back to a under a new activation: it starts over with b's handover.
-        host.answer(&Query { skill: 0, activation: 2, chunk: false }, &s, None, None).expect("a again");
+        host.answer(&Query { skill: 0, activation: 2, chunk: false, last_command: [0.0; 3] }, &s, None, None).expect("a again");
         assert_eq!(log_a.lock().expect("log").activations[1].map(|h| h.bias_in_pelvis_m[0].x), Some(2.0));
+    }
+
+    /// A learned-style skill: its chunk queried at q holds the joints of `chunk_of(q, 0)` and the
+    /// command (0.1·(q+i), 0, last yaw-rate command + 1) for step q+i; it logs the last commands it got.
+    struct CmdSkill {
+        last: Arc<Mutex<Vec<[f64; 3]>>>,
+        got: [f64; 3],
+    }
+
+    impl Skill for CmdSkill {
+        fn name(&self) -> &str {
+            "learned"
+        }
+        fn steps_every_tick(&self) -> bool {
+            true
+        }
+        fn chunk_commands(&self) -> bool {
+            true
+        }
+        fn set_last_command(&mut self, c: [f64; 3]) {
+            self.got = c;
+            self.last.lock().expect("log").push(c);
+        }
+        fn step(&mut self, k: u64, _s: &RobotState, _o: Option<&ObjectStates>, chunk: Option<&mut [f64]>) -> anyhow::Result<[f64; 3]> {
+            if let Some(out) = chunk {
+                assert_eq!(out.len(), L * (D + 3), "the whole chunk buffer");
+                chunk_of(k, 0.0, &mut out[..L * D]);
+                for i in 0..L {
+                    out[L * D + 3 * i..L * D + 3 * i + 3].copy_from_slice(&[0.1 * (k + i as u64) as f64, 0.0, self.got[2] + 1.0]);
+                }
+            }
+            Ok([9.0; 3])
+        }
+    }
+
+    #[test]
+    fn a_skill_whose_chunks_carry_commands_gets_each_steps_command_played_and_its_last_command_back() {
+        let c = clock(1000);
+        let last = Arc::new(Mutex::new(Vec::new()));
+        let skill: Box<dyn Skill> = Box::new(CmdSkill { last: last.clone(), got: [0.0; 3] });
+        let mut cfg = config(ChunkMode::OpenLoop, &["learned"], &[true], None, vec![]);
+        cfg.chunk_commands = vec![true];
+        let (mut layer, mut src) = lockstep(cfg, vec![skill], &c);
+        let mut out = Recorder::default();
+        run_lockstep(&mut layer, &mut src, &mut out, 0..3);
+        // No skill active: no command.
+        assert!(out.steps.iter().all(|p| p.4 == [0.0; 3]));
+        layer.control(&set_skill(Some(0), 0.0), false);
+        run_lockstep(&mut layer, &mut src, &mut out, 3..12);
+        // Open loop: one chunk queried at 3; step k plays its command for k, not the 9s step returns.
+        for p in &out.steps[3..] {
+            let k = p.0;
+            assert!((p.4[0] - 0.1 * k as f64).abs() < 1e-12 && p.4[1] == 0.0 && p.4[2] == 1.0, "step {k}: {:?}", p.4);
+        }
+        // The skill got the command published at the step before each of its steps: 0 at its first.
+        let got = last.lock().expect("log").clone();
+        assert_eq!(got[0], [0.0; 3]);
+        assert!((got[1][0] - 0.3).abs() < 1e-12 && got[1][2] == 1.0, "{:?}", got[1]);
+        // Switched off: the command drops to zero at once.
+        layer.control(&set_skill(None, 0.0), false);
+        run_lockstep(&mut layer, &mut src, &mut out, 12..14);
+        assert_eq!(out.steps.last().map(|p| p.4), Some([0.0; 3]));
     }
 }

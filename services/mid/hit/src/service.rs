@@ -247,8 +247,10 @@ struct InputSpec {
     cams_rate_hz: f64,
     /// Whether a skill needs the sim's objects.
     objects: bool,
-    /// Values per chunk.
+    /// Values per chunk buffer (joints, then 3 commands per step).
     chunk_values: usize,
+    /// Joint values per chunk (`chunk × action_dim`).
+    joint_values: usize,
 }
 
 /// The process body; returns the report.
@@ -266,7 +268,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let mut skills = load_skills(&hc, &pipeline, &robot_joints, &info.q_init_rad[..n_robot])?;
     heartbeat.beat(ServiceState::Warming, 0);
     let (chunk_len, dim) = (skills[0].chunk(), skills[0].action_joints().len());
-    let warm_ms = warm_up(&mut skills, chunk_len * dim)?;
+    let warm_ms = warm_up(&mut skills, chunk_len * (dim + 3))?;
     let action_index = skills[0].action_index().to_vec();
     let mask = skills[0].joint_mask();
     let (slot_camera, frame_limit, cams_rate_hz) = skill_cameras(&skills, &pipeline)?;
@@ -288,6 +290,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     let skills: Vec<Box<dyn Skill>> = skills.into_iter().map(AnySkill::into_skill).collect();
     let objects = skills.iter().any(|s| s.needs_objects());
     let steps_every_tick = skills.iter().map(|s| s.steps_every_tick()).collect();
+    let chunk_commands = skills.iter().map(|s| s.chunk_commands()).collect();
     let io = Io {
         heartbeat,
         control: topics::CONTROL.subscriber(&node, run, 16)?,
@@ -309,13 +312,13 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
         blend_steps: hc.blend_steps,
         switch_blend_steps: hc.switch_blend_steps,
     };
-    let cfg = LayerConfig { exec, hold, names: skill_names.clone(), steps_every_tick, active, sequence };
+    let cfg = LayerConfig { exec, hold, names: skill_names.clone(), steps_every_tick, chunk_commands, active, sequence };
     let mut layer = Layer::new(cfg, Box::new(MonotonicClock));
-    let spec = InputSpec { slot_camera, frame_limit, cams_rate_hz, objects, chunk_values: chunk_len * dim };
+    let spec = InputSpec { slot_camera, frame_limit, cams_rate_hz, objects, chunk_values: chunk_len * (dim + 3), joint_values: chunk_len * dim };
     let (mut io, stop_reason, inputs) = if pipeline.mode == Mode::Lockstep {
-        run_lockstep(&node, run, io, &mut layer, SkillHost::new(skills), spec)?
+        run_lockstep(&node, run, io, &mut layer, SkillHost::new(skills, spec.joint_values), spec)?
     } else {
-        run_realtime(run, io, &mut layer, SkillHost::new(skills), spec, &hc)?
+        run_realtime(run, io, &mut layer, SkillHost::new(skills, spec.joint_values), spec, &hc)?
     };
     io.heartbeat.beat(ServiceState::Stopping, layer.stats().steps);
     let mut report = layer.report();
