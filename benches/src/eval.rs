@@ -250,8 +250,31 @@ pub struct EvalArgs {
     pub trials: u32,
     pub seed: u64,
     pub sets: Vec<String>,
-    pub record_demos: Option<PathBuf>,
+    pub record_demos: Option<Demos>,
     pub out: PathBuf,
+}
+
+/// `--record-demos`: where, at which camera size, with or without DART noise.
+pub struct Demos {
+    pub dir: PathBuf,
+    pub size_wh: (u32, u32),
+    pub dart: bool,
+}
+
+impl Demos {
+    /// The `--set`s a demonstration trial runs with (before the user's, which win): every frame
+    /// recorded at the training size, and DART noise seeded by the trial's seed.
+    pub fn sets(&self, seed: u64) -> Vec<String> {
+        let mut v = vec![
+            "cameras.record_rate_hz=0.0".to_string(),
+            format!("cameras.width_px={}", self.size_wh.0),
+            format!("cameras.height_px={}", self.size_wh.1),
+        ];
+        if self.dart {
+            v.push(format!("tracker.dart.seed={seed}"));
+        }
+        v
+    }
 }
 
 /// Runs the trials (sequentially: lockstep runs use both cores), writes latest.json / .md / .png.
@@ -271,21 +294,31 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
     eprintln!("eval: seeds {}–{}: {}", a.seed, a.seed + a.trials as u64 - 1, blocks.join(", "));
     let mut trials = Vec::new();
     if let Some(d) = &a.record_demos {
-        std::fs::create_dir_all(d).with_context(|| format!("--record-demos {}", d.display()))?;
+        std::fs::create_dir_all(&d.dir).with_context(|| format!("--record-demos {}", d.dir.display()))?;
+        eprintln!(
+            "eval: demonstrations into {}: cameras {}×{}, every frame, {}",
+            d.dir.display(),
+            d.size_wh.0,
+            d.size_wh.1,
+            if d.dart { "DART noise on the executed command and arm targets (labels stay the expert's)" } else { "no noise" }
+        );
     }
     for i in 0..a.trials {
         let seed = a.seed + i as u64;
         let mut cmd = std::process::Command::new(a.bin_dir.join("rt-supervisor"));
         cmd.current_dir(&a.root).arg(&a.pipeline).arg("--lockstep");
         cmd.args(["--set", &format!("scene.seed={seed}"), "--set", &format!("task.seed={seed}")]);
+        let demo = a.record_demos.as_ref().map(|d| (d.dir.join(format!("trial_{i:03}_seed{seed}.mcap")), d.sets(seed)));
+        if let Some((path, sets)) = &demo {
+            cmd.arg("--record").arg(path);
+            for s in sets {
+                cmd.args(["--set", s]);
+            }
+        }
         for s in &a.sets {
             cmd.args(["--set", s]);
         }
-        let demo = a.record_demos.as_ref().map(|d| d.join(format!("trial_{i:03}_seed{seed}.mcap")));
-        if let Some(d) = &demo {
-            // Datasets: every camera frame recorded.
-            cmd.arg("--record").arg(d).args(["--set", "cameras.record_rate_hz=0.0"]);
-        }
+        let demo = demo.map(|(p, _)| p);
         let ts = std::time::Instant::now();
         let out = cmd.output().with_context(|| format!("starting {}", a.bin_dir.join("rt-supervisor").display()))?;
         let wall = ts.elapsed().as_secs_f64();

@@ -39,8 +39,10 @@ pub fn inference_row(root: &Path, w: u32, h: u32, runs: usize) -> Value {
         Ok(s) => s,
         Err(e) => return na(e.to_string()),
     };
-    let mut out = vec![0.0; s.contract.chunk * s.contract.action_joints.len()];
-    s.set_qpos(&[0.0; 29]);
+    let mut out = vec![0.0; s.chunk_values()];
+    let mut state = <shared_types::RobotState as shared_types::Payload>::zeroed();
+    state.imu_quat_wxyz = [1.0, 0.0, 0.0, 0.0];
+    s.set_state(&state);
     let mut ms = Vec::with_capacity(runs);
     for i in 0..runs + 2 {
         let t0 = std::time::Instant::now();

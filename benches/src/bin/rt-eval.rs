@@ -17,12 +17,25 @@ struct Cli {
     /// Passed to every trial's scripts/start.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
-    /// Keep successful trials as MCAP with every camera frame (demonstrations for scripts/hit/).
+    /// Keep successful trials as MCAP with every camera frame (demonstrations for scripts/hit/),
+    /// rendered at --demo-size, with DART noise on the executed command and arm targets.
     #[arg(long)]
     record_demos: Option<PathBuf>,
+    /// Camera size of recorded demonstrations, WIDTHxHEIGHT (the committed learned skills' size).
+    #[arg(long, default_value = "128x96", value_parser = parse_wh)]
+    demo_size: (u32, u32),
+    /// Record demonstrations without the DART noise.
+    #[arg(long)]
+    no_dart: bool,
     /// Output folder.
     #[arg(long, default_value = "eval-results")]
     out: PathBuf,
+}
+
+fn parse_wh(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("'{s}': expected WIDTHxHEIGHT, e.g. 128x96"))?;
+    let p = |v: &str| v.trim().parse::<u32>().ok().filter(|n| (16..=4096).contains(n)).ok_or_else(|| format!("'{s}': sides must be 16…4096 px"));
+    Ok((p(w)?, p(h)?))
 }
 
 fn main() {
@@ -38,7 +51,7 @@ fn main() {
         trials: c.trials,
         seed: c.seed,
         sets: c.sets,
-        record_demos: c.record_demos,
+        record_demos: c.record_demos.map(|dir| rt_bench::eval::Demos { dir, size_wh: c.demo_size, dart: !c.no_dart }),
         out,
     };
     match rt_bench::eval::run(&args) {

@@ -167,6 +167,7 @@ impl Recorder {
                     position_mask: None,
                 },
             );
+            self.file.imu(h.sim_time_ns, log_ns, s.imu_quat_wxyz, s.imu_gyro_rad_s);
         }
         if s.flags & state_flags::END != 0 {
             self.end_seen = true;
@@ -222,10 +223,13 @@ impl Recorder {
         self.goal(JointTopic::MotionGoal, g);
     }
 
-    /// The skill layer's q_ref (`/hit/q_ref`): the expert's or the learned skill's actions.
+    /// The skill layer's q_ref (`/hit/q_ref`): the expert's or the learned skill's actions, and its
+    /// root motion goal (`/hit/root_command`).
     pub fn on_hit_q_ref(&mut self, g: &MotionGoal) {
         self.counts.hit_q_refs += 1;
         self.goal(JointTopic::HitQRef, g);
+        let log_ns = self.clock.to_realtime(g.header.wall_time_ns);
+        self.file.root_command(g.header.sim_time_ns, log_ns, [g.vx_m_s, g.vy_m_s, g.yaw_rate_rad_s]);
     }
 
     fn goal(&mut self, topic: JointTopic, g: &MotionGoal) {

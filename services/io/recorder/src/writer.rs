@@ -6,8 +6,8 @@
 //! path only overwrites numbers and encodes.
 
 use foxglove::messages::{
-    Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate,
-    Timestamp, Vector3,
+    Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Odometry, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity,
+    SceneUpdate, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use std::collections::BTreeMap;
@@ -39,8 +39,14 @@ pub mod topics {
     pub const OBJECTS: &str = "/sim/objects";
     /// The skill layer's q_ref (pipelines with `[hit]`), 25 Hz.
     pub const HIT_Q_REF: &str = "/hit/q_ref";
+    /// The pelvis IMU (foxglove.Odometry: orientation and angular velocity in the IMU frame; no
+    /// position or linear velocity — the IMU measures neither), with every `/robot/joint_states`.
+    pub const IMU: &str = "/robot/imu";
+    /// The skill layer's root motion goal (foxglove.Odometry in `pelvis`: linear velocity (vx, vy, 0)
+    /// m/s, angular velocity (0, 0, yaw rate) rad/s), 25 Hz with `/hit/q_ref`.
+    pub const HIT_ROOT_COMMAND: &str = "/hit/root_command";
     /// Every topic the recorder writes, in a fixed order (plus [`CAMERAS`] when the pipeline has cameras).
-    pub const ALL: [&str; 8] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS, HIT_Q_REF];
+    pub const ALL: [&str; 10] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS, HIT_Q_REF, IMU, HIT_ROOT_COMMAND];
 }
 
 /// Foxglove log levels.
@@ -250,6 +256,8 @@ pub struct McapFile {
     _ctx: Arc<Context>,
     handle: Option<McapWriterHandle<BufWriter<File>>>,
     base_pose: Channel<PoseInFrame>,
+    /// `/robot/imu`, `/hit/root_command`.
+    odometry: [Channel<Odometry>; 2],
     joints: [Channel<JointStates>; 5],
     templates: [JointTemplate; 5],
     log: Channel<Log>,
@@ -258,7 +266,7 @@ pub struct McapFile {
     camera_counts: [u64; 2],
     objects: Option<Channel<SceneUpdate>>,
     objects_count: u64,
-    counts: [u64; 8],
+    counts: [u64; 10],
     names: Vec<String>,
     flushes: u64,
     flush_ns_total: u64,
@@ -322,6 +330,7 @@ impl McapFile {
         let mut f = Self {
             path: path.to_path_buf(),
             base_pose: ctx.channel_builder(topics::BASE_POSE).build::<PoseInFrame>(),
+            odometry: [ctx.channel_builder(topics::IMU).build::<Odometry>(), ctx.channel_builder(topics::HIT_ROOT_COMMAND).build::<Odometry>()],
             joints: [jb(topics::JOINT_STATES), jb(topics::TARGETS), jb(topics::MOTION_GOAL), jb(topics::TORQUES), jb(topics::HIT_Q_REF)],
             templates: [JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new()],
             log: ctx.channel_builder(topics::LOG).build::<Log>(),
@@ -332,7 +341,7 @@ impl McapFile {
             objects_count: 0,
             _ctx: ctx,
             handle: Some(handle),
-            counts: [0; 8],
+            counts: [0; 10],
             names: Vec::new(),
             flushes: 0,
             flush_ns_total: 0,
@@ -372,6 +381,35 @@ impl McapFile {
     pub fn base_pose(&mut self, sim_ns: u64, log_ns: u64, pos_m: [f64; 3], quat_wxyz: [f64; 4]) {
         self.base_pose.log_with_time(&pose_in_frame(sim_ns, pos_m, quat_wxyz), log_ns);
         self.counts[0] += 1;
+    }
+
+    /// `/robot/imu`: the IMU orientation (w, x, y, z) and angular velocity (IMU frame, rad/s).
+    pub fn imu(&mut self, sim_ns: u64, log_ns: u64, quat_wxyz: [f64; 4], gyro_rad_s: [f64; 3]) {
+        let q = quat_wxyz;
+        let msg = Odometry {
+            timestamp: Some(ts(sim_ns)),
+            frame_id: "world".into(),
+            body_frame_id: "imu".into(),
+            pose: Some(Pose { position: None, orientation: Some(Quaternion { x: q[1], y: q[2], z: q[3], w: q[0] }) }),
+            angular_velocity: Some(Vector3 { x: gyro_rad_s[0], y: gyro_rad_s[1], z: gyro_rad_s[2] }),
+            ..Default::default()
+        };
+        self.odometry[0].log_with_time(&msg, log_ns);
+        self.counts[8] += 1;
+    }
+
+    /// `/hit/root_command`: (vx m/s, vy m/s, yaw rate rad/s) in the pelvis frame.
+    pub fn root_command(&mut self, sim_ns: u64, log_ns: u64, command: [f64; 3]) {
+        let msg = Odometry {
+            timestamp: Some(ts(sim_ns)),
+            frame_id: "pelvis".into(),
+            body_frame_id: "pelvis".into(),
+            linear_velocity: Some(Vector3 { x: command[0], y: command[1], z: 0.0 }),
+            angular_velocity: Some(Vector3 { x: 0.0, y: 0.0, z: command[2] }),
+            ..Default::default()
+        };
+        self.odometry[1].log_with_time(&msg, log_ns);
+        self.counts[9] += 1;
     }
 
     /// One of the `JointStates` topics, `n` joints.

@@ -129,6 +129,72 @@ pub struct TrackerConfig {
     /// their load is a disturbance it balances against.
     #[serde(default)]
     pub external_obs_nominal: bool,
+    /// Noise injection while recording demonstrations (DART): absent = none.
+    #[serde(default)]
+    pub dart: Option<DartConfig>,
+}
+
+/// `[tracker.dart]`: DART-style noise injection for demonstrations. For short stretches the
+/// tracker perturbs what it *executes* — the skill layer's velocity command (only while that is
+/// non-zero: walking, turning) and its q_ref of the external joints — while the skill layer's own
+/// output, which the recorder writes on `/hit/q_ref` and `/hit/root_command`, stays the expert's
+/// clean correction. Each stretch draws one offset, faded in and out (sin²); onsets and offsets
+/// come from `seed` only, so lockstep runs repeat.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DartConfig {
+    /// Random seed (`scripts/eval --record-demos` sets the trial's).
+    #[serde(default)]
+    pub seed: u64,
+    /// Mean time between the starts of two stretches, s (uniform in [0.5, 1.5] × this).
+    #[serde(default = "dart_every")]
+    pub every_s: f64,
+    /// Length of a stretch, s.
+    #[serde(default = "dart_duration")]
+    pub duration_s: f64,
+    /// Std of the command offset: vx m/s, vy m/s, yaw rate rad/s.
+    #[serde(default = "dart_command_std")]
+    pub command_std: [f64; 3],
+    /// Std of the q_ref offset per external joint, rad.
+    #[serde(default = "dart_q_std")]
+    pub q_std_rad: f64,
+}
+
+fn dart_every() -> f64 {
+    2.5
+}
+fn dart_duration() -> f64 {
+    0.6
+}
+fn dart_command_std() -> [f64; 3] {
+    [0.08, 0.05, 0.15]
+}
+fn dart_q_std() -> f64 {
+    0.04
+}
+
+impl Default for DartConfig {
+    fn default() -> Self {
+        Self { seed: 0, every_s: dart_every(), duration_s: dart_duration(), command_std: dart_command_std(), q_std_rad: dart_q_std() }
+    }
+}
+
+impl DartConfig {
+    /// Value checks of `[tracker.dart]`.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        if !(self.every_s.is_finite() && self.duration_s > 0.0 && self.every_s > self.duration_s) {
+            return Err(bad(
+                path,
+                "tracker.dart.every_s",
+                format!("must exceed tracker.dart.duration_s > 0 ({} s), found {} s", self.duration_s, self.every_s),
+            ));
+        }
+        let stds = self.command_std.iter().chain(std::iter::once(&self.q_std_rad));
+        if stds.clone().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(bad(path, "tracker.dart.command_std", "tracker.dart.command_std and q_std_rad must be finite and ≥ 0".into()));
+        }
+        Ok(())
+    }
 }
 
 /// `tracker.command_source`.
@@ -201,6 +267,9 @@ impl TrackerConfig {
                 "tracker.decimation",
                 format!("must be a positive multiple of pd.decimation ({pd_decimation}), found {}", self.decimation),
             ));
+        }
+        if let Some(d) = &self.dart {
+            d.validate(path)?;
         }
         Ok(())
     }

@@ -7,6 +7,7 @@
 
 #![warn(missing_docs)]
 
+pub mod dart;
 pub mod math;
 pub mod model;
 pub mod service;

@@ -144,6 +144,8 @@ struct TickLoop<'a> {
     last_goal: Option<MotionGoal>,
     /// Lockstep with a skill layer driving external joints: wait for each step's q_ref.
     wait_goal: bool,
+    /// `[tracker.dart]`: noise on what is executed (demonstrations).
+    dart: Option<crate::dart::Dart>,
     running: bool,
 }
 
@@ -256,7 +258,12 @@ impl TickLoop<'_> {
             // The signal ends the loop; its reason is already "signal".
             return Ok(Flow::Break(()));
         }
-        if let Some(g) = self.last_goal.as_ref() {
+        let mut goal = self.last_goal;
+        let mut cmd = command_at(self.override_cmd, self.pipeline, goal.as_ref(), t_s);
+        if let Some(d) = self.dart.as_mut() {
+            cmd = d.perturb(t_s, cmd, goal.as_mut());
+        }
+        if let Some(g) = goal.as_ref() {
             self.tracker.set_external_goal_at(g, t_s, HIT_STEP_NS as f64 * 1e-9);
             self.stats.goal_ticks += 1;
         }
@@ -266,7 +273,6 @@ impl TickLoop<'_> {
                 self.tracker.set_external_gains(&g);
             }
         }
-        let cmd = command_at(self.override_cmd, self.pipeline, self.last_goal.as_ref(), t_s);
         let run_policy = self.pipeline.tracker.run_at_start || s.header.seq != 0;
         let info = self.tracker.tick(s, cmd, run_policy)?;
         let tracker = &self.tracker;
@@ -360,13 +366,15 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         override_cmd: None,
         last_goal: None,
         wait_goal: pipeline.mode == Mode::Lockstep && pipeline.hit.is_some() && !tc.external_joints.is_empty(),
+        dart: tc.dart.clone().map(crate::dart::Dart::new),
         running: false,
     };
     tl.run(&mut ports)?;
     rt_common::time::sched_other();
     tl.heartbeat.beat(ServiceState::Stopping, tl.stats.ticks);
     tl.stats.sched = sched;
-    let report = tl.stats.report(&tl.tracker, pipeline.mode);
+    let mut report = tl.stats.report(&tl.tracker, pipeline.mode);
+    report["dart"] = tl.dart.as_ref().map_or(serde_json::Value::Null, crate::dart::Dart::report);
     rt_common::report::write_report(&args.run_dir, "tracker", args.epoch, &report)
         .with_context(|| format!("writing the report into {}", args.run_dir.display()))?;
     Ok(())

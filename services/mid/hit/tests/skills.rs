@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
 
 use rt_hit::frames::frame_into_chw;
-use rt_hit::skill::OnnxSkill;
+use rt_hit::skill::{OnnxSkill, Skill};
+use shared_types::{Payload, RobotState};
 use shared_types::frame::{encoding, FrameHeader};
 use std::path::{Path, PathBuf};
 
@@ -30,10 +31,62 @@ fn the_tiny_skill_loads_and_gives_finite_chunks_within_the_joint_range() {
     let mut s = load("config/skills/hit_tiny.onnx", &cams(), (320, 240)).expect("tiny skill");
     assert_eq!(s.contract.chunk, 50);
     assert_eq!(s.contract.cameras, cams());
-    let mut out = vec![0.0; 50 * s.contract.action_joints.len()];
-    s.set_qpos(&[0.0; 29]);
+    assert_eq!(s.contract.inputs.len(), 8, "the tiny skill takes every allowed input");
+    let mut out = vec![0.0; s.chunk_values()];
+    let mut st = RobotState::zeroed();
+    st.imu_quat_wxyz = [1.0, 0.0, 0.0, 0.0];
+    s.set_state(&st);
     s.run(&mut out).unwrap();
-    assert!(out.iter().all(|v| v.is_finite() && v.abs() < 3.2), "{:?}", &out[..17]);
+    let (q, cmd) = out.split_at(50 * 17);
+    assert!(q.iter().all(|v| v.is_finite() && v.abs() < 3.2), "{:?}", &q[..17]);
+    assert!(cmd.iter().all(|v| v.is_finite() && v.abs() < 2.0), "root commands {:?}", &cmd[..6]);
+}
+
+/// The contract: a learned skill that asks for privileged state (object poses) is refused by
+/// name, as is a graph input the contract does not list, a model without the root command and an
+/// old hit/1 model.
+#[test]
+fn a_learned_skill_asking_for_privileged_state_is_refused_by_name() {
+    let e = load("config/skills/test/privileged_input.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("'object_poses'") && e.contains("privileged"), "{e}");
+    let e = load("config/skills/test/unlisted_input.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("'qvel'") && e.contains("not listed"), "{e}");
+    let e = load("config/skills/test/no_root_command.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("root_command"), "{e}");
+    let e = load("config/skills/test/old_contract.onnx", &cams(), (320, 240)).err().expect("refused");
+    assert!(e.contains("hit/2") && e.contains("hit/1") && e.contains("re-export"), "{e}");
+}
+
+/// The runtime fills each input as the contract says: inputs_echo.onnx returns qpos of the action
+/// joints as q_ref and (time_since_start, yaw_since_start, last_command yaw rate) as every command.
+#[test]
+fn each_input_reaches_the_model_as_the_contract_says() {
+    let mut s = load("config/skills/test/inputs_echo.onnx", &cams(), (320, 240)).expect("echo skill");
+    let rj = robot_joints();
+    let mut st = RobotState::zeroed();
+    st.imu_quat_wxyz = [1.0, 0.0, 0.0, 0.0];
+    st.imu_gyro_rad_s = [0.0, 0.0, 0.5];
+    for (i, q) in st.q_rad.iter_mut().enumerate().take(29) {
+        *q = 0.01 * i as f64;
+    }
+    s.activate(None);
+    // 1 s of 25 Hz steps from sim time 2 s, turning at 0.5 rad/s; the last one asks for a chunk.
+    let mut out = vec![0.0; s.chunk_values()];
+    for k in 0..=25u64 {
+        st.header.sim_time_ns = 2_000_000_000 + k * 40_000_000;
+        s.set_last_command([0.1, 0.0, 0.3]);
+        let chunk = if k == 25 { Some(&mut out[..]) } else { None };
+        s.step(50 + k, &st, None, chunk).unwrap();
+    }
+    let na = s.contract.action_joints.len();
+    for (j, name) in s.contract.action_joints.iter().enumerate() {
+        let r = rj.iter().position(|n| n == name).unwrap();
+        assert!((out[49 * na + j] - st.q_rad[r]).abs() < 1e-6, "{name}: {} vs {}", out[49 * na + j], st.q_rad[r]);
+    }
+    let cmd = &out[50 * na..50 * na + 3];
+    assert!((cmd[0] - 1.0).abs() < 1e-6, "time_since_start {}", cmd[0]);
+    assert!((cmd[1] - 0.5).abs() < 1e-6, "yaw_since_start {}", cmd[1]);
+    assert!((cmd[2] - 0.3).abs() < 1e-6, "last_command yaw rate {}", cmd[2]);
 }
 
 #[test]
