@@ -66,8 +66,14 @@ pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Optio
     Ok(Resolved { path, pipeline, text, top })
 }
 
+/// The learned skills' folder when `[skills] hit_models_dir` is not given: the committed models.
+pub const LEARNED_SKILLS_DIR: &str = "config/skills/learned";
+
 /// `skills.backend = "hit"`: every `[hit] skills` entry becomes the ONNX model
-/// `<skills.hit_models_dir>/<name>.onnx` (the scripted expert's script and parameters dropped).
+/// `<skills.hit_models_dir>/<name>.onnx` (the scripted expert's script and parameters dropped; its
+/// arm gains kept: the learned skill imitates an expert that ran with them), and the pipeline gets
+/// what the models need from `<dir>/skills.toml` ([`apply_skills_manifest`]: camera size, command
+/// source), so `--set skills.backend=hit` alone runs them.
 fn resolve_skills_backend(value: &mut toml::Value, root: &Path) -> Result<(), String> {
     let Some(sel) = value.get("skills").and_then(|s| s.as_table()).cloned() else { return Ok(()) };
     let backend = sel.get("backend").and_then(|b| b.as_str()).unwrap_or("scripted").to_string();
@@ -76,7 +82,7 @@ fn resolve_skills_backend(value: &mut toml::Value, root: &Path) -> Result<(), St
         "hit" => {}
         other => return Err(format!("skills.backend: unknown backend '{other}' (scripted | hit)")),
     }
-    let dir = sel.get("hit_models_dir").and_then(|d| d.as_str()).unwrap_or("build/hit/skills").to_string();
+    let dir = sel.get("hit_models_dir").and_then(|d| d.as_str()).unwrap_or(LEARNED_SKILLS_DIR).to_string();
     let skills = value
         .get_mut("hit")
         .and_then(|h| h.get_mut("skills"))
@@ -94,6 +100,22 @@ fn resolve_skills_backend(value: &mut toml::Value, root: &Path) -> Result<(), St
         t.retain(|k, _| k == "name" || k.starts_with("arm_"));
         t.insert("backend".into(), toml::Value::String("onnx".into()));
         t.insert("model".into(), toml::Value::String(model));
+    }
+    apply_skills_manifest(value, &root.join(&dir))
+}
+
+/// `<dir>/skills.toml` (written by scripts/hit/train_skills.py beside the models): its `[set]`
+/// table, dotted pipeline keys → values (e.g. `"cameras.width_px" = 128`, `"tracker.command_source"
+/// = "skill"`), applied over the pipeline. A folder without one changes nothing more: the hit
+/// service still checks each model's contract against the pipeline and names any mismatch.
+fn apply_skills_manifest(value: &mut toml::Value, dir: &Path) -> Result<(), String> {
+    let path = dir.join("skills.toml");
+    let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+    let m: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: TOML syntax error: {e}", path.display()))?;
+    let Some(set) = m.get("set") else { return Ok(()) };
+    let set = set.as_table().ok_or_else(|| format!("{}: `set` must be a table of dotted pipeline keys", path.display()))?;
+    for (k, v) in set {
+        apply_set(value, &format!("{k}={v}")).map_err(|e| format!("{}: set {k}: {e}", path.display()))?;
     }
     Ok(())
 }
@@ -163,6 +185,27 @@ mod tests {
             assert_eq!(s["backend"].as_str(), Some("onnx"));
             assert!(s.get("script").is_none() && s.get("params").is_none());
         }
+        // The folder's skills.toml sets what the models need.
+        std::fs::write(dir.join("skills.toml"), "[set]\n\"cameras.width_px\" = 128\n\"cameras.height_px\" = 96\n\"tracker.command_source\" = \"skill\"\n").unwrap();
+        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into(), format!("skills.hit_models_dir=\"{}\"", dir.display())], None, None).unwrap();
+        let c = r.pipeline.cameras.unwrap();
+        assert_eq!((c.width_px, c.height_px), (128, 96));
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn skills_backend_hit_alone_takes_the_committed_models() {
+        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into()], None, None);
+        let names = ["push", "pick", "place"];
+        if names.iter().all(|n| root().join(LEARNED_SKILLS_DIR).join(format!("{n}.onnx")).exists()) {
+            let r = r.unwrap();
+            let v: toml::Value = toml::from_str(&r.text).unwrap();
+            for s in v["hit"]["skills"].as_array().unwrap() {
+                assert!(s["model"].as_str().unwrap().starts_with(LEARNED_SKILLS_DIR), "{s}");
+            }
+        } else {
+            let e = r.err().unwrap();
+            assert!(e.contains(LEARNED_SKILLS_DIR), "{e}");
+        }
     }
 }

@@ -135,5 +135,5 @@ fn default_skills_backend() -> String {
     "scripted".into()
 }
 fn default_hit_models_dir() -> PathBuf {
-    "build/hit/skills".into()
+    "config/skills/learned".into()
 }
