@@ -114,6 +114,7 @@ enum Prim {
     Contact { a: String, b: String, min_n: f64 },
     Above { a: String, b: String, dz_m: f64 },
     On { a: String, b: String },
+    OnWhole { a: String, b: String },
     NearXy { a: String, b: String, d_m: f64 },
     FarXy { a: String, b: String, d_m: f64 },
     ZBelow { a: String, z_m: f64 },
@@ -176,6 +177,10 @@ fn parse_cond(text: &str) -> Result<Cond, CheckError> {
             want(2)?;
             Prim::On { a: s(0), b: s(1) }
         }
+        "on_whole" => {
+            want(2)?;
+            Prim::OnWhole { a: s(0), b: s(1) }
+        }
         "near_xy" => {
             want(3)?;
             Prim::NearXy { a: s(0), b: s(1), d_m: num(args[2])? }
@@ -212,6 +217,32 @@ fn yaw_of(q: &[f64; 4]) -> f64 {
 
 fn norm3(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// `a` rests on `b`'s top face: its bottom within 3 cm of it and moving slower than 0.1 m/s.
+fn rests_on(a: &BodyState, b: &BodyState) -> bool {
+    (z_extent(a).0 - z_extent(b).1).abs() < 0.03 && norm3(&a.lin_vel_in_world_m_s) < 0.1
+}
+
+/// Every corner of box `a` (rotated into the world, projected on the ground) lies over `b`'s top
+/// face (`b`'s half extents about its centre, in `b`'s yaw frame): the whole footprint, not the centre.
+fn footprint_inside(a: &BodyState, b: &BodyState) -> bool {
+    let [w, x, y, z] = a.quat_wxyz;
+    // First two rows of R(q_a): world x, y of each body axis.
+    let r = [[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)], [
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+    ]];
+    let yaw = yaw_of(&b.quat_wxyz);
+    let h = a.half_extents_m;
+    (0..8).all(|k| {
+        let s = [if k & 1 == 0 { -1.0 } else { 1.0 }, if k & 2 == 0 { -1.0 } else { 1.0 }, if k & 4 == 0 { -1.0 } else { 1.0 }];
+        let c = |row: &[f64; 3]| (0..3).map(|i| row[i] * s[i] * h[i]).sum::<f64>();
+        let (dx, dy) = (a.pos_in_world_m[0] + c(&r[0]) - b.pos_in_world_m[0], a.pos_in_world_m[1] + c(&r[1]) - b.pos_in_world_m[1]);
+        let (lx, ly) = (dx * yaw.cos() + dy * yaw.sin(), -dx * yaw.sin() + dy * yaw.cos());
+        lx.abs() <= b.half_extents_m[0] && ly.abs() <= b.half_extents_m[1]
+    })
 }
 
 /// Height of a box body's bottom and top faces (world z), from its centre and half extents rotated
@@ -291,7 +322,7 @@ impl Conditions {
                         }
                         vec![]
                     }
-                    Prim::Above { a, b, .. } | Prim::On { a, b } | Prim::NearXy { a, b, .. } | Prim::FarXy { a, b, .. } => vec![a, b],
+                    Prim::Above { a, b, .. } | Prim::On { a, b } | Prim::OnWhole { a, b } | Prim::NearXy { a, b, .. } | Prim::FarXy { a, b, .. } => vec![a, b],
                     Prim::ZBelow { a, .. } | Prim::ZAbove { a, .. } | Prim::Still { a } => vec![a],
                     Prim::Named(_) => vec![],
                 };
@@ -321,6 +352,10 @@ impl Conditions {
             Prim::Contact { a, b, min_n } => w.contact_n(a, b).is_some_and(|f| f > *min_n),
             Prim::Above { a, b, dz_m } => match (w.body(a), w.body(b)) {
                 (Some(a), Some(b)) => z_extent(a).0 > z_extent(b).1 + dz_m,
+                _ => false,
+            },
+            Prim::OnWhole { a, b } => match (w.body(a), w.body(b)) {
+                (Some(a), Some(b)) => rests_on(a, b) && footprint_inside(a, b),
                 _ => false,
             },
             Prim::On { a, b } => match (w.body(a), w.body(b)) {
@@ -509,6 +544,27 @@ mod tests {
         assert_eq!(k.truth("pick", &world(0.08, 5.0, 5.0)), Some(Truth::Failed));
         assert_eq!(k.truth("place", &up), None);
         assert_eq!(k.truth("push", &up), Some(Truth::NotYet));
+    }
+
+    #[test]
+    fn on_whole_needs_the_whole_footprint_over_the_top_face_not_only_the_centre() {
+        let c = Conditions::parse(&table(&[("centre", &["on(bag, table_a)"]), ("whole", &["on_whole(bag, table_a)"])])).unwrap();
+        // Table A spans x 0.2…0.8; the bag is 0.2 long. Centre at 0.75: its front 5 cm overhang.
+        let mut w = world(0.78, 0.0, 0.0);
+        w.bodies[2].pos_in_world_m[0] = 0.75;
+        assert!(c.holds("centre", &w) && !c.holds("whole", &w));
+        w.bodies[2].pos_in_world_m[0] = 0.65;
+        assert!(c.holds("centre", &w) && c.holds("whole", &w));
+        // Turned 90° about z: now 0.24 along x, so its corner reaches 0.77 — still over; at 0.7, not.
+        let (sh, ch) = (std::f64::consts::FRAC_PI_4.sin(), std::f64::consts::FRAC_PI_4.cos());
+        w.bodies[2].quat_wxyz = [ch, 0.0, 0.0, sh];
+        assert!(c.holds("whole", &w));
+        w.bodies[2].pos_in_world_m[0] = 0.7;
+        assert!(c.holds("centre", &w) && !c.holds("whole", &w));
+        // Moving: not resting.
+        w.bodies[2].pos_in_world_m[0] = 0.5;
+        w.bodies[2].lin_vel_in_world_m_s = [0.3, 0.0, 0.0];
+        assert!(!c.holds("whole", &w));
     }
 
     #[test]
