@@ -1,6 +1,8 @@
-"""The HIT skill contract: the ONNX metadata keys services/mid/hit reads, and the G1's default joint sets.
+"""The HIT skill contract "hit/2": the ONNX metadata keys services/mid/hit reads, the inputs a skill model may
+take (ALLOWED_INPUTS) and the outputs it must give (OUTPUTS), and the G1's default joint sets.
 
-No torch here: scripts/hit/make_test_models.py and the tests use this with only `onnx` installed.
+No torch, numpy or onnx here: make_test_models.py, verify_onnx.py (numpy + onnxruntime only) and the tests
+use it.
 """
 
 from __future__ import annotations
@@ -16,7 +18,53 @@ ROOT = Path(__file__).resolve().parents[2]
 ROBOT_TOML = ROOT / "config/robots/g1_29dof_holosoma.toml"
 LOCO_POLICY_TOML = ROOT / "config/policies/holosoma_g1_29dof_loco.toml"
 
-CONTRACT = "hit/1"
+CONTRACT = "hit/2"
+OLD_CONTRACTS = ("hit/1",)  # refused: normalisation outside the graph, actions only, qpos + image only
+
+
+@dataclass(frozen=True)
+class TensorSpec:
+    """One named graph input or output: its shape (a str dim names a contract size) and its meaning."""
+
+    name: str
+    shape: tuple  # ints, or "n_cam", "H", "W", "n_state", "n_action", "chunk"
+    meaning: str
+
+
+# The inputs a skill model may take (all float32, batch 1). A model takes any subset, in the order
+# `g1rt.inputs` lists; HIT exports take all of them, in this order. Each is measured or computed on the robot
+# (no privileged simulator state): the runtime refuses, by name, any other input (object_poses, base_pos, …).
+ALLOWED_INPUTS: tuple[TensorSpec, ...] = (
+    TensorSpec("image", (1, "n_cam", 3, "H", "W"),
+               "RGB in [0, 1], cameras in g1rt.cameras order (ImageNet normalisation inside the model)"),
+    TensorSpec("qpos", (1, "n_state"), "measured joint positions, rad, g1rt.state_joints order"),
+    TensorSpec("qvel", (1, "n_state"), "measured joint velocities, rad/s, g1rt.state_joints order"),
+    TensorSpec("gyro", (1, 3), "pelvis IMU angular velocity in the IMU frame, rad/s"),
+    TensorSpec("gravity", (1, 3), "unit gravity direction in the IMU frame: R(q_imu)ᵀ·(0, 0, −1)"),
+    TensorSpec("yaw_since_start", (1, 1),
+               "yaw turned since the skill started, rad: integral of ω_imu · (R(q_imu)ᵀ·(0, 0, 1)) dt, trapezoid "
+               "rule over the 25 Hz steps the skill was stepped at, 0 at its first step"),
+    TensorSpec("last_command", (1, 3),
+               "(vx m/s, vy m/s, yaw rate rad/s) the skill layer published at the previous 25 Hz step; 0 at the "
+               "skill's first step"),
+    TensorSpec("time_since_start", (1, 1), "s since the skill's first step (0 at it)"),
+)
+ALLOWED_INPUT_NAMES: tuple[str, ...] = tuple(s.name for s in ALLOWED_INPUTS)
+# What a skill model outputs (float32, in this order, exactly these): everything the skill layer publishes,
+# per chunk step k = k / rate_hz s after the query's state, in SI units (de-normalised inside the graph).
+OUTPUTS: tuple[TensorSpec, ...] = (
+    TensorSpec("actions", (1, "chunk", "n_action"), "q_ref of the g1rt.action_joints, rad"),
+    TensorSpec("root_command", (1, "chunk", 3),
+               "root motion goal (vx m/s, vy m/s in the pelvis heading frame, yaw rate rad/s)"),
+)
+OUTPUT_NAMES: tuple[str, ...] = tuple(s.name for s in OUTPUTS)
+HIT_INPUTS: tuple[str, ...] = ALLOWED_INPUT_NAMES  # what scripts/hit's HIT takes: all of them, in table order
+INPUT_IMAGE = "image"
+INPUT_QPOS = "qpos"
+OUTPUT_ACTIONS = "actions"
+OUTPUT_ROOT_COMMAND = "root_command"
+ROOT_COMMAND_DIM = 3  # vx m/s, vy m/s, yaw rate rad/s
+
 # Every key services/mid/hit reads (all values strings; JSON where structured).
 KEYS = (
     "g1rt.contract",
@@ -26,19 +74,63 @@ KEYS = (
     "g1rt.state_joints",
     "g1rt.action_joints",
     "g1rt.joint_mask",
-    "g1rt.qpos_mean",
-    "g1rt.qpos_std",
-    "g1rt.action_mean",
-    "g1rt.action_std",
+    "g1rt.inputs",
+    "g1rt.outputs",
     "g1rt.chunk",
     "g1rt.rate_hz",
     "g1rt.made_by",
 )
-INPUT_QPOS = "qpos"
-INPUT_IMAGE = "image"
-OUTPUT_ACTIONS = "actions"
-DEFAULT_CAMERAS = ["cam_left", "cam_right"]
+# Optional, for information only (the runtime ignores it): the statistics baked into the graph, one JSON
+# object {name: {"mean": [...], "std": [...]}} per normalised input and per output.
+STATS_KEY = "g1rt.stats"
+# hit/1's normalisation keys: under hit/2 the normalisation is inside the graph, so a model carrying them is
+# refused (the runtime would otherwise be tempted to normalise twice).
+REMOVED_KEYS = ("g1rt.qpos_mean", "g1rt.qpos_std", "g1rt.action_mean", "g1rt.action_std")
+REEXPORT_HINT = ("hit/2 models take raw SI inputs by name (g1rt.inputs) and output actions and root_command, with "
+                 "the normalisation inside the graph: retrain with scripts/hit/train.py (it exports hit/2; "
+                 "scripts/hit/train_skills.py for a task's skills), or re-export a hit/2 checkpoint with "
+                 ".venv-hit/bin/python scripts/hit/export.py --checkpoint CKPT --out FILE")
 STD_MIN = 1e-2  # std clipped at or above this (hit_act.md)
+
+
+def input_spec(name: str) -> TensorSpec:
+    """The allowed input `name`'s spec; ValueError naming it (and what is allowed) otherwise."""
+    for s in ALLOWED_INPUTS:
+        if s.name == name:
+            return s
+    raise ValueError(f"input {name!r} is not an allowed skill input (allowed, by name: {list(ALLOWED_INPUT_NAMES)}; "
+                     "simulator state such as object or base poses is privileged and never a skill input)")
+
+
+def check_inputs(names) -> None:
+    """ValueError naming every input that is not in ALLOWED_INPUTS, or is listed twice."""
+    names = list(names)
+    bad = [n for n in names if n not in ALLOWED_INPUT_NAMES]
+    if bad:
+        raise ValueError(f"inputs {bad} are not allowed skill inputs (allowed, by name: {list(ALLOWED_INPUT_NAMES)}; "
+                         "simulator state such as object or base poses is privileged and never a skill input)")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"inputs {dup} are listed more than once")
+    if not names:
+        raise ValueError("a skill model takes at least one input")
+
+
+def shape_of(spec: TensorSpec, *, n_cam: int, hw, n_state: int, n_action: int = 0, chunk: int = 50) -> list[int]:
+    """The concrete shape of an input or output spec for a contract's sizes."""
+    sizes = {"n_cam": n_cam, "H": int(hw[0]), "W": int(hw[1]), "n_state": n_state, "n_action": n_action,
+             "chunk": chunk}
+    return [sizes[d] if isinstance(d, str) else int(d) for d in spec.shape]
+
+
+def input_width(name: str, n_state: int) -> int:
+    """Width of a non-image input (the last dim of its [1, width] shape)."""
+    if name == INPUT_IMAGE:
+        raise ValueError("image is not a flat input")
+    return shape_of(input_spec(name), n_cam=1, hw=(1, 1), n_state=n_state)[-1]
+
+
+DEFAULT_CAMERAS = ["cam_left", "cam_right"]
 
 
 def robot_joints() -> list[str]:
@@ -142,25 +234,29 @@ class Contract:
     state_joints: list[str]
     action_joints: list[str]
     joint_mask: list[int]
-    qpos_mean: list[float]
-    qpos_std: list[float]
-    action_mean: list[float]
-    action_std: list[float]
+    inputs: list[str] = field(default_factory=lambda: list(HIT_INPUTS))
+    outputs: list[str] = field(default_factory=lambda: list(OUTPUT_NAMES))
     chunk: int = 50
     rate_hz: float = 25.0
     made_by: str = field(default_factory=command_line)
+    stats: dict | None = None  # {name: {"mean": [...], "std": [...]}}: written as g1rt.stats, for information
 
     def check(self) -> None:
-        s, a = len(self.state_joints), len(self.action_joints)
-        assert len(self.qpos_mean) == s and len(self.qpos_std) == s, "qpos stats must have state_dim entries"
-        assert len(self.action_mean) == a and len(self.action_std) == a, "action stats must have action_dim entries"
-        assert len(self.joint_mask) == a, "joint_mask must have action_dim entries"
-        assert len(self.image_hw) == 2 and len(self.cameras) >= 1
+        """ValueError naming what is inconsistent (a not-allowed input first)."""
+        check_inputs(self.inputs)
+        if list(self.outputs) != list(OUTPUT_NAMES):
+            raise ValueError(f"outputs {list(self.outputs)}: a hit/2 skill outputs exactly {list(OUTPUT_NAMES)}")
+        if len(self.joint_mask) != len(self.action_joints):
+            raise ValueError(f"joint_mask has {len(self.joint_mask)} entries for {len(self.action_joints)} action joints")
+        if any(int(v) not in (0, 1) for v in self.joint_mask):
+            raise ValueError(f"joint_mask must be 0/1, got {self.joint_mask}")
+        if len(self.image_hw) != 2 or not self.cameras:
+            raise ValueError(f"need image_hw [H, W] and at least one camera (got {self.image_hw}, {self.cameras})")
 
     def metadata(self) -> dict[str, str]:
         self.check()
         rate = self.rate_hz
-        return {
+        md = {
             "g1rt.contract": CONTRACT,
             "g1rt.skill": self.skill,
             "g1rt.cameras": json.dumps(self.cameras),
@@ -168,28 +264,37 @@ class Contract:
             "g1rt.state_joints": json.dumps(self.state_joints),
             "g1rt.action_joints": json.dumps(self.action_joints),
             "g1rt.joint_mask": json.dumps([int(v) for v in self.joint_mask]),
-            "g1rt.qpos_mean": json.dumps([float(v) for v in self.qpos_mean]),
-            "g1rt.qpos_std": json.dumps([float(v) for v in self.qpos_std]),
-            "g1rt.action_mean": json.dumps([float(v) for v in self.action_mean]),
-            "g1rt.action_std": json.dumps([float(v) for v in self.action_std]),
+            "g1rt.inputs": json.dumps(list(self.inputs)),
+            "g1rt.outputs": json.dumps(list(self.outputs)),
             "g1rt.chunk": str(int(self.chunk)),
             "g1rt.rate_hz": str(int(rate)) if float(rate).is_integer() else repr(float(rate)),
             "g1rt.made_by": self.made_by,
         }
+        if self.stats is not None:
+            md[STATS_KEY] = json.dumps(self.stats, separators=(",", ":"))
+        return md
 
     @classmethod
     def from_metadata(cls, md: dict[str, str]) -> "Contract":
+        """The contract of a model's metadata; ValueError naming what is wrong (a hit/1 model: how to re-export)."""
+        version = md.get("g1rt.contract")
+        if version in OLD_CONTRACTS:
+            raise ValueError(f"g1rt.contract = {version!r}: the runtime needs {CONTRACT!r}. {REEXPORT_HINT}")
         missing = [k for k in KEYS if k not in md]
         if missing:
             raise ValueError(f"missing contract keys {missing}")
-        if md["g1rt.contract"] != CONTRACT:
-            raise ValueError(f"g1rt.contract = {md['g1rt.contract']!r}, expected {CONTRACT!r}")
+        if version != CONTRACT:
+            raise ValueError(f"g1rt.contract = {version!r}, expected {CONTRACT!r}")
+        old = [k for k in REMOVED_KEYS if k in md]
+        if old:
+            raise ValueError(f"hit/1 keys {old} present: under {CONTRACT} the normalisation is inside the graph. "
+                             f"{REEXPORT_HINT}")
         j = lambda k: json.loads(md[k])  # noqa: E731
         c = cls(skill=md["g1rt.skill"], cameras=j("g1rt.cameras"), image_hw=tuple(j("g1rt.image_hw")),
                 state_joints=j("g1rt.state_joints"), action_joints=j("g1rt.action_joints"),
-                joint_mask=j("g1rt.joint_mask"), qpos_mean=j("g1rt.qpos_mean"), qpos_std=j("g1rt.qpos_std"),
-                action_mean=j("g1rt.action_mean"), action_std=j("g1rt.action_std"),
-                chunk=int(md["g1rt.chunk"]), rate_hz=float(md["g1rt.rate_hz"]), made_by=md["g1rt.made_by"])
+                joint_mask=j("g1rt.joint_mask"), inputs=j("g1rt.inputs"), outputs=j("g1rt.outputs"),
+                chunk=int(md["g1rt.chunk"]), rate_hz=float(md["g1rt.rate_hz"]), made_by=md["g1rt.made_by"],
+                stats=json.loads(md[STATS_KEY]) if STATS_KEY in md else None)
         c.check()
         return c
 
