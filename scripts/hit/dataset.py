@@ -1,25 +1,42 @@
-"""HIT training samples from this project's MCAP recordings (one file = one episode).
+"""HIT training samples from this project's MCAP recordings (one file = one episode), for the hit/2 contract.
 
 Topics (../shared/reference/interfaces.md, "MCAP topics"):
   /camera/left, /camera/right   foxglove.RawImage (rgb8/bgr8/rgba8/bgra8/mono8) or foxglove.CompressedImage
-  /robot/joint_states           foxglove.JointStates, measured position; names = MJCF joint names
-  /hit/q_ref                    foxglove.JointStates, the skill layer's q_ref (25 Hz)
-  /tracker/motion_goal, /tracker/targets   foxglove.JointStates (fallback action sources)
+  /robot/joint_states           foxglove.JointStates: measured position (→ qpos) and velocity (→ qvel), by name
+  /robot/imu                    foxglove.Odometry, one per robot state: pose.orientation = the IMU quaternion
+                                (x, y, z, w), angular_velocity = gyro in the IMU frame, rad/s
+  /hit/q_ref                    foxglove.JointStates, the skill layer's q_ref at 25 Hz (→ actions)
+  /hit/root_command             foxglove.Odometry at 25 Hz, same timestamps as /hit/q_ref: linear_velocity =
+                                (vx, vy, 0) m/s, angular_velocity = (0, 0, yaw rate) rad/s (→ root_command)
+  /supervisor/events            foxglove.Log: step_start / step_end (per-skill segments)
+
+In demonstrations recorded with noise injection (DART) /hit/q_ref and /hit/root_command hold the expert's
+clean outputs while the executed ones were perturbed: the labels come from these two topics only.
 
 Time is the message's own `timestamp` (sim time); `log_time` (wall) only where a message has none.
-A sample pairs the two frames at time t (right frame = the one nearest t, within `pair_tol_s`), the joint
-state at t (linear interpolation) and the action chunk: the action topic at t + k/rate_hz, k = 0..chunk-1
-(linear interpolation between its messages). Steps past the recording's end, or where a joint has no
-position in the message (the recorder leaves masked joints out), are marked invalid and left out of
-the loss (ACT's `is_pad`). Joints are picked by name, so the message's joint order doesn't matter.
+
+A sample is taken at each 25 Hz step time t of a skill segment (the /hit/q_ref timestamps inside it; a
+whole-episode read is one segment from the recording's start; t_first = the segment's first step):
+  image             per camera the latest frame at or before t (what the skill layer had), at most
+                    `frame_max_age_s` old
+  qpos, qvel        /robot/joint_states at t (linear interpolation), by joint name
+  gyro              /robot/imu angular velocity at t (linear interpolation)
+  gravity           R(q_imu(t))ᵀ·(0, 0, −1), q_imu normalised-lerped between its neighbours
+  yaw_since_start   Σ trapezoid of ω_imu · (R(q_imu)ᵀ·(0, 0, 1)) over the segment's step times, 0 at t_first
+  time_since_start  t − t_first
+  last_command      /hit/root_command at t − 1/rate_hz (the previous step's); zeros at t_first
+  actions[k]        /hit/q_ref at t + k/rate_hz, k = 0..chunk−1
+  root_command[k]   /hit/root_command at t + k/rate_hz
+Chunk steps past the segment's end (or the recording's), or where q_ref has no position for a joint (the
+recorder leaves masked joints out), are NaN = invalid and left out of the loss (ACT's `is_pad`).
 
 Per-skill episodes (task pipelines, e.g. task-g1): `/supervisor/events` (foxglove.Log, `message` = one JSON
 object) has `step_start` {step, skill, hit_skill, sim_time_s, plan_no} and `step_end` {skill, verdict,
 ground_truth, duration_s, sim_time_s}; `step_segments` turns them into the sim-time intervals each step was
 active, `skill_intervals` picks one skill's (by default only steps whose step_end says ground_truth
-"completed"), and `read_episode(..., intervals=...)` keeps only the samples inside them, with chunk steps
-past the segment's end invalid (the next skill's actions are not this skill's) and the feature-loss frame
-clamped to the segment. `read_skill_episodes` does this over many recordings with clear errors.
+"completed"), and `read_episode(..., intervals=...)` keeps only the samples inside them, each interval its
+own segment (its own t_first), with the feature-loss frame clamped to the segment. `read_skill_episodes`
+does this over many recordings with clear errors.
 
 Decoding uses the schemas stored in the file (mcap-protobuf-support), so no generated classes are needed.
 Only numpy, mcap and mcap-protobuf-support are imported here (torch stays in train.py).
@@ -33,9 +50,16 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_CAMERA_TOPICS = {"cam_left": "/camera/left", "cam_right": "/camera/right"}
-ACTION_TOPICS = ("/hit/q_ref", "/tracker/motion_goal", "/tracker/targets")
 JOINT_TOPIC = "/robot/joint_states"
+IMU_TOPIC = "/robot/imu"
+Q_REF_TOPIC = "/hit/q_ref"
+ROOT_COMMAND_TOPIC = "/hit/root_command"
 EVENTS_TOPIC = "/supervisor/events"
+# The non-image inputs the reader produces (contract.ALLOWED_INPUTS' names), in contract order.
+PROPRIO_INPUTS = ("qpos", "qvel", "gyro", "gravity", "yaw_since_start", "last_command", "time_since_start")
+RECORD_AGAIN = ("record it again with the current recorder (scripts/start PIPELINE --record FILE, "
+                "scripts/eval task-g1 --record-demos DIR): it writes the hit/2 topics")
+FRAME_AT_TOL_S = 1e-3  # a frame stamped up to this much after a step still counts as "at" it
 
 
 class DatasetError(ValueError):
@@ -89,11 +113,12 @@ def _resize(img: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     return np.asarray(Image.fromarray(img).resize((hw[1], hw[0]), Image.BILINEAR))
 
 
-def _joint_rows(msgs: list[tuple[float, object]], names: list[str], topic: str) -> tuple[np.ndarray, np.ndarray]:
-    """JointStates messages → times (N,), positions (N, len(names)) with NaN where a joint has no position."""
+def _joint_rows(msgs: list[tuple[float, object]], names: list[str], topic: str,
+                fields: tuple[str, ...] = ("position",)) -> tuple[np.ndarray, list[np.ndarray]]:
+    """JointStates messages → times (N,) and per field (N, len(names)), NaN where a joint lacks that field."""
     t = np.empty(len(msgs))
-    q = np.full((len(msgs), len(names)), np.nan)
-    index_cache: dict[tuple, list[int | None]] = {}
+    vals = [np.full((len(msgs), len(names)), np.nan) for _ in fields]
+    index_cache: dict[tuple, list[int]] = {}
     for i, (ts, m) in enumerate(msgs):
         key = tuple(j.name for j in m.joints)
         idx = index_cache.get(key)
@@ -107,10 +132,24 @@ def _joint_rows(msgs: list[tuple[float, object]], names: list[str], topic: str) 
         joints = m.joints
         for c, k in enumerate(idx):
             j = joints[k]
-            if j.HasField("position"):
-                q[i, c] = j.position
+            for f, v in zip(fields, vals):
+                if j.HasField(f):
+                    v[i, c] = getattr(j, f)
     order = np.argsort(t, kind="stable")
-    return t[order], q[order]
+    return t[order], [v[order] for v in vals]
+
+
+def _odometry_rows(msgs: list[tuple[float, object]], what: str) -> tuple[np.ndarray, np.ndarray]:
+    """foxglove.Odometry messages → times (N,) and (N, 10) rows: orientation x, y, z, w; linear velocity
+    x, y, z; angular velocity x, y, z (0 where a field is unset: protobuf's default)."""
+    t = np.empty(len(msgs))
+    v = np.empty((len(msgs), 10))
+    for i, (ts, m) in enumerate(msgs):
+        o, lv, av = m.pose.orientation, m.linear_velocity, m.angular_velocity
+        t[i] = ts
+        v[i] = (o.x, o.y, o.z, o.w, lv.x, lv.y, lv.z, av.x, av.y, av.z)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
 
 
 def interp_rows(t_src: np.ndarray, v_src: np.ndarray, t_query: np.ndarray, tol: float = 1e-6):
@@ -134,24 +173,206 @@ def interp_rows(t_src: np.ndarray, v_src: np.ndarray, t_query: np.ndarray, tol: 
     return out.reshape(*tq.shape, v_src.shape[1])
 
 
+def interp_quat_xyzw(t_src: np.ndarray, q_src: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) x, y, z, w at `t_query` (M,): normalised lerp between the neighbours (the second's
+    sign aligned with the first's); NaN outside the source's time range."""
+    q = np.array(q_src, dtype=np.float64)
+    for i in range(1, len(q)):  # one hemisphere, so neighbouring rows lerp the short way
+        if np.dot(q[i - 1], q[i]) < 0:
+            q[i] = -q[i]
+    out = interp_rows(t_src, q, t_query)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def rot_xyzw(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) x, y, z, w (body → world)."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def world_up_in_imu(q_xyzw: np.ndarray) -> np.ndarray:
+    """R(q)ᵀ·(0, 0, 1) (..., 3): the world's up axis in the IMU frame (its gravity direction is the negative)."""
+    return rot_xyzw(q_xyzw)[..., 2, :]
+
+
+def yaw_since_start(times_s: np.ndarray, yaw_rate_rad_s: np.ndarray, segment: np.ndarray) -> np.ndarray:
+    """(N,) trapezoid integral of the yaw rate over each segment's step times, 0 at its first step."""
+    out = np.zeros(len(times_s))
+    for i in range(1, len(times_s)):
+        if segment[i] == segment[i - 1]:
+            out[i] = out[i - 1] + 0.5 * (yaw_rate_rad_s[i - 1] + yaw_rate_rad_s[i]) * (times_s[i] - times_s[i - 1])
+    return out
+
+
 @dataclass
 class Episode:
     path: str
-    times: np.ndarray  # (N,) sample times, s (sim time)
+    times: np.ndarray  # (N,) sample times = the skill layer's 25 Hz step times, s (sim time)
     images: np.ndarray  # (N, n_cam, H, W, 3) uint8
-    qpos: np.ndarray  # (N, state_dim) float32, raw (rad)
-    actions: np.ndarray  # (N, chunk, action_dim) float32, raw; NaN where invalid
-    future: np.ndarray  # (N,) index of the frame `future_steps` action steps later (clamped to the last)
-    action_topic: str
-    segment: np.ndarray | None = None  # (N,) index into `intervals` of each sample (cropped episodes)
-    intervals: list[tuple[float, float]] | None = None  # the sim-time intervals kept, s
+    inputs: dict[str, np.ndarray]  # PROPRIO_INPUTS name → (N, width) float32, raw SI (rad, rad/s, s, m/s)
+    actions: np.ndarray  # (N, chunk, action_dim) float32, rad; NaN where invalid
+    root_command: np.ndarray  # (N, chunk, 3) float32 (vx m/s, vy m/s, yaw rate rad/s); NaN where invalid
+    future: np.ndarray  # (N,) index of the sample `future_steps` action steps later (clamped to its segment's last)
+    segment: np.ndarray  # (N,) index of each sample's segment (into `intervals`; 0 for a whole episode)
+    intervals: list[tuple[float, float]] | None = None  # the sim-time intervals kept, s (None: the whole recording)
 
     def __len__(self) -> int:
         return len(self.times)
 
     @property
+    def qpos(self) -> np.ndarray:
+        return self.inputs["qpos"]
+
+    @property
     def valid(self) -> np.ndarray:
         return np.isfinite(self.actions)
+
+
+@dataclass
+class _Streams:
+    """What read_episode takes from a recording, as arrays (times sorted)."""
+
+    joint_t: np.ndarray
+    joint_q: np.ndarray
+    joint_qd: np.ndarray
+    imu_t: np.ndarray
+    imu: np.ndarray  # (N, 10) odometry rows
+    q_ref_t: np.ndarray
+    q_ref: np.ndarray
+    root_t: np.ndarray
+    root: np.ndarray  # (N, 3) vx, vy, yaw rate
+    frames: list[tuple[str, np.ndarray, list[np.ndarray]]]  # per camera: topic, times, frames ([]: no cameras)
+
+
+def _check_topics(path: str, present: dict[str, str], camera_topics: list[str], allow_missing_cameras: bool) -> bool:
+    """DatasetError naming a missing or mistyped topic and the fix; returns whether the cameras are there."""
+    need = {JOINT_TOPIC: ("JointStates", "joint states"),
+            IMU_TOPIC: ("Odometry", "the IMU: gyro, gravity and yaw_since_start"),
+            Q_REF_TOPIC: ("JointStates", "the skill layer's q_ref: the action labels"),
+            ROOT_COMMAND_TOPIC: ("Odometry", "the skill layer's root motion goal: the root_command labels and "
+                                             "last_command")}
+    for topic, (schema, what) in need.items():
+        if topic not in present:
+            raise DatasetError(f"{path}: no {topic} ({what}); this recording predates the hit/2 skill inputs: "
+                               f"{RECORD_AGAIN}; topics: {sorted(present)}")
+        if not present[topic].endswith(schema):
+            raise DatasetError(f"{path}: {topic} has schema {present[topic]}, expected foxglove.{schema}")
+    missing_cams = [t for t in camera_topics if t not in present]
+    if missing_cams and not allow_missing_cameras:
+        raise DatasetError(f"{path}: no camera topics {missing_cams} (topics: {sorted(present)}); "
+                           "record with cameras on, or pass allow_missing_cameras / --allow-missing-cameras")
+    return not missing_cams
+
+
+def _read_streams(path: str, state_joints: list[str], action_joints: list[str], camera_topics: list[str],
+                  allow_missing_cameras: bool, keep_frame) -> _Streams:
+    """Every message read_episode uses (frames only where `keep_frame(t)`), as arrays; errors name the topic."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        if summary is None:
+            raise DatasetError(f"{path}: no MCAP summary (unfinished recording?)")
+        present = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        cams = camera_topics if _check_topics(path, present, camera_topics, allow_missing_cameras) else []
+        msgs: dict[str, list[tuple[float, object]]] = {t: [] for t in (JOINT_TOPIC, IMU_TOPIC, Q_REF_TOPIC,
+                                                                          ROOT_COMMAND_TOPIC)}
+        frames: dict[str, list[tuple[float, np.ndarray]]] = {t: [] for t in cams}
+        for schema, channel, message, proto in reader.iter_decoded_messages(topics=[*msgs, *cams],
+                                                                            log_time_order=False):
+            ts = _stamp_s(proto, message.log_time)
+            if channel.topic in frames:
+                if keep_frame(ts):  # decode (and keep in memory) only the frames wanted
+                    frames[channel.topic].append((ts, decode_image(schema.name, proto)))
+            else:
+                msgs[channel.topic].append((ts, proto))
+    for topic, m in msgs.items():
+        if not m:
+            raise DatasetError(f"{path}: {topic} has no messages")
+    tj, (qj, qdj) = _joint_rows(msgs[JOINT_TOPIC], state_joints, JOINT_TOPIC, ("position", "velocity"))
+    no_vel = [n for c, n in enumerate(state_joints) if np.isnan(qdj[:, c]).all()]
+    if no_vel:
+        raise DatasetError(f"{path}: {JOINT_TOPIC} has no velocity for {no_vel} (the qvel input); {RECORD_AGAIN}")
+    ta, (qa,) = _joint_rows(msgs[Q_REF_TOPIC], action_joints, Q_REF_TOPIC)
+    if not np.isfinite(qa).any():
+        raise DatasetError(f"{path}: {Q_REF_TOPIC} has no positions for the action joints {action_joints}")
+    ti, imu = _odometry_rows(msgs[IMU_TOPIC], IMU_TOPIC)
+    if (np.linalg.norm(imu[:, :4], axis=1) < 1e-6).any():
+        raise DatasetError(f"{path}: {IMU_TOPIC} has a message without an orientation (pose.orientation all 0); "
+                           f"{RECORD_AGAIN}")
+    tr, odo = _odometry_rows(msgs[ROOT_COMMAND_TOPIC], ROOT_COMMAND_TOPIC)
+    per_cam = []
+    for t in cams:
+        fr = sorted(frames[t], key=lambda x: x[0])
+        per_cam.append((t, np.array([x[0] for x in fr]), [x[1] for x in fr]))
+    return _Streams(joint_t=tj, joint_q=qj, joint_qd=qdj, imu_t=ti, imu=imu, q_ref_t=ta, q_ref=qa, root_t=tr,
+                    root=odo[:, [4, 5, 9]], frames=per_cam)
+
+
+def _step_times(path: str, q_ref_t: np.ndarray, iv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The skill layer's step times (/hit/q_ref timestamps) inside the intervals [start, end) and each one's
+    interval index."""
+    k = np.searchsorted(iv[:, 0], q_ref_t, side="right") - 1
+    inside = (k >= 0) & (q_ref_t < iv[np.clip(k, 0, None), 1] - 1e-9)
+    if not inside.any():
+        raise DatasetError(f"{path}: no {Q_REF_TOPIC} step in the intervals {_fmt_intervals(iv)} "
+                           f"({Q_REF_TOPIC} {q_ref_t[0]:.3f}..{q_ref_t[-1]:.3f} s)")
+    return q_ref_t[inside], k[inside]
+
+
+def _frames_at(path: str, times: np.ndarray, per_cam, image_hw, n_cam: int, rate_hz: float,
+               frame_max_age_s: float | None, intervals) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """Per sample time, each camera's latest frame at or before it (within frame_max_age_s; default 1.5
+    frame periods) → images (N, n_cam, H, W, 3) uint8, found (N,) bool, image_hw. Without cameras: black."""
+    if not per_cam:
+        if image_hw is None:
+            raise DatasetError("image_hw is needed when a recording has no cameras")
+        return np.zeros((len(times), n_cam, *image_hw, 3), np.uint8), np.ones(len(times), bool), tuple(image_hw)
+    picks = []
+    for topic, tc, fc in per_cam:
+        if not fc:
+            where = "" if intervals is None else f" in the intervals {_fmt_intervals(intervals)}"
+            raise DatasetError(f"{path}: {topic} has no frames{where}")
+        period = float(np.median(np.diff(tc))) if len(tc) > 1 else 1.0 / rate_hz
+        max_age = 1.5 * period if frame_max_age_s is None else frame_max_age_s
+        k = np.searchsorted(tc, times + FRAME_AT_TOL_S, side="right") - 1
+        ok = (k >= 0) & (times - tc[np.clip(k, 0, None)] <= max_age + 1e-9)
+        picks.append((k, ok, fc))
+    if image_hw is None:
+        image_hw = per_cam[0][2][0].shape[:2]
+    found = np.logical_and.reduce([ok for _, ok, _ in picks])
+    images = np.zeros((len(times), n_cam, *image_hw, 3), np.uint8)
+    for c, (k, _, fc) in enumerate(picks):
+        for i in np.flatnonzero(found):
+            images[i, c] = _resize(fc[k[i]], image_hw)
+    return images, found, tuple(image_hw)
+
+
+def _proprio_inputs(s: _Streams, times: np.ndarray, seg: np.ndarray, first: np.ndarray,
+                    rate_hz: float) -> dict[str, np.ndarray]:
+    """The non-image inputs at the step times (raw SI), as the runtime computes them at those steps."""
+    quat = interp_quat_xyzw(s.imu_t, s.imu[:, :4], times)
+    gyro = interp_rows(s.imu_t, s.imu[:, 7:10], times)
+    up = world_up_in_imu(quat)
+    yaw = yaw_since_start(times, np.sum(gyro * up, axis=-1), seg)
+    t_first = np.array([times[first[k]] for k in seg]) if len(times) else np.zeros(0)
+    last = interp_rows(s.root_t, s.root, times - 1.0 / rate_hz)
+    last[times - t_first < 0.5 / rate_hz] = 0.0  # the segment's first step: nothing published before it
+    return {
+        "qpos": interp_rows(s.joint_t, s.joint_q, times),
+        "qvel": interp_rows(s.joint_t, s.joint_qd, times),
+        "gyro": gyro,
+        "gravity": -up,
+        "yaw_since_start": yaw[:, None],
+        "last_command": last,
+        "time_since_start": (times - t_first)[:, None],
+    }
 
 
 def read_episode(
@@ -162,174 +383,91 @@ def read_episode(
     image_hw: tuple[int, int] | None = None,
     chunk: int = 50,
     rate_hz: float = 25.0,
-    action_topic: str | None = None,
     camera_topics: dict[str, str] | None = None,
-    pair_tol_s: float | None = None,
+    frame_max_age_s: float | None = None,
     future_steps: int | None = None,
     frame_stride: int = 1,
     allow_missing_cameras: bool = False,
     intervals: list[tuple[float, float]] | None = None,
 ) -> Episode:
-    """Reads one recording into memory (frames as uint8).
+    """Reads one recording into memory (frames as uint8): one sample per skill step (module docstring).
 
-    `action_topic` None: the first of /hit/q_ref, /tracker/motion_goal, /tracker/targets present.
-    `allow_missing_cameras`: a recording without camera topics gives black frames at `rate_hz` (to try
-    the pipeline on the recordings that exist before the cameras do); otherwise it is an error.
-    `image_hw` None: the frames' own size (all cameras must agree); else frames are resized to it.
-    `intervals`: [(start_s, end_s), ...] sim-time intervals (e.g. one skill's steps, `skill_intervals`): only
-    samples with start ≤ t < end are kept, chunk steps after `end` are invalid, and the feature-loss frame
-    stays inside the sample's interval. None: the whole recording.
+    `allow_missing_cameras`: a recording without camera topics gives black frames (to try the pipeline on
+    recordings without cameras); otherwise it is an error. `image_hw` None: the frames' own size; else frames
+    are resized to it. `intervals`: [(start_s, end_s), ...] sim-time intervals (e.g. one skill's steps,
+    `skill_intervals`), each a segment: samples at the steps with start ≤ t < end, chunk steps after `end`
+    invalid, the feature-loss frame inside the segment. None: the whole recording, one segment.
+    `frame_stride` keeps every Nth sample (after the inputs are computed over every step).
     """
-    from mcap.reader import make_reader
-    from mcap_protobuf.decoder import DecoderFactory
-
     path = str(path)
-    if intervals is not None:
+    whole = intervals is None
+    if whole:
+        iv = np.array([(-np.inf, np.inf)])
+    else:
         intervals = sorted((float(a), float(b)) for a, b in intervals if b > a)
         if not intervals:
             raise DatasetError(f"{path}: no non-empty interval to read")
         iv = np.array(intervals)
-        margin = 0.5  # s: frames just outside an interval may still pair with one inside
+    margin = 0.5  # s: frames just before an interval may still be the latest at its first step
 
-        def near(ts: float) -> bool:
-            k = int(np.searchsorted(iv[:, 0], ts, side="right")) - 1
-            return (k >= 0 and ts < iv[k, 1] + margin) or (k + 1 < len(iv) and ts > iv[k + 1, 0] - margin)
-    camera_topics = {c: (camera_topics or {}).get(c, camera_topic(c)) for c in cameras}
-    future_steps = chunk if future_steps is None else future_steps
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        if summary is None:
-            raise DatasetError(f"{path}: no MCAP summary (unfinished recording?)")
-        present = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
-        if JOINT_TOPIC not in present:
-            raise DatasetError(f"{path}: no {JOINT_TOPIC} (topics: {sorted(present)})")
-        if action_topic is None:
-            candidates = [t for t in ACTION_TOPICS if t in present]
-            if not candidates:
-                raise DatasetError(f"{path}: none of the action topics {ACTION_TOPICS} (topics: {sorted(present)})")
-        elif action_topic not in present:
-            raise DatasetError(f"{path}: no {action_topic} (topics: {sorted(present)})")
-        else:
-            candidates = [action_topic]
-        missing_cams = [t for t in camera_topics.values() if t not in present]
-        if missing_cams and not allow_missing_cameras:
-            raise DatasetError(f"{path}: no camera topics {missing_cams} (topics: {sorted(present)}); "
-                               "record with cameras on, or pass allow_missing_cameras / --allow-missing-cameras")
-        cam_topics = [] if missing_cams else list(camera_topics.values())
-        frames: dict[str, list[tuple[float, np.ndarray]]] = {t: [] for t in cam_topics}
-        joint_msgs: list[tuple[float, object]] = []
-        action_msgs: dict[str, list[tuple[float, object]]] = {t: [] for t in candidates}
-        wanted = [JOINT_TOPIC, *candidates, *cam_topics]
-        for schema, channel, message, proto in reader.iter_decoded_messages(topics=wanted, log_time_order=False):
-            ts = _stamp_s(proto, message.log_time)
-            if channel.topic in frames:
-                if intervals is None or near(ts):  # decode (and keep in memory) only the frames wanted
-                    frames[channel.topic].append((ts, decode_image(schema.name, proto)))
-            if channel.topic == JOINT_TOPIC:
-                joint_msgs.append((ts, proto))
-            if channel.topic in action_msgs:  # may be the same topic as the joints
-                action_msgs[channel.topic].append((ts, proto))
+    def keep_frame(ts: float) -> bool:
+        k = int(np.searchsorted(iv[:, 0], ts, side="right")) - 1
+        return (k >= 0 and ts < iv[k, 1] + margin) or (k + 1 < len(iv) and ts > iv[k + 1, 0] - margin)
 
-    tj, qj = _joint_rows(joint_msgs, state_joints, JOINT_TOPIC)
-    if len(tj) == 0:
-        raise DatasetError(f"{path}: no {JOINT_TOPIC} messages")
-    # The first candidate whose messages have positions for the action joints (walk-g1's motion_goal has none).
-    empty = []
-    for topic in candidates:
-        ta, qa = _joint_rows(action_msgs[topic], action_joints, topic)
-        if np.isfinite(qa).any():
-            action_topic = topic
-            break
-        empty.append(f"{topic} ({len(ta)} messages)")
-    else:
-        raise DatasetError(f"{path}: no positions for the action joints in {', '.join(empty)}")
-
-    if cam_topics:
-        per_cam = []
-        for t in cam_topics:
-            fr = sorted(frames[t], key=lambda x: x[0])
-            if not fr:
-                where = "" if intervals is None else f" in the intervals {_fmt_intervals(intervals)}"
-                raise DatasetError(f"{path}: {t} has no frames{where}")
-            per_cam.append((np.array([x[0] for x in fr]), [x[1] for x in fr]))
-        t0 = per_cam[0][0]
-        if pair_tol_s is None:
-            period = float(np.median(np.diff(t0))) if len(t0) > 1 else 1.0 / rate_hz
-            pair_tol_s = 0.5 * period
-        if image_hw is None:
-            image_hw = per_cam[0][1][0].shape[:2]
-        times, imgs = [], []
-        for i, ti in enumerate(t0):
-            row = [per_cam[0][1][i]]
-            for tc, fc in per_cam[1:]:
-                k = int(np.argmin(np.abs(tc - ti)))
-                if abs(tc[k] - ti) > pair_tol_s:
-                    row = None
-                    break
-                row.append(fc[k])
-            if row is not None:
-                times.append(ti)
-                imgs.append(np.stack([_resize(r, image_hw) for r in row]))
-        times = np.array(times)
-        images = np.stack(imgs) if imgs else np.zeros((0, len(cameras), *image_hw, 3), np.uint8)
-    else:
-        if image_hw is None:
-            raise DatasetError("image_hw is needed when a recording has no cameras")
-        times = np.arange(tj[0], tj[-1] + 1e-9, 1.0 / rate_hz)
-        images = np.zeros((len(times), len(cameras), *image_hw, 3), np.uint8)
-
-    # Cropped to the intervals (sample times inside one), then every `frame_stride`-th frame.
-    seg = None
-    if intervals is not None:
-        k = np.searchsorted(iv[:, 0], times, side="right") - 1
-        inside = (k >= 0) & (times < iv[np.clip(k, 0, None), 1] - 1e-9)
-        if not inside.any():
-            raise DatasetError(f"{path}: no frame in the intervals {_fmt_intervals(intervals)} "
-                               f"(frames {times[:1]}..{times[-1:]} s)")
-        times, images, seg = times[inside], images[inside], k[inside]
-    sel = np.arange(0, len(times), max(1, frame_stride))
-    times, images = times[sel], images[sel]
-    seg = None if seg is None else seg[sel]
-    # State at t; chunk at t + k/rate_hz (invalid past the end of the sample's interval).
-    qpos = interp_rows(tj, qj, times)
+    topics = [(camera_topics or {}).get(c, camera_topic(c)) for c in cameras]
+    s = _read_streams(path, state_joints, action_joints, topics, allow_missing_cameras, keep_frame)
+    times, seg = _step_times(path, s.q_ref_t, iv)
+    first = {int(k): int(np.flatnonzero(seg == k)[0]) for k in np.unique(seg)}
+    inputs = _proprio_inputs(s, times, seg, first, rate_hz)
+    images, found, image_hw = _frames_at(path, times, s.frames, image_hw, len(cameras), rate_hz, frame_max_age_s,
+                                         None if whole else intervals)
+    # Chunk at t + k/rate_hz (invalid past the end of the sample's interval).
     grid = times[:, None] + np.arange(chunk)[None, :] / rate_hz
-    actions = interp_rows(ta, qa, grid)
-    if seg is not None:
-        actions[grid > iv[seg, 1][:, None] + 1e-6] = np.nan
-    keep = np.isfinite(qpos).all(axis=1) & np.isfinite(actions[:, 0, :]).any(axis=1)
+    actions = interp_rows(s.q_ref_t, s.q_ref, grid)
+    root = interp_rows(s.root_t, s.root, grid)
+    past = grid > iv[seg, 1][:, None] + 1e-6
+    actions[past], root[past] = np.nan, np.nan
+    keep = found & np.isfinite(actions[:, 0, :]).any(axis=1) & np.isfinite(root[:, 0]).all(axis=1)
+    for v in inputs.values():
+        keep &= np.isfinite(v).all(axis=1)
+    keep[np.setdiff1d(np.arange(len(times)), np.arange(0, len(times), max(1, frame_stride)))] = False
     if not keep.any():
-        raise DatasetError(f"{path}: no sample has both a joint state and an action at its time "
-                           f"(frames {times[:1]}..{times[-1:]}, joints {tj[0]:.3f}..{tj[-1]:.3f} s, "
-                           f"actions {ta[0]:.3f}..{ta[-1]:.3f} s)")
-    times, images, qpos, actions = times[keep], images[keep], qpos[keep], actions[keep]
-    # Frame future_steps action steps ahead (nearest; clamped to the last frame of the sample's interval).
-    tf = times + future_steps / rate_hz
-    future = np.clip(np.searchsorted(times, tf - 1e-9, side="left"), 0, len(times) - 1)
-    if seg is not None:
-        seg = seg[keep]
-        last = np.array([np.flatnonzero(seg == s).max() if (seg == s).any() else -1 for s in range(len(iv))])
-        future = np.minimum(future, last[seg])
-    return Episode(path=path, times=times, images=images, qpos=qpos.astype(np.float32),
-                   actions=actions.astype(np.float32), future=future, action_topic=action_topic,
-                   segment=seg, intervals=intervals)
+        raise DatasetError(f"{path}: no step has a frame, a joint state, an IMU reading and both labels at its "
+                           f"time (steps {times[0]:.3f}..{times[-1]:.3f} s, joints {s.joint_t[0]:.3f}.."
+                           f"{s.joint_t[-1]:.3f} s, imu {s.imu_t[0]:.3f}..{s.imu_t[-1]:.3f} s)")
+    times, seg, images = times[keep], seg[keep], images[keep]
+    actions, root = actions[keep], root[keep]
+    inputs = {k: v[keep].astype(np.float32) for k, v in inputs.items()}
+    # The sample future_steps action steps ahead (clamped to the last sample of its segment).
+    ahead_steps = chunk if future_steps is None else future_steps
+    future = np.clip(np.searchsorted(times, times + ahead_steps / rate_hz - 1e-9), 0, len(times) - 1)
+    last = {k: int(np.flatnonzero(seg == k).max()) for k in np.unique(seg)}
+    future = np.minimum(future, np.array([last[k] for k in seg]))
+    return Episode(path=path, times=times, images=images, inputs=inputs, actions=actions.astype(np.float32),
+                   root_command=root.astype(np.float32), future=future, segment=seg,
+                   intervals=None if whole else intervals)
 
 
-def statistics(episodes: list[Episode], std_min: float = 1e-2) -> dict[str, np.ndarray]:
-    """qpos and action mean/std over every sample (actions: every valid step), std clipped ≥ std_min."""
-    q = np.concatenate([e.qpos for e in episodes]).astype(np.float64)
-    a = np.concatenate([e.actions.reshape(-1, e.actions.shape[-1]) for e in episodes]).astype(np.float64)
-    seen = np.isfinite(a).any(axis=0)  # a joint that never has a position: identity (mean 0, std 1)
-    a_mean = np.zeros(a.shape[1])
-    a_std = np.ones(a.shape[1])
-    a_mean[seen] = np.nanmean(a[:, seen], axis=0)
-    a_std[seen] = np.nanstd(a[:, seen], axis=0)
-    return {
-        "qpos_mean": q.mean(axis=0),
-        "qpos_std": np.maximum(q.std(axis=0), std_min),
-        "action_mean": a_mean,
-        "action_std": np.maximum(a_std, std_min),
-    }
+def _mean_std(x: np.ndarray, std_min: float) -> dict[str, np.ndarray]:
+    """Per-column mean and std (std ≥ std_min) over the finite entries; a column never finite: 0 and 1."""
+    x = x.astype(np.float64)
+    seen = np.isfinite(x).any(axis=0)
+    mean, std = np.zeros(x.shape[1]), np.ones(x.shape[1])
+    mean[seen] = np.nanmean(x[:, seen], axis=0)
+    std[seen] = np.maximum(np.nanstd(x[:, seen], axis=0), std_min)
+    return {"mean": mean, "std": std}
+
+
+def statistics(episodes: list[Episode], std_min: float = 1e-2) -> dict[str, dict[str, np.ndarray]]:
+    """{name: {"mean", "std"}} for every non-image input (over every sample) and for `actions` and
+    `root_command` (over every valid chunk step), std clipped ≥ std_min; an action joint that never has a
+    position: mean 0, std 1."""
+    out = {name: _mean_std(np.concatenate([e.inputs[name] for e in episodes]), std_min)
+           for name in episodes[0].inputs}
+    out["actions"] = _mean_std(np.concatenate([e.actions.reshape(-1, e.actions.shape[-1]) for e in episodes]),
+                               std_min)
+    out["root_command"] = _mean_std(np.concatenate([e.root_command.reshape(-1, 3) for e in episodes]), std_min)
+    return out
 
 
 # --- per-skill segments from the task layer's events ------------------------------------------------------
