@@ -8,8 +8,12 @@ CVAE encoder) and a linear action head on the last `chunk` tokens. Training adds
 a linear head on the image-token outputs predicts the (stop-gradient) projected image features of a
 future frame, L2, weight 0.005.
 
-Inputs: `qpos` (B, state_dim), already normalised; `image` (B, n_cam, 3, H, W) RGB in [0, 1]; ImageNet
-normalisation happens inside. Output: `actions` (B, chunk, action_dim), normalised (runtime: a·std + mean).
+Inputs: `proprio` (B, proprio_dim): the concatenation, in `cfg.inputs` order, of the non-image inputs
+(qpos, qvel, gyro, gravity, yaw_since_start, last_command, time_since_start; contract.ALLOWED_INPUTS), each
+already normalised; the proprio token is one Linear over it. `image` (B, n_cam, 3, H, W) RGB in [0, 1];
+ImageNet normalisation happens inside. Output (B, chunk, action_dim + 3): per chunk step the normalised
+actions, then the normalised root_command (vx, vy, yaw rate). export.py wraps the model with the named raw
+inputs and outputs (normalisation inside the graph, hit/2).
 
 Choices of this implementation (not given by the paper): pre-norm transformer blocks with a final
 LayerNorm; the position embedding added to queries and keys in every block (as DETR/ACT do); dropout
@@ -25,6 +29,8 @@ from dataclasses import asdict, dataclass
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+import contract as C
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -47,6 +53,8 @@ class HITConfig:
     backbone_weights: str | None = None
     frozen_bn: bool | None = None  # None: frozen exactly when backbone_weights is given
     feature_loss_weight: float = 0.005
+    inputs: tuple[str, ...] = C.HIT_INPUTS  # graph inputs in order (contract names); image plus the proprio ones
+    command_dim: int = C.ROOT_COMMAND_DIM  # root_command dims predicted after the actions per chunk step
 
     @staticmethod
     def paper(**kw) -> "HITConfig":
@@ -62,6 +70,7 @@ class HITConfig:
         d = asdict(self)
         d["image_hw"] = list(self.image_hw)
         d["tiny_channels"] = list(self.tiny_channels)
+        d["inputs"] = list(self.inputs)
         return d
 
     @staticmethod
@@ -69,7 +78,29 @@ class HITConfig:
         d = dict(d)
         d["image_hw"] = tuple(d["image_hw"])
         d["tiny_channels"] = tuple(d.get("tiny_channels", (16, 32, 64, 64)))
+        d["inputs"] = tuple(d.get("inputs", C.HIT_INPUTS))
         return HITConfig(**d)
+
+    @property
+    def proprio_inputs(self) -> list[str]:
+        """The non-image inputs, in order: what the proprio token is made of."""
+        return [n for n in self.inputs if n != C.INPUT_IMAGE]
+
+    @property
+    def proprio_dim(self) -> int:
+        return sum(C.input_width(n, self.state_dim) for n in self.proprio_inputs)
+
+    @property
+    def out_dim(self) -> int:
+        """Per chunk step: action_dim actions, then command_dim root_command values."""
+        return self.action_dim + self.command_dim
+
+    def check(self) -> None:
+        C.check_inputs(self.inputs)
+        if C.INPUT_IMAGE not in self.inputs:
+            raise ValueError(f"inputs {list(self.inputs)}: HIT needs 'image'")
+        if not self.proprio_inputs:
+            raise ValueError(f"inputs {list(self.inputs)}: HIT needs at least one non-image input (its proprio token)")
 
 
 def _norm_layer(frozen: bool):
@@ -163,11 +194,12 @@ class Block(nn.Module):
 class HIT(nn.Module):
     def __init__(self, cfg: HITConfig):
         super().__init__()
+        cfg.check()
         self.cfg = cfg
         d = cfg.hidden
         self.backbone, c = build_backbone(cfg)
         self.input_proj = nn.Conv2d(c, d, kernel_size=1)
-        self.proprio = nn.Linear(cfg.state_dim, d)
+        self.proprio = nn.Linear(cfg.proprio_dim, d)
         fh, fw = self.feature_hw()
         self.n_img = fh * fw * cfg.n_cam
         self.register_buffer("img_pos", sine_pos_2d(fh, fw * cfg.n_cam, d), persistent=False)
@@ -179,7 +211,7 @@ class HIT(nn.Module):
         nn.init.normal_(self.query_pos, std=0.02)
         self.blocks = nn.ModuleList(Block(d, cfg.heads, cfg.ff, cfg.dropout) for _ in range(cfg.layers))
         self.ln_f = nn.LayerNorm(d)
-        self.action_head = nn.Linear(d, cfg.action_dim)
+        self.action_head = nn.Linear(d, cfg.out_dim)
         self.feature_head = nn.Linear(d, d)
         self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN).view(1, 1, 3, 1, 1), persistent=False)
         self.register_buffer("img_std", torch.tensor(IMAGENET_STD).view(1, 1, 3, 1, 1), persistent=False)
@@ -203,27 +235,33 @@ class HIT(nn.Module):
         f = f.reshape(b, n, d, fh, fw).permute(0, 2, 3, 1, 4).reshape(b, d, fh, n * fw)
         return f.flatten(2).transpose(1, 2)  # (B, fh·n·fw, d), row-major over the side-by-side grid
 
-    def trunk(self, qpos: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        b = qpos.shape[0]
+    def trunk(self, proprio: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b = proprio.shape[0]
         img = self.image_tokens(image)
-        tokens = torch.cat([self.proprio(qpos)[:, None, :], img, self.query[None].expand(b, -1, -1)], dim=1)
+        tokens = torch.cat([self.proprio(proprio)[:, None, :], img, self.query[None].expand(b, -1, -1)], dim=1)
         pos = torch.cat([self.proprio_pos, self.img_pos, self.query_pos], dim=0)[None]
         x = tokens
         for blk in self.blocks:
             x = blk(x, pos)
         return self.ln_f(x), img
 
-    def forward(self, qpos: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-        hs, _ = self.trunk(qpos, image)
+    def forward(self, proprio: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+        """(B, proprio_dim) normalised, (B, n_cam, 3, H, W) → (B, chunk, action_dim + command_dim) normalised."""
+        hs, _ = self.trunk(proprio, image)
         return self.action_head(hs[:, -self.cfg.chunk:])
 
-    def losses(self, qpos, image, actions, valid, future_image=None) -> dict[str, torch.Tensor]:
-        """L1 on the valid action steps + feature_loss_weight · L2 between predicted and future image features."""
-        hs, _ = self.trunk(qpos, image)
+    def losses(self, proprio, image, target, valid, future_image=None) -> dict[str, torch.Tensor]:
+        """L1 on the valid steps of the normalised target (B, chunk, action_dim + command_dim: actions, then
+        root_command) + feature_loss_weight · L2 between predicted and future image features."""
+        hs, _ = self.trunk(proprio, image)
         pred = self.action_head(hs[:, -self.cfg.chunk:])
         v = valid.to(pred.dtype)
-        l1 = ((pred - actions).abs() * v).sum() / v.sum().clamp_min(1.0)
-        out = {"l1": l1}
+        err = (pred - target).abs() * v
+        l1 = err.sum() / v.sum().clamp_min(1.0)
+        a = self.cfg.action_dim
+        out = {"l1": l1,
+               "l1_actions": err[..., :a].sum().detach() / v[..., :a].sum().clamp_min(1.0),
+               "l1_root_command": err[..., a:].sum().detach() / v[..., a:].sum().clamp_min(1.0)}
         total = l1
         if future_image is not None and self.cfg.feature_loss_weight > 0:
             with torch.no_grad():

@@ -9,10 +9,13 @@ Defaults are the seed paper's (chunk 50, hidden 512, feed-forward 512, 6 layers,
 AdamW lr 1e-5, feature loss weight 0.005, seed 0; 100k steps in the paper, --steps here). --tiny: hidden 64,
 feed-forward 64, 2 layers, 4 heads, a 3-block ResNet with 16–64 channels, image 240×320, lr 1e-4.
 
-Loss = L1 on the normalised actions (steps past an episode's end or without a position are left out)
-+ 0.005 · L2 between predicted and actual projected image features `--future-steps` action steps ahead
-(default: one chunk). Dataset statistics (qpos mean/std with std ≥ 1e-2, action mean/std) are computed
-over the training data and stored in each checkpoint and in the exported contract.
+Inputs (hit/2, contract.ALLOWED_INPUTS): both cameras' images and the proprio token from qpos, qvel, gyro,
+gravity, yaw_since_start, last_command, time_since_start (dataset.py: one sample per 25 Hz skill step).
+Loss = L1 on the normalised targets — per chunk step the actions, then the root_command (vx, vy, yaw rate) —
+over the valid steps (past a segment's end, or without a position, they are left out) + 0.005 · L2 between
+predicted and actual projected image features `--future-steps` action steps ahead (default: one chunk).
+Dataset statistics (mean/std per input and for actions and root_command, std ≥ 1e-2) are computed over the
+training data, stored in each checkpoint and baked into the exported graph (export.py).
 
 --skill NAME: trains on that skill's segments only — the sim-time intervals in which the task layer ran it,
 from the recordings' /supervisor/events (step_start → step_end; by default only steps whose ground truth
@@ -43,39 +46,54 @@ import dataset as D  # noqa: E402
 from hit import HIT, HITConfig, count_params  # noqa: E402
 
 
-class Batcher:
-    """Random batches over every sample of every episode (seeded), normalised with the statistics."""
+def _ms(stats: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
+    return (np.asarray(stats[name]["mean"], np.float32),
+            np.maximum(np.asarray(stats[name]["std"], np.float32), np.float32(C.STD_MIN)))
 
-    def __init__(self, episodes: list[D.Episode], stats: dict, seed: int):
+
+class Batcher:
+    """Random batches over every sample of every episode (seeded), normalised with the statistics: `proprio`
+    = the normalised non-image inputs concatenated in `proprio_inputs` order, `target` = the normalised
+    actions then root_command per chunk step, `valid` where the target exists."""
+
+    def __init__(self, episodes: list[D.Episode], stats: dict, seed: int, proprio_inputs: list[str]):
         self.eps = episodes
         self.index = [(e, i) for e, ep in enumerate(episodes) for i in range(len(ep))]
         self.rng = np.random.default_rng(seed)
-        self.qm, self.qs = (np.asarray(stats[k], np.float32) for k in ("qpos_mean", "qpos_std"))
-        self.am, self.as_ = (np.asarray(stats[k], np.float32) for k in ("action_mean", "action_std"))
+        self.names = list(proprio_inputs)
+        self.norm = {n: _ms(stats, n) for n in self.names}
+        am, as_ = _ms(stats, "actions")
+        rm, rs = _ms(stats, "root_command")
+        self.out_mean, self.out_std = np.concatenate([am, rm]), np.concatenate([as_, rs])
 
     def __len__(self) -> int:
         return len(self.index)
 
     def batch(self, n: int) -> dict[str, torch.Tensor]:
         picks = self.rng.integers(0, len(self.index), size=n)
-        q, img, fut, act = [], [], [], []
+        prop, img, fut, tgt = [], [], [], []
         for p in picks:
             e, i = self.index[p]
             ep = self.eps[e]
-            q.append(ep.qpos[i])
+            prop.append(np.concatenate([(ep.inputs[k][i] - self.norm[k][0]) / self.norm[k][1] for k in self.names]))
             img.append(ep.images[i])
             fut.append(ep.images[ep.future[i]])
-            act.append(ep.actions[i])
-        act = np.stack(act)
-        valid = np.isfinite(act)
+            tgt.append(np.concatenate([ep.actions[i], ep.root_command[i]], axis=-1))
+        tgt = np.stack(tgt)
+        valid = np.isfinite(tgt)
         to_img = lambda x: torch.from_numpy(np.stack(x)).permute(0, 1, 4, 2, 3).float().div_(255.0)  # noqa: E731
         return {
-            "qpos": torch.from_numpy((np.stack(q) - self.qm) / self.qs),
+            "proprio": torch.from_numpy(np.stack(prop).astype(np.float32)),
             "image": to_img(img),
             "future_image": to_img(fut),
-            "actions": torch.from_numpy(np.where(valid, (act - self.am) / self.as_, 0.0).astype(np.float32)),
+            "target": torch.from_numpy(np.where(valid, (tgt - self.out_mean) / self.out_std, 0.0).astype(np.float32)),
             "valid": torch.from_numpy(valid),
         }
+
+
+def stats_lists(stats: dict) -> dict[str, dict[str, list[float]]]:
+    """D.statistics' arrays as JSON-able lists (checkpoints, g1rt.stats)."""
+    return {k: {"mean": [float(x) for x in v["mean"]], "std": [float(x) for x in v["std"]]} for k, v in stats.items()}
 
 
 def parse(argv=None) -> argparse.Namespace:
@@ -110,7 +128,6 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--backbone-weights", default=None, help="ResNet-18 ImageNet state dict (torchvision layout)")
     p.add_argument("--feature-loss-weight", type=float, default=0.005)
     p.add_argument("--future-steps", type=int, default=None, help="feature-loss target frame, action steps ahead (default chunk)")
-    p.add_argument("--action-topic", default=None, help="default: /hit/q_ref, else /tracker/motion_goal, else /tracker/targets")
     p.add_argument("--frame-stride", type=int, default=1, help="use every Nth frame pair")
     p.add_argument("--allow-missing-cameras", action="store_true", help="black frames for recordings without cameras")
     p.add_argument("--export", default=None, help="export the final model to this ONNX file")
@@ -179,7 +196,7 @@ def main(argv=None) -> dict:
             files.append(str(f))
     t0 = time.time()
     read_kw = dict(state_joints=state, action_joints=act, cameras=cams, image_hw=image_hw, chunk=a.chunk,
-                   rate_hz=a.rate_hz, action_topic=a.action_topic, future_steps=a.future_steps,
+                   rate_hz=a.rate_hz, future_steps=a.future_steps,
                    frame_stride=a.frame_stride, allow_missing_cameras=a.allow_missing_cameras)
     crop = bool(a.skill) and not a.whole_episodes and not a.synthetic
     data_info: dict = {"recordings": len(files), "cropped_to_skill": crop}
@@ -198,8 +215,8 @@ def main(argv=None) -> dict:
     n = sum(len(e) for e in episodes)
     data_info.update(episodes=len(episodes), samples=n,
                      valid_action_steps=int(sum(e.valid.all(axis=-1).sum() for e in episodes)))
-    print(f"train: {len(episodes)} episode(s), {n} samples, image {image_hw[0]}×{image_hw[1]}, "
-          f"action topic {episodes[0].action_topic}, read in {time.time() - t0:.1f} s")
+    print(f"train: {len(episodes)} episode(s), {n} samples (25 Hz skill steps), image {image_hw[0]}×{image_hw[1]}, "
+          f"read in {time.time() - t0:.1f} s")
 
     kw = dict(state_dim=len(state), action_dim=len(act), n_cam=len(cams), image_hw=image_hw, chunk=a.chunk,
               feature_loss_weight=a.feature_loss_weight, backbone_weights=a.backbone_weights)
@@ -216,21 +233,22 @@ def main(argv=None) -> dict:
         model.load_state_dict(ck["state_dict"])
         opt.load_state_dict(ck["optimizer"])
         step0 = ck["step"]
-        stats = {k: np.asarray(v) for k, v in ck["stats"].items()}
+        if "qpos_mean" in ck["stats"]:
+            raise SystemExit(f"--resume {a.resume}: a hit/1 checkpoint (qpos-only input, no root_command head); "
+                             "train a new model")
+        stats = ck["stats"]
     else:
-        stats = D.statistics(episodes, C.STD_MIN)
+        stats = stats_lists(D.statistics(episodes, C.STD_MIN))
     print(f"train: {count_params(model):,} parameters, {steps} steps, batch {a.batch}, AdamW lr {lr:g}, seed {a.seed}, "
           f"device {device}")
-    batcher = Batcher(episodes, stats, a.seed)
+    batcher = Batcher(episodes, stats, a.seed, cfg.proprio_inputs)
     contract = dict(skill=a.skill or "pick", cameras=cams, image_hw=list(image_hw), state_joints=state,
-                    action_joints=act, joint_mask=mask, chunk=a.chunk, rate_hz=a.rate_hz,
-                    **{k: [float(x) for x in v] for k, v in stats.items()})
+                    action_joints=act, joint_mask=mask, inputs=list(cfg.inputs), chunk=a.chunk, rate_hz=a.rate_hz)
 
     def save(path: Path, step: int):
         cfg_d = cfg.to_dict()
         torch.save({"config": cfg_d, "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
-                    "stats": {k: [float(x) for x in v] for k, v in stats.items()}, "contract": contract,
-                    "made_by": made_by, "data": files}, path)
+                    "stats": stats, "contract": contract, "made_by": made_by, "data": files}, path)
 
     log = open(out / "train_log.jsonl", "a")
     model.train()
@@ -239,7 +257,7 @@ def main(argv=None) -> dict:
     hist: list[float] = []
     for step in range(step0 + 1, step0 + steps + 1):
         b = {k: v.to(device, non_blocking=True) for k, v in batcher.batch(a.batch).items()}
-        losses = model.losses(b["qpos"], b["image"], b["actions"], b["valid"], b["future_image"])
+        losses = model.losses(b["proprio"], b["image"], b["target"], b["valid"], b["future_image"])
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
@@ -250,7 +268,8 @@ def main(argv=None) -> dict:
         if step % a.log_every == 0 or step == step0 + 1 or step == step0 + steps:
             log.write(json.dumps(rec) + "\n")
             log.flush()
-            print(f"train: step {step} loss {rec['loss']:.4f} l1 {rec['l1']:.4f} feature {rec.get('feature', 0):.4f} "
+            print(f"train: step {step} loss {rec['loss']:.4f} l1 {rec['l1']:.4f} (actions {rec['l1_actions']:.4f}, "
+                  f"root_command {rec['l1_root_command']:.4f}) feature {rec.get('feature', 0):.4f} "
                   f"({rec['wall_s'] / (step - step0):.2f} s/step)")
         if a.save_every and step % a.save_every == 0:
             save(out / f"step_{step}.pt", step)
@@ -265,7 +284,7 @@ def main(argv=None) -> dict:
     if a.export:
         from export import export_onnx
 
-        ctr = C.Contract(**contract, made_by=made_by)
+        ctr = C.Contract(**contract, made_by=made_by, stats=stats)
         res["export"] = export_onnx(model.cpu().eval(), ctr, a.export)
     return res
 

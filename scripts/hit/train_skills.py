@@ -9,12 +9,14 @@
 For each skill (--skills, default push,pick,place) train.py trains on that skill's segments of every
 recording — the sim-time intervals between its step_start and step_end on /supervisor/events, by default
 only steps whose ground truth is "completed" (--ground-truth any|LIST) — and exports
-OUT/<skill>.onnx. The contract is the pipeline's (--pipeline, default config/pipelines/task-g1.toml):
-its [cameras] names and size, the robot's joints as qpos, and actions = 14 arm + 3 waist joints with
-joint_mask 1 exactly on the tracker's external_joints (the same joint set as config/skills/hit_tiny.onnx,
-so learned and plumbing models can share a pipeline). Every export is checked with ONNX Runtime
-(verify_onnx.py: contract keys, shapes, torch vs ONNX Runtime) and against the pipeline as services/mid/hit
-checks it (cameras, size, joints on the robot, chunk, rate, the same joints and chunk in every skill).
+OUT/<skill>.onnx (contract hit/2: the non-privileged inputs of contract.ALLOWED_INPUTS in, actions and
+root_command out, normalisation inside the graph). The contract is the pipeline's (--pipeline, default
+config/pipelines/task-g1.toml): its [cameras] names and size, the robot's joints as qpos/qvel, and actions =
+14 arm + 3 waist joints with joint_mask 1 exactly on the tracker's external_joints (the same joint set as
+config/skills/hit_tiny.onnx, so learned and plumbing models can share a pipeline). Every export is checked
+with ONNX Runtime (verify_onnx.py: contract keys, allowed inputs, shapes, torch vs ONNX Runtime on both
+outputs) and against the pipeline as services/mid/hit checks it (cameras, size, joints on the robot, chunk,
+rate, the same joints and chunk in every skill).
 
 Prints per skill: segments, samples, train loss first/last, train time, model size, export path; writes
 OUT/train_summary.json. Checkpoints and logs go to --work (default OUT/runs/<skill>/).
@@ -87,8 +89,9 @@ def pipeline_contract(path: str | Path) -> dict:
 
 def pipeline_problems(models: dict[str, str | Path], pc: dict) -> dict[str, list[str]]:
     """services/mid/hit's checks of each model's metadata against the pipeline (empty lists: all fine):
-    camera names/count/size, every joint on the robot, 25 Hz, the driven joints = the tracker's
-    external_joints, and every skill with the same action joints and chunk as the first."""
+    the hit/2 contract itself (allowed inputs only, both outputs), camera names/count/size, every joint on
+    the robot, 25 Hz, the driven joints = the tracker's external_joints, and every skill with the same action
+    joints and chunk as the first."""
     import onnx
 
     out: dict[str, list[str]] = {}
@@ -231,7 +234,9 @@ def main(argv=None) -> dict:
             "l1_first": res["first"]["l1"], "l1_last": res["last"]["l1"],
             "train_s": res["train_s"], "s_per_step": round(res["train_s"] / max(1, steps), 4),
             "params": res["params"], "onnx": ex["path"], "onnx_bytes": ex["bytes"], "onnx_params": ex["params"],
-            "torch_vs_onnxruntime_max_abs_diff": ex.get("max_abs_diff"), "contract_ok": ex.get("contract_ok"),
+            "torch_vs_onnxruntime_max_abs_diff": ex.get("max_abs_diff"),
+            "torch_vs_onnxruntime_max_abs_diff_per_output": ex.get("max_abs_diff_per_output"),
+            "contract_ok": ex.get("contract_ok"),
             "checkpoint": res["checkpoint"], "device": res["device"],
             "per_file": res["data"]["per_file"],
         }
