@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""A contract-valid skill whose inference is slower than one 40 ms tick on this CPU, and small on
-disk: the trivial graph of make_test_models.py (arms near the default pose) plus a chain of 512×512
-MatMuls on a seeded RandomNormal matrix computed inside the graph (no weights stored). The Rust
-e2e test uses it to show that slow inference never starves the tracker (q_ref gap figures).
+"""A hit/2 contract-valid skill whose inference is slower than one 40 ms tick on this CPU, and small on
+disk: the trivial graph of make_test_models.py (all 8 allowed inputs; arms near the default pose; root_command
+the constants (0.1, −0.05, 0.2)) plus a chain of 512×512 MatMuls on a seeded RandomNormal matrix computed
+inside the graph (no weights stored), added to `actions` with weight 1e-9. The Rust e2e test uses it to show
+that slow inference never starves the tracker (q_ref gap figures).
 
   .venv-hit/bin/python scripts/hit/make_slow_model.py --matmuls 24 --out config/skills/test/slow.onnx
 """
@@ -24,7 +25,7 @@ from make_test_models import contract_for, trivial_graph  # noqa: E402
 
 def slow_graph(matmuls: int, n: int = 512) -> onnx.ModelProto:
     state, act, cams, hw = C.default_state_joints(), C.default_action_joints(), list(C.DEFAULT_CAMERAS), (240, 320)
-    m = trivial_graph(len(state), len(act), 2, hw)
+    m = trivial_graph(state, act, 2, hw)
     g = m.graph
     # Rename the trivial output, then add the busy chain and a zero-weighted link to it.
     for node in g.node:
