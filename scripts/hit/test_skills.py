@@ -72,10 +72,21 @@ def test_crop_by_skill(demo):
     sd = D.read_skill_episodes([p], "pick", **KW)  # default: completed steps only → 1.5–2.5 s
     assert [(s.start_s, s.end_s) for s in sd.segments] == [(1.5, 2.5)]
     (ep,) = sd.episodes
-    ft = truth["frame_t"]
-    want = ft[(ft >= 1.5 - 1e-9) & (ft < 2.5 - 1e-9)]
+    tq = truth["q_ref_t"]  # samples: the skill layer's steps inside the segment
+    want = tq[(tq >= 1.5 - 1e-9) & (tq < 2.5 - 1e-9)]
     np.testing.assert_allclose(ep.times, want, atol=1e-9)
     assert len(ep) == sd.samples == 25 and sd.seconds == pytest.approx(1.0)
+    # The skill's clock, yaw and previous command start at the segment's first step (1.52 s: the first
+    # 25 Hz step at or after the step_start at 1.5 s).
+    assert ep.times[0] == pytest.approx(1.52)
+    np.testing.assert_allclose(ep.inputs["time_since_start"][:, 0], ep.times - ep.times[0], atol=1e-6)
+    yaw = truth["imu_yaw_rad"][::2][(tq >= 1.5 - 1e-9) & (tq < 2.5 - 1e-9)]
+    np.testing.assert_allclose(ep.inputs["yaw_since_start"][:, 0], yaw - yaw[0], atol=5e-4)
+    assert (ep.inputs["last_command"][0] == 0).all()
+    q0 = int(round(ep.times[0] * 25))
+    np.testing.assert_allclose(ep.inputs["last_command"][1:4], truth["root_command"][q0:q0 + 3], atol=1e-6)
+    np.testing.assert_allclose(ep.root_command[0, 3], truth["root_command"][q0 + 3], atol=1e-6)
+    assert np.isnan(ep.root_command[-1, 2:]).all()  # past the segment's end
     # Images, qpos are the recording's at those times.
     assert np.array_equal(ep.images[3, 1], synthetic.frame(ep.times[3], HW, truth["period_s"], 1))
     names = truth["names"]
@@ -98,6 +109,11 @@ def test_crop_by_skill(demo):
     first1 = int(np.flatnonzero(ep.segment == 1)[0])
     assert ep.times[first1] >= 3.2 and ep.future[first1 - 1] == first1 - 1  # clamped at segment 0's end
     assert ep.future[first1] > first1
+    # A new segment restarts the skill's clock, yaw and previous command.
+    for k in (0, first1):
+        assert ep.inputs["time_since_start"][k, 0] == 0 and ep.inputs["yaw_since_start"][k, 0] == 0
+        assert (ep.inputs["last_command"][k] == 0).all()
+    assert ep.inputs["time_since_start"][first1 - 1, 0] == pytest.approx(0.96, abs=1e-6)
     # Frame stride applies after cropping.
     assert len(D.read_skill_episodes([p], "push", frame_stride=5, **KW).episodes[0]) == 5
 
@@ -119,7 +135,7 @@ def test_crop_errors_are_named(tmp_path, demo):
     late = tmp_path / "late.mcap"
     _write(late, steps=[("push", 0.2, 0.5, "completed"), ("pick", 5.0, 6.0, "completed")], duration_s=1.0)
     with pytest.raises(D.DatasetError, match=r"skill 'pick': no valid samples in its 1 segment\(s\): .*late.mcap: "
-                                            r"/camera/left has no frames in the intervals 5.00–6.00 s"):
+                                            r"no /hit/q_ref step in the intervals 5.00–6.00 s"):
         D.read_skill_episodes([late], "pick", **KW)
     # A recording where the skill didn't run is skipped when another has it.
     other = tmp_path / "push_only.mcap"
@@ -142,7 +158,8 @@ def test_crop_real_demos():
             assert "never ran" in str(e)
             continue
         for ep in sd.episodes:
-            assert len(ep) > 0 and np.isfinite(ep.qpos).all() and np.isfinite(ep.actions[:, 0, :14]).all()
+            assert len(ep) > 0 and all(np.isfinite(v).all() for v in ep.inputs.values())
+            assert np.isfinite(ep.actions[:, 0, :14]).all() and np.isfinite(ep.root_command[:, 0]).all()
             lo, hi = np.array(ep.intervals)[ep.segment].T
             assert (ep.times >= lo - 1e-9).all() and (ep.times < hi).all()
 
