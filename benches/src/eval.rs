@@ -85,6 +85,41 @@ pub struct Trial {
     pub run_dir: String,
     pub reason: String,
     pub error: Option<String>,
+    /// For a skill-layer failure: what went wrong ([`failure_kind`]).
+    pub kind: Option<&'static str>,
+}
+
+/// The kinds of skill failure, in the order they are told apart.
+pub const FAILURE_KINDS: [&str; 6] = ["fell", "knocked the obstacle off", "dropped", "missed grasp", "timed out", "other"];
+
+/// What a skill-layer failure was, from the summary's `task` (its steps' `facts_at_end`, the final
+/// facts: task-g1's condition names) and the fall verdict: the robot fell; the obstacle left table A
+/// (`obstacle_dropped`); the bag fell (`bag_dropped`); a pick attempt ended without the bag held
+/// (`bag_held`); a step timed out; else other.
+pub fn failure_kind(task: &Value, fell: Option<bool>) -> &'static str {
+    let has = |facts: &Value, name: &str| facts.as_array().is_some_and(|v| v.iter().any(|f| f.as_str() == Some(name)));
+    let steps = task["steps"].as_array().cloned().unwrap_or_default();
+    let end = &task["final_facts"];
+    let any_step = |name: &str| steps.iter().any(|st| has(&st["facts_at_end"], name));
+    if fell == Some(true) {
+        return "fell";
+    }
+    if has(end, "obstacle_dropped") || any_step("obstacle_dropped") {
+        return "knocked the obstacle off";
+    }
+    if has(end, "bag_dropped") || any_step("bag_dropped") {
+        return "dropped";
+    }
+    let missed = steps.iter().any(|st| {
+        st["skill"] == "pick" && st["ground_truth"].as_str() != Some("completed") && !has(&st["facts_at_end"], "bag_held")
+    });
+    if missed {
+        return "missed grasp";
+    }
+    if steps.iter().any(|st| st["verdict"] == "timeout") {
+        return "timed out";
+    }
+    "other"
 }
 
 impl Trial {
@@ -100,11 +135,15 @@ impl Trial {
                     .collect()
             })
             .unwrap_or_default();
+        let success = t["success"].as_bool().unwrap_or(false);
+        let failure = t["failure"].as_str().map(String::from);
+        let skill_failure = !success && !matches!(failure.as_deref(), Some("monitor" | "planner"));
         Ok(Trial {
             index,
             seed,
-            success: t["success"].as_bool().unwrap_or(false),
-            failure: t["failure"].as_str().map(String::from),
+            kind: skill_failure.then(|| failure_kind(t, s["fell"].as_bool())),
+            success,
+            failure,
             attempts,
             fell: s["fell"].as_bool(),
             sim_time_s: s["sim_time_s"].as_f64(),
@@ -149,6 +188,12 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         };
         *failures.get_mut(layer).expect("layer") += 1;
     }
+    let mut kinds: BTreeMap<&str, u64> = FAILURE_KINDS.iter().map(|k| (*k, 0)).collect();
+    for t in trials {
+        if let Some(k) = t.kind {
+            *kinds.entry(k).or_default() += 1;
+        }
+    }
     json!({
         "pipeline": pipeline,
         "trials": n,
@@ -157,12 +202,13 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "task": {"success": ok, "rate": rate(ok, n)},
         "skills": skills.iter().map(|(k, (s, a))| (k.clone(), json!({"success": s, "trials": a, "rate": rate(*s, *a)}))).collect::<serde_json::Map<_, _>>(),
         "failures": failures,
+        "skill_failure_kinds": kinds,
         "falls": trials.iter().filter(|t| t.fell == Some(true)).count(),
         "falls_unknown": trials.iter().filter(|t| t.fell.is_none()).count(),
         "wall_time_s": wall_time_s,
         "sets": sets,
         "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "seed_block": SeedBlock::of(t.seed).as_str(),
-            "success": t.success, "failure": t.failure,
+            "success": t.success, "failure": t.failure, "failure_kind": t.kind,
             "steps": t.attempts.iter().map(|(s, d)| json!([s, d])).collect::<Vec<_>>(), "fell": t.fell, "sim_time_s": t.sim_time_s,
             "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir})).collect::<Vec<_>>(),
     })
@@ -193,6 +239,10 @@ pub fn markdown(r: &Value) -> String {
         r["falls_unknown"],
         r["wall_time_s"].as_f64().unwrap_or(0.0)
     ));
+    if let Some(k) = r["skill_failure_kinds"].as_object() {
+        let parts: Vec<String> = FAILURE_KINDS.iter().map(|n| format!("{n} {}", k.get(*n).cloned().unwrap_or(json!(0)))).collect();
+        s.push_str(&format!("Skill failures by kind: {}.\n\n", parts.join(", ")));
+    }
     s.push_str("Per-skill rows count every attempt of the skill (a step the selector started), success = ground truth `completed` when the step ended.\n");
     if let Some(sets) = r["sets"].as_array().filter(|a| !a.is_empty()) {
         s.push_str(&format!(
@@ -444,5 +494,28 @@ mod tests {
         let empty = aggregate("task-g1", 1, &[], 0.0, &[]);
         assert_eq!(empty["task"]["rate"], Value::Null);
         assert!(markdown(&empty).contains("| **task** | 0 | 0 | — |"), "{}", markdown(&empty));
+    }
+
+    #[test]
+    fn skill_failures_are_told_apart_by_kind() {
+        let task = |steps: Value, end: Value| json!({"success": false, "failure": "skill", "steps": steps, "final_facts": end});
+        let st = |skill: &str, gt: &str, verdict: &str, facts: &[&str]| json!({"skill": skill, "ground_truth": gt, "verdict": verdict, "facts_at_end": facts});
+        let ok_push = st("push", "completed", "completed", &["obstacle_clear"]);
+        assert_eq!(failure_kind(&task(json!([ok_push.clone()]), json!([])), Some(true)), "fell");
+        assert_eq!(failure_kind(&task(json!([st("push", "failed", "failed", &["obstacle_dropped"])]), json!([])), Some(false)), "knocked the obstacle off");
+        assert_eq!(failure_kind(&task(json!([ok_push.clone()]), json!(["bag_dropped"])), Some(false)), "dropped");
+        assert_eq!(failure_kind(&task(json!([ok_push.clone(), st("pick", "in_progress", "timeout", &["bag_on_a"])]), json!([])), None), "missed grasp");
+        let held = st("pick", "completed", "completed", &["bag_held"]);
+        assert_eq!(failure_kind(&task(json!([ok_push.clone(), held.clone(), st("place", "in_progress", "timeout", &[])]), json!([])), None), "timed out");
+        assert_eq!(failure_kind(&task(json!([ok_push, held]), json!([])), None), "other");
+        // In a trial: only skill-layer failures get a kind, and the aggregate counts them.
+        let mut s = summary(false, Some("skill"), &[]);
+        s["task"]["final_facts"] = json!(["bag_dropped"]);
+        let t = Trial::from_summary(0, 1, &s, 1.0).unwrap();
+        assert_eq!(t.kind, Some("dropped"));
+        assert_eq!(Trial::from_summary(0, 1, &summary(false, Some("planner"), &[]), 1.0).unwrap().kind, None);
+        let r = aggregate("task-g1", 1, &[t], 1.0, &[]);
+        assert_eq!(r["skill_failure_kinds"]["dropped"], 1);
+        assert!(markdown(&r).contains("Skill failures by kind: fell 0, knocked the obstacle off 0, dropped 1"), "{}", markdown(&r));
     }
 }

@@ -296,6 +296,8 @@ struct Task {
     world: Option<World>,
     world_checked: bool,
     emitted_ends: usize,
+    /// Per ended step (records order): the conditions of `[task.conditions]` that held when it ended.
+    step_facts: Vec<Vec<String>>,
     monitor_ms: Vec<f64>,
     plan_ms: Vec<f64>,
     verdict_errors: u32,
@@ -349,6 +351,7 @@ impl Task {
             world: None,
             world_checked: false,
             emitted_ends: 0,
+            step_facts: Vec::new(),
             monitor_ms: Vec::new(),
             plan_ms: Vec::new(),
             verdict_errors: 0,
@@ -709,8 +712,10 @@ impl Task {
             if r.ended_s.is_none() {
                 break;
             }
+            let facts = self.world.as_ref().map(|w| self.s.checks.conditions.holding(w)).unwrap_or_default();
             let ev = json!({"event": "step_end", "plan_no": r.plan, "step": r.index + 1, "skill": r.skill, "verdict": r.verdict,
-                "ground_truth": r.ground_truth, "duration_s": r.duration_s, "sim_time_s": r.ended_s, "verdicts": r.verdicts});
+                "ground_truth": r.ground_truth, "duration_s": r.duration_s, "sim_time_s": r.ended_s, "verdicts": r.verdicts,
+                "facts": facts});
             self.info(format!(
                 "task: step {} ({}) → {:?} after {:.1} s (ground truth: {})",
                 r.index + 1,
@@ -720,6 +725,7 @@ impl Task {
                 r.ground_truth.unwrap_or("n/a")
             ));
             self.event(ev);
+            self.step_facts.push(facts);
             self.emitted_ends += 1;
         }
     }
@@ -775,11 +781,13 @@ impl Task {
             .sel
             .records
             .iter()
-            .map(|r| {
+            .zip(self.step_facts.iter().map(Some).chain(std::iter::repeat(None)))
+            .map(|(r, facts)| {
                 json!({"skill": r.skill, "verdict": r.verdict, "ground_truth": r.ground_truth, "duration_s": r.duration_s,
-                "plan": r.plan, "step": r.index + 1, "started_s": r.started_s, "verdicts": r.verdicts})
+                "plan": r.plan, "step": r.index + 1, "started_s": r.started_s, "verdicts": r.verdicts, "facts_at_end": facts})
             })
             .collect();
+        let final_facts = self.world.as_ref().map(|w| self.s.checks.conditions.holding(w));
         let pct = |v: &Vec<f64>, q: f64| -> Value {
             if v.is_empty() {
                 return Value::Null;
@@ -793,6 +801,7 @@ impl Task {
             "success": success,
             "monitor_success": monitor_success,
             "goal_met": goal_met,
+            "final_facts": final_facts,
             "failure": failure,
             "reason": if self.reason.is_empty() { "the run ended before the task did".to_string() } else { self.reason.clone() },
             "error": self.error,
