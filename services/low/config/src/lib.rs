@@ -325,9 +325,22 @@ mod tests {
             external_joints: vec![],
             command_source: CommandSource::Schedule,
             external_obs_nominal: false,
+            dart: None,
         };
         t.validate(Path::new("x"), 5).unwrap();
         let e = t.validate(Path::new("x"), 3).unwrap_err().to_string();
         assert!(e.contains("tracker.decimation") && e.contains("(3)"), "{e}");
+    }
+
+    #[test]
+    fn dart_stretches_must_fit_between_their_starts_and_stds_be_finite() {
+        let d: DartConfig = toml::from_str("seed = 4").unwrap();
+        assert_eq!((d.seed, d.every_s, d.duration_s), (4, 2.5, 0.6));
+        d.validate(Path::new("x")).unwrap();
+        let e = DartConfig { every_s: 0.5, ..d.clone() }.validate(Path::new("x")).unwrap_err().to_string();
+        assert!(e.contains("tracker.dart.every_s") && e.contains("0.6"), "{e}");
+        let e = DartConfig { q_std_rad: f64::NAN, ..d.clone() }.validate(Path::new("x")).unwrap_err().to_string();
+        assert!(e.contains("q_std_rad"), "{e}");
+        assert!(toml::from_str::<DartConfig>("sed = 4").is_err(), "a misspelled key is refused");
     }
 }
