@@ -87,6 +87,8 @@ pub struct Trial {
     pub error: Option<String>,
     /// For a skill-layer failure: what went wrong ([`failure_kind`]).
     pub kind: Option<&'static str>,
+    /// Judged by the ground truth at the end (a task without a `goal` is not: never a success).
+    pub judged: bool,
 }
 
 /// The kinds of skill failure, in the order they are told apart.
@@ -142,6 +144,7 @@ impl Trial {
             index,
             seed,
             kind: skill_failure.then(|| failure_kind(t, s["fell"].as_bool())),
+            judged: t["judged_by_ground_truth"].as_bool().unwrap_or(true),
             success,
             failure,
             attempts,
@@ -203,6 +206,7 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "skills": skills.iter().map(|(k, (s, a))| (k.clone(), json!({"success": s, "trials": a, "rate": rate(*s, *a)}))).collect::<serde_json::Map<_, _>>(),
         "failures": failures,
         "skill_failure_kinds": kinds,
+        "without_ground_truth": trials.iter().filter(|t| !t.judged).count(),
         "falls": trials.iter().filter(|t| t.fell == Some(true)).count(),
         "falls_unknown": trials.iter().filter(|t| t.fell.is_none()).count(),
         "wall_time_s": wall_time_s,
@@ -231,8 +235,9 @@ pub fn markdown(r: &Value) -> String {
     }
     s.push_str(&format!("| **task** | {} | {} | {} |\n\n", r["task"]["success"], r["trials"], percent(&r["task"]["rate"])));
     s.push_str(&format!(
-        "Failures by layer: skill {}, monitor {}, planner {}. Falls: {} (unknown: {}). Wall time {:.0} s.\n\n",
+        "Failures by layer: skill {}, monitor {}, planner {}. Trials without ground truth (not successes): {}. Falls: {} (unknown: {}). Wall time {:.0} s.\n\n",
         r["failures"]["skill"],
+        r["without_ground_truth"],
         r["failures"]["monitor"],
         r["failures"]["planner"],
         r["falls"],

@@ -8,7 +8,7 @@
 
 use rt_tests::{root, start_raw, summary_of, tmp};
 use rt_vlm::fixture::{FixtureReply, FixtureServer, RecordedRequest, Replay};
-use serde_json::Value;
+use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -120,7 +120,9 @@ fn the_top_layer_plans_switches_skills_and_monitors_against_a_local_openai_serve
     let s = run_task("openai", &server, &[], &mcap);
     let t = &s["task"];
     eprintln!("task: {}", serde_json::to_string(&t["steps"]).unwrap());
-    assert_eq!(t["success"], true, "{t}");
+    // vlm-hit-g1 has no ground truth (no scene, no goal): the monitor says done, but that is never a success.
+    assert_eq!(t["monitor_success"], true, "{t}");
+    assert_eq!((t["success"].clone(), t["judged_by_ground_truth"].clone()), (json!(false), json!(false)), "{t}");
     assert_eq!(t["plans"], 1);
     assert_eq!(t["replans"], 0);
     assert_eq!(s["fell"], false);

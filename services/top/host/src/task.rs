@@ -774,7 +774,9 @@ impl Task {
             self.world.as_ref().map(|w| self.s.cfg.goal.iter().all(|g| self.s.checks.conditions.holds(g, w)))
         };
         let monitor_success = self.sel.finished() == Some(true);
-        let success = goal_met.unwrap_or(monitor_success) && self.error.is_none();
+        // Success is the ground truth at the end; a task without one (no `goal`) is judged by nobody:
+        // never a success, reported as such (`judged_by_ground_truth` false).
+        let success = goal_met == Some(true) && self.error.is_none();
         let planned = self.sel.plans() > 0;
         let failure = failure_layer(&self.sel.records, success, planned);
         let steps: Vec<Value> = self
@@ -801,6 +803,7 @@ impl Task {
             "success": success,
             "monitor_success": monitor_success,
             "goal_met": goal_met,
+            "judged_by_ground_truth": goal_met.is_some(),
             "final_facts": final_facts,
             "failure": failure,
             "reason": if self.reason.is_empty() { "the run ended before the task did".to_string() } else { self.reason.clone() },
