@@ -325,6 +325,8 @@ pub fn sequence_controls(sequence: &[(f64, String)], names: &[String]) -> anyhow
 pub struct Stats {
     gap_hist: Histogram<u64>,
     infer_hist: Histogram<u64>,
+    /// Per skill (pipeline order): (inference, q_ref gap while it is active).
+    by_skill: Vec<(Histogram<u64>, Histogram<u64>)>,
     /// Steps published.
     pub steps: u64,
     /// Chunks taken.
@@ -366,11 +368,12 @@ enum SwitchWindow {
 }
 
 impl Stats {
-    fn new() -> Self {
+    fn new(n_skills: usize) -> Self {
         let hist = || Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("constant bounds 1 ns … 100 s, 3 digits are valid");
         Self {
             gap_hist: hist(),
             infer_hist: hist(),
+            by_skill: (0..n_skills).map(|_| (hist(), hist())).collect(),
             steps: 0,
             chunks: 0,
             starved_steps: 0,
@@ -485,7 +488,7 @@ impl Layer {
             exec: Executor::new(cfg.exec, &cfg.hold),
             cmd_exec: Executor::new(cmd_cfg, &[0.0; 3]),
             chunk_commands: cfg.chunk_commands,
-            stats: Stats::new(),
+            stats: Stats::new(cfg.names.len()),
             names: cfg.names,
             steps_every_tick: cfg.steps_every_tick,
             active: cfg.active,
@@ -599,6 +602,9 @@ impl Layer {
             self.cmd_exec.push(query_step, &chunk[nq..nq + 3 * l], now_step);
         }
         let _ = self.stats.infer_hist.record(inference_ns.max(1));
+        if let Some((h, _)) = self.active.and_then(|a| self.stats.by_skill.get_mut(a)) {
+            let _ = h.record(inference_ns.max(1));
+        }
         self.stats.chunks += 1;
         if let Some(t) = self.switch_at_ns.take() {
             self.stats.switch_to_first_chunk_ms.push(self.clock.now_ns().saturating_sub(t) as f64 * 1e-6);
@@ -689,7 +695,11 @@ impl Layer {
             self.stats.switch_to_output_ms.push(now.saturating_sub(t) as f64 * 1e-6);
         }
         if self.last_pub_ns > 0 {
-            let _ = self.stats.gap_hist.record(now.saturating_sub(self.last_pub_ns).max(1));
+            let gap = now.saturating_sub(self.last_pub_ns).max(1);
+            let _ = self.stats.gap_hist.record(gap);
+            if let Some((_, h)) = self.active.and_then(|a| self.stats.by_skill.get_mut(a)) {
+                let _ = h.record(gap);
+            }
         }
         self.last_pub_ns = now;
         self.last_step = Some(k);
@@ -719,6 +729,15 @@ impl Layer {
             "q_ref_gap_ms_max": max_ms(&st.gap_hist),
             "max_step_jump_rad": st.max_step_jump_rad,
             "unknown_kinds": st.unknown_kinds,
+            "by_skill": self.names.iter().zip(&st.by_skill).map(|(n, (inf, gap))| (n.clone(), serde_json::json!({
+                "chunks": inf.len(),
+                "inference_ms_p50": q_ms(inf, 0.5),
+                "inference_ms_p99": q_ms(inf, 0.99),
+                "inference_ms_max": max_ms(inf),
+                "q_ref_gap_ms_p50": q_ms(gap, 0.5),
+                "q_ref_gap_ms_p99": q_ms(gap, 0.99),
+                "q_ref_gap_ms_max": max_ms(gap),
+            }))).collect::<serde_json::Map<_, _>>(),
         })
     }
 }
@@ -1365,5 +1384,9 @@ mod tests {
         layer.control(&set_skill(None, 0.0), false);
         run_lockstep(&mut layer, &mut src, &mut out, 12..14);
         assert_eq!(out.steps.last().map(|p| p.4), Some([0.0; 3]));
+        // Its own figures in the report: one chunk, inference timed by the fake clock.
+        let r = layer.report();
+        assert_eq!(r["by_skill"]["learned"]["chunks"], 1, "{r}");
+        assert!(r["by_skill"]["learned"]["inference_ms_p50"].as_f64().is_some_and(|v| v > 0.0), "{r}");
     }
 }
