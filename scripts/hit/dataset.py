@@ -652,3 +652,53 @@ def read_skill_episodes(files: list[str | Path], skill: str, ground_truth: froze
         raise DatasetError(f"skill {skill!r}: no valid samples in its {sum(map(len, use.values()))} segment(s): "
                            + "; ".join(errors))
     return SkillData(skill=skill, episodes=episodes, segments=used, per_file=per_file)
+
+
+# --- held-out demonstrations, frame sizes, unfinished recordings ----------------------------------------------
+
+def split_by_episode(paths: list[str | Path], val_fraction: float) -> tuple[list[str], list[str]]:
+    """(train, held_out) recordings, deterministic and by recording (episode): the paths sorted by file name
+    (then full path), n_held = max(1, round(val_fraction · N)) of them (at most N − 1; none when
+    val_fraction ≤ 0 or N < 2), evenly spaced through that order (N = 41, 0.15 → 6: the 4th, 11th, 18th, 24th,
+    31st, 38th). Every sample of a held-out recording is held out; the two lists are disjoint."""
+    order = sorted({str(p) for p in paths}, key=lambda p: (Path(p).name, p))
+    n = len(order)
+    if val_fraction <= 0 or n < 2:
+        return order, []
+    k = min(n - 1, max(1, int(round(val_fraction * n))))
+    held = sorted({int((i + 0.5) * n / k) for i in range(k)})
+    held_set = {order[i] for i in held}
+    return [p for p in order if p not in held_set], [order[i] for i in held]
+
+
+def recording_finished(path: str | Path) -> bool:
+    """Whether the MCAP file is complete (has its summary and footer): a recording still being written isn't."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(str(path), "rb") as f:
+            return make_reader(f).get_summary() is not None
+    except Exception:  # noqa: BLE001 — a truncated file makes the mcap reader raise various errors
+        return False
+
+
+def frame_hw(path: str | Path, cameras: list[str], camera_topics: dict[str, str] | None = None) -> dict[str, tuple[int, int]]:
+    """Each camera's frame size (H, W) from its first frame in the recording (camera name → (H, W)); a camera
+    without frames is left out."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out: dict[str, tuple[int, int]] = {}
+    with open(str(path), "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        if reader.get_summary() is None:
+            raise DatasetError(f"{path}: no MCAP summary (unfinished recording?)")
+        for cam in cameras:
+            topic = (camera_topics or {}).get(cam, camera_topic(cam))
+            for schema, _, _, proto in reader.iter_decoded_messages(topics=[topic], log_time_order=False):
+                if schema.name.endswith("RawImage"):
+                    out[cam] = (int(proto.height), int(proto.width))
+                else:
+                    out[cam] = tuple(decode_image(schema.name, proto).shape[:2])
+                break
+    return out

@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 import contract as C
+from presets import CPU_PRESET
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -63,6 +64,15 @@ class HITConfig:
     @staticmethod
     def tiny(**kw) -> "HITConfig":
         base = dict(image_hw=(240, 320), hidden=64, ff=64, layers=2, heads=4, backbone="tiny")
+        base.update(kw)
+        return HITConfig(**base)
+
+    @staticmethod
+    def cpu(**kw) -> "HITConfig":
+        """The CPU recipe's model (train_skills.py --cpu; sizes measured on 2 cores at 96×128, README "CPU
+        recipe"): the tiny backbone, a wider/deeper transformer than --tiny."""
+        base = dict(image_hw=(96, 128), hidden=CPU_PRESET["hidden"], ff=CPU_PRESET["ff"], layers=CPU_PRESET["layers"],
+                    heads=CPU_PRESET["heads"], backbone="tiny", tiny_channels=tuple(CPU_PRESET["tiny_channels"]))
         base.update(kw)
         return HITConfig(**base)
 

@@ -6,8 +6,19 @@
       --export config/skills/hit_tiny.onnx
 
 Defaults are the seed paper's (chunk 50, hidden 512, feed-forward 512, 6 layers, 8 heads, ResNet-18, batch 34,
-AdamW lr 1e-5, feature loss weight 0.005, seed 0; 100k steps in the paper, --steps here). --tiny: hidden 64,
-feed-forward 64, 2 layers, 4 heads, a 3-block ResNet with 16–64 channels, image 240×320, lr 1e-4.
+AdamW lr 1e-5 constant, feature loss weight 0.005, seed 0; 100k steps in the paper, --steps here). --tiny: hidden
+64, feed-forward 64, 2 layers, 4 heads, a 3-block ResNet with 16–64 channels, image 240×320, lr 1e-4. --cpu: the
+CPU recipe (presets.CPU_PRESET, measured on 2 cores: README "CPU recipe"): a 3-block ResNet with 32–128 channels,
+hidden 128, feed-forward 256, 2 layers, 4 heads, batch 16, 1500 steps, AdamW lr 1e-3 with 100 warm-up steps and
+a cosine decay to 10 %, held-out evaluation every 150 steps, 2 threads, image = the frames' size.
+
+Held-out demonstrations: --val-fraction (default 0.15) of the recordings that have samples — by recording, never
+by sample; dataset.split_by_episode: sorted by file name, evenly spaced, at least 1 when there are 2 or more —
+are never trained on (nor in the statistics). Every --eval-every steps the model (eval mode) is scored on a
+fixed subset (--eval-samples, evenly spaced) of the held-out samples and of the training samples: L1 of the
+normalised targets, total and per part (actions, root_command); train_log.jsonl gets these records
+("kind": "eval") beside the training-batch losses ("kind": "train"); best.pt is the best held-out step; the
+plot (--plot, default OUT/loss.png or <export>'s folder/<skill>_loss.png) shows train and held-out loss vs step.
 
 Inputs (hit/2, contract.ALLOWED_INPUTS): both cameras' images and the proprio token from qpos, qvel, gyro,
 gravity, yaw_since_start, last_command, time_since_start (dataset.py: one sample per 25 Hz skill step).
@@ -37,6 +48,10 @@ import sys
 import time
 from pathlib import Path
 
+# Passive OpenMP waits: with active (spinning) waits, 2 torch threads on a 2-core machine that also runs
+# something else were 25x slower per step (README "CPU recipe"). Must be set before torch loads libgomp.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import numpy as np
 import torch
 
@@ -44,6 +59,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import contract as C  # noqa: E402
 import dataset as D  # noqa: E402
 from hit import HIT, HITConfig, count_params  # noqa: E402
+from presets import CPU_PRESET, MIN_LR_RATIO, PRESETS  # noqa: E402
 
 
 def _ms(stats: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -70,10 +86,19 @@ class Batcher:
         return len(self.index)
 
     def batch(self, n: int) -> dict[str, torch.Tensor]:
-        picks = self.rng.integers(0, len(self.index), size=n)
+        return self.make(self.rng.integers(0, len(self.index), size=n))
+
+    def fixed(self, n: int) -> list[int]:
+        """A fixed subset of at most n samples, evenly spaced over all of them (indices for `make`)."""
+        m = len(self.index)
+        return list(range(m)) if m <= n else sorted({int((i + 0.5) * m / n) for i in range(n)})
+
+    def make(self, picks) -> dict[str, torch.Tensor]:
+        """The batch of these samples (indices into every sample of every episode). Frames stay uint8 in memory;
+        only the batch is converted to float."""
         prop, img, fut, tgt = [], [], [], []
         for p in picks:
-            e, i = self.index[p]
+            e, i = self.index[int(p)]
             ep = self.eps[e]
             prop.append(np.concatenate([(ep.inputs[k][i] - self.norm[k][0]) / self.norm[k][1] for k in self.names]))
             img.append(ep.images[i])
@@ -96,6 +121,78 @@ def stats_lists(stats: dict) -> dict[str, dict[str, list[float]]]:
     return {k: {"mean": [float(x) for x in v["mean"]], "std": [float(x) for x in v["std"]]} for k, v in stats.items()}
 
 
+def lr_factor(step: int, total: int, schedule: str, warmup: int, min_ratio: float = MIN_LR_RATIO) -> float:
+    """Multiplier of the peak lr at `step` (1-based): linear warm-up over `warmup` steps, then constant or a
+    cosine decay to `min_ratio` at `total`."""
+    if warmup > 0 and step <= warmup:
+        return step / warmup
+    if schedule == "constant":
+        return 1.0
+    if schedule == "cosine":
+        span = max(1, total - warmup)
+        x = min(1.0, max(0.0, (step - warmup) / span))
+        return min_ratio + (1 - min_ratio) * 0.5 * (1 + np.cos(np.pi * x))
+    raise ValueError(f"unknown lr schedule {schedule!r} (constant, cosine)")
+
+
+@torch.no_grad()
+def evaluate(model: HIT, batcher: Batcher, picks: list[int], device, chunk_size: int = 32) -> dict[str, float]:
+    """L1 of the normalised targets on these samples, model in eval mode (no dropout, BatchNorm's running
+    statistics): total and per part, each the mean over the valid entries (as the training loss's L1)."""
+    was = model.training
+    model.eval()
+    a = model.cfg.action_dim
+    s_a = s_r = n_a = n_r = 0.0
+    for k in range(0, len(picks), chunk_size):
+        b = {key: v.to(device) for key, v in batcher.make(picks[k:k + chunk_size]).items()}
+        pred = model(b["proprio"], b["image"])
+        v = b["valid"].to(pred.dtype)
+        err = (pred - b["target"]).abs() * v
+        s_a += float(err[..., :a].sum())
+        s_r += float(err[..., a:].sum())
+        n_a += float(v[..., :a].sum())
+        n_r += float(v[..., a:].sum())
+    model.train(was)
+    return {"l1": (s_a + s_r) / max(1.0, n_a + n_r), "l1_actions": s_a / max(1.0, n_a),
+            "l1_root_command": s_r / max(1.0, n_r)}
+
+
+def plot_losses(train_recs: list[dict], eval_recs: list[dict], path: str | Path, title: str) -> str | None:
+    """Train and held-out loss vs step → PNG (matplotlib; None, with a note, when it is not installed)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("train: matplotlib not installed (scripts/hit/setup): no loss plot")
+        return None
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=110)
+    if train_recs:
+        ax.plot([r["step"] for r in train_recs], [r["l1_mean"] for r in train_recs], color="tab:blue", alpha=0.35,
+                lw=1, label="train L1 (training batches, mean per log interval)")
+    if eval_recs:
+        st = [r["step"] for r in eval_recs]
+        ax.plot(st, [r["train_l1"] for r in eval_recs], color="tab:blue", marker="o", ms=3, label="train L1 (fixed subset)")
+        if eval_recs[0].get("heldout_l1") is not None:
+            ax.plot(st, [r["heldout_l1"] for r in eval_recs], color="tab:red", marker="o", ms=3, label="held-out L1")
+            ax.plot(st, [r["heldout_l1_actions"] for r in eval_recs], color="tab:red", ls="--", lw=1,
+                    label="held-out L1 actions")
+            ax.plot(st, [r["heldout_l1_root_command"] for r in eval_recs], color="tab:red", ls=":", lw=1,
+                    label="held-out L1 root_command")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("L1 of the normalised targets")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(str(path))
+    plt.close(fig)
+    return str(path)
+
+
 def parse(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", nargs="*", default=[], help="MCAP recordings, one episode each (a folder: its *.mcap)")
@@ -106,18 +203,31 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda, cuda:N or auto")
     p.add_argument("--synthetic", type=int, default=0, metavar="N", help="train on N synthetic recordings")
     p.add_argument("--synthetic-seconds", type=float, default=8.0)
-    p.add_argument("--tiny", action="store_true")
-    p.add_argument("--out", required=True, help="folder for checkpoints (last.pt, step_*.pt) and train_log.jsonl")
-    p.add_argument("--steps", type=int, default=None, help="default 100000 (paper), 200 with --tiny")
-    p.add_argument("--batch", type=int, default=34)
-    p.add_argument("--lr", type=float, default=None, help="default 1e-5 (paper), 1e-4 with --tiny")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--tiny", action="store_true", help="tiny HIT (hidden 64, 2 layers, 16–64-channel ResNet)")
+    size.add_argument("--cpu", action="store_true", help="the CPU recipe (presets.CPU_PRESET; README \"CPU recipe\")")
+    p.add_argument("--out", required=True, help="folder for checkpoints (last.pt, best.pt, step_*.pt) and train_log.jsonl")
+    p.add_argument("--steps", type=int, default=None, help="default 100000 (paper), 200 with --tiny, 1500 with --cpu")
+    p.add_argument("--batch", type=int, default=None, help="default 34 (paper, --tiny), 16 with --cpu")
+    p.add_argument("--lr", type=float, default=None, help="peak lr: default 1e-5 (paper), 1e-4 (--tiny), 1e-3 (--cpu)")
+    p.add_argument("--lr-schedule", choices=["constant", "cosine"], default=None,
+                   help="default constant (paper, --tiny), cosine to 10%% (--cpu)")
+    p.add_argument("--warmup-steps", type=int, default=None, help="linear lr warm-up (default 0; 100 with --cpu)")
+    p.add_argument("--val-fraction", type=float, default=0.15,
+                   help="fraction of the recordings held out (by recording; at least 1 of 2 or more; 0: none)")
+    p.add_argument("--eval-every", type=int, default=None, help="held-out evaluation every N steps (default steps/20; 150 with --cpu)")
+    p.add_argument("--eval-samples", type=int, default=256, help="fixed evaluation subset size (held-out and train)")
+    p.add_argument("--plot", default=None, help="loss plot PNG (default <export folder>/<skill>_loss.png, else OUT/loss.png)")
+    p.add_argument("--tiny-channels", default=None, help="tiny backbone channels, comma list (default 16,32,64,64; "
+                                                         "--cpu 32,64,128,128)")
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-every", type=int, default=5000)
     p.add_argument("--log-every", type=int, default=20)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--image-hw", type=int, nargs=2, metavar=("H", "W"), default=None,
-                   help="model input size; recordings are resized to it (default: the frames' size; 240 320 with --tiny)")
+                   help="model input size; recordings are resized to it (default: the frames' size; 240 320 with --tiny "
+                        "and --synthetic)")
     p.add_argument("--chunk", type=int, default=50)
     p.add_argument("--rate-hz", type=float, default=25.0)
     p.add_argument("--hidden", type=int, default=None)
@@ -170,14 +280,23 @@ def pick_device(spec: str) -> torch.device:
 def main(argv=None) -> dict:
     a = parse(argv)
     made_by = C.command_line()
+    t_wall = time.time()
     torch.manual_seed(a.seed)
     np.random.seed(a.seed)
+    preset = "cpu" if a.cpu else "tiny" if a.tiny else "paper"
+    pre = PRESETS[preset]
     if a.threads:
         torch.set_num_threads(a.threads)
+    elif a.cpu:
+        torch.set_num_threads(CPU_PRESET["threads"])
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    steps = a.steps if a.steps is not None else (200 if a.tiny else 100_000)
-    lr = a.lr if a.lr is not None else (1e-4 if a.tiny else 1e-5)
+    steps = a.steps if a.steps is not None else pre["steps"]
+    batch_size = a.batch if a.batch is not None else pre["batch"]
+    lr = a.lr if a.lr is not None else pre["lr"]
+    schedule = a.lr_schedule or pre["lr_schedule"]
+    warmup = a.warmup_steps if a.warmup_steps is not None else pre["warmup_steps"]
+    eval_every = a.eval_every if a.eval_every is not None else (pre["eval_every"] or max(1, steps // 20))
     state = C.parse_joint_list(a.state_joints, C.default_state_joints())
     act = C.parse_joint_list(a.action_joints, C.default_action_joints())
     mask = C.parse_mask(a.mask, act)
@@ -203,27 +322,41 @@ def main(argv=None) -> dict:
     if crop:
         gt = D.parse_ground_truth(a.ground_truth)
         sd = D.read_skill_episodes(files, a.skill, gt, **read_kw)
-        episodes = sd.episodes
+        all_eps = sd.episodes
         data_info.update(segments=len(sd.segments), segment_seconds=round(sd.seconds, 3),
                          ground_truth="any" if gt is None else sorted(gt), per_file=sd.per_file)
         skipped = {f: v["skipped"] for f, v in sd.per_file.items() if v["skipped"]}
         print(f"train: skill {a.skill}: {len(sd.segments)} segment(s), {sd.seconds:.1f} s of sim time in "
-              f"{len(episodes)} of {len(files)} recording(s)" + (f"; skipped {len(skipped)}" if skipped else ""))
+              f"{len(all_eps)} of {len(files)} recording(s)" + (f"; skipped {len(skipped)}" if skipped else ""))
     else:
-        episodes = [D.read_episode(f, **read_kw) for f in files]
-    image_hw = tuple(episodes[0].images.shape[2:4])
+        all_eps = [D.read_episode(f, **read_kw) for f in files]
+    read_s = time.time() - t0
+    image_hw = tuple(all_eps[0].images.shape[2:4])
+    # Held-out recordings: by episode, deterministic (dataset.split_by_episode), never trained on.
+    train_files, held_files = D.split_by_episode([e.path for e in all_eps], a.val_fraction)
+    episodes = [e for e in all_eps if e.path in set(train_files)]
+    held = [e for e in all_eps if e.path in set(held_files)]
+    episodes.sort(key=lambda e: train_files.index(e.path))
+    held.sort(key=lambda e: held_files.index(e.path))
     n = sum(len(e) for e in episodes)
-    data_info.update(episodes=len(episodes), samples=n,
-                     valid_action_steps=int(sum(e.valid.all(axis=-1).sum() for e in episodes)))
-    print(f"train: {len(episodes)} episode(s), {n} samples (25 Hz skill steps), image {image_hw[0]}×{image_hw[1]}, "
-          f"read in {time.time() - t0:.1f} s")
+    n_held = sum(len(e) for e in held)
+    data_info.update(episodes=len(episodes), samples=n, episodes_heldout=len(held), samples_heldout=n_held,
+                     files_train=train_files, files_heldout=held_files,
+                     valid_action_steps=int(sum(e.valid.all(axis=-1).sum() for e in episodes)), read_s=round(read_s, 3))
+    print(f"train: {len(episodes)} episode(s), {n} samples (25 Hz skill steps) to train on; held out "
+          f"{len(held)} episode(s), {n_held} samples"
+          + (f" ({', '.join(Path(f).name for f in held_files)})" if held_files else
+             " (none: --val-fraction 0 or a single recording)")
+          + f"; image {image_hw[0]}×{image_hw[1]}, read in {read_s:.1f} s")
 
     kw = dict(state_dim=len(state), action_dim=len(act), n_cam=len(cams), image_hw=image_hw, chunk=a.chunk,
               feature_loss_weight=a.feature_loss_weight, backbone_weights=a.backbone_weights)
     for k in ("hidden", "ff", "layers", "heads", "backbone"):
         if getattr(a, k) is not None:
             kw[k] = getattr(a, k)
-    cfg = HITConfig.tiny(**kw) if a.tiny else HITConfig.paper(**kw)
+    if a.tiny_channels:
+        kw["tiny_channels"] = tuple(int(c) for c in a.tiny_channels.split(","))
+    cfg = (HITConfig.cpu if a.cpu else HITConfig.tiny if a.tiny else HITConfig.paper)(**kw)
     device = pick_device(a.device)
     model = HIT(cfg).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=a.weight_decay)
@@ -239,53 +372,122 @@ def main(argv=None) -> dict:
         stats = ck["stats"]
     else:
         stats = stats_lists(D.statistics(episodes, C.STD_MIN))
-    print(f"train: {count_params(model):,} parameters, {steps} steps, batch {a.batch}, AdamW lr {lr:g}, seed {a.seed}, "
-          f"device {device}")
+    total = step0 + steps
+    print(f"train: {count_params(model):,} parameters, {steps} steps, batch {batch_size}, AdamW lr {lr:g} ({schedule}"
+          f"{f', warm-up {warmup}' if warmup else ''}), seed {a.seed}, device {device}, {torch.get_num_threads()} "
+          f"thread(s), preset {preset}")
     batcher = Batcher(episodes, stats, a.seed, cfg.proprio_inputs)
+    held_b = Batcher(held, stats, a.seed, cfg.proprio_inputs) if held else None
+    train_picks = batcher.fixed(a.eval_samples)
+    held_picks = held_b.fixed(a.eval_samples) if held_b else []
     contract = dict(skill=a.skill or "pick", cameras=cams, image_hw=list(image_hw), state_joints=state,
                     action_joints=act, joint_mask=mask, inputs=list(cfg.inputs), chunk=a.chunk, rate_hz=a.rate_hz)
 
-    def save(path: Path, step: int):
+    def save(path: Path, step: int, optimizer: bool = True):
         cfg_d = cfg.to_dict()
-        torch.save({"config": cfg_d, "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "step": step,
-                    "stats": stats, "contract": contract, "made_by": made_by, "data": files}, path)
+        torch.save({"config": cfg_d, "state_dict": model.state_dict(), "optimizer": opt.state_dict() if optimizer else None,
+                    "step": step, "stats": stats, "contract": contract, "made_by": made_by, "data": files,
+                    "files_train": train_files, "files_heldout": held_files}, path)
 
-    log = open(out / "train_log.jsonl", "a")
+    log = open(out / "train_log.jsonl", "a" if a.resume else "w")
     model.train()
-    t0 = time.time()
+    for g in opt.param_groups:
+        g["lr"] = lr * lr_factor(step0 + 1, total, schedule, warmup)
     first = last = None
     hist: list[float] = []
-    for step in range(step0 + 1, step0 + steps + 1):
-        b = {k: v.to(device, non_blocking=True) for k, v in batcher.batch(a.batch).items()}
+    train_recs: list[dict] = []
+    eval_recs: list[dict] = []
+    best: dict | None = None
+    win: dict[str, list[float]] = {}
+    t_train = t_data = t_eval = 0.0
+
+    def run_eval(step: int) -> dict:
+        nonlocal best
+        te = time.time()
+        tr = evaluate(model, batcher, train_picks, device)
+        he = evaluate(model, held_b, held_picks, device) if held_b else None
+        rec = {"kind": "eval", "step": step, "lr": opt.param_groups[0]["lr"],
+               **{f"train_{k}": v for k, v in tr.items()},
+               **{f"heldout_{k}": (he[k] if he else None) for k in tr},
+               "train_samples_eval": len(train_picks), "heldout_samples_eval": len(held_picks)}
+        if he and (best is None or he["l1"] < best["heldout_l1"]):
+            best = {"step": step, "heldout_l1": he["l1"], "heldout_l1_actions": he["l1_actions"],
+                    "heldout_l1_root_command": he["l1_root_command"]}
+            save(out / "best.pt", step, optimizer=False)
+        rec["eval_s"] = round(time.time() - te, 3)
+        rec["wall_s"] = round(time.time() - t_wall, 3)
+        eval_recs.append(rec)
+        log.write(json.dumps(rec) + "\n")
+        log.flush()
+        print(f"train: step {step} eval: train L1 {tr['l1']:.4f}" + (
+            f", held-out L1 {he['l1']:.4f} (actions {he['l1_actions']:.4f}, root_command {he['l1_root_command']:.4f})"
+            if he else "") + f" [{rec['eval_s']:.1f} s]")
+        return rec
+
+    for step in range(step0 + 1, total + 1):
+        ts = time.time()
+        b = {k: v.to(device, non_blocking=True) for k, v in batcher.batch(batch_size).items()}
+        td = time.time()
         losses = model.losses(b["proprio"], b["image"], b["target"], b["valid"], b["future_image"])
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
-        rec = {"step": step, **{k: float(v.detach()) for k, v in losses.items()}, "wall_s": round(time.time() - t0, 3)}
+        vals = {k: float(v.detach()) for k, v in losses.items()}  # syncs a GPU: the step's time is complete
+        t_data += td - ts
+        t_train += time.time() - ts
+        for g in opt.param_groups:  # the next step's lr
+            g["lr"] = lr * lr_factor(step + 1, total, schedule, warmup)
+        for k, v in vals.items():
+            win.setdefault(k, []).append(v)
+        rec = {"kind": "train", "step": step, **vals, "lr": lr * lr_factor(step, total, schedule, warmup),
+               "train_s": round(t_train, 3), "wall_s": round(time.time() - t_wall, 3)}
         first = first or rec
         last = rec
         hist.append(rec["loss"])
-        if step % a.log_every == 0 or step == step0 + 1 or step == step0 + steps:
+        if step % a.log_every == 0 or step == step0 + 1 or step == total:
+            rec.update({f"{k}_mean": float(np.mean(v)) for k, v in win.items()})
+            win = {}
+            train_recs.append(rec)
             log.write(json.dumps(rec) + "\n")
             log.flush()
             print(f"train: step {step} loss {rec['loss']:.4f} l1 {rec['l1']:.4f} (actions {rec['l1_actions']:.4f}, "
-                  f"root_command {rec['l1_root_command']:.4f}) feature {rec.get('feature', 0):.4f} "
-                  f"({rec['wall_s'] / (step - step0):.2f} s/step)")
+                  f"root_command {rec['l1_root_command']:.4f}) feature {rec.get('feature', 0):.4f}; mean since last "
+                  f"log l1 {rec['l1_mean']:.4f}; lr {rec['lr']:.3g} ({t_train / (step - step0):.3f} s/step, data "
+                  f"{t_data / (step - step0):.3f})")
+        if step % eval_every == 0 or step == step0 + 1 or step == total:
+            t = time.time()
+            run_eval(step)
+            t_eval += time.time() - t
         if a.save_every and step % a.save_every == 0:
             save(out / f"step_{step}.pt", step)
-    train_s = time.time() - t0
-    save(out / "last.pt", step0 + steps)
-    print(f"train: wrote {out / 'last.pt'}")
+    save(out / "last.pt", total)
+    log.close()
+    print(f"train: wrote {out / 'last.pt'}" + (f" and {out / 'best.pt'} (held-out best at step {best['step']})" if best else ""))
     tail = hist[-max(1, len(hist) // 10):]  # one batch's loss is noisy: also the mean over the last 10% of steps
+    fin = eval_recs[-1]
     res = {"first": first, "last": last, "loss_tail_mean": float(np.mean(tail)) if tail else None,
-           "loss_tail_steps": len(tail), "checkpoint": str(out / "last.pt"), "data": data_info, "steps": steps,
-           "batch": a.batch, "lr": lr, "params": count_params(model), "train_s": round(train_s, 3),
-           "device": str(device), "config": cfg.to_dict()}
+           "loss_tail_steps": len(tail), "checkpoint": str(out / "last.pt"),
+           "best_checkpoint": str(out / "best.pt") if best else None, "data": data_info, "steps": steps,
+           "batch": batch_size, "lr": lr, "lr_schedule": schedule, "warmup_steps": warmup, "preset": preset,
+           "params": count_params(model), "train_s": round(t_train, 3), "data_s": round(t_data, 3),
+           "eval_s": round(t_eval, 3), "s_per_step": round(t_train / max(1, steps), 4),
+           "samples_per_s": round(steps * batch_size / max(t_train, 1e-9), 2),
+           "threads": torch.get_num_threads(), "device": str(device), "config": cfg.to_dict(),
+           "eval_every": eval_every, "eval": eval_recs,
+           "final": {k: fin[k] for k in fin if k.startswith(("train_l1", "heldout_l1"))},
+           "best": best}
     if a.export:
         from export import export_onnx
 
         ctr = C.Contract(**contract, made_by=made_by, stats=stats)
         res["export"] = export_onnx(model.cpu().eval(), ctr, a.export)
+    plot = a.plot or (str(Path(a.export).parent / f"{contract['skill']}_loss.png") if a.export else str(out / "loss.png"))
+    title = (f"{contract['skill']}: {preset} preset, {count_params(model):,} params, batch {batch_size}, {steps} steps; "
+             f"{len(episodes)} train / {len(held)} held-out episodes ({n} / {n_held} samples)")
+    res["plot"] = plot_losses(train_recs, eval_recs, plot, title)
+    res["wall_s"] = round(time.time() - t_wall, 3)
+    if res["plot"]:
+        print(f"train: wrote {res['plot']}")
     return res
 
 
