@@ -164,6 +164,56 @@ def test_crop_real_demos():
             assert (ep.times >= lo - 1e-9).all() and (ep.times < hi).all()
 
 
+def test_held_out_split_is_by_episode_deterministic_and_disjoint():
+    names = [f"/d/trial_{k:03d}_seed{1000 + k}.mcap" for k in range(41)]
+    tr, held = D.split_by_episode(names, 0.15)
+    assert len(held) == 6 and len(tr) == 35 and not set(tr) & set(held) and set(tr) | set(held) == set(names)
+    assert [Path(f).name[:9] for f in held] == ["trial_003", "trial_010", "trial_017", "trial_023", "trial_030",
+                                                "trial_037"]  # evenly spaced in file-name order
+    rev = list(reversed(names))
+    assert D.split_by_episode(rev, 0.15) == (tr, held)  # the order given doesn't matter
+    assert D.split_by_episode(names + names[:3], 0.15) == (tr, held)  # nor duplicates
+    assert D.split_by_episode(names[:2], 0.15) == ([names[0]], [names[1]])  # at least one of two
+    assert D.split_by_episode(names[:5], 0.15)[1] == [names[2]]
+    assert D.split_by_episode(names[:1], 0.15) == ([names[0]], [])  # a single recording: nothing to hold out
+    assert D.split_by_episode(names[:5], 0.0) == (names[:5], [])
+    assert len(D.split_by_episode(names[:3], 0.9)[0]) == 1  # never every recording
+
+
+def test_image_size_from_the_recordings_and_mixed_sizes_refused(tmp_path):
+    import train_skills as TS
+
+    a, b, c = tmp_path / "trial_000_seed0.mcap", tmp_path / "trial_001_seed1.mcap", tmp_path / "trial_002_seed2.mcap"
+    for p, hw in ((a, (96, 128)), (b, (96, 128)), (c, (48, 64))):
+        _write(p, duration_s=1.0, hw=hw)
+    assert D.frame_hw(a, CAMS) == {"cam_left": (96, 128), "cam_right": (96, 128)}
+    hw, by = TS.image_size([str(a), str(b)], CAMS, None)
+    assert hw == (96, 128) and by == {(96, 128): [str(a), str(b)]}
+    with pytest.raises(TS.SkillsError, match=r"recordings of different camera sizes: 64×48 \(W×H\): trial_002_seed2.mcap; "
+                                             r"128×96 \(W×H\): trial_000_seed0.mcap, trial_001_seed1.mcap .* --image-hw"):
+        TS.image_size([str(a), str(b), str(c)], CAMS, None)
+    assert TS.image_size([str(a), str(c)], CAMS, [60, 80])[0] == (60, 80)  # given: frames are resized to it
+    assert D.recording_finished(a)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(a.read_bytes()[: a.stat().st_size // 2])  # a recording still being written
+    assert not D.recording_finished(cut)
+
+
+def test_manifest_says_what_made_the_models_and_what_they_need():
+    import tomllib
+
+    import train_skills as TS
+
+    files = ["build/demos/v1/trial_000_seed1000.mcap", "build/demos/v1/trial_001_seed1001.mcap"]
+    text = TS.manifest_text("scripts/hit/train_skills.py --data build/demos/v1 --cpu", files, (96, 128),
+                            {"pick": "out/pick.onnx"}, {"pick": [files[1]]}, "cpu")
+    m = tomllib.loads(text)
+    assert m == {"set": {"cameras.width_px": 128, "cameras.height_px": 96, "tracker.command_source": "skill"}}
+    assert list(m["set"]) == ["cameras.width_px", "cameras.height_px", "tracker.command_source"]
+    assert "#   scripts/hit/train_skills.py --data build/demos/v1 --cpu\n" in text
+    assert all(f"#   {f}\n" in text for f in files) and "held out (never trained on) for pick: trial_001_seed1001.mcap" in text
+
+
 # The tests below need .venv-hit (PyTorch, onnx: scripts/hit/setup). Each is marked `torch`: scripts/test,
 # which runs these files with the main .venv (no torch), leaves them out (-m "not torch"); run anywhere else
 # without torch, each is skipped with this reason. The tests above need no torch.
@@ -207,11 +257,29 @@ def test_train_skills_exports_models_the_pipeline_accepts(tmp_path):
         _write(demos / f"trial_{k:03d}_seed{k}.mcap", duration_s=3.2, hw=hw, seed=k,
                steps=[("push", 0.2, 1.0, "completed"), ("pick", 1.0, 2.0, "completed"), ("place", 2.0, 3.0, "completed")])
     out = tmp_path / "skills"
-    s = TS.main(["--data", str(demos), "--tiny", "--steps", "2", "--batch", "2", "--out", str(out)])
+    s = TS.main(["--data", str(demos), "--tiny", "--steps", "2", "--batch", "2", "--out", str(out), "--eval-every", "1"])
     assert sorted(s["skills"]) == ["pick", "place", "push"] and not s["skipped"]
     summary = json.loads((out / "train_summary.json").read_text())
-    assert summary["skills"]["pick"]["samples"] == 50 and summary["skills"]["push"]["samples"] == 40
-    assert summary["size"] == "tiny" and summary["ground_truth"] == ["completed"]
+    # One of the two recordings is held out (the second in file-name order), for every skill.
+    for skill, n in (("pick", 25), ("push", 20)):
+        r = summary["skills"][skill]
+        assert (r["samples_train"], r["samples_heldout"], r["episodes_train"], r["episodes_heldout"]) == (n, n, 1, 1)
+        assert r["files_train"] == ["trial_000_seed0.mcap"] and r["files_heldout"] == ["trial_001_seed1.mcap"]
+        assert r["steps"] == 2 and r["batch"] == 2 and r["image_hw"] == [240, 320] and r["onnx_bytes"] > 0
+        assert np.isfinite([r["final_train_l1"], r["final_heldout_l1"], r["final_heldout_l1_actions"],
+                            r["final_heldout_l1_root_command"], r["best_heldout_l1"]]).all()
+        assert r["best_heldout_step"] in (1, 2) and r["wall_s"] > 0 and r["s_per_step"] > 0 and r["samples_per_s"] > 0
+        assert r["plot"] == str(out / f"{skill}_loss.png") and (out / f"{skill}_loss.png").stat().st_size > 0
+        log = [json.loads(x) for x in (out / "runs" / skill / "train_log.jsonl").read_text().splitlines()]
+        ev = [x for x in log if x["kind"] == "eval"]
+        assert [x["step"] for x in ev] == [1, 2] and all(x["heldout_samples_eval"] == n for x in ev)
+        assert {"train_l1", "heldout_l1", "heldout_l1_actions", "heldout_l1_root_command"} <= set(ev[0])
+    assert summary["size"] == "tiny" and summary["ground_truth"] == ["completed"] and summary["image_hw"] == [240, 320]
+    import tomllib
+
+    m = tomllib.loads((out / "skills.toml").read_text())
+    assert m["set"] == {"cameras.width_px": 320, "cameras.height_px": 240, "tracker.command_source": "skill"}
+    assert str(demos / "trial_001_seed1.mcap") in (out / "skills.toml").read_text()
     py = default_verify_python()
     pc = TS.pipeline_contract(TS.DEFAULT_PIPELINE)
     for skill in ("push", "pick", "place"):
@@ -256,3 +324,54 @@ def test_train_skills_missing_skill(tmp_path):
     r = subprocess.run([sys.executable, str(HERE / "train_skills.py"), "--data", str(demos), "--tiny",
                         "--skills", "wave", "--out", str(tmp_path / "o2")], capture_output=True, text=True)
     assert r.returncode == 2 and "train_skills: error: no usable steps for wave" in r.stderr
+
+
+@needs_torch
+def test_train_skills_image_size_comes_from_the_recordings(tmp_path):
+    """Models at the recordings' camera size (not the pipeline's 320×240), the manifest sets the pipeline's
+    cameras to it, and the exports pass the pipeline check with the manifest applied."""
+    import onnx
+
+    import train_skills as TS
+
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    for k in range(2):
+        _write(demos / f"trial_{k:03d}_seed{k}.mcap", duration_s=2.0, hw=(48, 64), seed=k,
+               steps=[("push", 0.2, 1.0, "completed"), ("pick", 1.0, 1.9, "completed")])
+    out = tmp_path / "skills"
+    s = TS.main(["--data", str(demos), "--tiny", "--skills", "pick", "--steps", "1", "--batch", "2", "--out", str(out)])
+    md = {p.key: p.value for p in onnx.load(str(out / "pick.onnx")).metadata_props}
+    assert json.loads(md["g1rt.image_hw"]) == [48, 64] and s["image_hw"] == [48, 64]
+    assert s["skills"]["pick"]["pipeline_problems"] == [] and s["manifest_set"]["cameras.width_px"] == 64
+    assert "cameras.height_px\" = 48" in (out / "skills.toml").read_text()
+    # A recording still being written is refused by name, or left out with --skip-unfinished.
+    (demos / "trial_002_seed2.mcap").write_bytes((demos / "trial_000_seed0.mcap").read_bytes()[:5000])
+    with pytest.raises(TS.SkillsError, match=r"unfinished recording\(s\) .*trial_002_seed2.mcap .*--skip-unfinished"):
+        TS.main(["--data", str(demos), "--tiny", "--skills", "pick", "--steps", "1", "--out", str(out)])
+
+
+@needs_torch
+def test_cpu_and_paper_presets(tmp_path, demo):
+    """--cpu is the measured CPU recipe; --paper-size stays the paper's (a few steps on the CPU as a smoke test)."""
+    import train
+    from presets import CPU_PRESET
+
+    p, _ = demo
+    res = train.main(["--cpu", "--data", str(p), "--skill", "pick", "--steps", "2", "--batch", "2",
+                      "--out", str(tmp_path / "cpu")])
+    c = res["config"]
+    assert (c["backbone"], tuple(c["tiny_channels"]), c["hidden"], c["layers"]) == \
+        ("tiny", CPU_PRESET["tiny_channels"], CPU_PRESET["hidden"], CPU_PRESET["layers"])
+    assert c["image_hw"] == [48, 64]  # the frames' size
+    assert (res["lr"], res["lr_schedule"], res["warmup_steps"], res["threads"]) == (CPU_PRESET["lr"], "cosine", CPU_PRESET["warmup_steps"], 2)
+    assert train.lr_factor(50, 3000, "cosine", 100) == pytest.approx(0.5)
+    assert train.lr_factor(100, 3000, "cosine", 100) == pytest.approx(1.0)
+    assert train.lr_factor(3000, 3000, "cosine", 100) == pytest.approx(0.1)
+    assert train.lr_factor(7, 10, "constant", 0) == 1.0
+    res = train.main(["--data", str(p), "--skill", "pick", "--steps", "2", "--batch", "2", "--threads", "1",
+                      "--out", str(tmp_path / "paper")])
+    c = res["config"]
+    assert (c["backbone"], c["hidden"], c["ff"], c["layers"], c["heads"], c["chunk"]) == ("resnet18", 512, 512, 6, 8, 50)
+    assert (res["lr"], res["lr_schedule"], res["warmup_steps"], res["preset"]) == (1e-5, "constant", 0, "paper")
+    assert res["samples_per_s"] > 0 and np.isfinite(res["last"]["loss"]) and res["params"] > 10_000_000
