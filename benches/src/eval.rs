@@ -112,9 +112,9 @@ pub fn failure_kind(task: &Value, fell: Option<bool>) -> &'static str {
     if has(end, "bag_dropped") || any_step("bag_dropped") {
         return "dropped";
     }
-    let missed = steps.iter().any(|st| {
-        st["skill"] == "pick" && st["ground_truth"].as_str() != Some("completed") && !has(&st["facts_at_end"], "bag_held")
-    });
+    let missed = steps
+        .iter()
+        .any(|st| st["skill"] == "pick" && st["ground_truth"].as_str() != Some("completed") && !has(&st["facts_at_end"], "bag_held"));
     if missed {
         return "missed grasp";
     }
@@ -507,11 +507,20 @@ mod tests {
         let st = |skill: &str, gt: &str, verdict: &str, facts: &[&str]| json!({"skill": skill, "ground_truth": gt, "verdict": verdict, "facts_at_end": facts});
         let ok_push = st("push", "completed", "completed", &["obstacle_clear"]);
         assert_eq!(failure_kind(&task(json!([ok_push.clone()]), json!([])), Some(true)), "fell");
-        assert_eq!(failure_kind(&task(json!([st("push", "failed", "failed", &["obstacle_dropped"])]), json!([])), Some(false)), "knocked the obstacle off");
+        assert_eq!(
+            failure_kind(&task(json!([st("push", "failed", "failed", &["obstacle_dropped"])]), json!([])), Some(false)),
+            "knocked the obstacle off"
+        );
         assert_eq!(failure_kind(&task(json!([ok_push.clone()]), json!(["bag_dropped"])), Some(false)), "dropped");
-        assert_eq!(failure_kind(&task(json!([ok_push.clone(), st("pick", "in_progress", "timeout", &["bag_on_a"])]), json!([])), None), "missed grasp");
+        assert_eq!(
+            failure_kind(&task(json!([ok_push.clone(), st("pick", "in_progress", "timeout", &["bag_on_a"])]), json!([])), None),
+            "missed grasp"
+        );
         let held = st("pick", "completed", "completed", &["bag_held"]);
-        assert_eq!(failure_kind(&task(json!([ok_push.clone(), held.clone(), st("place", "in_progress", "timeout", &[])]), json!([])), None), "timed out");
+        assert_eq!(
+            failure_kind(&task(json!([ok_push.clone(), held.clone(), st("place", "in_progress", "timeout", &[])]), json!([])), None),
+            "timed out"
+        );
         assert_eq!(failure_kind(&task(json!([ok_push, held]), json!([])), None), "other");
         // In a trial: only skill-layer failures get a kind, and the aggregate counts them.
         let mut s = summary(false, Some("skill"), &[]);

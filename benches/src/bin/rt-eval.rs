@@ -34,7 +34,9 @@ struct Cli {
 
 fn parse_wh(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("'{s}': expected WIDTHxHEIGHT, e.g. 128x96"))?;
-    let p = |v: &str| v.trim().parse::<u32>().ok().filter(|n| (16..=4096).contains(n)).ok_or_else(|| format!("'{s}': sides must be 16…4096 px"));
+    let p = |v: &str| {
+        v.trim().parse::<u32>().ok().filter(|n| (16..=4096).contains(n)).ok_or_else(|| format!("'{s}': sides must be 16…4096 px"))
+    };
     Ok((p(w)?, p(h)?))
 }
 

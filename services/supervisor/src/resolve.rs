@@ -186,8 +186,14 @@ mod tests {
             assert!(s.get("script").is_none() && s.get("params").is_none());
         }
         // The folder's skills.toml sets what the models need.
-        std::fs::write(dir.join("skills.toml"), "[set]\n\"cameras.width_px\" = 128\n\"cameras.height_px\" = 96\n\"tracker.command_source\" = \"skill\"\n").unwrap();
-        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into(), format!("skills.hit_models_dir=\"{}\"", dir.display())], None, None).unwrap();
+        std::fs::write(
+            dir.join("skills.toml"),
+            "[set]\n\"cameras.width_px\" = 128\n\"cameras.height_px\" = 96\n\"tracker.command_source\" = \"skill\"\n",
+        )
+        .unwrap();
+        let r =
+            resolve(&root(), "task-g1", &["skills.backend=hit".into(), format!("skills.hit_models_dir=\"{}\"", dir.display())], None, None)
+                .unwrap();
         let c = r.pipeline.cameras.unwrap();
         assert_eq!((c.width_px, c.height_px), (128, 96));
         let _ = std::fs::remove_dir_all(dir);

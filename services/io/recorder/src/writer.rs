@@ -330,7 +330,10 @@ impl McapFile {
         let mut f = Self {
             path: path.to_path_buf(),
             base_pose: ctx.channel_builder(topics::BASE_POSE).build::<PoseInFrame>(),
-            odometry: [ctx.channel_builder(topics::IMU).build::<Odometry>(), ctx.channel_builder(topics::HIT_ROOT_COMMAND).build::<Odometry>()],
+            odometry: [
+                ctx.channel_builder(topics::IMU).build::<Odometry>(),
+                ctx.channel_builder(topics::HIT_ROOT_COMMAND).build::<Odometry>(),
+            ],
             joints: [jb(topics::JOINT_STATES), jb(topics::TARGETS), jb(topics::MOTION_GOAL), jb(topics::TORQUES), jb(topics::HIT_Q_REF)],
             templates: [JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new(), JointTemplate::new()],
             log: ctx.channel_builder(topics::LOG).build::<Log>(),

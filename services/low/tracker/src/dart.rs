@@ -53,7 +53,8 @@ pub struct Dart {
 impl Dart {
     /// The schedule of `cfg` from sim time 0.
     pub fn new(cfg: DartConfig) -> Self {
-        let mut d = Self { rng: Rng(cfg.seed ^ 0xDA27), cfg, next_start_s: 0.0, current: None, last_t_s: 0.0, stretches: 0, perturbed_ticks: 0 };
+        let mut d =
+            Self { rng: Rng(cfg.seed ^ 0xDA27), cfg, next_start_s: 0.0, current: None, last_t_s: 0.0, stretches: 0, perturbed_ticks: 0 };
         d.restart();
         d
     }

@@ -288,17 +288,26 @@ impl Contract {
             match InputKind::from_name(name) {
                 None => return Err(ContractError::NotAllowed { model: self.model.clone(), input: name.clone(), allowed: allowed_list() }),
                 Some(k) if !self.takes(k) => {
-                    return Err(self.mismatch(format!("graph input '{name}'"), "listed in g1rt.inputs", "not listed (the contract must name every input the graph takes)"))
+                    return Err(self.mismatch(
+                        format!("graph input '{name}'"),
+                        "listed in g1rt.inputs",
+                        "not listed (the contract must name every input the graph takes)",
+                    ))
                 }
                 Some(_) => {}
             }
         }
         let want_in: Vec<(&str, Vec<i64>)> = self.inputs.iter().map(|&k| (k.name(), self.input_shape(k))).collect();
-        let want_out = [("actions", vec![1, self.chunk as i64, self.action_joints.len() as i64]), ("root_command", vec![1, self.chunk as i64, 3])];
+        let want_out =
+            [("actions", vec![1, self.chunk as i64, self.action_joints.len() as i64]), ("root_command", vec![1, self.chunk as i64, 3])];
         for (kind, want, have) in [("input", &want_in[..], inputs), ("output", &want_out[..], outputs)] {
             for (name, dims) in want {
                 let Some((_, found)) = have.iter().find(|(n, _)| n == name) else {
-                    return Err(self.mismatch(format!("{kind} tensor '{name}'"), format!("{dims:?}"), format!("no such {kind}; the model has: {}", fmt(have))));
+                    return Err(self.mismatch(
+                        format!("{kind} tensor '{name}'"),
+                        format!("{dims:?}"),
+                        format!("no such {kind}; the model has: {}", fmt(have)),
+                    ));
                 };
                 let ok = found.len() == dims.len() && found.iter().zip(dims).all(|(f, d)| *f < 0 || f == d);
                 if !ok {
@@ -381,7 +390,10 @@ pub(crate) mod tests {
         m.insert("g1rt.state_joints".into(), j(3, "j"));
         m.insert("g1rt.action_joints".into(), j(2, "j"));
         m.insert("g1rt.joint_mask".into(), "[1, 0]".into());
-        m.insert("g1rt.inputs".into(), r#"["image","qpos","qvel","gyro","gravity","yaw_since_start","last_command","time_since_start"]"#.into());
+        m.insert(
+            "g1rt.inputs".into(),
+            r#"["image","qpos","qvel","gyro","gravity","yaw_since_start","last_command","time_since_start"]"#.into(),
+        );
         m.insert("g1rt.outputs".into(), r#"["actions","root_command"]"#.into());
         m.insert("g1rt.chunk".into(), "50".into());
         m.insert("g1rt.rate_hz".into(), "25".into());

@@ -314,7 +314,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
     };
     let cfg = LayerConfig { exec, hold, names: skill_names.clone(), steps_every_tick, chunk_commands, active, sequence };
     let mut layer = Layer::new(cfg, Box::new(MonotonicClock));
-    let spec = InputSpec { slot_camera, frame_limit, cams_rate_hz, objects, chunk_values: chunk_len * (dim + 3), joint_values: chunk_len * dim };
+    let spec =
+        InputSpec { slot_camera, frame_limit, cams_rate_hz, objects, chunk_values: chunk_len * (dim + 3), joint_values: chunk_len * dim };
     let (mut io, stop_reason, inputs) = if pipeline.mode == Mode::Lockstep {
         run_lockstep(&node, run, io, &mut layer, SkillHost::new(skills, spec.joint_values), spec)?
     } else {

@@ -124,7 +124,12 @@ impl Proprio {
     pub fn update(&mut self, s: &RobotState) {
         let [w, x, y, z] = s.imu_quat_wxyz;
         let n2 = w * w + x * x + y * y + z * z;
-        let (w, x, y, z) = if n2 > 1e-12 { let n = n2.sqrt(); (w / n, x / n, y / n, z / n) } else { (1.0, 0.0, 0.0, 0.0) };
+        let (w, x, y, z) = if n2 > 1e-12 {
+            let n = n2.sqrt();
+            (w / n, x / n, y / n, z / n)
+        } else {
+            (1.0, 0.0, 0.0, 0.0)
+        };
         // World z in the IMU frame: the third row of R(q).
         let up = [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)];
         self.gravity_in_imu = [-up[0], -up[1], -up[2]];
@@ -198,7 +203,8 @@ impl OnnxSkill {
         for &k in &contract.inputs {
             let shape = contract.input_shape(k);
             let n = shape.iter().product::<i64>() as usize;
-            let t = Tensor::from_array((shape, vec![0f32; n].into_boxed_slice())).map_err(|e| merr(format!("tensor '{}': {e}", k.name())))?;
+            let t =
+                Tensor::from_array((shape, vec![0f32; n].into_boxed_slice())).map_err(|e| merr(format!("tensor '{}': {e}", k.name())))?;
             inputs.push((k, t));
         }
         Ok(Self { name: name.into(), contract, session, inputs, state_index, action_index, proprio: Proprio::default() })

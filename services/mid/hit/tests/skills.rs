@@ -5,8 +5,8 @@
 
 use rt_hit::frames::frame_into_chw;
 use rt_hit::skill::{OnnxSkill, Skill};
-use shared_types::{Payload, RobotState};
 use shared_types::frame::{encoding, FrameHeader};
+use shared_types::{Payload, RobotState};
 use std::path::{Path, PathBuf};
 
 fn root() -> PathBuf {

@@ -229,11 +229,10 @@ fn rests_on(a: &BodyState, b: &BodyState) -> bool {
 fn footprint_inside(a: &BodyState, b: &BodyState) -> bool {
     let [w, x, y, z] = a.quat_wxyz;
     // First two rows of R(q_a): world x, y of each body axis.
-    let r = [[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)], [
-        2.0 * (x * y + w * z),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - w * x),
-    ]];
+    let r = [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+    ];
     let yaw = yaw_of(&b.quat_wxyz);
     let h = a.half_extents_m;
     (0..8).all(|k| {
@@ -322,7 +321,11 @@ impl Conditions {
                         }
                         vec![]
                     }
-                    Prim::Above { a, b, .. } | Prim::On { a, b } | Prim::OnWhole { a, b } | Prim::NearXy { a, b, .. } | Prim::FarXy { a, b, .. } => vec![a, b],
+                    Prim::Above { a, b, .. }
+                    | Prim::On { a, b }
+                    | Prim::OnWhole { a, b }
+                    | Prim::NearXy { a, b, .. }
+                    | Prim::FarXy { a, b, .. } => vec![a, b],
                     Prim::ZBelow { a, .. } | Prim::ZAbove { a, .. } | Prim::Still { a } => vec![a],
                     Prim::Named(_) => vec![],
                 };
