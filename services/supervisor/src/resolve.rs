@@ -201,17 +201,17 @@ mod tests {
 
     #[test]
     fn skills_backend_hit_alone_takes_the_committed_models() {
-        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into()], None, None);
-        let names = ["push", "pick", "place"];
-        if names.iter().all(|n| root().join(LEARNED_SKILLS_DIR).join(format!("{n}.onnx")).exists()) {
-            let r = r.unwrap();
-            let v: toml::Value = toml::from_str(&r.text).unwrap();
-            for s in v["hit"]["skills"].as_array().unwrap() {
-                assert!(s["model"].as_str().unwrap().starts_with(LEARNED_SKILLS_DIR), "{s}");
-            }
-        } else {
-            let e = r.err().unwrap();
-            assert!(e.contains(LEARNED_SKILLS_DIR), "{e}");
+        // config/skills/learned holds push, pick, place and the skills.toml that made them (README there).
+        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into()], None, None).unwrap();
+        let v: toml::Value = toml::from_str(&r.text).unwrap();
+        let skills = v["hit"]["skills"].as_array().unwrap();
+        assert_eq!(skills.len(), 3);
+        for s in skills {
+            assert!(s["model"].as_str().unwrap().starts_with(LEARNED_SKILLS_DIR), "{s}");
+            assert!(s.get("arm_kp_nm_rad").is_some(), "the expert's arm gains are kept: {s}");
         }
+        let c = r.pipeline.cameras.unwrap();
+        assert_eq!((c.width_px, c.height_px), (128, 96), "skills.toml sets the size the models were trained at");
+        assert_eq!(v["tracker"]["command_source"].as_str(), Some("skill"));
     }
 }

@@ -400,7 +400,10 @@ pub(crate) mod tests {
         m
     }
 
-    fn tensors(c: &Contract) -> (Vec<(String, Vec<i64>)>, Vec<(String, Vec<i64>)>) {
+    /// Tensor names and shapes.
+    type Shapes = Vec<(String, Vec<i64>)>;
+
+    fn tensors(c: &Contract) -> (Shapes, Shapes) {
         let ins = c.inputs.iter().map(|&k| (k.name().to_string(), c.input_shape(k))).collect();
         let outs = vec![("actions".into(), vec![1, 50, 2]), ("root_command".into(), vec![1, 50, 3])];
         (ins, outs)
