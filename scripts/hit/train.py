@@ -399,7 +399,7 @@ def main(argv=None) -> dict:
     eval_recs: list[dict] = []
     best: dict | None = None
     win: dict[str, list[float]] = {}
-    t_train = t_data = t_eval = 0.0
+    t_train = t_data = t_eval = c_train = 0.0
 
     def run_eval(step: int) -> dict:
         nonlocal best
@@ -425,7 +425,7 @@ def main(argv=None) -> dict:
         return rec
 
     for step in range(step0 + 1, total + 1):
-        ts = time.time()
+        ts, cs = time.time(), time.process_time()
         b = {k: v.to(device, non_blocking=True) for k, v in batcher.batch(batch_size).items()}
         td = time.time()
         losses = model.losses(b["proprio"], b["image"], b["target"], b["valid"], b["future_image"])
@@ -435,6 +435,7 @@ def main(argv=None) -> dict:
         vals = {k: float(v.detach()) for k, v in losses.items()}  # syncs a GPU: the step's time is complete
         t_data += td - ts
         t_train += time.time() - ts
+        c_train += time.process_time() - cs  # this process's CPU time, all threads: less load-dependent than wall
         for g in opt.param_groups:  # the next step's lr
             g["lr"] = lr * lr_factor(step + 1, total, schedule, warmup)
         for k, v in vals.items():
@@ -471,6 +472,7 @@ def main(argv=None) -> dict:
            "batch": batch_size, "lr": lr, "lr_schedule": schedule, "warmup_steps": warmup, "preset": preset,
            "params": count_params(model), "train_s": round(t_train, 3), "data_s": round(t_data, 3),
            "eval_s": round(t_eval, 3), "s_per_step": round(t_train / max(1, steps), 4),
+           "cpu_s_per_step": round(c_train / max(1, steps), 4), "loadavg_1min_end": round(os.getloadavg()[0], 2),
            "samples_per_s": round(steps * batch_size / max(t_train, 1e-9), 2),
            "threads": torch.get_num_threads(), "device": str(device), "config": cfg.to_dict(),
            "eval_every": eval_every, "eval": eval_recs,
@@ -493,4 +495,5 @@ def main(argv=None) -> dict:
 
 if __name__ == "__main__":
     os.environ.setdefault("PYTHONHASHSEED", "0")
+    sys.stdout.reconfigure(line_buffering=True)  # progress lines show up at once in a log file too
     main()

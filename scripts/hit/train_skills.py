@@ -356,7 +356,8 @@ def main(argv=None) -> dict:
             "steps": res["steps"], "batch": res["batch"], "lr": res["lr"], "lr_schedule": res["lr_schedule"],
             "warmup_steps": res["warmup_steps"], "threads": res["threads"],
             "wall_s": res["wall_s"], "read_s": d["read_s"], "train_s": res["train_s"], "eval_s": res["eval_s"],
-            "s_per_step": res["s_per_step"], "samples_per_s": res["samples_per_s"],
+            "s_per_step": res["s_per_step"], "cpu_s_per_step": res["cpu_s_per_step"],
+            "samples_per_s": res["samples_per_s"], "loadavg_1min_end": res["loadavg_1min_end"],
             "data_s_per_step": round(res["data_s"] / max(1, res["steps"]), 4),
             "final_train_l1": fin.get("train_l1"),
             "final_train_loss_batch_mean_last_10pct": res["loss_tail_mean"],
@@ -413,6 +414,7 @@ def main(argv=None) -> dict:
 
 if __name__ == "__main__":
     os.environ.setdefault("PYTHONHASHSEED", "0")
+    sys.stdout.reconfigure(line_buffering=True)  # progress lines show up at once in a log file too
     try:
         main()
     except (SkillsError, D.DatasetError) as e:
