@@ -183,7 +183,9 @@ def plot_losses(train_recs: list[dict], eval_recs: list[dict], path: str | Path,
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("L1 of the normalised targets")
-    ax.set_title(title, fontsize=9)
+    import textwrap
+
+    ax.set_title("\n".join(textwrap.wrap(title, 100)), fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
