@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """One HIT per skill from task demonstrations: crop, train, export, check against the pipeline.
 
-  scripts/eval task-g1 --trials 20 --seed 0 --record-demos demos/        # successful expert episodes
+  scripts/eval task-g1 --trials 40 --seed 1000 --record-demos demos/     # successful expert episodes (training block)
   scripts/hit/train_skills.py --data demos/ --cpu                          # CPU recipe: ~10–15 min per skill on 2 cores
   scripts/hit/train_skills.py --data demos/ --tiny                         # plumbing: tiny models, 300 steps
   scripts/hit/train_skills.py --data demos/ --paper-size --device cuda     # GPU: the paper's size, 100k steps
