@@ -173,13 +173,14 @@ mod tests {
     fn the_tiny_skill_loads_and_its_metadata_and_shapes_are_read() {
         let s = build_session(&root().join("config/skills/hit_tiny.onnx"), SessionConfig::default()).unwrap_or_else(|e| panic!("{e}"));
         let md = read_metadata(&s);
-        assert_eq!(md.get("g1rt.contract").map(String::as_str), Some("hit/1"), "{md:?}");
+        assert_eq!(md.get("g1rt.contract").map(String::as_str), Some("hit/2"), "{md:?}");
         assert_eq!(md.get("g1rt.chunk").map(String::as_str), Some("50"), "{md:?}");
         let ins = outlet_shapes(s.inputs());
         let qpos = ins.iter().find(|(n, _)| n == "qpos").expect("a qpos input");
         assert_eq!(qpos.1, vec![1, 29]);
         let outs = outlet_shapes(s.outputs());
         assert_eq!(outs.iter().find(|(n, _)| n == "actions").map(|o| o.1.clone()), Some(vec![1, 50, 17]));
+        assert_eq!(outs.iter().find(|(n, _)| n == "root_command").map(|o| o.1.clone()), Some(vec![1, 50, 3]));
     }
 
     #[test]
