@@ -318,9 +318,7 @@ impl Skill for OnnxSkill {
         _objects: Option<&ObjectStates>,
         chunk: Option<&mut [f64]>,
     ) -> anyhow::Result<[f64; 3]> {
-        let last = self.proprio.last_command;
         self.proprio.update(state);
-        self.proprio.last_command = last;
         if let Some(out) = chunk {
             self.set_state(state);
             self.run(out)?;
