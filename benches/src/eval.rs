@@ -92,12 +92,14 @@ pub struct Trial {
 }
 
 /// The kinds of skill failure, in the order they are told apart.
-pub const FAILURE_KINDS: [&str; 6] = ["fell", "knocked the obstacle off", "dropped", "missed grasp", "timed out", "other"];
+pub const FAILURE_KINDS: [&str; 7] =
+    ["fell", "knocked the obstacle off", "dropped", "missed grasp", "timed out", "undone after completion", "other"];
 
 /// What a skill-layer failure was, from the summary's `task` (its steps' `facts_at_end`, the final
 /// facts: task-g1's condition names) and the fall verdict: the robot fell; the obstacle left table A
 /// (`obstacle_dropped`); the bag fell (`bag_dropped`); a pick attempt ended without the bag held
-/// (`bag_held`); a step timed out; else other.
+/// (`bag_held`); a step timed out; the goal held when a step ended and was lost by the end
+/// (`goal_held_at_a_step_end`: e.g. the bag moved after the release); else other.
 pub fn failure_kind(task: &Value, fell: Option<bool>) -> &'static str {
     let has = |facts: &Value, name: &str| facts.as_array().is_some_and(|v| v.iter().any(|f| f.as_str() == Some(name)));
     let steps = task["steps"].as_array().cloned().unwrap_or_default();
@@ -120,6 +122,9 @@ pub fn failure_kind(task: &Value, fell: Option<bool>) -> &'static str {
     }
     if steps.iter().any(|st| st["verdict"] == "timeout") {
         return "timed out";
+    }
+    if task["goal_held_at_a_step_end"].as_bool() == Some(true) {
+        return "undone after completion";
     }
     "other"
 }
@@ -521,6 +526,9 @@ mod tests {
             failure_kind(&task(json!([ok_push.clone(), held.clone(), st("place", "in_progress", "timeout", &[])]), json!([])), None),
             "timed out"
         );
+        let mut undone = task(json!([ok_push.clone(), held.clone()]), json!([]));
+        undone["goal_held_at_a_step_end"] = json!(true);
+        assert_eq!(failure_kind(&undone, None), "undone after completion");
         assert_eq!(failure_kind(&task(json!([ok_push, held]), json!([])), None), "other");
         // In a trial: only skill-layer failures get a kind, and the aggregate counts them.
         let mut s = summary(false, Some("skill"), &[]);

@@ -778,7 +778,9 @@ impl Task {
         // never a success, reported as such (`judged_by_ground_truth` false).
         let success = goal_met == Some(true) && self.error.is_none();
         let planned = self.sel.plans() > 0;
-        let failure = failure_layer(&self.sel.records, success, planned);
+        let goal = &self.s.cfg.goal;
+        let goal_held_at_a_step_end = !goal.is_empty() && self.step_facts.iter().any(|f| goal.iter().all(|g| f.contains(g)));
+        let failure = failure_layer(&self.sel.records, success, planned, goal_held_at_a_step_end);
         let steps: Vec<Value> = self
             .sel
             .records
@@ -804,6 +806,7 @@ impl Task {
             "monitor_success": monitor_success,
             "goal_met": goal_met,
             "judged_by_ground_truth": goal_met.is_some(),
+            "goal_held_at_a_step_end": goal_held_at_a_step_end,
             "final_facts": final_facts,
             "failure": failure,
             "reason": if self.reason.is_empty() { "the run ended before the task did".to_string() } else { self.reason.clone() },

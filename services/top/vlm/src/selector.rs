@@ -324,8 +324,10 @@ impl Selector {
 /// The layer a failed task is put down to, as the paper does: the first step whose monitor decision
 /// disagrees with ground truth is a monitor failure; a step that ground truth says did not succeed
 /// (failed, timed out, unfinished) while the monitor agreed is a skill failure; every step done by both
-/// accounts but the goal not reached (or no plan at all) is a planner failure.
-pub fn failure_layer(records: &[StepRecord], task_success: bool, planned: bool) -> Option<&'static str> {
+/// accounts but the goal not reached (or no plan at all) is a planner failure — unless the goal did hold
+/// at the end of a step (`goal_held_at_a_step_end`) and was lost afterwards: the plan reached it and what
+/// a skill left did not last (e.g. the bag slid after the release), a skill failure.
+pub fn failure_layer(records: &[StepRecord], task_success: bool, planned: bool, goal_held_at_a_step_end: bool) -> Option<&'static str> {
     if task_success {
         return None;
     }
@@ -340,7 +342,7 @@ pub fn failure_layer(records: &[StepRecord], task_success: bool, planned: bool) 
             _ => return Some("skill"),
         }
     }
-    Some("planner")
+    Some(if goal_held_at_a_step_end { "skill" } else { "planner" })
 }
 
 #[cfg(test)]
@@ -409,7 +411,7 @@ mod tests {
         assert!(matches!(s.on_verdict(8.0, Verdict::Completed, Some(Truth::Done)), Action::Finish { success: true, .. }));
         assert_eq!(s.finished(), Some(true));
         assert_eq!(s.on_verdict(9.0, Verdict::Completed, None), Action::Wait);
-        assert_eq!(failure_layer(&s.records, true, true), None);
+        assert_eq!(failure_layer(&s.records, true, true, false), None);
     }
 
     #[test]
@@ -428,7 +430,7 @@ mod tests {
         }
         assert_eq!(s.records[1].verdict, StepEnd::Timeout);
         assert_eq!(s.records[1].plan, 2);
-        assert_eq!(failure_layer(&s.records, false, true), Some("skill"));
+        assert_eq!(failure_layer(&s.records, false, true, false), Some("skill"));
     }
 
     #[test]
@@ -449,12 +451,14 @@ mod tests {
         s.run_ended(3.0, Some(Truth::NotYet));
         assert_eq!(s.records[0].ground_truth, Some("in_progress"));
         assert_eq!(s.records[1].verdict, StepEnd::Unfinished);
-        assert_eq!(failure_layer(&s.records, false, true), Some("monitor"));
+        assert_eq!(failure_layer(&s.records, false, true, false), Some("monitor"));
         // Every step done by both accounts, goal not reached: the plan was wrong.
         let mut s = Selector::new(cfg(1, true));
         s.set_plan(vec![step("pick")], 0.0);
         s.on_verdict(1.0, Verdict::Completed, Some(Truth::Done));
-        assert_eq!(failure_layer(&s.records, false, true), Some("planner"));
-        assert_eq!(failure_layer(&[], false, false), Some("planner"));
+        assert_eq!(failure_layer(&s.records, false, true, false), Some("planner"));
+        assert_eq!(failure_layer(&[], false, false, false), Some("planner"));
+        // … but the goal held when a step ended and was lost later: what the skill left did not last.
+        assert_eq!(failure_layer(&s.records, false, true, true), Some("skill"));
     }
 }
