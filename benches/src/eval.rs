@@ -242,9 +242,9 @@ pub fn markdown(r: &Value) -> String {
     s.push_str(&format!(
         "Failures by layer: skill {}, monitor {}, planner {}. Trials without ground truth (not successes): {}. Falls: {} (unknown: {}). Wall time {:.0} s.\n\n",
         r["failures"]["skill"],
-        r["without_ground_truth"],
         r["failures"]["monitor"],
         r["failures"]["planner"],
+        r["without_ground_truth"],
         r["falls"],
         r["falls_unknown"],
         r["wall_time_s"].as_f64().unwrap_or(0.0)
@@ -466,6 +466,7 @@ mod tests {
         assert_eq!(r["skills"]["pick"]["trials"], 3);
         assert_eq!(r["skills"]["place"]["trials"], 2);
         assert_eq!(r["failures"], json!({"skill": 2, "monitor": 1, "planner": 0}));
+        assert!(markdown(&r).contains("Failures by layer: skill 2, monitor 1, planner 0."), "{}", markdown(&r));
         let md = markdown(&r);
         assert!(md.contains("| pick | 1 | 3 | 33.3 % |") && md.contains("| **task** | 1 | 4 | 25.0 % |"), "{md}");
         assert!(Trial::from_summary(0, 0, &json!({"fell": false}), 0.0).unwrap_err().to_string().contains("no `task`"));

@@ -3,6 +3,7 @@
 //! the PD loop's period error; the pipeline latency from a realtime run. See benches/README.md.
 
 pub mod eval;
+pub mod eval_table;
 pub mod hist;
 pub mod hit;
 pub mod ipc;

@@ -30,6 +30,10 @@ struct Cli {
     /// Output folder.
     #[arg(long, default_value = "eval-results")]
     out: PathBuf,
+    /// Run no trial: write the paper's table (OUT/latest.md) from finished evaluations, LABEL:TRIAL=DIR
+    /// (TRIAL: pick-place | task; DIR: an earlier `--out`), e.g. `learned:task=eval-results/learned-heldout-task`.
+    #[arg(long = "table", value_name = "LABEL:TRIAL=DIR", value_parser = rt_bench::eval_table::TableRun::parse)]
+    table: Vec<rt_bench::eval_table::TableRun>,
 }
 
 fn parse_wh(s: &str) -> Result<(u32, u32), String> {
@@ -46,6 +50,16 @@ fn main() {
     let bin_dir =
         std::env::current_exe().ok().and_then(|p| p.parent().map(|p| p.to_path_buf())).unwrap_or_else(|| root.join("target/release"));
     let out = if c.out.is_absolute() { c.out.clone() } else { root.join(&c.out) };
+    if !c.table.is_empty() {
+        match rt_bench::eval_table::write_table(&root, &out, &c.table) {
+            Ok(md) => print!("{md}"),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                std::process::exit(1);
+            }
+        }
+        return;
+    }
     let args = rt_bench::eval::EvalArgs {
         root,
         bin_dir,
