@@ -8,7 +8,7 @@
 pub mod task;
 pub mod vlm;
 
-pub use task::{TaskConfig, BACKENDS};
+pub use task::{FinalCheckSkill, TaskConfig, BACKENDS};
 pub use vlm::VlmConfig;
 
 use std::path::Path;

@@ -64,6 +64,11 @@ pub struct TaskConfig {
     /// 0: none (the last step's `completed` ends the task, as the paper's selector does).
     #[serde(default)]
     pub final_checks: u32,
+    /// What the skill layer does while the final check runs: `hold` (the arms stay at the last
+    /// target, no root motion) or `continue` (the last step's skill keeps running, e.g. place finishes
+    /// retracting its hands).
+    #[serde(default)]
+    pub final_check_skill: FinalCheckSkill,
     /// Camera the planner and monitor look through (0 = left).
     #[serde(default)]
     pub camera: u32,
@@ -193,4 +198,15 @@ impl TaskConfig {
         }
         Ok(())
     }
+}
+
+/// `task.final_check_skill`: the skill layer during the final check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FinalCheckSkill {
+    /// No skill: the arms hold the last target, the command is zero.
+    #[default]
+    Hold,
+    /// The last step's skill keeps running until the task ends.
+    Continue,
 }

@@ -749,7 +749,9 @@ impl Task {
                 self.plan(t_s);
             }
             Action::Verify => {
-                self.set_skill(None, t_s);
+                if self.s.cfg.final_check_skill == rt_top_config::FinalCheckSkill::Hold {
+                    self.set_skill(None, t_s);
+                }
                 self.event(json!({"event": "final_check", "plan_no": self.sel.plans(), "sim_time_s": t_s}));
                 self.info(format!("task: every step done; checking the goal at t = {t_s:.2} s"));
             }
@@ -819,6 +821,7 @@ impl Task {
             "monitor_backend": self.s.monitor_backend,
             "use_failed_verdict": self.s.cfg.use_failed_verdict,
             "final_checks": self.s.cfg.final_checks,
+            "final_check_skill": self.s.cfg.final_check_skill,
             "final_check_verdicts": self.sel.final_verdicts,
             "final_check_rejections": self.sel.final_rejections,
             "oracle_premature_rate": self.s.cfg.oracle_premature_rate,
