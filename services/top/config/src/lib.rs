@@ -81,6 +81,14 @@ mod tests {
     }
 
     #[test]
+    fn the_final_check_holds_the_skill_layer_unless_told_to_continue() {
+        assert_eq!(task("").final_check_skill, FinalCheckSkill::Hold);
+        assert_eq!(task("final_check_skill = \"continue\"").final_check_skill, FinalCheckSkill::Continue);
+        let e = toml::from_str::<TaskConfig>("final_check_skill = \"retract\"").expect_err("unknown").to_string();
+        assert!(e.contains("final_check_skill") && e.contains("retract"), "{e}");
+    }
+
+    #[test]
     fn an_unknown_backend_and_a_missing_camera_are_named() {
         let e = task("planner_backend = \"claude\"").validate(Path::new("x.toml"), 10.0, None).expect_err("bad backend").to_string();
         assert!(e.contains("task.planner_backend") && e.contains("claude"), "{e}");
