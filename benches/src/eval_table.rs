@@ -56,10 +56,8 @@ fn blocks(r: &Value) -> String {
 
 fn taxonomy(r: &Value) -> String {
     let f = &r["failures"];
-    let kinds: Vec<String> = FAILURE_KINDS
-        .iter()
-        .filter_map(|k| r["skill_failure_kinds"][*k].as_u64().filter(|n| *n > 0).map(|n| format!("{k} {n}")))
-        .collect();
+    let kinds: Vec<String> =
+        FAILURE_KINDS.iter().filter_map(|k| r["skill_failure_kinds"][*k].as_u64().filter(|n| *n > 0).map(|n| format!("{k} {n}"))).collect();
     let kinds = if kinds.is_empty() { String::new() } else { format!(" ({})", kinds.join(", ")) };
     format!("skill {}{kinds} · monitor {} · planner {}", f["skill"], f["monitor"], f["planner"])
 }
@@ -79,8 +77,11 @@ pub fn paper_table(runs: &[(TableRun, Value)]) -> String {
         let cells: Vec<String> = labels
             .iter()
             .map(|l| {
-                let parts: Vec<(&str, (u64, u64))> =
-                    TRIALS.iter().filter_map(|(k, name)| find(l, k).map(|r| (*name, skill_counts(r, skill)))).filter(|(_, c)| c.1 > 0).collect();
+                let parts: Vec<(&str, (u64, u64))> = TRIALS
+                    .iter()
+                    .filter_map(|(k, name)| find(l, k).map(|r| (*name, skill_counts(r, skill))))
+                    .filter(|(_, c)| c.1 > 0)
+                    .collect();
                 let (ok, n) = parts.iter().fold((0, 0), |a, (_, c)| (a.0 + c.0, a.1 + c.1));
                 let split: Vec<String> = parts.iter().map(|(name, c)| format!("{}/{} in {name}", c.0, c.1)).collect();
                 if parts.len() > 1 {
@@ -95,7 +96,11 @@ pub fn paper_table(runs: &[(TableRun, Value)]) -> String {
     for (k, name) in TRIALS {
         let cells: Vec<String> = labels
             .iter()
-            .map(|l| find(l, k).map_or("not run".into(), |r| format!("**{}**", cell(r["task"]["success"].as_u64().unwrap_or(0), r["trials"].as_u64().unwrap_or(0)))))
+            .map(|l| {
+                find(l, k).map_or("not run".into(), |r| {
+                    format!("**{}**", cell(r["task"]["success"].as_u64().unwrap_or(0), r["trials"].as_u64().unwrap_or(0)))
+                })
+            })
             .collect();
         s.push_str(&format!("| {name} | {} |\n", cells.join(" | ")));
     }
@@ -105,7 +110,8 @@ pub fn paper_table(runs: &[(TableRun, Value)]) -> String {
     }
     s.push_str("\nPer-skill cells count every attempt of the skill inside the chained trials (each skill starts from the state the earlier ones left), success = ground truth `completed` when the step ended; trial cells: the ground truth at the end (the bag's whole footprint on table B's top, at rest, palms off). Failures by layer (skill, monitor, planner) and, for skill failures, by kind.\n\nRuns:\n\n");
     for (t, r) in runs {
-        let sets: Vec<String> = r["sets"].as_array().map(|a| a.iter().filter_map(|v| v.as_str()).map(|v| format!("`--set {v}`")).collect()).unwrap_or_default();
+        let sets: Vec<String> =
+            r["sets"].as_array().map(|a| a.iter().filter_map(|v| v.as_str()).map(|v| format!("`--set {v}`")).collect()).unwrap_or_default();
         s.push_str(&format!(
             "- {} · {}: `{}` — {} trials, {}{}\n",
             t.label,
