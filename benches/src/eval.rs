@@ -98,8 +98,9 @@ pub const FAILURE_KINDS: [&str; 7] =
 /// What a skill-layer failure was, from the summary's `task` (its steps' `facts_at_end`, the final
 /// facts: task-g1's condition names) and the fall verdict: the robot fell; the obstacle left table A
 /// (`obstacle_dropped`); the bag fell (`bag_dropped`); a pick attempt ended without the bag held
-/// (`bag_held`); a step timed out; the goal held when a step ended and was lost by the end
-/// (`goal_held_at_a_step_end`: e.g. the bag moved after the release); else other.
+/// (`bag_held`); a step timed out; else other. Before missed grasp and timed out: the last step
+/// ended done and the goal, which held at a step's end, was lost by the end (`goal_held_at_a_step_end`:
+/// e.g. the bag moved after the release) — undone after completion, whatever earlier attempts missed.
 pub fn failure_kind(task: &Value, fell: Option<bool>) -> &'static str {
     let has = |facts: &Value, name: &str| facts.as_array().is_some_and(|v| v.iter().any(|f| f.as_str() == Some(name)));
     let steps = task["steps"].as_array().cloned().unwrap_or_default();
@@ -114,17 +115,25 @@ pub fn failure_kind(task: &Value, fell: Option<bool>) -> &'static str {
     if has(end, "bag_dropped") || any_step("bag_dropped") {
         return "dropped";
     }
-    let missed = steps
-        .iter()
-        .any(|st| st["skill"] == "pick" && st["ground_truth"].as_str() != Some("completed") && !has(&st["facts_at_end"], "bag_held"));
-    if missed {
+    // The last step done by ground truth and the goal lost after it: what ended the trial, whatever
+    // earlier attempts missed.
+    let last_done = steps.last().is_some_and(|st| st["ground_truth"].as_str() == Some("completed"));
+    if last_done && task["goal_held_at_a_step_end"].as_bool() == Some(true) {
+        return "undone after completion";
+    }
+    let missed =
+        |st: &Value| st["skill"] == "pick" && st["ground_truth"].as_str() != Some("completed") && !has(&st["facts_at_end"], "bag_held");
+    // The step that ended the trial decides; else any earlier attempt.
+    match steps.last() {
+        Some(st) if missed(st) => return "missed grasp",
+        Some(st) if st["verdict"] == "timeout" => return "timed out",
+        _ => {}
+    }
+    if steps.iter().any(missed) {
         return "missed grasp";
     }
     if steps.iter().any(|st| st["verdict"] == "timeout") {
         return "timed out";
-    }
-    if task["goal_held_at_a_step_end"].as_bool() == Some(true) {
-        return "undone after completion";
     }
     "other"
 }
@@ -527,6 +536,18 @@ mod tests {
             failure_kind(&task(json!([ok_push.clone(), held.clone(), st("place", "in_progress", "timeout", &[])]), json!([])), None),
             "timed out"
         );
+        let missed_then_placed = json!([
+            ok_push.clone(),
+            st("pick", "in_progress", "timeout", &[]),
+            held.clone(),
+            st("place", "completed", "completed", &["bag_on_b"])
+        ]);
+        let mut undone_later = task(missed_then_placed, json!([]));
+        undone_later["goal_held_at_a_step_end"] = json!(true);
+        assert_eq!(failure_kind(&undone_later, None), "undone after completion");
+        let retried_then_timed_out =
+            json!([st("pick", "in_progress", "timeout", &[]), held.clone(), st("place", "in_progress", "timeout", &[])]);
+        assert_eq!(failure_kind(&task(retried_then_timed_out, json!([])), None), "timed out", "the step that ended the trial decides");
         let mut undone = task(json!([ok_push.clone(), held.clone()]), json!([]));
         undone["goal_held_at_a_step_end"] = json!(true);
         assert_eq!(failure_kind(&undone, None), "undone after completion");
