@@ -475,8 +475,8 @@ mod tests {
         assert_eq!(r["skills"]["pick"]["trials"], 3);
         assert_eq!(r["skills"]["place"]["trials"], 2);
         assert_eq!(r["failures"], json!({"skill": 2, "monitor": 1, "planner": 0}));
-        assert!(markdown(&r).contains("Failures by layer: skill 2, monitor 1, planner 0."), "{}", markdown(&r));
         let md = markdown(&r);
+        assert!(md.contains("Failures by layer: skill 2, monitor 1, planner 0."), "{md}");
         assert!(md.contains("| pick | 1 | 3 | 33.3 % |") && md.contains("| **task** | 1 | 4 | 25.0 % |"), "{md}");
         assert!(Trial::from_summary(0, 0, &json!({"fell": false}), 0.0).unwrap_err().to_string().contains("no `task`"));
         let png = std::env::temp_dir().join(format!("eval-chart-{}.png", std::process::id()));

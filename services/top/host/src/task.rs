@@ -19,7 +19,7 @@ use rt_common::ipc::{self, Pub, Sub};
 use rt_common::time::monotonic_ns;
 use rt_common::topics;
 use rt_pipeline::Pipeline;
-use rt_top_config::{TaskConfig, TopConfig};
+use rt_top_config::{FinalCheckSkill, TaskConfig, TopConfig};
 use rt_vlm::checks::{Conditions, SkillChecks, Truth, World};
 use rt_vlm::oracle::OracleWorld;
 use rt_vlm::plan::{Facts, State};
@@ -749,7 +749,7 @@ impl Task {
                 self.plan(t_s);
             }
             Action::Verify => {
-                if self.s.cfg.final_check_skill == rt_top_config::FinalCheckSkill::Hold {
+                if self.s.cfg.final_check_skill == FinalCheckSkill::Hold {
                     self.set_skill(None, t_s);
                 }
                 self.event(json!({"event": "final_check", "plan_no": self.sel.plans(), "sim_time_s": t_s}));
