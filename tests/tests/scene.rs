@@ -69,6 +69,10 @@ fn scene_g1_stands_with_seeded_objects_at_rest_and_records_them() {
     let fin = v3(&sc["final"]["bag"]);
     assert!((p[0].as_f64().unwrap() - fin[0]).abs() < 1e-3 && (p[2].as_f64().unwrap() - fin[2]).abs() < 1e-3, "{bag}");
     assert_eq!(bag["cubes"][0]["size"], serde_json::json!([0.12, 0.22, 0.14]));
+    // A body without a box (the pelvis, standing ~0.76 m up near the origin) is a sphere at its origin.
+    let pelvis = last["entities"].as_array().unwrap().iter().find(|e| e["id"] == "pelvis").expect("pelvis entity");
+    let p = &pelvis["spheres"][0]["position"];
+    assert!(p[0].as_f64().unwrap().abs() < 0.1 && (p[2].as_f64().unwrap() - 0.76).abs() < 0.1, "{pelvis}");
 
     // Same seed, same poses; another seed, other poses.
     let again = start(&["scene-g1", "--duration", "0.5", "--set", "scene.seed=5"]);

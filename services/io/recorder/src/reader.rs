@@ -224,7 +224,16 @@ pub fn decode_json(schema: &str, data: &[u8]) -> anyhow::Result<Value> {
                             json!({"position": [pos.x, pos.y, pos.z], "quat_wxyz": [q.w, q.x, q.y, q.z], "size": [s.x, s.y, s.z]})
                         })
                         .collect();
-                    json!({"id": e.id, "frame_id": e.frame_id, "timestamp_ns": ts_ns(&e.timestamp), "metadata": meta, "cubes": cubes})
+                    let spheres: Vec<Value> = e
+                        .spheres
+                        .iter()
+                        .map(|c| {
+                            let p = c.pose.unwrap_or_default().position.unwrap_or_default();
+                            json!({"position": [p.x, p.y, p.z], "size_m": c.size.unwrap_or_default().x})
+                        })
+                        .collect();
+                    json!({"id": e.id, "frame_id": e.frame_id, "timestamp_ns": ts_ns(&e.timestamp), "metadata": meta, "cubes": cubes,
+                           "spheres": spheres})
                 })
                 .collect();
             json!({"timestamp_ns": m.entities.first().map_or(0, |e| ts_ns(&e.timestamp)), "entities": ents})

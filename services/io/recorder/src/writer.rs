@@ -7,7 +7,7 @@
 
 use foxglove::messages::{
     Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Odometry, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity,
-    SceneUpdate, Timestamp, Vector3,
+    SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use std::collections::BTreeMap;
@@ -490,7 +490,7 @@ impl McapFile {
     }
 
     /// The scene's object states as one foxglove.SceneUpdate in the `world` frame: an entity per
-    /// tracked body (id = body name; a cube of the body's first box geom when it has one; metadata
+    /// tracked body (id = body name; a cube of the body's first box geom when it has one, else a 3 cm sphere at its origin; metadata
     /// `lin_vel_m_s`), and an entity `contacts` whose metadata holds each pair's normal force
     /// (`"a|b"` → N).
     pub fn objects(&mut self, o: &shared_types::ObjectStates, log_ns: u64) {
@@ -514,6 +514,16 @@ impl McapFile {
                     }),
                     size: Some(Vector3 { x: 2.0 * h[0], y: 2.0 * h[1], z: 2.0 * h[2] }),
                     color: Some(Color { r: 0.6, g: 0.6, b: 0.6, a: 0.8 }),
+                });
+            } else {
+                // A body without a box (pelvis, a wrist): a 3 cm sphere at its origin, so its pose is in the file.
+                e.spheres.push(SpherePrimitive {
+                    pose: Some(Pose {
+                        position: Some(Vector3 { x: p[0], y: p[1], z: p[2] }),
+                        orientation: Some(Quaternion { x: q[1], y: q[2], z: q[3], w: q[0] }),
+                    }),
+                    size: Some(Vector3 { x: 0.03, y: 0.03, z: 0.03 }),
+                    color: Some(Color { r: 0.9, g: 0.5, b: 0.1, a: 0.9 }),
                 });
             }
             entities.push(e);

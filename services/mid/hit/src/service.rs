@@ -175,11 +175,24 @@ struct QrefOutputs {
     joints: ActionJoints,
     /// Per skill: the arm gains it asks for while active, (robot index, kp, kd).
     skill_gains: Vec<Option<Vec<(usize, f64, f64)>>>,
+    /// The skill whose gains hold the q_ref now (see [`gains_owner`]).
+    gains_from: Option<usize>,
+}
+
+/// Whose arm gains apply at a step: the active skill's, and after a skill stopped (none active: the
+/// q_ref held, e.g. during the task layer's final check or a replan) still the last one's — a held
+/// pose under the locomotion policy's softer arm gains sags several cm onto whatever the hands are
+/// near. None until a skill has run.
+fn gains_owner(active: Option<usize>, last: &mut Option<usize>) -> Option<usize> {
+    if active.is_some() {
+        *last = active;
+    }
+    *last
 }
 
 impl Outputs for QrefOutputs {
     fn publish(&mut self, step: u64, active: Option<usize>, q_ref: &[f64], q_ref_next: &[f64], command: [f64; 3]) -> anyhow::Result<()> {
-        let gains = active.and_then(|a| self.skill_gains[a].as_ref());
+        let gains = gains_owner(active, &mut self.gains_from).and_then(|a| self.skill_gains[a].as_ref());
         let n_robot = self.joints.n_robot;
         self.gains.send_with(|g| {
             g.header.sim_time_ns = step * STEP_NS;
@@ -300,6 +313,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<serde_json::Value> {
             gains: topics::HIT_GAINS.publisher(&node, run, args.epoch)?,
             joints: ActionJoints { n_robot, action_index: action_index.clone(), mask },
             skill_gains,
+            gains_from: None,
         },
     };
     // The hold pose: the sim's initial joint positions (action order) — no state flows before GO.
@@ -635,5 +649,20 @@ impl InferenceThread {
             Ok(c) => (k, c, None),
             Err(e) => (k, [0.0; 3], Some(format!("{e:#}"))),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gains_owner;
+
+    #[test]
+    fn a_held_q_ref_keeps_the_last_skills_gains_and_none_ran_means_the_policys() {
+        let mut last = None;
+        assert_eq!(gains_owner(None, &mut last), None, "before any skill: the policy's gains");
+        assert_eq!(gains_owner(Some(1), &mut last), Some(1));
+        assert_eq!(gains_owner(None, &mut last), Some(1), "skill off, q_ref held: still skill 1's gains");
+        assert_eq!(gains_owner(Some(2), &mut last), Some(2));
+        assert_eq!(gains_owner(None, &mut last), Some(2));
     }
 }

@@ -95,4 +95,14 @@ mod tests {
         let e = task("camera = 2").validate(Path::new("x.toml"), 10.0, Some(2)).expect_err("no camera 2").to_string();
         assert!(e.contains("task.camera"), "{e}");
     }
+
+    #[test]
+    fn a_replan_settles_only_when_asked_and_for_a_sane_time() {
+        assert_eq!(task("").replan_settle_s, 0.0);
+        task("replan_settle_s = 1.5").validate(Path::new("x.toml"), 10.0, None).expect("1.5 s is fine");
+        for bad in ["-1.0", "60.0", "nan"] {
+            let e = task(&format!("replan_settle_s = {bad}")).validate(Path::new("x.toml"), 10.0, None).expect_err(bad).to_string();
+            assert!(e.contains("task.replan_settle_s"), "{bad}: {e}");
+        }
+    }
 }

@@ -54,6 +54,10 @@ pub struct TaskConfig {
     /// New plans after a failed step or a timeout (the first plan not counted).
     #[serde(default = "default_max_replans")]
     pub max_replans: u32,
+    /// A replan first waits this long (s of sim time in lockstep) with the skill off, so that the
+    /// planner sees the scene at rest (a bag still sliding off a missed grasp is on no table yet).
+    #[serde(default)]
+    pub replan_settle_s: f64,
     /// Act on the monitor's `failed` verdict and on timeouts by replanning (false: the paper's
     /// completed / in_progress monitor, a timeout ends the task).
     #[serde(default = "yes")]
@@ -180,6 +184,9 @@ impl TaskConfig {
                 "task.oracle_premature_rate",
                 format!("must be a probability in [0, 1], found {}", self.oracle_premature_rate),
             ));
+        }
+        if !(self.replan_settle_s >= 0.0 && self.replan_settle_s <= 10.0) {
+            return Err(bad("task.replan_settle_s", format!("must be in [0, 10] s, found {}", self.replan_settle_s)));
         }
         if self.monitor_rate_hz.is_some_and(|r| !(r > 0.0 && r <= 50.0)) {
             return Err(bad("task.monitor_rate_hz", format!("must be in (0, 50] Hz, found {:?}", self.monitor_rate_hz)));

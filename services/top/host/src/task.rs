@@ -273,6 +273,9 @@ enum Phase {
     Waiting,
     /// Planning, running steps, checking them.
     Running,
+    /// A replan waits for the scene to settle (`task.replan_settle_s`): the skill is off, no checks;
+    /// the planner is asked at this sim time.
+    Settling(f64),
     /// Task over at this sim time.
     Done(f64),
 }
@@ -542,6 +545,10 @@ impl Task {
                 self.phase = Phase::Running;
                 self.plan(t_s);
             }
+            Phase::Settling(at) if t_s + 1e-9 >= at => {
+                self.phase = Phase::Running;
+                self.plan(t_s);
+            }
             Phase::Running if self.sel.verifying() => {
                 let question = format!("Is this task complete: {}", self.s.cfg.sentence.trim());
                 let truth = self.goal_truth();
@@ -746,7 +753,12 @@ impl Task {
                 self.set_skill(None, t_s);
                 self.event(json!({"event": "replan", "reason": reason, "replans": self.sel.replans, "sim_time_s": t_s}));
                 self.info(format!("task: replanning ({reason})"));
-                self.plan(t_s);
+                let settle_s = self.s.cfg.replan_settle_s;
+                if settle_s > 0.0 {
+                    self.phase = Phase::Settling(t_s + settle_s);
+                } else {
+                    self.plan(t_s);
+                }
             }
             Action::Verify => {
                 if self.s.cfg.final_check_skill == FinalCheckSkill::Hold {
