@@ -208,8 +208,9 @@ def test_manifest_says_what_made_the_models_and_what_they_need():
     text = TS.manifest_text("scripts/hit/train_skills.py --data build/demos/v1 --cpu", files, (96, 128),
                             {"pick": "out/pick.onnx"}, {"pick": [files[1]]}, "cpu")
     m = tomllib.loads(text)
-    assert m == {"set": {"cameras.width_px": 128, "cameras.height_px": 96, "tracker.command_source": "skill"}}
-    assert list(m["set"]) == ["cameras.width_px", "cameras.height_px", "tracker.command_source"]
+    assert m == {"set": {"cameras.width_px": 128, "cameras.height_px": 96, "tracker.command_source": "skill",
+                         "hit.mode": "temporal_ensemble"}}
+    assert list(m["set"]) == ["cameras.width_px", "cameras.height_px", "tracker.command_source", "hit.mode"]
     assert "#   scripts/hit/train_skills.py --data build/demos/v1 --cpu\n" in text
     assert all(f"#   {f}\n" in text for f in files) and "held out (never trained on) for pick: trial_001_seed1001.mcap" in text
 
@@ -278,7 +279,8 @@ def test_train_skills_exports_models_the_pipeline_accepts(tmp_path):
     import tomllib
 
     m = tomllib.loads((out / "skills.toml").read_text())
-    assert m["set"] == {"cameras.width_px": 320, "cameras.height_px": 240, "tracker.command_source": "skill"}
+    assert m["set"] == {"cameras.width_px": 320, "cameras.height_px": 240, "tracker.command_source": "skill",
+                        "hit.mode": "temporal_ensemble"}
     assert str(demos / "trial_001_seed1.mcap") in (out / "skills.toml").read_text()
     py = default_verify_python()
     pc = TS.pipeline_contract(TS.DEFAULT_PIPELINE)

@@ -19,8 +19,9 @@ robot's joints as qpos/qvel, and actions = 14 arm + 3 waist joints with joint_ma
 external_joints (the same joint set as config/skills/hit_tiny.onnx, so learned and plumbing models can share
 a pipeline). OUT/skills.toml (the manifest) says which command and demonstrations made the models and, in
 its [set] table, what the pipeline needs to run them: "cameras.width_px", "cameras.height_px" (the models'
-image size) and "tracker.command_source" = "skill" (the supervisor applies it when --set skills.backend=hit
-loads the folder). Every export is checked with ONNX Runtime (verify_onnx.py: contract keys, allowed inputs,
+image size), "tracker.command_source" = "skill" and "hit.mode" = "temporal_ensemble" (ACT's temporal ensemble:
+on the tuning block it beat re-planning from each newest chunk; the supervisor applies them when --set
+skills.backend=hit loads the folder). Every export is checked with ONNX Runtime (verify_onnx.py: contract keys, allowed inputs,
 shapes, torch vs ONNX Runtime on both outputs) and against the pipeline with the manifest applied, as
 services/mid/hit checks it (cameras, size, joints on the robot, chunk, rate, the same joints and chunk in
 every skill).
@@ -229,7 +230,7 @@ def image_size(files: list[str], cameras: list[str], wanted: list[int] | None) -
 def manifest_set(image_hw: tuple[int, int]) -> dict:
     """The pipeline keys the models need ([set] of skills.toml; the supervisor applies them)."""
     return {"cameras.width_px": int(image_hw[1]), "cameras.height_px": int(image_hw[0]),
-            "tracker.command_source": "skill"}
+            "tracker.command_source": "skill", "hit.mode": "temporal_ensemble"}
 
 
 def manifest_text(made_by: str, files: list[str], image_hw: tuple[int, int], models: dict[str, str],
