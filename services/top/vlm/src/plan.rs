@@ -73,7 +73,8 @@ pub fn extract_json(text: &str) -> &str {
     t
 }
 
-/// Parse a reply's text against the plan schema. Errors say what was wrong, for the re-prompt.
+/// Parse a reply's text against the plan schema. Errors say what was wrong, for the re-prompt. An empty
+/// `plan` is valid: the planner sees the task already achieved (the selector then runs the final check).
 pub fn parse_plan_reply(text: &str) -> Result<Vec<PlanStep>, String> {
     let v: Value = serde_json::from_str(extract_json(text)).map_err(|e| format!("the reply is not valid JSON ({e})"))?;
     let obj = v.as_object().ok_or("the reply's root is not a JSON object {\"plan\": [...]}")?;
@@ -81,9 +82,6 @@ pub fn parse_plan_reply(text: &str) -> Result<Vec<PlanStep>, String> {
         return Err(format!("unexpected top-level field `{k}` (only `plan` is allowed)"));
     }
     let arr = obj.get("plan").ok_or("the reply has no `plan` field")?.as_array().ok_or("`plan` is not an array")?;
-    if arr.is_empty() {
-        return Err("`plan` is empty".into());
-    }
     let mut steps = Vec::new();
     for (i, s) in arr.iter().enumerate() {
         let n = i + 1;
@@ -494,7 +492,7 @@ mod tests {
         assert_eq!(parse_plan_reply(num).unwrap_err(), "step 1: field `skill_name` is not a string");
         assert!(parse_plan_reply(r#"{"plan": [ {"skill_name": "pick""#).unwrap_err().starts_with("the reply is not valid JSON"));
         assert_eq!(parse_plan_reply("[]").unwrap_err(), "the reply's root is not a JSON object {\"plan\": [...]}");
-        assert_eq!(parse_plan_reply(r#"{"plan":[]}"#).unwrap_err(), "`plan` is empty");
+        assert!(parse_plan_reply(r#"{"plan":[]}"#).unwrap().is_empty(), "an empty plan: the task already holds");
     }
 
     #[test]

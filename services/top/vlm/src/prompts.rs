@@ -11,7 +11,7 @@ achieves the task.
 Ground every step in the scene: name the actual objects and surfaces you see (\"the bag\", \"the white \
 table\"), not placeholders. Use only skills from the library, and respect their preconditions and effects: \
 a step may only be used when the earlier steps (or the scene) have made its preconditions true. Do not add \
-steps the task does not need.
+steps the task does not need; if the scene already shows the task achieved, the plan is empty.
 
 Success of each step will be checked by a second model that watches a short video clip (about 1.5 s of \
 camera frames) and answers a yes/no question. So for each step, phrase a verification question as video \

@@ -169,13 +169,20 @@ impl Selector {
         Some((self.index, &self.plan[self.index]))
     }
 
-    /// A new (validated) plan at sim time `t_s`: its first step starts.
+    /// A new (validated) plan at sim time `t_s`: its first step starts. An empty plan (the planner sees the
+    /// task already achieved, e.g. a replan after a step that timed out with its goal reached) goes
+    /// straight to the final check when there is one, and otherwise ends the task as done.
     pub fn set_plan(&mut self, plan: Vec<PlanStep>, t_s: f64) -> Action {
         self.plan = plan;
         self.plans += 1;
         self.index = 0;
         self.verifying = None;
         if self.plan.is_empty() {
+            if self.cfg.final_checks > 0 {
+                self.verifying = Some(0);
+                self.consecutive = 0;
+                return Action::Verify;
+            }
             return self.finish(true, "the plan has no steps: nothing to do".into());
         }
         self.start(t_s)
@@ -293,7 +300,12 @@ impl Selector {
         if verdict == Verdict::Completed {
             self.consecutive += 1;
             if self.consecutive >= self.cfg.confirmations {
-                return self.finish(true, format!("all {} steps completed and the final check confirmed the goal", self.plan.len()));
+                let done = if self.plan.is_empty() {
+                    "the plan had no steps (the goal already held)".to_string()
+                } else {
+                    format!("all {} steps completed", self.plan.len())
+                };
+                return self.finish(true, format!("{done} and the final check confirmed the goal"));
             }
         } else {
             self.consecutive = 0;
@@ -383,6 +395,23 @@ mod tests {
             a => panic!("{a:?}"),
         }
         assert_eq!(s.records.len(), 2, "the final check is not a step of the plan");
+    }
+
+    #[test]
+    fn an_empty_plan_goes_to_the_final_check_or_without_one_ends_the_task() {
+        let mut s = Selector::new(SelectorConfig { final_checks: 2, ..cfg(1, true) });
+        assert_eq!(s.set_plan(vec![], 3.0), Action::Verify);
+        assert!(s.verifying() && s.active().is_none());
+        match s.on_verdict(4.0, Verdict::Completed, None) {
+            Action::Finish { success: true, reason } => assert!(reason.contains("no steps") && reason.contains("final check"), "{reason}"),
+            a => panic!("{a:?}"),
+        }
+        // A goal the final check does not confirm replans, as after a last step.
+        let mut s = Selector::new(SelectorConfig { final_checks: 1, ..cfg(1, true) });
+        assert_eq!(s.set_plan(vec![], 0.0), Action::Verify);
+        assert!(matches!(s.on_verdict(1.0, Verdict::InProgress, None), Action::Replan { .. }));
+        let mut s = Selector::new(cfg(1, true));
+        assert!(matches!(s.set_plan(vec![], 0.0), Action::Finish { success: true, .. }));
     }
 
     #[test]
