@@ -51,7 +51,7 @@ pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Optio
     if let Some(m) = mode {
         apply_set(&mut value, &format!("mode=\"{}\"", m.as_str()))?;
     }
-    resolve_skills_backend(&mut value, root)?;
+    resolve_skills_backend(&mut value, root, sets)?;
     let label = if sets.is_empty() { path.display().to_string() } else { format!("{} (with --set {})", path.display(), sets.join(" ")) };
     let mut pipeline: Pipeline = from_value(Path::new(&label), value.clone()).map_err(|e| e.to_string())?;
     pipeline.validate(Path::new(&label)).map_err(|e| e.to_string())?;
@@ -73,8 +73,9 @@ pub const LEARNED_SKILLS_DIR: &str = "config/skills/learned";
 /// `<skills.hit_models_dir>/<name>.onnx` (the scripted expert's script and parameters dropped; its
 /// arm gains kept: the learned skill imitates an expert that ran with them), and the pipeline gets
 /// what the models need from `<dir>/skills.toml` ([`apply_skills_manifest`]: camera size, command
-/// source), so `--set skills.backend=hit` alone runs them.
-fn resolve_skills_backend(value: &mut toml::Value, root: &Path) -> Result<(), String> {
+/// source, chunk mode), so `--set skills.backend=hit` alone runs them. A key the user gave in `sets`
+/// keeps the user's value (e.g. `--set hit.mode=\"blend\"` for an ablation).
+fn resolve_skills_backend(value: &mut toml::Value, root: &Path, sets: &[String]) -> Result<(), String> {
     let Some(sel) = value.get("skills").and_then(|s| s.as_table()).cloned() else { return Ok(()) };
     let backend = sel.get("backend").and_then(|b| b.as_str()).unwrap_or("scripted").to_string();
     match backend.as_str() {
@@ -101,20 +102,22 @@ fn resolve_skills_backend(value: &mut toml::Value, root: &Path) -> Result<(), St
         t.insert("backend".into(), toml::Value::String("onnx".into()));
         t.insert("model".into(), toml::Value::String(model));
     }
-    apply_skills_manifest(value, &root.join(&dir))
+    let user_keys: Vec<&str> = sets.iter().filter_map(|s| s.split_once('=')).map(|(k, _)| k.trim()).collect();
+    apply_skills_manifest(value, &root.join(&dir), &user_keys)
 }
 
 /// `<dir>/skills.toml` (written by scripts/hit/train_skills.py beside the models): its `[set]`
 /// table, dotted pipeline keys → values (e.g. `"cameras.width_px" = 128`, `"tracker.command_source"
-/// = "skill"`), applied over the pipeline. A folder without one changes nothing more: the hit
-/// service still checks each model's contract against the pipeline and names any mismatch.
-fn apply_skills_manifest(value: &mut toml::Value, dir: &Path) -> Result<(), String> {
+/// = "skill"`), applied over the pipeline except the keys in `user_keys` (given with --set). A folder
+/// without one changes nothing more: the hit service still checks each model's contract against the
+/// pipeline and names any mismatch.
+fn apply_skills_manifest(value: &mut toml::Value, dir: &Path, user_keys: &[&str]) -> Result<(), String> {
     let path = dir.join("skills.toml");
     let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
     let m: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: TOML syntax error: {e}", path.display()))?;
     let Some(set) = m.get("set") else { return Ok(()) };
     let set = set.as_table().ok_or_else(|| format!("{}: `set` must be a table of dotted pipeline keys", path.display()))?;
-    for (k, v) in set {
+    for (k, v) in set.iter().filter(|(k, _)| !user_keys.contains(&k.as_str())) {
         apply_set(value, &format!("{k}={v}")).map_err(|e| format!("{}: set {k}: {e}", path.display()))?;
     }
     Ok(())
@@ -211,7 +214,13 @@ mod tests {
             assert!(s.get("arm_kp_nm_rad").is_some(), "the expert's arm gains are kept: {s}");
         }
         let c = r.pipeline.cameras.unwrap();
-        assert_eq!((c.width_px, c.height_px), (128, 96), "skills.toml sets the size the models were trained at");
+        assert_eq!((c.width_px, c.height_px), (64, 48), "skills.toml sets the size the models were trained at");
         assert_eq!(v["tracker"]["command_source"].as_str(), Some("skill"));
+        assert_eq!(v["hit"]["mode"].as_str(), Some("temporal_ensemble"));
+        // A key given with --set keeps the user's value; the manifest's others still apply.
+        let r = resolve(&root(), "task-g1", &["skills.backend=hit".into(), "hit.mode=\"blend\"".into()], None, None).unwrap();
+        let v: toml::Value = toml::from_str(&r.text).unwrap();
+        assert_eq!(v["hit"]["mode"].as_str(), Some("blend"));
+        assert_eq!(v["cameras"]["width_px"].as_integer(), Some(64));
     }
 }
