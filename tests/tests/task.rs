@@ -245,13 +245,14 @@ fn the_top_layer_speaks_gemini_and_replans_after_failed_then_times_out() {
 /// (it does none of them), and a monitor that always answers `completed` early: each premature
 /// completion is counted as such (ground truth `in_progress`), place then fails by ground truth and the
 /// selector replans from the sim's state; the failure is put down to the monitor; and two runs with the
-/// same seed take the same decisions at the same sim times.
+/// same seed take the same decisions at the same sim times. 10 s: the replan waits task-g1's
+/// `replan_settle_s` (1.5 s) before the second plan, whose place must fail before the run ends.
 #[test]
 fn task_g1_oracle_premature_completions_are_monitor_failures_and_runs_repeat() {
     let args = [
         "task-g1",
         "--duration",
-        "8",
+        "10",
         "--set",
         "task.oracle_premature_rate=1.0",
         "--set",
