@@ -178,14 +178,19 @@ impl Selector {
         self.index = 0;
         self.verifying = None;
         if self.plan.is_empty() {
-            if self.cfg.final_checks > 0 {
-                self.verifying = Some(0);
-                self.consecutive = 0;
-                return Action::Verify;
-            }
-            return self.finish(true, "the plan has no steps: nothing to do".into());
+            return self.steps_done("the plan has no steps: nothing to do".into());
         }
         self.start(t_s)
+    }
+
+    /// Every step of the plan done (or none to do): the final check when there is one, else the end.
+    fn steps_done(&mut self, reason: String) -> Action {
+        if self.cfg.final_checks > 0 {
+            self.verifying = Some(0);
+            self.consecutive = 0;
+            return Action::Verify;
+        }
+        self.finish(true, reason)
     }
 
     /// The planner gave up (no valid plan).
@@ -280,12 +285,7 @@ impl Selector {
                 self.end_step(t_s, StepEnd::Completed, truth);
                 self.index += 1;
                 if self.index >= self.plan.len() {
-                    if self.cfg.final_checks > 0 {
-                        self.verifying = Some(0);
-                        self.consecutive = 0;
-                        return Action::Verify;
-                    }
-                    return self.finish(true, format!("all {} steps completed", self.plan.len()));
+                    return self.steps_done(format!("all {} steps completed", self.plan.len()));
                 }
                 self.start(t_s)
             }
