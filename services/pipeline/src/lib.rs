@@ -136,6 +136,18 @@ pub struct SupervisorConfig {
     /// (README "Inputs"; L2+B damps, start soft-starts, A engages, select quits). false: ignored.
     #[serde(default = "rt_common::config::yes")]
     pub remote: bool,
+    /// A gamepad through gilrs (README "Inputs"): `auto` (default: the profile in `config/inputs/` that the pad's
+    /// name suggests, picked again when a pad is plugged in), `xbox`, `switch`, `playstation` (that profile
+    /// whatever the pad), or `off`. No pad connected is fine: the first one plugged in drives.
+    #[serde(default = "default_gamepad")]
+    pub gamepad: String,
+}
+
+/// The values `supervisor.gamepad` takes.
+pub const GAMEPAD_CHOICES: [&str; 5] = ["auto", "xbox", "switch", "playstation", "off"];
+
+fn default_gamepad() -> String {
+    "auto".into()
 }
 
 fn default_order() -> Vec<String> {
@@ -162,6 +174,13 @@ fn default_backoff_max() -> u64 {
 impl SupervisorConfig {
     /// Value checks of `[supervisor]`.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        if !GAMEPAD_CHOICES.contains(&self.gamepad.as_str()) {
+            return Err(ConfigError::Invalid {
+                path: path.into(),
+                key: "supervisor.gamepad".into(),
+                message: format!("'{}' is not one of {}", self.gamepad, GAMEPAD_CHOICES.join(", ")),
+            });
+        }
         for s in &self.start_order {
             if !SERVICES.contains(&s.as_str()) {
                 return Err(ConfigError::Invalid {
@@ -187,6 +206,7 @@ impl Default for SupervisorConfig {
             binaries: Default::default(),
             keyboard: true,
             remote: true,
+            gamepad: default_gamepad(),
         }
     }
 }
@@ -468,6 +488,15 @@ mod tests {
         assert_eq!(p.pd.watchdog.hold_ms, 50.0);
         assert_eq!(p.pd.watchdog.damp_ms, 1500.0);
         assert_eq!(p.mode, Mode::Lockstep);
+    }
+
+    #[test]
+    fn supervisor_gamepad_defaults_to_auto_and_refuses_an_unknown_choice() {
+        let mut p: Pipeline = parse_toml(Path::new("x.toml"), MIN).unwrap();
+        assert_eq!(p.supervisor.gamepad, "auto");
+        p.supervisor.gamepad = "dualshock".into();
+        let e = p.validate(Path::new("x.toml")).unwrap_err().to_string();
+        assert!(e.contains("supervisor.gamepad") && e.contains("'dualshock' is not one of auto, xbox, switch, playstation, off"), "{e}");
     }
 
     #[test]

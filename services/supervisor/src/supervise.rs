@@ -175,7 +175,8 @@ struct Ending {
 
 /// Watches until the sim has finished, a vital service was given up, or Ctrl-C.
 /// Input devices of the run: the keyboard when stdin is a terminal and `supervisor.keyboard` allows it (CI has
-/// none). The key map goes to the log; the terminal is restored when the devices are dropped (and on a panic).
+/// none), and a gamepad unless `supervisor.gamepad` is `off`. Key maps go to the log; the terminal is restored
+/// when the devices are dropped (and on a panic).
 fn open_devices(sup: &mut Sup) -> Vec<Box<dyn rt_input::InputBackend>> {
     use std::io::IsTerminal;
     let mut devices: Vec<Box<dyn rt_input::InputBackend>> = Vec::new();
@@ -188,7 +189,34 @@ fn open_devices(sup: &mut Sup) -> Vec<Box<dyn rt_input::InputBackend>> {
     for d in &devices {
         sup.out.info(&format!("{} keys:\r\n{}", d.name(), rt_input::key_map_text(d.as_ref()).replace('\n', "\r\n")));
     }
+    let pad = sup.pipeline().supervisor.gamepad.clone();
+    if pad != "off" {
+        match open_gamepad(&pad) {
+            // A pad connected at start announces itself (with its key map) through take_notice.
+            Ok(g) => {
+                sup.out.info(&format!("{}: the first pad plugged in drives, its key map is printed then", g.name()));
+                devices.push(g)
+            }
+            Err(e) => sup.out.info(&format!("gamepad input off: {e}")),
+        }
+    }
     devices
+}
+
+/// The gamepad backend for `supervisor.gamepad` (`auto` or a layout), profiles from `config/inputs/`.
+#[cfg(feature = "gamepad")]
+fn open_gamepad(choice: &str) -> Result<Box<dyn rt_input::InputBackend>, String> {
+    use rt_input::gamepad::{GamepadBackend, PadSelect};
+    let select =
+        PadSelect::parse(choice).ok_or_else(|| format!("supervisor.gamepad = '{choice}' is not auto, xbox, switch or playstation"))?;
+    let b = GamepadBackend::open(select, std::path::Path::new("config/inputs")).map_err(|e| e.to_string())?;
+    Ok(Box::new(b))
+}
+
+#[cfg(not(feature = "gamepad"))]
+fn open_gamepad(_choice: &str) -> Result<Box<dyn rt_input::InputBackend>, String> {
+    Err("this rt-supervisor was built without its `gamepad` feature (cargo build -p rt-supervisor --features gamepad; needs libudev-dev)"
+        .into())
 }
 
 fn watch(sup: &mut Sup, inputs: &Inputs) -> anyhow::Result<Ending> {
@@ -208,6 +236,9 @@ fn watch(sup: &mut Sup, inputs: &Inputs) -> anyhow::Result<Ending> {
         }
         let backends = devices.iter_mut().map(|d| d.as_mut()).chain(remote.as_mut().map(|r| r as &mut dyn rt_input::InputBackend));
         for d in backends {
+            while let Some(notice) = d.take_notice() {
+                sup.out.info(&notice.replace('\n', "\r\n"));
+            }
             actions.clear();
             if let Err(e) = d.poll(now, &mut actions) {
                 sup.out.info(&format!("{}: {e}", d.name()));

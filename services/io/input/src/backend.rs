@@ -18,6 +18,12 @@ pub trait InputBackend {
 
     /// Appends the actions that arrived since the last call to `out`. `now_ns` is the caller's monotonic clock.
     fn poll(&mut self, now_ns: u64, out: &mut Vec<Action>) -> Result<(), InputError>;
+
+    /// A line for the operator that arrived since the last call (a gamepad plugged in or out, with the key map of
+    /// the profile picked for it), oldest first; `None` when there is none. Devices without news keep the default.
+    fn take_notice(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// The key map of `backend` as text for a person: a header line with its name, then one aligned

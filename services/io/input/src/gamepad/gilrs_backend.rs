@@ -1,41 +1,84 @@
 //! The gilrs gamepad backend (cargo feature `gilrs`; on Linux it links libudev and reads `/dev/input/event*`).
 //! It only converts gilrs's events to [`PadEvent`]s; [`PadMapper`] makes the actions.
 
-use super::{Axis, Button, PadEvent, PadLayout, PadMapper, PadProfile};
+use super::{Axis, Button, PadEvent, PadLayout, PadMapper, PadProfile, PadSelect};
 use crate::{Action, InputBackend, InputError};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A gamepad read through gilrs, mapped with a [`PadProfile`].
 ///
-/// The first pad that sends an event drives; events of other pads are ignored until it disconnects. Unplugging
-/// it centres the sticks (the velocity command falls to zero).
+/// The first pad that sends an event (or is connected at start) drives; events of other pads are ignored until
+/// it disconnects. Unplugging it centres the sticks (the velocity command falls to zero). Connections and
+/// disconnections are reported through [`InputBackend::take_notice`], a connection with the key map of the
+/// profile picked for that pad.
 pub struct GamepadBackend {
     gilrs: gilrs::Gilrs,
     mapper: PadMapper,
     name: String,
     active: Option<gilrs::GamepadId>,
+    /// With [`PadSelect::Auto`]: the layout of the profile in use (picked again from each new pad's name).
+    auto: Option<PadLayout>,
+    inputs_dir: PathBuf,
+    notices: Vec<String>,
 }
 
 impl GamepadBackend {
     /// Opens gilrs with `profile`. No pad needs to be connected yet.
     pub fn new(profile: PadProfile) -> Result<Self, InputError> {
-        let gilrs = gilrs::Gilrs::new().map_err(|e| InputError::Gamepad { detail: e.to_string() })?;
-        let name = format!("gamepad ({} profile)", profile.name());
-        Ok(Self { gilrs, mapper: PadMapper::new(profile), name, active: None })
+        let mut b = Self::with_gilrs(profile, None, PathBuf::new())?;
+        b.pick_first();
+        Ok(b)
     }
 
-    /// Opens gilrs and picks the profile in `inputs_dir` (`config/inputs`) for the first connected pad's name
-    /// ([`PadLayout::detect`]; Xbox when no pad is connected yet).
-    pub fn detect(inputs_dir: &Path) -> Result<Self, InputError> {
-        let gilrs = gilrs::Gilrs::new().map_err(|e| InputError::Gamepad { detail: e.to_string() })?;
-        let first = gilrs.gamepads().next().map(|(id, pad)| (id, pad.name().to_string()));
-        let layout = first.as_ref().map_or(PadLayout::Xbox, |(_, n)| PadLayout::detect(n));
-        let profile = PadProfile::load(&layout.profile_path(inputs_dir))?;
-        let name = match &first {
-            Some((_, device)) => format!("gamepad ({} profile: {device})", profile.name()),
-            None => format!("gamepad ({} profile, no pad connected yet)", profile.name()),
+    /// Opens gilrs and loads the profile `select` names from `inputs_dir` (`config/inputs`); with
+    /// [`PadSelect::Auto`], the one for the first connected pad's name (Xbox while none is connected).
+    pub fn open(select: PadSelect, inputs_dir: &Path) -> Result<Self, InputError> {
+        let layout = match select {
+            PadSelect::Fixed(l) => l,
+            PadSelect::Auto => PadLayout::Xbox,
         };
-        Ok(Self { gilrs, mapper: PadMapper::new(profile), name, active: first.map(|(id, _)| id) })
+        let profile = PadProfile::load(&layout.profile_path(inputs_dir))?;
+        let auto = (select == PadSelect::Auto).then_some(layout);
+        let mut b = Self::with_gilrs(profile, auto, inputs_dir.to_path_buf())?;
+        b.pick_first();
+        Ok(b)
+    }
+
+    /// [`open`](Self::open) with [`PadSelect::Auto`].
+    pub fn detect(inputs_dir: &Path) -> Result<Self, InputError> {
+        Self::open(PadSelect::Auto, inputs_dir)
+    }
+
+    fn with_gilrs(profile: PadProfile, auto: Option<PadLayout>, inputs_dir: PathBuf) -> Result<Self, InputError> {
+        let gilrs = gilrs::Gilrs::new().map_err(|e| InputError::Gamepad { detail: e.to_string() })?;
+        Ok(Self { gilrs, mapper: PadMapper::new(profile), name: String::new(), active: None, auto, inputs_dir, notices: Vec::new() })
+    }
+
+    /// Takes the first pad connected at start, if any, and names the backend.
+    fn pick_first(&mut self) {
+        let first = self.gilrs.gamepads().next().map(|(id, _)| id);
+        match first {
+            Some(id) => self.connect(id),
+            None => self.name = format!("gamepad ({} profile, no pad connected yet)", self.mapper.profile().name()),
+        }
+    }
+
+    /// `id` drives from now on: with [`PadSelect::Auto`] its name picks the profile.
+    fn connect(&mut self, id: gilrs::GamepadId) {
+        let device = self.gilrs.gamepad(id).name().to_string();
+        self.active = Some(id);
+        let layout = PadLayout::detect(&device);
+        if self.auto.is_some_and(|current| current != layout) {
+            match PadProfile::load(&layout.profile_path(&self.inputs_dir)) {
+                Ok(p) => {
+                    self.mapper = PadMapper::new(p);
+                    self.auto = Some(layout);
+                }
+                Err(e) => self.notices.push(format!("gamepad {device}: {e}; keeping the {} profile", self.mapper.profile().name())),
+            }
+        }
+        self.name = format!("gamepad ({} profile: {device})", self.mapper.profile().name());
+        self.notices.push(format!("gamepad connected: {device}\n{}", crate::key_map_text(self)));
     }
 }
 
@@ -50,18 +93,28 @@ impl InputBackend for GamepadBackend {
 
     fn poll(&mut self, _now_ns: u64, out: &mut Vec<Action>) -> Result<(), InputError> {
         while let Some(ev) = self.gilrs.next_event() {
-            if *self.active.get_or_insert(ev.id) != ev.id {
+            match self.active {
+                None if ev.event != gilrs::EventType::Disconnected => self.connect(ev.id),
+                Some(a) if a != ev.id => continue,
+                _ => {}
+            }
+            if self.active != Some(ev.id) {
                 continue;
             }
             if let Some(pad_event) = from_gilrs_event(ev.event) {
                 if pad_event == PadEvent::Disconnected {
                     self.active = None;
+                    self.notices.push(format!("{} disconnected: sticks centred, buttons released", self.name));
                 }
                 self.mapper.handle(pad_event, out);
             }
         }
         self.mapper.flush(out);
         Ok(())
+    }
+
+    fn take_notice(&mut self) -> Option<String> {
+        (!self.notices.is_empty()).then(|| self.notices.remove(0))
     }
 }
 

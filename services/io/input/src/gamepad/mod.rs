@@ -16,7 +16,7 @@ mod gilrs_backend;
 #[cfg(feature = "gilrs")]
 pub use gilrs_backend::{from_gilrs_axis, from_gilrs_button, GamepadBackend};
 pub(crate) use profile::stick_command;
-pub use profile::{PadLayout, PadProfile, StickAxis};
+pub use profile::{PadLayout, PadProfile, PadSelect, StickAxis};
 
 use crate::Action;
 

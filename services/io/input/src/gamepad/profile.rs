@@ -52,6 +52,28 @@ impl PadLayout {
     }
 }
 
+/// Which profile a `GamepadBackend` (feature `gilrs`) maps with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PadSelect {
+    /// The layout the connected pad's name suggests ([`PadLayout::detect`]), picked again at every hot-plug.
+    Auto,
+    /// Always this layout's profile.
+    Fixed(PadLayout),
+}
+
+impl PadSelect {
+    /// Parses `supervisor.gamepad`'s value: `auto`, `xbox`, `switch` or `playstation` (`off` is the caller's).
+    pub fn parse(s: &str) -> Option<PadSelect> {
+        Some(match s {
+            "auto" => PadSelect::Auto,
+            "xbox" => PadSelect::Fixed(PadLayout::Xbox),
+            "switch" => PadSelect::Fixed(PadLayout::Switch),
+            "playstation" => PadSelect::Fixed(PadLayout::PlayStation),
+            _ => return None,
+        })
+    }
+}
+
 /// One command axis of a profile: which stick axis drives it and how.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StickAxis {

@@ -182,3 +182,13 @@ fn key_map_lists_labels_with_positions_and_the_axes() {
     assert!(map.contains(&("L+Minus (select)".into(), "passive".into())), "{map:?}");
     assert!(map.iter().any(|(k, v)| k == "left_stick_y" && v.starts_with("vx = +0.80 m/s")), "{map:?}");
 }
+
+#[test]
+fn supervisor_gamepad_choices_parse_to_a_selection() {
+    assert_eq!(PadSelect::parse("auto"), Some(PadSelect::Auto));
+    assert_eq!(PadSelect::parse("xbox"), Some(PadSelect::Fixed(PadLayout::Xbox)));
+    assert_eq!(PadSelect::parse("switch"), Some(PadSelect::Fixed(PadLayout::Switch)));
+    assert_eq!(PadSelect::parse("playstation"), Some(PadSelect::Fixed(PadLayout::PlayStation)));
+    assert_eq!(PadSelect::parse("off"), None, "off is the caller's: nothing is opened");
+    assert_eq!(PadSelect::parse("Xbox"), None);
+}
