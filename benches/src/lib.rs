@@ -12,4 +12,5 @@ pub mod orchestrate;
 pub mod pd_loop;
 pub mod plot;
 pub mod report;
-pub mod steal;
+/// Hypervisor steal time over an interval (moved to `rt_common`: realtime summaries record it too).
+pub use rt_common::steal;

@@ -95,6 +95,63 @@ pub struct Pipeline {
     /// Which implementation the `[hit]` skills use (`--set skills.backend=hit`); the supervisor resolves it.
     #[serde(default)]
     pub skills: Option<SkillsSelect>,
+    /// The realtime schedule of the processes (README "Realtime schedule").
+    #[serde(default)]
+    pub schedule: ScheduleConfig,
+}
+
+/// `[schedule]`: how the realtime processes share time.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleConfig {
+    /// `shared` (default): one run epoch from the supervisor's GO; the sim steps on its grid, the PD ticks just
+    /// after the state it uses is published and, at policy ticks, just after the tracker's output is expected;
+    /// the tracker wakes just before its policy-tick state. `independent`: every process on its own clock from
+    /// its own start (the schedule before the shared one; the bench's `pipeline_baseline`).
+    #[serde(default)]
+    pub mode: ScheduleMode,
+    /// The epoch lies this long after GO is sent, ms (time for every process to read GO).
+    #[serde(default = "default_lead_ms")]
+    pub lead_ms: f64,
+    /// A tick is placed this long after the measured (95th percentile) arrival of what it consumes, µs.
+    #[serde(default = "default_margin_us")]
+    pub margin_us: f64,
+}
+
+/// `schedule.mode`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleMode {
+    /// One run epoch; deadlines placed after their inputs.
+    #[default]
+    Shared,
+    /// Each process on its own clock.
+    Independent,
+}
+
+fn default_lead_ms() -> f64 {
+    30.0
+}
+fn default_margin_us() -> f64 {
+    40.0
+}
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        Self { mode: ScheduleMode::Shared, lead_ms: default_lead_ms(), margin_us: default_margin_us() }
+    }
+}
+
+impl ScheduleConfig {
+    /// The shared schedule is in force (realtime mode is the caller's to check).
+    pub fn shared(&self) -> bool {
+        self.mode == ScheduleMode::Shared
+    }
+
+    /// [`margin_us`](Self::margin_us) in ns.
+    pub fn margin_ns(&self) -> u64 {
+        (self.margin_us.max(0.0) * 1e3) as u64
+    }
 }
 
 fn default_mode() -> Mode {
@@ -241,6 +298,12 @@ impl Pipeline {
         }
         if let Some(t) = &self.task {
             t.validate(path, self.duration_s, self.cameras.as_ref().map(|c| c.names.len()))?;
+        }
+        let sc = &self.schedule;
+        for (key, v, max) in [("schedule.lead_ms", sc.lead_ms, 1000.0), ("schedule.margin_us", sc.margin_us, 5000.0)] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(ConfigError::Invalid { path: path.into(), key: key.into(), message: format!("{v} is not in [0, {max}]") });
+            }
         }
         self.supervisor.validate(path)
     }

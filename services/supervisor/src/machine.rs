@@ -141,6 +141,8 @@ pub struct Supervisor<C: Clock, K: Children, O: Outbox> {
     watch: Watch,
     ready_deadline_ns: u64,
     go_ns: u64,
+    /// The run epoch sent with GO (monotonic ns; 0: none, lockstep or the independent schedule).
+    run_epoch_ns: u64,
     fsm: FsmRequests,
     /// Velocity commands from input devices: the latest request and its shaper (rate limit; the tracker
     /// clamps to its policy's ranges).
@@ -202,6 +204,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             },
             ready_deadline_ns: 0,
             go_ns: 0,
+            run_epoch_ns: 0,
             fsm: FsmRequests::default(),
             input_cmd: None,
             remote_bytes: None,
@@ -251,6 +254,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             fsm_resume,
             policy_slot,
             resume_policy,
+            run_epoch_ns: (self.run_epoch_ns > 0).then_some(self.run_epoch_ns),
         };
         let child = self.children.spawn(&req)?;
         s.started_ns = self.clock.now_ns();
@@ -301,6 +305,11 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         Ok(false)
     }
 
+    /// GO's arguments: the run epoch (monotonic ns) in `args[0]` on the shared realtime schedule, else 0.
+    fn go_args(&self) -> [f64; 4] {
+        [self.run_epoch_ns as f64, 0.0, 0.0, 0.0]
+    }
+
     /// Every service READY: all run, GO to all.
     pub fn go(&mut self) {
         for s in self.slots.iter_mut() {
@@ -308,7 +317,12 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         }
         let now = self.clock.now_ns();
         self.out.info(&format!("all services ready after {:.3} s; GO", now.saturating_sub(self.cfg.t0_ns) as f64 * 1e-9));
-        self.out.control(ControlKind::Go, None, 0, [0.0; 4]);
+        let p = &self.cfg.pipeline;
+        if p.mode == rt_common::config::Mode::Realtime && p.schedule.shared() {
+            // The run epoch: every realtime process's deadlines are derived from it (rt_common::schedule).
+            self.run_epoch_ns = now + (p.schedule.lead_ms * 1e6) as u64;
+        }
+        self.out.control(ControlKind::Go, None, 0, self.go_args());
         self.go_ns = now;
     }
 
@@ -423,8 +437,8 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
                 self.out.event(ev);
             }
             match self.slots[i].name.as_str() {
-                "sim" => self.out.control(ControlKind::Go, Some(ServiceKind::Sim), 0, [0.0; 4]),
-                "bridge" => self.out.control(ControlKind::Go, Some(ServiceKind::Bridge), 0, [0.0; 4]),
+                "sim" => self.out.control(ControlKind::Go, Some(ServiceKind::Sim), 0, self.go_args()),
+                "bridge" => self.out.control(ControlKind::Go, Some(ServiceKind::Bridge), 0, self.go_args()),
                 n if n == "tracker" || n.starts_with("tracker-") => {
                     if let Some(c) = self.command {
                         self.out.control(ControlKind::SetCommand, Some(ServiceKind::Tracker), 0, [c[0], c[1], c[2], 0.0]);

@@ -86,6 +86,9 @@ pub struct SpawnRequest<'a> {
     pub policy_slot: Option<usize>,
     /// A restarted PD: the policy its predecessor last reported active (environment `G1RT_FSM_RESUME_POLICY`).
     pub resume_policy: Option<usize>,
+    /// An instance started after GO in a realtime run on the shared schedule: the run epoch, monotonic ns
+    /// (environment `G1RT_RUN_EPOCH_NS`, `rt_common::schedule::EPOCH_ENV`), so that it joins the same grid.
+    pub run_epoch_ns: Option<u64>,
 }
 
 /// Starts service instances and cleans what dead ones left.

@@ -74,6 +74,9 @@ impl Children for ProcessChildren {
         if let Some(k) = req.resume_policy {
             cmd.env("G1RT_FSM_RESUME_POLICY", k.to_string());
         }
+        if let Some(e) = req.run_epoch_ns {
+            cmd.env(rt_common::schedule::EPOCH_ENV, e.to_string());
+        }
         cmd.arg("--pipeline")
             .arg(req.pipeline_file)
             .arg("--run-id")
@@ -122,6 +125,7 @@ mod tests {
             fsm_resume: None,
             policy_slot: None,
             resume_policy: None,
+            run_epoch_ns: None,
         };
         let e = children(&dir).spawn(&req).expect_err("no rt-tracker there").to_string();
         assert!(e.contains(&dir.join("rt-tracker").display().to_string()) && e.contains("scripts/setup"), "{e}");
@@ -152,6 +156,7 @@ mod tests {
                 fsm_resume: None,
                 policy_slot: None,
                 resume_policy: None,
+                run_epoch_ns: None,
             })
             .expect("spawns")
         };

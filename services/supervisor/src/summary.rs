@@ -110,7 +110,12 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
             })
             .collect()
     };
+    let work = work_split(&sims, &trackers, wall, realtime);
     Ok(json!({
+        "physics_s": work.physics_s,
+        "inference_s": work.inference_s,
+        "handoff_s": work.handoff_s,
+        "lockstep_ratio": work.ratio,
         "pipeline": p.name,
         "mode": p.mode.as_str(),
         "sim_time_s": sim_time,
@@ -150,6 +155,31 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
             .map(|k| (p.policy_names()[k].clone(), json!(with_epoch(&reports(&spec.run_dir, &p.tracker_service(k)), false))))
             .collect::<serde_json::Map<_, _>>(),
     }))
+}
+
+/// Where a run's wall time went: MuJoCo stepping (every sim instance), policy inference (every tracker
+/// instance), and in lockstep the rest, the hand-offs between processes (`wall − physics − inference`), with
+/// the ratio `wall / (physics + inference)` (the physics floor is 1). Realtime: no hand-off or ratio (the
+/// processes sleep between deadlines).
+struct WorkSplit {
+    physics_s: Option<f64>,
+    inference_s: Option<f64>,
+    handoff_s: Option<f64>,
+    ratio: Option<f64>,
+}
+
+fn work_split(sims: &[(u32, Value)], trackers: &[(u32, Value)], wall: Option<f64>, realtime: bool) -> WorkSplit {
+    let sum = |r: &[(u32, Value)], k: &str| -> Option<f64> {
+        let v: Vec<f64> = r.iter().filter_map(|(_, v)| f(v, k)).collect();
+        (!v.is_empty()).then(|| v.iter().sum())
+    };
+    let physics_s = sum(sims, "physics_s");
+    let inference_s = sum(trackers, "inference_s");
+    let (handoff_s, ratio) = match (wall, physics_s, inference_s) {
+        (Some(w), Some(ph), Some(inf)) if !realtime && ph + inf > 0.0 => (Some(w - ph - inf), Some(w / (ph + inf))),
+        _ => (None, None),
+    };
+    WorkSplit { physics_s, inference_s, handoff_s, ratio }
 }
 
 /// The safety state machine over every PD instance (a restarted PD's transitions follow the first's):

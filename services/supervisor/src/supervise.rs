@@ -318,7 +318,10 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     let mut sup = Supervisor::new(settings, SystemClock, children, out);
     start_up(&mut sup, &inputs, top, run)?;
     sup.go();
+    // Hypervisor steal over the run (realtime figures carry it: the machine, not the code, may be the cause).
+    let steal = rt_common::steal::Interval::start();
     let ending = watch(&mut sup, &inputs)?;
+    let steal_pct = steal.pct();
     sup.abort_swap();
     // Joins the task threads; what they said last is logged after.
     let task_summary = sup.out.top.take().map(|t| {
@@ -338,6 +341,7 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     summary["restart_ms"] = serde_json::json!(figures.restart_ms);
     summary["falls"] = serde_json::json!(figures.falls);
     summary["damping_episodes"] = serde_json::json!(figures.damping_episodes);
+    summary["steal_pct"] = serde_json::json!(steal_pct);
     if let Some(t) = task_summary {
         summary["task"] = t;
     }

@@ -8,6 +8,8 @@ pub mod config;
 pub mod frames;
 pub mod ipc;
 pub mod report;
+pub mod schedule;
+pub mod steal;
 pub mod time;
 pub mod topics;
 

@@ -11,6 +11,7 @@
 
 pub mod camera;
 pub mod gates;
+pub mod handoff;
 pub mod hoist;
 pub mod meshes;
 pub mod run;

@@ -76,6 +76,8 @@ pub struct SimReport {
     /// Pipeline latency: from the stamp of the state a tracker output was computed from to this
     /// process applying the first torque computed from that output.
     pub pipeline_latency: LatencyReport,
+    /// Lockstep: where the wait for the PD went (absent in realtime).
+    pub lockstep_handoff: Option<crate::handoff::HandoffReport>,
     /// Head cameras (absent without `[cameras]`).
     pub cameras: Option<CameraReport>,
     /// Task scene: seed, initial and final poses of the tracked bodies (absent without `[scene]`).
@@ -101,11 +103,25 @@ pub struct LatencyReport {
     pub mean_pd_ns: f64,
     /// Mean PD command published → applied by the sim (the sim's wait for its next step), ns.
     pub mean_sim_ns: f64,
+    /// Age of the robot state each PD command was computed from (state published → command published), over
+    /// every command the sim took; median, ns.
+    pub state_age_at_pd_p50_ns: Option<u64>,
+    /// The same, 99th percentile, ns.
+    pub state_age_at_pd_p99_ns: Option<u64>,
+    /// A tracker output's publication → the first PD command computed from it; median, ns.
+    pub target_to_pd_p50_ns: Option<u64>,
+    /// The same, 99th percentile, ns.
+    pub target_to_pd_p99_ns: Option<u64>,
+    /// Share of tracker outputs whose first torque was applied at the first physics step after their state.
+    pub first_step_share: Option<f64>,
 }
 
 /// Records pipeline latency without allocating.
 pub struct LatencyMeter {
     hist: hdrhistogram::Histogram<u64>,
+    state_age: hdrhistogram::Histogram<u64>,
+    target_to_pd: hdrhistogram::Histogram<u64>,
+    first_step: u64,
     last_source_seq: u64,
     sums: [f64; 3],
 }
@@ -116,42 +132,64 @@ impl Default for LatencyMeter {
     }
 }
 
+fn latency_hist() -> hdrhistogram::Histogram<u64> {
+    hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("bounds")
+}
+
 impl LatencyMeter {
     /// A meter for latencies from 1 ns to 10 s.
     pub fn new() -> Self {
         Self {
-            hist: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("bounds"),
+            hist: latency_hist(),
+            state_age: latency_hist(),
+            target_to_pd: latency_hist(),
+            first_step: 0,
             last_source_seq: u64::MAX,
             sums: [0.0; 3],
         }
     }
-    /// Called when the sim applies `c` at `now_ns`; counts the first application of each tracker output.
+    /// Called when the sim applies `c` at `now_ns`, the newest state it had published being `last_state_seq`:
+    /// the state's age at the PD for every command; for the first application of each tracker output, the
+    /// end-to-end latency, its hops, and whether this is the first physics step after the output's state.
     #[inline]
-    pub fn applied(&mut self, c: &MotorCommand, now_ns: u64) {
+    pub fn applied(&mut self, c: &MotorCommand, now_ns: u64, last_state_seq: u64) {
+        if c.header.source_wall_ns > 0 && c.header.wall_time_ns >= c.header.source_wall_ns {
+            let _ = self.state_age.record((c.header.wall_time_ns - c.header.source_wall_ns).max(1));
+        }
         if c.targets_source_wall_ns == 0 || c.targets_source_seq == self.last_source_seq {
             return;
         }
         self.last_source_seq = c.targets_source_seq;
         let _ = self.hist.record(now_ns.saturating_sub(c.targets_source_wall_ns).max(1));
+        let _ = self.target_to_pd.record(c.header.wall_time_ns.saturating_sub(c.targets_wall_ns).max(1));
+        self.first_step += u64::from(c.targets_source_seq == last_state_seq);
         self.sums[0] += c.targets_wall_ns.saturating_sub(c.targets_source_wall_ns) as f64;
         self.sums[1] += c.header.wall_time_ns.saturating_sub(c.targets_wall_ns) as f64;
         self.sums[2] += now_ns.saturating_sub(c.header.wall_time_ns) as f64;
     }
     /// The figures.
     pub fn report(&self) -> LatencyReport {
+        let q = |h: &hdrhistogram::Histogram<u64>, x: f64| (!h.is_empty()).then(|| h.value_at_quantile(x));
         let n = self.hist.len();
+        let mut r = LatencyReport {
+            state_age_at_pd_p50_ns: q(&self.state_age, 0.5),
+            state_age_at_pd_p99_ns: q(&self.state_age, 0.99),
+            ..Default::default()
+        };
         if n == 0 {
-            return LatencyReport::default();
+            return r;
         }
-        LatencyReport {
-            samples: n,
-            p50_ns: self.hist.value_at_quantile(0.5),
-            p99_ns: self.hist.value_at_quantile(0.99),
-            max_ns: self.hist.max(),
-            mean_tracker_ns: self.sums[0] / n as f64,
-            mean_pd_ns: self.sums[1] / n as f64,
-            mean_sim_ns: self.sums[2] / n as f64,
-        }
+        r.samples = n;
+        r.p50_ns = self.hist.value_at_quantile(0.5);
+        r.p99_ns = self.hist.value_at_quantile(0.99);
+        r.max_ns = self.hist.max();
+        r.mean_tracker_ns = self.sums[0] / n as f64;
+        r.mean_pd_ns = self.sums[1] / n as f64;
+        r.mean_sim_ns = self.sums[2] / n as f64;
+        r.target_to_pd_p50_ns = q(&self.target_to_pd, 0.5);
+        r.target_to_pd_p99_ns = q(&self.target_to_pd, 0.99);
+        r.first_step_share = Some(self.first_step as f64 / n as f64);
+        r
     }
 }
 
@@ -311,10 +349,15 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
 
     // Wait for GO from the supervisor (every consumer is subscribed and warm by then).
     let mut last_beat = monotonic_ns();
+    // The run epoch (shared realtime schedule): from GO, or handed over to a restarted sim.
+    let mut run_epoch = rt_common::schedule::epoch_from_env();
     'wait_go: loop {
         while let Some(c) = ports.control.recv()? {
             match c.kind() {
-                Ok(ControlKind::Go) => break 'wait_go,
+                Ok(ControlKind::Go) => {
+                    run_epoch = rt_common::schedule::epoch_from_go_arg(c.args[0]).or(run_epoch);
+                    break 'wait_go;
+                }
                 Ok(ControlKind::Stop) => return Ok(SimReport { stopped_early: true, ..Default::default() }),
                 Ok(_) => {}
                 Err(_) => ports.unknown_kinds += 1,
@@ -333,7 +376,10 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     ports.heartbeat.beat(ServiceState::Running, 0);
     let mut r = match p.mode {
         Mode::Lockstep => lockstep(&p, &mut core, &mut ports, cams.as_mut()),
-        Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path), cams.as_ref()),
+        Mode::Realtime => {
+            let epoch = run_epoch.filter(|_| p.schedule.shared());
+            realtime(&p, &mut core, &mut ports, Start { n: start_n, epoch_ns: epoch }, Checkpointer::new(ckpt_path), cams.as_ref())
+        }
     }?;
     r.cameras = cams.map(Cameras::finish);
     r.scene = core.scene.as_ref().map(|s| s.report(&core.data));
@@ -449,6 +495,9 @@ struct PdInput {
     /// During a PD swap two instances publish: commands of older epochs are ignored.
     epoch: u32,
     meter: LatencyMeter,
+    handoff: crate::handoff::HandoffMeter,
+    /// The state being waited for: (its publication, a policy tick).
+    state: (u64, bool),
 }
 
 /// The gates' peers over iceoryx2 (see [`crate::gates`] for what each gate does with them).
@@ -484,7 +533,9 @@ impl Peers for LockstepPeers<'_> {
             if c.header.source_seq == n {
                 self.pd.tau[..c.n_joints as usize].copy_from_slice(&c.tau_nm[..c.n_joints as usize]);
                 got = true;
-                self.pd.meter.applied(&c, monotonic_ns());
+                let now = monotonic_ns();
+                self.pd.meter.applied(&c, now, n);
+                self.pd.handoff.record(self.pd.state.0, c.header.wall_time_ns, now, self.pd.state.1);
             }
         }
         Ok(got)
@@ -532,7 +583,13 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     // With cameras, the recorder's frame backlog must also stay within the frame buffer.
     let max_lag = recorder_max_lag(p.tracker.decimation).min(cams.as_ref().map_or(u64::MAX, |c| c.max_recorder_lag_states));
     let mut gates = LockstepGates::new(max_lag);
-    let mut pd = PdInput { tau: [0.0; shared_types::MAX_JOINTS], epoch: 0, meter: LatencyMeter::new() };
+    let mut pd = PdInput {
+        tau: [0.0; shared_types::MAX_JOINTS],
+        epoch: 0,
+        meter: LatencyMeter::new(),
+        handoff: crate::handoff::HandoffMeter::new(),
+        state: (0, false),
+    };
     let mut reset_flag = 0u32;
     let mut phys_ns = 0u64;
     let mut stopped = false;
@@ -555,6 +612,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
         core.fill_state(&mut st, seq, flags);
         st.header.wall_time_ns = monotonic_ns();
         ports.state.send(&st)?;
+        pd.state = (st.header.wall_time_ns, flags & state_flags::POLICY_TICK != 0);
         core.publish_objects(&st)?;
         let state_seq = seq;
         seq += 1;
@@ -587,6 +645,7 @@ fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Optio
     t.r.nonfinite_torques = core.nonfinite_torques;
     t.r.wait_pd_s = gates.waited_ns(Gate::Pd) as f64 * 1e-9;
     t.r.pipeline_latency = pd.meter.report();
+    t.r.lockstep_handoff = Some(pd.handoff.report());
     t.r.wait_recorder_s = gates.waited_ns(Gate::Recorder) as f64 * 1e-9;
     t.r.wait_task_s = gates.waited_ns(Gate::Supervisor) as f64 * 1e-9;
     t.r.physics_s = phys_ns as f64 * 1e-9;
@@ -615,11 +674,32 @@ fn check_control_while_waiting(ports: &mut Ports) -> anyhow::Result<bool> {
     Ok(false)
 }
 
+/// Where a realtime run starts: (physics step, steps taken) from a checkpoint, and the run epoch of the shared
+/// schedule (None: the independent schedule, stepping from now).
+struct Start {
+    n: (u64, u64),
+    epoch_ns: Option<u64>,
+}
+
+/// The realtime step grid: with a run epoch, step k is due at `epoch + k·dt` (a restarted sim joins the grid
+/// at its next point); without, the first step is one period from now. Sleeps until the epoch when it lies ahead.
+fn step_clock(epoch_ns: Option<u64>, dt_ns: u64) -> Periodic {
+    let now = monotonic_ns();
+    match epoch_ns {
+        Some(e) if e > now => {
+            rt_common::time::sleep_until_ns(e);
+            Periodic::new(dt_ns, e + dt_ns)
+        }
+        Some(e) => Periodic::new(dt_ns, rt_common::schedule::next_on_grid(e, dt_ns, 0, now)),
+        None => Periodic::new(dt_ns, now + dt_ns),
+    }
+}
+
 fn realtime(
     p: &Pipeline,
     core: &mut SimCore,
     ports: &mut Ports,
-    start: (u64, u64),
+    start: Start,
     ckpt: Checkpointer,
     cams: Option<&Cameras>,
 ) -> anyhow::Result<SimReport> {
@@ -639,16 +719,17 @@ fn realtime(
     let dt_ns = (core.dt_s * 1e9).round() as u64;
     let mut t = new_track(p, core);
     let mut st = RobotState::zeroed();
-    let mut n: u64 = start.0;
+    let mut n: u64 = start.n.0;
     let mut seq: u64 = 0;
-    t.r.steps = start.1;
+    t.r.steps = start.n.1;
     t.r.sched = sched;
     let mut tau = [0.0f64; shared_types::MAX_JOINTS];
     let mut reset_flag = 0u32;
     let mut phys_ns = 0u64;
     let mut stopped = false;
     let mut last_beat = monotonic_ns();
-    // Publish the initial state, then step on absolute deadlines.
+    // Publish the initial state (at the epoch on the shared schedule), then step on absolute deadlines.
+    let mut clock = step_clock(start.epoch_ns, dt_ns);
     core.fill_state(&mut st, seq, flags_for(p, n, false));
     st.header.wall_time_ns = monotonic_ns();
     ports.state.send(&st)?;
@@ -657,7 +738,6 @@ fn realtime(
         c.offer(core, seq);
     }
     seq += 1;
-    let mut clock = Periodic::new(dt_ns, monotonic_ns() + dt_ns);
     let mut meter = LatencyMeter::new();
     let mut pd_epoch = 0u32;
     let mut last_cmd: Option<MotorCommand> = None;
@@ -701,7 +781,8 @@ fn realtime(
         }
         core.apply_torques(&tau);
         if let Some(c) = fresh {
-            meter.applied(&c, monotonic_ns());
+            // The newest state published is seq − 1: this step is the first after it.
+            meter.applied(&c, monotonic_ns(), seq.wrapping_sub(1));
         }
         let now = timed_step(core, &mut phys_ns);
         n += 1;

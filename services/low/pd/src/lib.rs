@@ -7,3 +7,4 @@ pub mod controller;
 pub mod fsm;
 pub mod run;
 pub mod safety;
+pub mod schedule;

@@ -59,6 +59,8 @@ pub struct PdReport {
     pub unknown_kinds: u64,
     /// The safety state machine: start, end state, transitions and refusals.
     pub fsm: FsmReport,
+    /// Realtime: where the ticks lay (the shared schedule's offsets and waits).
+    pub schedule: Option<crate::schedule::ScheduleReport>,
 }
 
 struct Ports {
@@ -131,7 +133,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<PdReport> {
     let period_ns = info.physics_dt_ns * p.pd.decimation as u64;
     let report = match p.mode {
         Mode::Lockstep => lockstep(&p, &mut pd, &mut safety, &mut ports),
-        Mode::Realtime => realtime(&p, &mut pd, &mut safety, &mut ports, period_ns),
+        Mode::Realtime => realtime(&p, &mut pd, &mut safety, &mut ports, period_ns, info.physics_dt_ns),
     }?;
     Ok(PdReport { period_ms: period_ns as f64 * 1e-6, fsm: safety.report(), ..report })
 }
@@ -328,7 +330,14 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
     })
 }
 
-fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mut Ports, period_ns: u64) -> anyhow::Result<PdReport> {
+fn realtime(
+    p: &Pipeline,
+    pd: &mut PdController,
+    safety: &mut Safety,
+    ports: &mut Ports,
+    period_ns: u64,
+    dt_ns: u64,
+) -> anyhow::Result<PdReport> {
     let sched = if p.pd.sched_fifo {
         match rt_common::time::try_sched_fifo(p.pd.priority) {
             rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
@@ -353,12 +362,25 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
     let mut clock = Periodic::new(period_ns, monotonic_ns() + period_ns);
     let mut by_state = StateClock { period_ns, last_tick_ns: 0, next_state_ns: 0, misses: 0, last_late_ns: 0 };
     let tick_on_state = p.pd.tick_on == rt_low_config::PdTickOn::State;
+    // The shared schedule: the run epoch's grid (a bridge's PD is phase-locked to the states instead, and waits
+    // for the policy-tick targets the same way).
+    let shared = p.schedule.shared();
+    let mut plan = crate::schedule::TickPlan::new(period_ns, dt_ns, p.schedule.margin_ns());
+    if let Some(e) = rt_common::schedule::epoch_from_env() {
+        plan.set_epoch(e);
+    }
     let mut beat = monotonic_ns();
     ports.heartbeat.beat(ServiceState::Running, 0);
     let mut ended = false;
     let mut exit_damping_sent = false;
     loop {
-        let (now, err) = if tick_on_state { by_state.wait(ports, &mut last_state, &mut ended)? } else { clock.wait() };
+        let (now, err) = if tick_on_state {
+            by_state.wait(ports, &mut last_state, &mut ended)?
+        } else if shared && plan.epoch_ns().is_some() {
+            by_state.wait_planned(&mut plan, ports, &mut last_state, &mut ended)?
+        } else {
+            clock.wait()
+        };
         if let Some(e) = err {
             let _ = hist.record(e.max(1));
         }
@@ -368,6 +390,11 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
         }
         let mark = ports.window_mark;
         while let Some(c) = ports.control.recv()? {
+            if c.kind() == Ok(ControlKind::Go) {
+                if let Some(e) = rt_common::schedule::epoch_from_go_arg(c.args[0]) {
+                    plan.set_epoch(e);
+                }
+            }
             if handle_control(&c, pd, safety, &mut filt, &mut ports.window_mark, &mut ports.unknown_kinds) {
                 ended = true;
             }
@@ -376,7 +403,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
             ports.win_tick_ns = 0;
             ports.win_late_ns = 0;
         }
-        ports.win_late_ns = ports.win_late_ns.max(if tick_on_state { by_state.last_late_ns } else { clock.last_late_ns });
+        ports.win_late_ns = ports.win_late_ns.max(by_state.last_late_ns.max(clock.last_late_ns));
         while let Some(s) = ports.state.recv()? {
             if s.flags & state_flags::END != 0 {
                 ended = true;
@@ -387,13 +414,29 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
             last_state = Some(s);
         }
         let sim_ns = last_state.as_ref().map_or(0, |s| s.header.sim_time_ns);
-        while let Some(t) = ports.targets.recv()? {
-            // Fresh as of its publication (same monotonic clock in every process), not of its receipt.
-            let stamp = if t.header.wall_time_ns > 0 && t.header.wall_time_ns <= now { t.header.wall_time_ns } else { now };
-            if take_targets(&t, stamp, sim_ns, pd, safety, &mut filt) == Took::Taken {
-                used = t.header;
+        drain_targets(ports, &mut plan, now, sim_ns, pd, safety, &mut filt, &mut used)?;
+        if let Some(s) = last_state.as_ref() {
+            // A policy tick: its targets, computed from this very state, are worth a bounded wait.
+            if (shared || tick_on_state) && s.flags & state_flags::POLICY_TICK != 0 && used.source_seq != s.header.seq {
+                let deadline = plan.targets_deadline_ns(s.header.wall_time_ns);
+                plan.policy_tick_waits += 1;
+                let seq = s.header.seq;
+                loop {
+                    let t = monotonic_ns();
+                    if t >= deadline {
+                        plan.policy_tick_timeouts += 1;
+                        break;
+                    }
+                    rt_common::time::sleep_until_ns((t + crate::schedule::POLL_NS).min(deadline));
+                    drain_targets(ports, &mut plan, monotonic_ns(), sim_ns, pd, safety, &mut filt, &mut used)?;
+                    if used.source_seq == seq {
+                        break;
+                    }
+                }
             }
         }
+        // The torque is computed now (the wait above may have moved it): the watchdog ages targets from here.
+        let now = if shared || tick_on_state { monotonic_ns() } else { now };
         if ended {
             if let Some(s) = last_state.as_ref() {
                 pd.damping_command(s, &mut out);
@@ -412,14 +455,14 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
             continue;
         }
         if safety.changed {
-            let misses = if tick_on_state { by_state.misses } else { clock.misses };
+            let misses = by_state.misses + clock.misses;
             publish_status(ports, pd, safety, now, misses, s.header.sim_time_ns, filt[safety.fsm.active()].newest);
         }
         send_command(ports, &mut out, s, &used)?;
         ports.win_tick_ns = ports.win_tick_ns.max(monotonic_ns() - now);
         if pd.stage() != last_stage || pd.ticks % p.pd.status_every as u64 == 0 {
             last_stage = pd.stage();
-            let misses = if tick_on_state { by_state.misses } else { clock.misses };
+            let misses = by_state.misses + clock.misses;
             publish_status(ports, pd, safety, now, misses, s.header.sim_time_ns, filt[safety.fsm.active()].newest);
         }
         if now - beat > 500_000_000 {
@@ -438,7 +481,7 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
     Ok(PdReport {
         mode: "realtime".into(),
         ticks: pd.ticks,
-        deadline_misses: if tick_on_state { by_state.misses } else { clock.misses },
+        deadline_misses: by_state.misses + clock.misses,
         period_err_p50_us: q(0.5),
         period_err_p99_us: q(0.99),
         period_err_max_us: if hist.is_empty() { None } else { Some(hist.max() as f64 * 1e-3) },
@@ -453,8 +496,39 @@ fn realtime(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
         exit_damping_sent,
         cpu_dma_latency_zero: dma_qos.is_some(),
         unknown_kinds: ports.unknown_kinds,
+        schedule: Some(plan.report(if tick_on_state {
+            "state"
+        } else if shared {
+            "shared"
+        } else {
+            "independent"
+        })),
         ..Default::default()
     })
+}
+
+/// Takes every targets message waiting (fresh as of its publication: the same monotonic clock in every
+/// process), the driving policy's feeding the schedule's tracker delay.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn drain_targets(
+    ports: &mut Ports,
+    plan: &mut crate::schedule::TickPlan,
+    now: u64,
+    sim_ns: u64,
+    pd: &mut PdController,
+    safety: &mut Safety,
+    filt: &mut Filters,
+    used: &mut shared_types::Header,
+) -> anyhow::Result<()> {
+    while let Some(t) = ports.targets.recv()? {
+        let stamp = if t.header.wall_time_ns > 0 && t.header.wall_time_ns <= now { t.header.wall_time_ns } else { now };
+        if take_targets(&t, stamp, sim_ns, pd, safety, filt) == Took::Taken {
+            *used = t.header;
+            plan.on_targets(t.header.source_wall_ns, t.header.wall_time_ns);
+        }
+    }
+    Ok(())
 }
 
 /// `pd.tick_on = "state"`: a tick per new robot state (polled every [`STATE_POLL_NS`]); with none for 1.5
@@ -476,6 +550,50 @@ const STATE_POLL_NS: u64 = 20_000;
 const STATE_EARLY_NS: u64 = 600_000;
 
 impl StateClock {
+    /// The shared schedule: sleeps to the plan's next wake-up, then looks for a new state every
+    /// [`crate::schedule::POLL_NS`] until the plan's state deadline (then ticks on the last state, counted late).
+    /// Returns (now, |interval − period|, from the second tick on); a tick more than a period late is a miss.
+    fn wait_planned(
+        &mut self,
+        plan: &mut crate::schedule::TickPlan,
+        ports: &mut Ports,
+        last: &mut Option<RobotState>,
+        ended: &mut bool,
+    ) -> anyhow::Result<(u64, Option<u64>)> {
+        let wake = plan.next_wake_ns().unwrap_or_else(monotonic_ns);
+        rt_common::time::sleep_until_ns(wake);
+        let until = plan.state_deadline_ns(wake);
+        let last_seq = last.as_ref().map(|s| s.header.seq);
+        loop {
+            let mut fresh = false;
+            while let Some(s) = ports.state.recv()? {
+                if s.flags & state_flags::END != 0 {
+                    *ended = true;
+                }
+                plan.on_state(s.header.wall_time_ns);
+                fresh |= Some(s.header.seq) != last_seq;
+                *last = Some(s);
+            }
+            let now = monotonic_ns();
+            if fresh || signals::stop_requested() || *ended {
+                break;
+            }
+            if now >= until {
+                plan.late_state_ticks += 1;
+                break;
+            }
+            rt_common::time::sleep_until_ns((now + crate::schedule::POLL_NS).min(until));
+        }
+        let now = monotonic_ns();
+        if now > wake + self.period_ns {
+            self.misses += 1;
+        }
+        let err = (self.last_tick_ns > 0).then(|| now.saturating_sub(self.last_tick_ns).abs_diff(self.period_ns));
+        self.last_late_ns = now.saturating_sub(wake);
+        self.last_tick_ns = now;
+        Ok((now, err))
+    }
+
     /// Waits for the next tick: (now, |interval − period|, from the second tick on).
     fn wait(&mut self, ports: &mut Ports, last: &mut Option<RobotState>, ended: &mut bool) -> anyhow::Result<(u64, Option<u64>)> {
         loop {

@@ -14,6 +14,7 @@ pub mod service;
 pub mod spec;
 pub mod stats;
 pub mod tracker;
+pub mod wake;
 
 pub use spec::PolicySpec;
 pub use tracker::{Policy, TickInfo, Tracker, TrackerOptions};

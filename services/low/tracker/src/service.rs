@@ -26,8 +26,6 @@ pub const HEARTBEAT_NS: u64 = 500_000_000;
 pub const HIT_STEP_NS: u64 = 40_000_000;
 /// Lockstep: longest wait for the skill layer's q_ref.
 pub const GOAL_WAIT: Duration = Duration::from_secs(20);
-/// Realtime polling sleep.
-pub const REALTIME_POLL: Duration = Duration::from_micros(150);
 
 /// Counters for the report.
 #[derive(Default)]
@@ -38,6 +36,8 @@ pub struct RunStats {
     pub inferences: u64,
     /// Inference latency.
     pub hist: LatencyHist,
+    /// Σ inference time, ns.
+    pub inference_ns_total: u64,
     /// Σ per-tick mean |q − q_ref|.
     pub q_ref_err_sum: f64,
     /// Ticks with a reference.
@@ -75,6 +75,7 @@ impl RunStats {
             "inference_us_p99": self.hist.quantile_us(0.99),
             "inference_us_max": if self.hist.is_empty() { None } else { Some(self.hist.max_us()) },
             "inference_us_mean": self.hist.mean_us(),
+            "inference_s": self.inference_ns_total as f64 * 1e-9,
             "q_ref_err_mean_rad": if self.q_ref_ticks > 0 { Some(self.q_ref_err_sum / self.q_ref_ticks as f64) } else { None },
             "obs_size": p.obs_size(),
             "obs_layout": p.layout(),
@@ -170,6 +171,8 @@ struct TickLoop<'a> {
     slot: usize,
     /// `inject_nan_at_s` of this policy: NaN targets from this long after the policy started, s.
     inject_nan_at_s: Option<f64>,
+    /// Realtime: when to look for the next policy-tick state.
+    wake: crate::wake::PolicyWake,
 }
 
 /// What the tracker needs of the PD's status: the state machine's state, the active policy, the switch phase.
@@ -242,7 +245,7 @@ impl TickLoop<'_> {
             } else if lockstep {
                 self.backoff.snooze();
             } else {
-                std::thread::sleep(REALTIME_POLL);
+                rt_common::time::sleep_until_ns(self.wake.sleep_until_ns(monotonic_ns()));
             }
         }
     }
@@ -273,6 +276,9 @@ impl TickLoop<'_> {
     fn on_state(&mut self, ports: &mut Ports, s: &RobotState) -> anyhow::Result<Flow> {
         if s.flags & state_flags::RESET != 0 {
             self.tracker.reset();
+        }
+        if s.flags & state_flags::POLICY_TICK != 0 {
+            self.wake.on_policy_state(s.header.wall_time_ns);
         }
         if s.flags & state_flags::POLICY_TICK != 0 && self.policy_tick(ports, s)?.is_break() {
             return Ok(Flow::Break(()));
@@ -379,6 +385,7 @@ impl TickLoop<'_> {
         if info.ran {
             self.stats.inferences += 1;
             self.stats.hist.record_ns(info.inference_ns);
+            self.stats.inference_ns_total += info.inference_ns;
         }
         if let Some(e) = info.q_ref_err {
             self.stats.q_ref_err_sum += e;
@@ -474,6 +481,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         pd: PdView::START,
         slot,
         inject_nan_at_s,
+        wake: crate::wake::PolicyWake::new(pipeline.schedule.shared(), pipeline.physics_dt_ns() * tc.decimation as u64),
     };
     tl.run(&mut ports)?;
     rt_common::time::sched_other();
