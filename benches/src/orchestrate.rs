@@ -292,35 +292,79 @@ fn pd_row(
     Ok(serde_json::from_str(line)?)
 }
 
-/// The `pipeline` section: `scripts/start walk-g1 --realtime --duration D`, then the summary's
-/// `pipeline_latency` {samples, p50_ns, p99_ns, max_ns}.
-pub fn pipeline_section(root: &Path, duration_s: u32, log: &Path) -> Value {
-    let na = |why: String| not_measured(&format!("not available: {why}"));
-    eprintln!("rt-bench: pipeline: scripts/start walk-g1 --realtime --duration {duration_s} (log: {})…", log.display());
+/// The `--set` that selects the schedule before the shared one (the `pipeline_baseline` row).
+pub const BASELINE_SET: &str = "schedule.mode=\"independent\"";
+
+/// Runs `scripts/start ARGS…` with stdin closed and stderr to `log`: the summary (stdout's last line), the exit
+/// status, and the steal share of the run's interval; Err says why there is no summary.
+fn start_for_summary(root: &Path, args: &[&str], log: &Path) -> Result<(Value, bool, Option<f64>), String> {
     let err = std::fs::File::create(log).map(Stdio::from).unwrap_or_else(|_| Stdio::null());
     let steal = crate::steal::Interval::start();
-    let out = Command::new(root.join("scripts/start"))
-        .args(["walk-g1", "--realtime", "--duration", &duration_s.to_string()])
-        .current_dir(root)
-        .stdin(Stdio::null())
-        .stderr(err)
-        .output();
+    let out = Command::new(root.join("scripts/start")).args(args).current_dir(root).stdin(Stdio::null()).stderr(err).output();
     let steal_pct = steal.pct();
-    let out = match out {
-        Ok(o) => o,
-        Err(e) => return na(format!("cannot run scripts/start: {e}")),
-    };
+    let out = out.map_err(|e| format!("cannot run scripts/start: {e}"))?;
     let text = String::from_utf8_lossy(&out.stdout);
-    let Some(line) = text.lines().rev().find(|l| !l.trim().is_empty()) else {
-        return na(format!("scripts/start printed no summary (exit {}; see {})", out.status, log.display()));
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .ok_or_else(|| format!("scripts/start printed no summary (exit {}; see {})", out.status, log.display()))?;
+    let summary: Value = serde_json::from_str(line).map_err(|e| format!("summary is not JSON ({e})"))?;
+    Ok((summary, out.status.success(), steal_pct))
+}
+
+/// The `pipeline` section: `scripts/start walk-g1 --realtime --duration D` on the shared schedule (`pipeline`)
+/// and, right after, with [`BASELINE_SET`] (`pipeline_baseline`): each the summary's `pipeline_latency`
+/// figures, the PD's deadline misses, the mean of each hop, and the steal share of its own run.
+pub fn pipeline_section(root: &Path, duration_s: u32, log_dir: &Path) -> (Value, Value) {
+    let d = duration_s.to_string();
+    let one = |extra: &[&str], log: &Path| -> Value {
+        let mut args = vec!["walk-g1", "--realtime", "--duration", &d];
+        args.extend_from_slice(extra);
+        eprintln!("rt-bench: pipeline: scripts/start {} (log: {})…", args.join(" "), log.display());
+        match start_for_summary(root, &args, log) {
+            Ok((summary, ok, steal_pct)) => {
+                let mut v = pipeline_from_summary(&summary, ok);
+                v["steal_pct"] = json!(steal_pct);
+                v
+            }
+            Err(why) => not_measured(&format!("not available: {why}")),
+        }
     };
-    let summary: Value = match serde_json::from_str(line) {
-        Ok(v) => v,
-        Err(e) => return na(format!("summary is not JSON ({e})")),
-    };
-    let mut v = pipeline_from_summary(&summary, out.status.success());
-    v["steal_pct"] = json!(steal_pct);
-    v
+    let shared = one(&[], &log_dir.join("pipeline.log"));
+    let baseline = one(&["--set", BASELINE_SET], &log_dir.join("pipeline_baseline.log"));
+    (shared, baseline)
+}
+
+/// The `lockstep` section: walk-rlgym and walk-g1 in lockstep, each without and with `--record`: the summary's
+/// `wall_time_s`, `physics_s`, `inference_s`, `handoff_s` and `lockstep_ratio` (wall / (physics + inference)),
+/// with the steal share of each run.
+pub fn lockstep_section(root: &Path, log_dir: &Path) -> Vec<Value> {
+    let mut rows = Vec::new();
+    for pipeline in ["walk-rlgym", "walk-g1"] {
+        for record in [false, true] {
+            let mcap = log_dir.join(format!("lockstep-{pipeline}.mcap"));
+            let mcap_s = mcap.display().to_string();
+            let mut args = vec![pipeline, "--lockstep"];
+            if record {
+                args.extend_from_slice(&["--record", &mcap_s]);
+            }
+            let log = log_dir.join(format!("lockstep-{pipeline}{}.log", if record { "-record" } else { "" }));
+            eprintln!("rt-bench: lockstep: scripts/start {} (log: {})…", args.join(" "), log.display());
+            let row = match start_for_summary(root, &args, &log) {
+                Ok((s, ok, steal_pct)) => json!({
+                    "pipeline": pipeline, "record": record, "steps": s["sim"]["steps"], "wall_time_s": s["wall_time_s"],
+                    "physics_s": s["physics_s"], "inference_s": s["inference_s"], "handoff_s": s["handoff_s"],
+                    "ratio": s["lockstep_ratio"], "steal_pct": steal_pct, "ok": ok,
+                }),
+                Err(why) => json!({"pipeline": pipeline, "record": record, "steps": null, "wall_time_s": null, "physics_s": null,
+                    "inference_s": null, "handoff_s": null, "ratio": null, "steal_pct": null, "note": why}),
+            };
+            let _ = std::fs::remove_file(&mcap);
+            rows.push(row);
+        }
+    }
+    rows
 }
 
 /// What the `bridge` section measures (latest.md and the details file).
@@ -388,16 +432,25 @@ pub fn bridge_section(root: &Path, exe: &Path, duration_s: u32, log: &Path) -> V
 
 /// The `pipeline` section when nothing was measured: null figures and why.
 pub fn not_measured(note: &str) -> Value {
-    json!({"samples": null, "p50_ns": null, "p99_ns": null, "max_ns": null, "note": note})
+    json!({"samples": null, "p50_ns": null, "p99_ns": null, "max_ns": null, "state_age_at_pd_p50_ns": null,
+        "state_age_at_pd_p99_ns": null, "target_to_pd_p50_ns": null, "target_to_pd_p99_ns": null, "first_step_share": null,
+        "note": note})
 }
 
-/// Reads `pipeline_latency` out of a supervisor summary (a figure it lacks is null).
+/// Reads `pipeline_latency` out of a supervisor summary (a figure it lacks is null), with the PD's deadline
+/// misses and the mean of each hop (tracker compute, wait for the PD tick, PD → applied).
 pub fn pipeline_from_summary(summary: &Value, ok: bool) -> Value {
     let pl = summary.get("pipeline_latency");
     match pl {
         Some(Value::Object(m)) if m.get("samples").and_then(Value::as_u64).unwrap_or(0) > 0 => {
             let g = |k: &str| m.get(k).and_then(|v| v.as_u64().or_else(|| v.as_f64().map(|f| f.round() as u64)));
-            let mut v = json!({"samples": g("samples"), "p50_ns": g("p50_ns"), "p99_ns": g("p99_ns"), "max_ns": g("max_ns")});
+            let mut v = json!({"samples": g("samples"), "p50_ns": g("p50_ns"), "p99_ns": g("p99_ns"), "max_ns": g("max_ns"),
+                "state_age_at_pd_p50_ns": g("state_age_at_pd_p50_ns"), "state_age_at_pd_p99_ns": g("state_age_at_pd_p99_ns"),
+                "target_to_pd_p50_ns": g("target_to_pd_p50_ns"), "target_to_pd_p99_ns": g("target_to_pd_p99_ns"),
+                "first_step_share": m.get("first_step_share").cloned().unwrap_or(Value::Null),
+                "pd_deadline_misses": summary.get("pd_deadline_misses").cloned().unwrap_or(Value::Null),
+                "pd_ticks": summary.get("pd_ticks").cloned().unwrap_or(Value::Null),
+                "hops_mean_ns": {"tracker": m.get("mean_tracker_ns"), "wait_pd_tick": m.get("mean_pd_ns"), "pd_to_applied": m.get("mean_sim_ns")}});
             if !ok {
                 v["note"] = json!("scripts/start exited non-zero");
             }
@@ -523,8 +576,12 @@ mod tests {
 
     #[test]
     fn pipeline_key_read_or_noted() {
-        let s = json!({"pipeline_latency": {"samples": 12, "p50_ns": 5_000_000, "p99_ns": 9_000_000.0, "max_ns": 11_000_000}});
+        let s = json!({"pipeline_latency": {"samples": 12, "p50_ns": 5_000_000, "p99_ns": 9_000_000.0, "max_ns": 11_000_000,
+            "state_age_at_pd_p99_ns": 300_000, "first_step_share": 1.0, "mean_tracker_ns": 200_000.0}, "pd_deadline_misses": 0});
         let v = pipeline_from_summary(&s, true);
+        assert_eq!((v["state_age_at_pd_p99_ns"].as_u64(), v["first_step_share"].as_f64()), (Some(300_000), Some(1.0)));
+        assert!(v["target_to_pd_p99_ns"].is_null(), "a figure the summary lacks is null: {v}");
+        assert_eq!((v["pd_deadline_misses"].as_u64(), v["hops_mean_ns"]["tracker"].as_f64()), (Some(0), Some(200_000.0)));
         assert_eq!(v["samples"], 12);
         assert_eq!(v["p99_ns"], 9_000_000);
         assert!(v.get("note").is_none());

@@ -12,7 +12,7 @@ use crate::orchestrate::{self, IpcPlan};
 use crate::plot;
 
 /// Every section of `latest.json`, in order.
-pub const SECTIONS: [&str; 7] = ["ipc", "pd_loop", "pipeline", "camera", "hit", "monitor", "bridge"];
+pub const SECTIONS: [&str; 8] = ["ipc", "pd_loop", "pipeline", "lockstep", "camera", "hit", "monitor", "bridge"];
 /// Sections that later issues implement.
 pub const NOT_YET: [&str; 0] = [];
 
@@ -42,6 +42,8 @@ pub fn skeleton() -> Value {
         "ipc": [],
         "pd_loop": [],
         "pipeline": orchestrate::not_measured("not run yet"),
+        "pipeline_baseline": orchestrate::not_measured("not run yet"),
+        "lockstep": [],
         "camera": [],
         "hit": null,
         "monitor": [],
@@ -99,7 +101,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let asked: Vec<String> = if a.only.is_empty() { SECTIONS.iter().map(|s| s.to_string()).collect() } else { a.only.clone() };
     for s in &asked {
         if !SECTIONS.contains(&s.as_str()) {
-            bail!("unknown section '{s}' (ipc pd_loop pipeline camera hit monitor)");
+            bail!("unknown section '{s}' (one of: {})", SECTIONS.join(" "));
         }
     }
     for s in asked.iter().filter(|s| NOT_YET.contains(&s.as_str())) {
@@ -143,10 +145,17 @@ pub fn run(a: &RunArgs) -> Result<()> {
             }
             "pipeline" => {
                 let d = if a.quick { 10 } else { 30 };
-                let v = orchestrate::pipeline_section(&a.root, d, &a.out.join("pipeline.log"));
+                let (v, b) = orchestrate::pipeline_section(&a.root, d, &a.out);
                 new.insert("pipeline".into(), v);
-                details["pipeline"] =
-                    json!({"mode": mode, "duration_s": d, "command": format!("scripts/start walk-g1 --realtime --duration {d}")});
+                new.insert("pipeline_baseline".into(), b);
+                details["pipeline"] = json!({"mode": mode, "duration_s": d,
+                    "command": format!("scripts/start walk-g1 --realtime --duration {d}"),
+                    "baseline_command": format!("scripts/start walk-g1 --realtime --duration {d} --set {}", orchestrate::BASELINE_SET)});
+            }
+            "lockstep" => {
+                let rows = orchestrate::lockstep_section(&a.root, &a.out);
+                new.insert("lockstep".into(), Value::Array(rows));
+                details["lockstep"] = json!({"what": "scripts/start PIPELINE --lockstep [--record FILE]: wall_time_s / (physics_s + inference_s), from the summary"});
             }
             "camera" => {
                 let d = if a.quick { 10 } else { 15 };
@@ -311,7 +320,42 @@ pub fn acceptance(doc: &Value) -> Vec<Check> {
             pass: None,
         }),
     }
+    pipeline_checks(doc, &mut out);
     out
+}
+
+/// The realtime schedule's goals (issue "tick latency under 1 ms") and the lockstep ratios.
+fn pipeline_checks(doc: &Value, out: &mut Vec<Check>) {
+    let p = &doc["pipeline"];
+    let b = &doc["pipeline_baseline"];
+    let le = |what: &str, v: Option<f64>, goal: f64, unit: f64, u: &str| Check {
+        what: what.into(),
+        figure: v.map(|x| format!("{:.3} {u}", x / unit)).unwrap_or_else(|| "not measured".into()),
+        pass: v.map(|x| x <= goal),
+    };
+    out.push(le("pipeline: state age at the PD p99 ≤ 1 ms", p["state_age_at_pd_p99_ns"].as_f64(), 1e6, 1e6, "ms"));
+    out.push(le("pipeline: target → PD p99 ≤ 1 ms", p["target_to_pd_p99_ns"].as_f64(), 1e6, 1e6, "ms"));
+    let fs = p["first_step_share"].as_f64();
+    out.push(Check {
+        what: "pipeline: first-step share ≥ 0.99".into(),
+        figure: fs.map(|x| format!("{x:.4}")).unwrap_or_else(|| "not measured".into()),
+        pass: fs.map(|x| x >= 0.99),
+    });
+    let (m, mb) = (p["pd_deadline_misses"].as_u64(), b["pd_deadline_misses"].as_u64());
+    out.push(Check {
+        what: "pipeline: PD deadline misses ≤ the baseline's in the same run".into(),
+        figure: format!("{} vs {}", m.map_or("–".into(), |x| x.to_string()), mb.map_or("–".into(), |x| x.to_string())),
+        pass: m.zip(mb).map(|(a, b)| a <= b),
+    });
+    for (pl, goal) in [("walk-g1", 1.15), ("walk-rlgym", 1.3)] {
+        let r = doc["lockstep"].as_array().and_then(|rows| rows.iter().find(|r| r["pipeline"] == pl && r["record"] == false));
+        let ratio = r.and_then(|r| r["ratio"].as_f64());
+        out.push(Check {
+            what: format!("lockstep {pl}: wall / (physics + inference) ≤ {goal}"),
+            figure: ratio.map(|x| format!("{x:.3}")).unwrap_or_else(|| "not measured".into()),
+            pass: ratio.map(|x| x <= goal),
+        });
+    }
 }
 
 /// `latest.md`.
@@ -349,6 +393,7 @@ pub fn markdown(doc: &Value, details: &Value, plots: &plot::Plots) -> String {
     md_ipc(&mut s, doc, details);
     md_pd_loop(&mut s, doc, details);
     md_pipeline(&mut s, doc, details);
+    md_lockstep(&mut s, doc);
     md_bridge(&mut s, doc, details);
     md_cameras(&mut s, doc, details);
     md_hit_monitor(&mut s, doc);
@@ -422,21 +467,63 @@ fn md_pd_loop(s: &mut String, doc: &Value, details: &Value) {
 
 /// latest.md: the pipeline latency.
 fn md_pipeline(s: &mut String, doc: &Value, details: &Value) {
-    let p = &doc["pipeline"];
-    s.push_str("## Pipeline latency\n\n");
+    s.push_str("## Pipeline latency (realtime walk-g1)\n\n");
     s.push_str(&format!(
-        "`{}`: from the stamp of the sim state a tracker output was computed from to the sim applying the first torque computed from that output (the supervisor summary's `pipeline_latency`).\n\n",
-        details["pipeline"]["command"].as_str().unwrap_or("scripts/start walk-g1 --realtime")
+        "`{}` (the shared schedule) and, right after, `{}` (the independent clocks before it). End to end: from the stamp of the sim state a tracker output was computed from to the sim applying the first torque computed from that output. State age: a PD command's state, published → the command published. Target → PD: a tracker output published → the first PD command computed from it. First step: share of tracker outputs applied at the first physics step after their state.\n\n",
+        details["pipeline"]["command"].as_str().unwrap_or("scripts/start walk-g1 --realtime"),
+        details["pipeline"]["baseline_command"].as_str().unwrap_or("(baseline)")
     ));
-    s.push_str("| samples | p50 ms | p99 ms | max ms |\n|---:|---:|---:|---:|\n");
+    s.push_str("| schedule | samples | e2e p50 ms | e2e p99 ms | e2e max ms | state age p50 / p99 µs | target → PD p50 / p99 µs | first step | PD misses / ticks | hops µs: tracker, wait PD tick, PD → applied | steal % |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     let ms = |v: &Value| v.as_f64().map(|x| format!("{:.2}", x / 1e6)).unwrap_or_else(|| "–".into());
-    s.push_str(&format!("| {} | {} | {} | {} |\n\n", cell(&p["samples"]), ms(&p["p50_ns"]), ms(&p["p99_ns"]), ms(&p["max_ns"])));
-    if let Some(st) = p["steal_pct"].as_f64() {
-        s.push_str(&format!("Hypervisor steal during the run: {st:.1} % of the machine's CPU time.\n\n"));
+    for (name, key) in [("shared", "pipeline"), ("baseline (independent)", "pipeline_baseline")] {
+        let p = &doc[key];
+        let hop = |k: &str| p["hops_mean_ns"][k].as_f64().map(|x| format!("{:.0}", x / 1e3)).unwrap_or_else(|| "–".into());
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} / {} | {} / {} | {} | {} / {} | {}, {}, {} | {} |\n",
+            cell(&p["samples"]),
+            ms(&p["p50_ns"]),
+            ms(&p["p99_ns"]),
+            ms(&p["max_ns"]),
+            us(&p["state_age_at_pd_p50_ns"]),
+            us(&p["state_age_at_pd_p99_ns"]),
+            us(&p["target_to_pd_p50_ns"]),
+            us(&p["target_to_pd_p99_ns"]),
+            p["first_step_share"].as_f64().map(|x| format!("{x:.4}")).unwrap_or_else(|| "–".into()),
+            cell(&p["pd_deadline_misses"]),
+            cell(&p["pd_ticks"]),
+            hop("tracker"),
+            hop("wait_pd_tick"),
+            hop("pd_to_applied"),
+            p["steal_pct"].as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into())
+        ));
+        if let Some(n) = p.get("note").and_then(Value::as_str) {
+            s.push_str(&format!("\n{name}: {n}.\n"));
+        }
     }
-    if let Some(n) = p.get("note").and_then(Value::as_str) {
-        s.push_str(&format!("Note: {n}.\n\n"));
+    s.push('\n');
+}
+
+/// latest.md: the lockstep rows.
+fn md_lockstep(s: &mut String, doc: &Value) {
+    let Some(rows) = doc["lockstep"].as_array().filter(|r| !r.is_empty()) else { return };
+    s.push_str("## Lockstep: wall time against the physics floor\n\n`scripts/start PIPELINE --lockstep [--record F]`; ratio = wall / (physics + inference).\n\n");
+    s.push_str("| pipeline | record | steps | wall s | physics s | inference s | hand-offs s | ratio | steal % |\n|---|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r["pipeline"].as_str().unwrap_or(""),
+            r["record"],
+            cell(&r["steps"]),
+            f3(&r["wall_time_s"]),
+            f3(&r["physics_s"]),
+            f3(&r["inference_s"]),
+            f3(&r["handoff_s"]),
+            f3(&r["ratio"]),
+            r["steal_pct"].as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into())
+        ));
     }
+    s.push('\n');
 }
 
 /// latest.md: the bridge row.
@@ -582,8 +669,15 @@ mod tests {
             row("uds", "joint_targets", 5000, 9000)
         ]);
         let c = acceptance(&doc);
-        assert_eq!(c.len(), 5);
+        assert_eq!(c.len(), 11);
         assert!(c[..4].iter().all(|c| c.pass == Some(true)), "{c:?}");
-        assert_eq!(c[4].pass, None);
+        assert!(c[4..].iter().all(|c| c.pass.is_none()), "not measured is n/a, never met: {c:?}");
+        doc["pipeline"] = json!({"state_age_at_pd_p99_ns": 400_000, "target_to_pd_p99_ns": 1_200_000, "first_step_share": 0.995,
+            "pd_deadline_misses": 2});
+        doc["pipeline_baseline"] = json!({"pd_deadline_misses": 3});
+        doc["lockstep"] =
+            json!([{"pipeline": "walk-g1", "record": false, "ratio": 1.2}, {"pipeline": "walk-rlgym", "record": false, "ratio": 1.25}]);
+        let p: Vec<Option<bool>> = acceptance(&doc)[5..].iter().map(|c| c.pass).collect();
+        assert_eq!(p, [Some(true), Some(false), Some(true), Some(true), Some(false), Some(true)]);
     }
 }

@@ -116,6 +116,20 @@ pub struct ScheduleConfig {
     /// A tick is placed this long after the measured (95th percentile) arrival of what it consumes, µs.
     #[serde(default = "default_margin_us")]
     pub margin_us: f64,
+    /// Lockstep on a machine with two or more CPUs: the sim alone on the last CPU of the process's affinity
+    /// mask, the PD and the trackers on the one before (their waits yield to each other, never to the physics).
+    /// false: no pinning. An explicit `sim.cpu` / `pd.cpu` / `tracker.cpu` applies in realtime only.
+    #[serde(default = "rt_common::config::yes")]
+    pub lockstep_pin: bool,
+}
+
+/// Which process asks [`Pipeline::lockstep_cpu`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LockstepRole {
+    /// The simulator (the physics).
+    Sim,
+    /// The PD or a tracker.
+    Control,
 }
 
 /// `schedule.mode`.
@@ -138,7 +152,7 @@ fn default_margin_us() -> f64 {
 
 impl Default for ScheduleConfig {
     fn default() -> Self {
-        Self { mode: ScheduleMode::Shared, lead_ms: default_lead_ms(), margin_us: default_margin_us() }
+        Self { mode: ScheduleMode::Shared, lead_ms: default_lead_ms(), margin_us: default_margin_us(), lockstep_pin: true }
     }
 }
 
@@ -146,6 +160,19 @@ impl ScheduleConfig {
     /// The shared schedule is in force (realtime mode is the caller's to check).
     pub fn shared(&self) -> bool {
         self.mode == ScheduleMode::Shared
+    }
+
+    /// The CPU `role` is pinned to in lockstep, out of `allowed` (the affinity mask, increasing): the last for
+    /// the sim, the one before for the PD and the trackers; None with fewer than two CPUs or `lockstep_pin` off.
+    pub fn lockstep_cpu(&self, role: LockstepRole, allowed: &[usize]) -> Option<usize> {
+        if !self.lockstep_pin || allowed.len() < 2 {
+            return None;
+        }
+        let n = allowed.len();
+        Some(match role {
+            LockstepRole::Sim => allowed[n - 1],
+            LockstepRole::Control => allowed[n - 2],
+        })
     }
 
     /// [`margin_us`](Self::margin_us) in ns.
@@ -267,6 +294,19 @@ impl Default for SupervisorConfig {
         }
     }
 }
+impl Pipeline {
+    /// Lockstep only: pins the calling thread (and threads it starts later) to its role's CPU
+    /// ([`ScheduleConfig::lockstep_cpu`]); the CPU, or None (realtime, one CPU, `schedule.lockstep_pin` off, or
+    /// the pin failed).
+    pub fn pin_for_lockstep(&self, role: LockstepRole) -> Option<usize> {
+        if self.mode != Mode::Lockstep {
+            return None;
+        }
+        let cpu = self.schedule.lockstep_cpu(role, &rt_common::time::allowed_cpus())?;
+        rt_common::time::pin_to_cpu(cpu).then_some(cpu)
+    }
+}
+
 impl Pipeline {
     /// Loads a pipeline file and checks values that parse but make no sense.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -551,6 +591,18 @@ mod tests {
         assert_eq!(p.pd.watchdog.hold_ms, 50.0);
         assert_eq!(p.pd.watchdog.damp_ms, 1500.0);
         assert_eq!(p.mode, Mode::Lockstep);
+    }
+
+    #[test]
+    fn lockstep_pins_the_sim_alone_and_the_control_processes_together() {
+        let s = ScheduleConfig::default();
+        assert_eq!(s.lockstep_cpu(LockstepRole::Sim, &[0, 1]), Some(1));
+        assert_eq!(s.lockstep_cpu(LockstepRole::Control, &[0, 1]), Some(0));
+        assert_eq!(s.lockstep_cpu(LockstepRole::Sim, &[2, 5, 7]), Some(7));
+        assert_eq!(s.lockstep_cpu(LockstepRole::Control, &[2, 5, 7]), Some(5));
+        assert_eq!(s.lockstep_cpu(LockstepRole::Sim, &[3]), None, "one CPU: nothing to separate");
+        let off = ScheduleConfig { lockstep_pin: false, ..ScheduleConfig::default() };
+        assert_eq!(off.lockstep_cpu(LockstepRole::Sim, &[0, 1]), None);
     }
 
     #[test]

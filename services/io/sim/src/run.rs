@@ -577,6 +577,11 @@ fn wait_gates(gates: &mut LockstepGates, peers: &mut LockstepPeers, n: u64) -> a
 fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Cameras>) -> anyhow::Result<SimReport> {
     let total = (p.duration_s / core.dt_s).round() as u64;
     let mut t = new_track(p, core);
+    // The physics alone on a CPU: the PD's and trackers' waits never take it (schedule.lockstep_pin).
+    t.r.sched = match p.pin_for_lockstep(rt_pipeline::LockstepRole::Sim) {
+        Some(cpu) => format!("other, cpu {cpu}"),
+        None => "other".into(),
+    };
     let mut st = RobotState::zeroed();
     let mut n: u64 = 0;
     let mut seq: u64 = 0;

@@ -235,6 +235,10 @@ fn handle_control(c: &Control, pd: &mut PdController, safety: &mut Safety, f: &m
 }
 
 fn lockstep(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mut Ports) -> anyhow::Result<PdReport> {
+    let sched = match p.pin_for_lockstep(rt_pipeline::LockstepRole::Control) {
+        Some(cpu) => format!("other, cpu {cpu}"),
+        None => "other".into(),
+    };
     let mut out = MotorCommand::zeroed();
     let mut filt = FILTERS;
     let wait_ns = p.pd.lockstep_wait_ms * 1_000_000;
@@ -323,7 +327,7 @@ fn lockstep(p: &Pipeline, pd: &mut PdController, safety: &mut Safety, ports: &mu
         hold_entries: pd.hold_entries,
         damp_entries: pd.damp_entries,
         transitions: pd.transitions.clone(),
-        sched: "other".into(),
+        sched,
         lockstep_missing_targets: missing,
         unknown_kinds: ports.unknown_kinds,
         ..Default::default()

@@ -173,6 +173,8 @@ struct TickLoop<'a> {
     inject_nan_at_s: Option<f64>,
     /// Realtime: when to look for the next policy-tick state.
     wake: crate::wake::PolicyWake,
+    /// Lockstep: one sleep between policy ticks.
+    idle: crate::wake::LockstepIdle,
 }
 
 /// What the tracker needs of the PD's status: the state machine's state, the active policy, the switch phase.
@@ -243,7 +245,10 @@ impl TickLoop<'_> {
             if got {
                 self.backoff.reset();
             } else if lockstep {
-                self.backoff.snooze();
+                match self.idle.sleep_until_ns(now) {
+                    Some(t) => rt_common::time::sleep_until_ns(t),
+                    None => self.backoff.snooze(),
+                }
             } else {
                 rt_common::time::sleep_until_ns(self.wake.sleep_until_ns(monotonic_ns()));
             }
@@ -280,8 +285,11 @@ impl TickLoop<'_> {
         if s.flags & state_flags::POLICY_TICK != 0 {
             self.wake.on_policy_state(s.header.wall_time_ns);
         }
-        if s.flags & state_flags::POLICY_TICK != 0 && self.policy_tick(ports, s)?.is_break() {
-            return Ok(Flow::Break(()));
+        if s.flags & state_flags::POLICY_TICK != 0 {
+            if self.policy_tick(ports, s)?.is_break() {
+                return Ok(Flow::Break(()));
+            }
+            self.idle.on_policy_tick(monotonic_ns());
         }
         if s.flags & state_flags::END != 0 {
             self.stats.stop_reason = "end_of_run";
@@ -421,6 +429,9 @@ fn go_realtime(pipeline: &Pipeline) -> String {
         }
     }
     rt_common::time::set_timer_slack_ns(1);
+    if let Some(cpu) = pipeline.pin_for_lockstep(rt_pipeline::LockstepRole::Control) {
+        return format!("other, cpu {cpu}");
+    }
     if realtime && tc.sched_fifo {
         match rt_common::time::try_sched_fifo(tc.priority) {
             rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
@@ -482,6 +493,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         slot,
         inject_nan_at_s,
         wake: crate::wake::PolicyWake::new(pipeline.schedule.shared(), pipeline.physics_dt_ns() * tc.decimation as u64),
+        idle: crate::wake::LockstepIdle::default(),
     };
     tl.run(&mut ports)?;
     rt_common::time::sched_other();

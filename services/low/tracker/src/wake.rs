@@ -46,6 +46,41 @@ impl PolicyWake {
     }
 }
 
+/// Lockstep: the tracker only acts on policy-tick states, but polling (yielding) for every state takes CPU
+/// from the PD it shares a core with (`schedule.lockstep_pin`). After each policy tick it sleeps once, for half
+/// the measured wall interval between policy ticks, then polls again: the next policy tick cannot come sooner
+/// than the physics steps between them, and a late wake-up only costs wall time, never the trajectory (the PD
+/// waits for the targets of the exact state).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LockstepIdle {
+    interval_ns: f64,
+    last_ns: u64,
+    slept: bool,
+}
+
+impl LockstepIdle {
+    /// A policy tick was answered at `now_ns`.
+    pub fn on_policy_tick(&mut self, now_ns: u64) {
+        if self.last_ns > 0 && now_ns > self.last_ns {
+            let d = (now_ns - self.last_ns) as f64;
+            self.interval_ns = if self.interval_ns == 0.0 { d } else { 0.9 * self.interval_ns + 0.1 * d };
+        }
+        self.last_ns = now_ns;
+        self.slept = false;
+    }
+
+    /// With nothing to read at `now_ns`: Some(deadline) to sleep until once after a policy tick, else None
+    /// (poll on).
+    pub fn sleep_until_ns(&mut self, now_ns: u64) -> Option<u64> {
+        if self.slept || self.interval_ns == 0.0 {
+            return None;
+        }
+        self.slept = true;
+        let t = self.last_ns + (self.interval_ns / 2.0) as u64;
+        (t > now_ns + DUE_POLL_NS).then_some(t)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -63,6 +98,12 @@ mod tests {
         assert_eq!(w.sleep_until_ns(125 * MS), 125 * MS + DUE_POLL_NS, "late: still close");
         assert_eq!(w.sleep_until_ns(141 * MS), 141 * MS + IDLE_POLL_NS, "a period overdue: missing, idle polls");
         let free = PolicyWake::new(false, 20 * MS);
+        let mut idle = LockstepIdle::default();
+        idle.on_policy_tick(1 * MS);
+        assert_eq!(idle.sleep_until_ns(1 * MS), None, "one tick: no interval yet");
+        idle.on_policy_tick(1 * MS + 400_000);
+        assert_eq!(idle.sleep_until_ns(1 * MS + 410_000), Some(1 * MS + 600_000), "half the interval after the tick");
+        assert_eq!(idle.sleep_until_ns(1 * MS + 420_000), None, "once per policy tick");
         assert_eq!(free.sleep_until_ns(119 * MS), 119 * MS + IDLE_POLL_NS, "independent schedule: always idle polls");
     }
 }
