@@ -75,7 +75,7 @@ enum Cmd {
         /// Fewer samples (5 s per pd_loop row, pipeline 10 s): under 2 minutes.
         #[arg(long)]
         quick: bool,
-        /// Only these sections (comma-separated): ipc pd_loop pipeline camera hit monitor bridge.
+        /// Only these sections (comma-separated): ipc pd_loop pipeline lockstep camera hit monitor bridge.
         #[arg(long, value_delimiter = ',')]
         only: Vec<String>,
         /// Output folder.

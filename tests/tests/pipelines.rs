@@ -106,6 +106,31 @@ fn walk_g1_realtime_keeps_wall_clock_pace() {
     // 200 Hz for 20 s; a stolen CPU costs the PD the ticks it skips (200 per stolen second).
     let ticks_bound = 3900.0 - 200.0 * steal.steal_s;
     assert!(s["pd_ticks"].as_f64().unwrap() >= ticks_bound, "pd ticks {} < {ticks_bound:.0} ({steal})", s["pd_ticks"]);
+    // The shared schedule: one epoch, the PD's tick just after the state it uses (the independent clocks leave
+    // it anywhere in the 5 ms period: a median state age near 2.5 ms), every figure of it reported.
+    let sched = &s["pd_instances"][0]["schedule"];
+    assert_eq!(sched["mode"], "shared", "{sched}");
+    assert!(sched["epoch_ns"].as_u64().is_some_and(|e| e > 0), "{sched}");
+    assert!(sched["state_offset_us"].as_f64().is_some() && sched["tracker_offset_us"].as_f64().is_some(), "{sched}");
+    let l = &s["pipeline_latency"];
+    let age_p50 = l["state_age_at_pd_p50_ns"].as_u64().unwrap_or(u64::MAX);
+    assert!(age_p50 < 1_000_000, "state age at the PD p50 {age_p50} ns: the PD does not tick just after the state ({l})");
+    assert!(l["target_to_pd_p50_ns"].as_u64().is_some_and(|v| v < 1_000_000), "{l}");
+    assert!(l["first_step_share"].as_f64().is_some_and(|f| f > 0.9), "{l}");
+    assert!(s["steal_pct"].as_f64().is_some(), "realtime figures carry the steal of their interval: {s}");
+}
+
+/// Lockstep reports where its wall time went; the physics floor is a ratio of 1.
+#[test]
+fn lockstep_reports_physics_inference_and_handoffs() {
+    let s = start(&["walk-g1", "--lockstep", "--duration", "3"]);
+    let (w, ph, inf) = (s["wall_time_s"].as_f64().unwrap(), s["physics_s"].as_f64().unwrap(), s["inference_s"].as_f64().unwrap());
+    let (h, r) = (s["handoff_s"].as_f64().unwrap(), s["lockstep_ratio"].as_f64().unwrap());
+    eprintln!("lockstep walk-g1 3 s: wall {w:.3} s, physics {ph:.3} s, inference {inf:.3} s, hand-offs {h:.3} s, ratio {r:.3}");
+    assert!(ph > 0.0 && inf > 0.0, "{s}");
+    assert!((w - ph - inf - h).abs() < 1e-9 && (r - w / (ph + inf)).abs() < 1e-9, "{s}");
+    assert!(r >= 1.0, "wall time below the work it contains: {r}");
+    assert!(s["sim"]["lockstep_handoff"]["pd_response"]["samples"].as_u64().unwrap_or(0) > 400, "{}", s["sim"]["lockstep_handoff"]);
 }
 
 #[test]
