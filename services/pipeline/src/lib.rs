@@ -123,7 +123,7 @@ pub struct ScheduleConfig {
     pub lockstep_pin: bool,
 }
 
-/// Which process asks [`Pipeline::lockstep_cpu`].
+/// Which process asks [`ScheduleConfig::lockstep_cpu`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LockstepRole {
     /// The simulator (the physics).

@@ -342,21 +342,8 @@ fn realtime(
     period_ns: u64,
     dt_ns: u64,
 ) -> anyhow::Result<PdReport> {
-    let sched = if p.pd.sched_fifo {
-        match rt_common::time::try_sched_fifo(p.pd.priority) {
-            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
-            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
-        }
-    } else {
-        "other".into()
-    };
-    if let Some(cpu) = p.pd.cpu {
-        rt_common::time::pin_to_cpu(cpu);
-    }
-    rt_common::time::set_timer_slack_ns(1);
-    rt_common::time::lock_memory();
-    // Kept open for the whole loop: the kernel drops the request when the file closes.
-    let dma_qos = if p.pd.cpu_dma_latency_zero { rt_common::time::hold_cpu_dma_latency_zero().ok() } else { None };
+    // `dma_qos` is kept open for the whole loop: the kernel drops the request when the file closes.
+    let (sched, dma_qos) = go_realtime(p);
     let mut hist = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("histogram bounds");
     let mut out = MotorCommand::zeroed();
     let mut filt = FILTERS;
@@ -422,21 +409,7 @@ fn realtime(
         if let Some(s) = last_state.as_ref() {
             // A policy tick: its targets, computed from this very state, are worth a bounded wait.
             if (shared || tick_on_state) && s.flags & state_flags::POLICY_TICK != 0 && used.source_seq != s.header.seq {
-                let deadline = plan.targets_deadline_ns(s.header.wall_time_ns);
-                plan.policy_tick_waits += 1;
-                let seq = s.header.seq;
-                loop {
-                    let t = monotonic_ns();
-                    if t >= deadline {
-                        plan.policy_tick_timeouts += 1;
-                        break;
-                    }
-                    rt_common::time::sleep_until_ns((t + crate::schedule::POLL_NS).min(deadline));
-                    drain_targets(ports, &mut plan, monotonic_ns(), sim_ns, pd, safety, &mut filt, &mut used)?;
-                    if used.source_seq == seq {
-                        break;
-                    }
-                }
+                await_policy_targets(ports, &mut plan, s, pd, safety, &mut filt, &mut used)?;
             }
         }
         // The torque is computed now (the wait above may have moved it): the watchdog ages targets from here.
@@ -509,6 +482,54 @@ fn realtime(
         })),
         ..Default::default()
     })
+}
+
+/// The realtime PD's process setup: SCHED_FIFO where permitted (the outcome as text), the CPU pin, 1 ns timer
+/// slack, locked memory, and the `/dev/cpu_dma_latency` = 0 request (held while the returned file is open).
+fn go_realtime(p: &Pipeline) -> (String, Option<std::fs::File>) {
+    let sched = if p.pd.sched_fifo {
+        match rt_common::time::try_sched_fifo(p.pd.priority) {
+            rt_common::time::SchedOutcome::Fifo(pr) => format!("fifo:{pr}"),
+            rt_common::time::SchedOutcome::Other(e) => format!("other ({e})"),
+        }
+    } else {
+        "other".into()
+    };
+    if let Some(cpu) = p.pd.cpu {
+        rt_common::time::pin_to_cpu(cpu);
+    }
+    rt_common::time::set_timer_slack_ns(1);
+    rt_common::time::lock_memory();
+    let dma_qos = if p.pd.cpu_dma_latency_zero { rt_common::time::hold_cpu_dma_latency_zero().ok() } else { None };
+    (sched, dma_qos)
+}
+
+/// At a policy tick on state `s` whose targets are not in yet: polls every [`crate::schedule::POLL_NS`] until the
+/// driving policy's targets computed from `s` arrive or the plan's targets deadline passes (counted).
+#[allow(clippy::too_many_arguments)]
+fn await_policy_targets(
+    ports: &mut Ports,
+    plan: &mut crate::schedule::TickPlan,
+    s: &RobotState,
+    pd: &mut PdController,
+    safety: &mut Safety,
+    filt: &mut Filters,
+    used: &mut shared_types::Header,
+) -> anyhow::Result<()> {
+    let deadline = plan.targets_deadline_ns(s.header.wall_time_ns);
+    plan.policy_tick_waits += 1;
+    loop {
+        let t = monotonic_ns();
+        if t >= deadline {
+            plan.policy_tick_timeouts += 1;
+            return Ok(());
+        }
+        rt_common::time::sleep_until_ns((t + crate::schedule::POLL_NS).min(deadline));
+        drain_targets(ports, plan, monotonic_ns(), s.header.sim_time_ns, pd, safety, filt, used)?;
+        if used.source_seq == s.header.seq {
+            return Ok(());
+        }
+    }
 }
 
 /// Takes every targets message waiting (fresh as of its publication: the same monotonic clock in every

@@ -99,11 +99,11 @@ mod tests {
         assert_eq!(w.sleep_until_ns(141 * MS), 141 * MS + IDLE_POLL_NS, "a period overdue: missing, idle polls");
         let free = PolicyWake::new(false, 20 * MS);
         let mut idle = LockstepIdle::default();
-        idle.on_policy_tick(1 * MS);
-        assert_eq!(idle.sleep_until_ns(1 * MS), None, "one tick: no interval yet");
-        idle.on_policy_tick(1 * MS + 400_000);
-        assert_eq!(idle.sleep_until_ns(1 * MS + 410_000), Some(1 * MS + 600_000), "half the interval after the tick");
-        assert_eq!(idle.sleep_until_ns(1 * MS + 420_000), None, "once per policy tick");
+        idle.on_policy_tick(MS);
+        assert_eq!(idle.sleep_until_ns(MS), None, "one tick: no interval yet");
+        idle.on_policy_tick(MS + 400_000);
+        assert_eq!(idle.sleep_until_ns(MS + 410_000), Some(MS + 600_000), "half the interval after the tick");
+        assert_eq!(idle.sleep_until_ns(MS + 420_000), None, "once per policy tick");
         assert_eq!(free.sleep_until_ns(119 * MS), 119 * MS + IDLE_POLL_NS, "independent schedule: always idle polls");
     }
 }
