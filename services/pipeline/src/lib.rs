@@ -10,7 +10,7 @@
 #![warn(missing_docs)]
 
 use rt_common::config::{load_toml, ConfigError, Mode, RobotConfig};
-use rt_io_config::{BridgeConfig, CamerasConfig, DdsConfig, RecorderConfig, SceneConfig, SimConfig};
+use rt_io_config::{BridgeConfig, CamerasConfig, DdsConfig, RecorderConfig, SceneConfig, SimConfig, VideoConfig};
 use rt_low_config::{CommandConfig, PdConfig, PolicyEntry, SwitchConfig, TrackerConfig};
 use rt_mid_config::{HitConfig, SkillsSelect};
 use rt_top_config::TaskConfig;
@@ -86,6 +86,9 @@ pub struct Pipeline {
     /// object states (none when absent).
     #[serde(default)]
     pub scene: Option<SceneConfig>,
+    /// Chase-camera video (`--video FILE.mp4` sets `video.out`; nothing is rendered without it).
+    #[serde(default)]
+    pub video: VideoConfig,
     /// Skill layer (no `hit` process when absent).
     #[serde(default)]
     pub hit: Option<HitConfig>,
@@ -239,6 +242,7 @@ impl Pipeline {
         if let Some(c) = &self.cameras {
             c.validate(path, 1e9 / self.physics_dt_ns() as f64)?;
         }
+        self.video.validate(path, 1e9 / self.physics_dt_ns() as f64)?;
         if let Some(t) = &self.task {
             t.validate(path, self.duration_s, self.cameras.as_ref().map(|c| c.names.len()))?;
         }

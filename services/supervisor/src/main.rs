@@ -5,7 +5,7 @@ use rt_common::time::monotonic_ns;
 use rt_supervisor::{resolve, supervise};
 use std::path::PathBuf;
 
-/// Run a pipeline: `scripts/start [PIPELINE] [--duration S] [--lockstep | --realtime] [--record FILE.mcap] [--set KEY=VALUE]... [--check]`.
+/// Run a pipeline: `scripts/start [PIPELINE] [--duration S] [--lockstep | --realtime] [--record FILE.mcap] [--video FILE.mp4] [--set KEY=VALUE]... [--check]`.
 #[derive(Parser, Debug)]
 #[command(name = "scripts/start", version, about)]
 struct Cli {
@@ -24,6 +24,10 @@ struct Cli {
     /// Record to this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Render a chase camera following the pelvis into this H.264 MP4 (`[video]`: size, rate, view);
+    /// same as --set video.out=FILE.mp4. A frame is saved as video_frame.png in the run folder.
+    #[arg(long)]
+    video: Option<PathBuf>,
     /// Override a pipeline key: dotted path = TOML value.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
@@ -95,6 +99,10 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
         None
     };
     let mut sets = cli.sets.clone();
+    if let Some(v) = &cli.video {
+        let v = if v.is_absolute() { v.clone() } else { root.join(v) };
+        sets.push(format!("video.out={}", toml::Value::String(v.display().to_string())));
+    }
     if let Some(t) = &cli.task {
         sets.push(format!("task.sentence={}", toml::Value::String(t.clone())));
     }

@@ -134,6 +134,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "swaps": [],
         "pipeline_latency": sim.get("pipeline_latency").cloned().unwrap_or(Value::Null),
         "cameras": cameras_summary(&sim, &recorders),
+        "video": sim.get("video").cloned().unwrap_or(Value::Null),
         "scene": scene_summary(&sims),
         "run_id": spec.run_id,
         "run_dir": spec.run_dir.display().to_string(),

@@ -6,6 +6,8 @@
 #![warn(missing_docs)]
 
 mod bridge;
+mod video;
+pub use video::VideoConfig;
 pub use bridge::{
     resolve_dds, BridgeConfig, DdsConfig, HeldJoint, LockedJoint, LowstateCrc, ProfileDds, ProfileJoint, ProfileKind, ProfileMismatch,
     ResolvedDds, RobotProfile, MOTOR_SLOTS, PROFILE_DIR,

@@ -271,7 +271,8 @@ pub fn render_model(mjcf: &Path, c: &CamerasConfig) -> anyhow::Result<(MjModel, 
         }
     }
     let quat = camera_quat(c.pitch_down_deg);
-    {
+    // No names: the render model without head cameras (the chase-camera video, `crate::video`).
+    if !c.names.is_empty() {
         let body = spec
             .body_mut(&c.mount_body)
             .ok_or_else(|| anyhow::anyhow!("cameras: the model {} has no body '{}' (cameras.mount_body)", mjcf.display(), c.mount_body))?;
@@ -309,14 +310,14 @@ pub fn drawn_triangles(m: &MjModel) -> u64 {
         .sum()
 }
 
-struct Gl {
+pub(crate) struct Gl {
     _surface: glutin::api::egl::surface::Surface<glutin::surface::PbufferSurface>,
     _context: glutin::api::egl::context::PossiblyCurrentContext,
 }
 
 /// An offscreen OpenGL context through EGL on the first device that yields one (Mesa's software
 /// device on a machine without a GPU), current on the calling thread.
-fn egl_context() -> anyhow::Result<Gl> {
+pub(crate) fn egl_context() -> anyhow::Result<Gl> {
     use glutin::api::egl::{device::Device, display::Display};
     use glutin::config::{ConfigSurfaceTypes, ConfigTemplateBuilder};
     use glutin::context::{ContextApi, ContextAttributesBuilder, GlProfile, Version};
@@ -528,11 +529,11 @@ pub fn flip_rows(px: &mut [u8], stride: usize) {
     }
 }
 
-fn ms_hist() -> hdrhistogram::Histogram<u64> {
+pub(crate) fn ms_hist() -> hdrhistogram::Histogram<u64> {
     hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).expect("bounds")
 }
 
-fn q_ms(h: &hdrhistogram::Histogram<u64>, q: f64) -> f64 {
+pub(crate) fn q_ms(h: &hdrhistogram::Histogram<u64>, q: f64) -> f64 {
     if h.is_empty() {
         0.0
     } else {

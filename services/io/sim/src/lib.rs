@@ -13,8 +13,10 @@ pub mod camera;
 pub mod gates;
 pub mod hoist;
 pub mod meshes;
+pub mod render;
 pub mod run;
 pub mod scene;
+pub mod video;
 
 use mujoco_rs::prelude::*;
 use rt_common::config::{ConfigError, RobotConfig};

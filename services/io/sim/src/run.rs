@@ -1,7 +1,8 @@
 //! The sim process: lockstep and realtime loops over iceoryx2. What a lockstep step waits for (recorder,
 //! supervisor, PD) is one state machine, [`crate::gates`]; this module wires its peers to iceoryx2.
 
-use crate::camera::{CameraReport, Cameras};
+use crate::camera::CameraReport;
+use crate::render::Renderers;
 use crate::gates::{Gate, LockstepGates, Needs, Peers, Verdict};
 use crate::SimCore;
 use iceoryx2::prelude::ZeroCopySend;
@@ -78,6 +79,8 @@ pub struct SimReport {
     pub pipeline_latency: LatencyReport,
     /// Head cameras (absent without `[cameras]`).
     pub cameras: Option<CameraReport>,
+    /// Chase-camera video (absent without `--video`).
+    pub video: Option<crate::video::VideoReport>,
     /// Task scene: seed, initial and final poses of the tracked bodies (absent without `[scene]`).
     pub scene: Option<crate::scene::SceneReport>,
     /// Control messages of a kind this build does not know (ignored).
@@ -285,7 +288,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     }
     // Cameras first: the render thread is spawned before this thread turns SCHED_FIFO (realtime),
     // and a missing EGL or mesh folder fails the start with its reason.
-    let mut cams = Cameras::start(&p, &core, &args.run_id, args.epoch)?;
+    let mut cams = Renderers::start(&p, &core, args)?;
     let node = ipc::node(&args.run_id, "sim")?;
     let run = &args.run_id;
     let mut ports = Ports {
@@ -335,7 +338,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         Mode::Lockstep => lockstep(&p, &mut core, &mut ports, cams.as_mut()),
         Mode::Realtime => realtime(&p, &mut core, &mut ports, start_n, Checkpointer::new(ckpt_path), cams.as_ref()),
     }?;
-    r.cameras = cams.map(Cameras::finish);
+    (r.cameras, r.video) = cams.map(Renderers::finish).unwrap_or_default();
     r.scene = core.scene.as_ref().map(|s| s.report(&core.data));
     r.unknown_kinds = ports.unknown_kinds;
     Ok(r)
@@ -523,7 +526,7 @@ fn wait_gates(gates: &mut LockstepGates, peers: &mut LockstepPeers, n: u64) -> a
     }
 }
 
-fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Cameras>) -> anyhow::Result<SimReport> {
+fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Renderers>) -> anyhow::Result<SimReport> {
     let total = (p.duration_s / core.dt_s).round() as u64;
     let mut t = new_track(p, core);
     let mut st = RobotState::zeroed();
@@ -621,7 +624,7 @@ fn realtime(
     ports: &mut Ports,
     start: (u64, u64),
     ckpt: Checkpointer,
-    cams: Option<&Cameras>,
+    cams: Option<&Renderers>,
 ) -> anyhow::Result<SimReport> {
     let sched = if p.sim().sched_fifo {
         match rt_common::time::try_sched_fifo(p.sim().priority) {
