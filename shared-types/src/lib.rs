@@ -777,6 +777,30 @@ impl ObjectStates {
     }
 }
 
+/// Body capacity of [`BodyPoses`] (the G1 with hands and a task scene has fewer).
+pub const MAX_BODIES: usize = 64;
+
+/// Every body's world pose (`<run>/sim/body_poses`, sim → recorder, at policy ticks): the recorder's
+/// `/tf`. Body `i` is the model's body `i + 1` (the world body 0 is left out); the names are the
+/// model's, which the recorder reads from the same model. A new payload with its own type name: the
+/// layout version of the others is unchanged.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("g1rt.BodyPoses.v1")]
+pub struct BodyPoses {
+    /// Header (`source_seq` = the state these poses are of; `sim_time_ns` its sim time).
+    pub header: Header,
+    /// Bodies used (the model's bodies less the world, at most [`MAX_BODIES`]).
+    pub n_bodies: u32,
+    /// The model's bodies less the world (more than `n_bodies` when the model has more than fit).
+    pub model_bodies: u32,
+    /// Body frame origin in the world (MuJoCo `xpos`), m.
+    pub pos_in_world_m: [[f64; 3]; MAX_BODIES],
+    /// Body frame orientation in the world (MuJoCo `xquat`: w, x, y, z).
+    pub quat_wxyz: [[f64; 4]; MAX_BODIES],
+}
+payload!(BodyPoses, "BodyPoses");
+
 /// Per-joint PD gains the skill layer asks for while a skill is active (`<run>/hit/gains`, hit →
 /// tracker, published with every q_ref step just before it): e.g. a scripted carrying skill's stiffer
 /// arm gains. The tracker applies them to its `external_joints` where `mask` is set (clamped; a

@@ -49,6 +49,7 @@ macro_rules! layout {
 
 fn current() -> BTreeMap<String, (String, String)> {
     let mut m = BTreeMap::new();
+    layout!(m, BodyPoses { header, n_bodies, model_bodies, pos_in_world_m, quat_wxyz });
     layout!(m, Header { seq, sim_time_ns, wall_time_ns, source_seq, source_wall_ns, layout_version, epoch });
     layout!(
         m,

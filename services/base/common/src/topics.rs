@@ -9,6 +9,7 @@
 //! | `sim/robot_info` | `RobotInfo` | sim → all | LATCHED |
 //! | `sim/state` | `RobotState` | sim → pd, tracker, hit, recorder | STREAM |
 //! | `sim/objects` | `ObjectStates` | sim → recorder, top layer | POLICY |
+//! | `sim/body_poses` | `BodyPoses` | sim → recorder | POLICY |
 //! | `tracker/targets` | `JointTargets` | tracker → pd, recorder | POLICY |
 //! | `tracker/motion_goal` | `MotionGoal` | tracker → recorder | POLICY |
 //! | `pd/command` | `MotorCommand` | pd → sim, recorder | STREAM |
@@ -37,7 +38,7 @@ use crate::ipc::{IpcError, Pub, Qos, RtNode, Sub};
 use core::marker::PhantomData;
 use iceoryx2::prelude::ZeroCopySend;
 use shared_types::{
-    Control, CtlRequest, CtlResponse, FsmEvent, JointGains, JointTargets, LogLine, MotionGoal, MotorCommand, ObjectStates, Payload,
+    BodyPoses, Control, CtlRequest, CtlResponse, FsmEvent, JointGains, JointTargets, LogLine, MotionGoal, MotorCommand, ObjectStates, Payload,
     PdStatus, RecorderAck, RobotInfo, RobotState, ServiceStatus, TaskAck,
 };
 
@@ -113,6 +114,8 @@ pub const ROBOT_INFO: Topic<RobotInfo> = Topic::new("sim/robot_info", Qos::LATCH
 pub const ROBOT_STATE: Topic<RobotState> = Topic::new("sim/state", Qos::STREAM);
 /// Scene bodies and contact forces, policy rate.
 pub const SIM_OBJECTS: Topic<ObjectStates> = Topic::new("sim/objects", Qos::POLICY);
+/// Every body's world pose, policy rate (the recorder's `/tf`).
+pub const BODY_POSES: Topic<BodyPoses> = Topic::new("sim/body_poses", Qos::POLICY);
 /// The tracker's joint targets, policy rate.
 pub const JOINT_TARGETS: Topic<JointTargets> = Topic::new("tracker/targets", Qos::POLICY);
 /// The motion goal the tracker follows, policy rate.
@@ -155,6 +158,7 @@ mod tests {
             (ROBOT_INFO.name(run), "r1/sim/robot_info"),
             (ROBOT_STATE.name(run), "r1/sim/state"),
             (SIM_OBJECTS.name(run), "r1/sim/objects"),
+            (BODY_POSES.name(run), "r1/sim/body_poses"),
             (JOINT_TARGETS.name(run), "r1/tracker/targets"),
             (MOTION_GOAL.name(run), "r1/tracker/motion_goal"),
             (MOTOR_COMMAND.name(run), "r1/pd/command"),

@@ -336,6 +336,13 @@ pub struct RecorderConfig {
     /// Flush the file at least this often, ms.
     #[serde(default = "default_flush")]
     pub flush_ms: u64,
+    /// Write `/tf` (every body's pose at policy ticks) and `/scene/meshes` (the bodies' visual geoms with
+    /// the decimated meshes, once) so Foxglove's 3D panel shows the robot (MuJoCo pipelines).
+    #[serde(default = "yes")]
+    pub scene_meshes: bool,
+    /// Where `scripts/setup` wrote the decimated meshes `/scene/meshes` embeds (same file names as the originals).
+    #[serde(default = "default_render_meshes_dir")]
+    pub render_meshes_dir: PathBuf,
 }
 
 fn default_flush() -> u64 {
@@ -344,7 +351,14 @@ fn default_flush() -> u64 {
 
 impl Default for RecorderConfig {
     fn default() -> Self {
-        Self { torques_every: 1, base_pose_every: 1, joint_states_every: 0, flush_ms: default_flush() }
+        Self {
+            torques_every: 1,
+            base_pose_every: 1,
+            joint_states_every: 0,
+            flush_ms: default_flush(),
+            scene_meshes: true,
+            render_meshes_dir: default_render_meshes_dir(),
+        }
     }
 }
 

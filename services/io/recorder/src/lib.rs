@@ -5,6 +5,7 @@
 //! * [`record`] — what each payload becomes (decimation, stage-change events), free of IPC.
 //! * [`flow`] — the lockstep ack (`RecorderAck::taken_through_seq`).
 //! * [`service`] — the `rt-recorder` process loop over iceoryx2.
+//! * [`scene3d`] — `/tf` and `/scene/meshes` (the robot in Foxglove's 3D panel).
 //! * [`reader`] — reading files back (also unfinished ones), used by `rt-mcap` and the tests.
 
 #![warn(missing_docs)]
@@ -12,5 +13,6 @@
 pub mod flow;
 pub mod reader;
 pub mod record;
+pub mod scene3d;
 pub mod service;
 pub mod writer;

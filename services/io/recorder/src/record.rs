@@ -42,6 +42,8 @@ pub struct Counts {
     pub frames_rejected: u64,
     /// Object states taken (and written: every one).
     pub objects: u64,
+    /// Body poses taken (written to `/tf`: every one).
+    pub body_poses: u64,
 }
 
 /// The recorder's state around one open file.
@@ -212,6 +214,13 @@ impl Recorder {
             n,
             JointValues { position: Some(&t.q_rad[..n]), velocity: Some(&t.dq_rad_s[..n]), ..Default::default() },
         );
+    }
+
+    /// Every body's pose (`/tf`).
+    pub fn on_body_poses(&mut self, p: &shared_types::BodyPoses) {
+        self.counts.body_poses += 1;
+        let log_ns = self.clock.to_realtime(p.header.wall_time_ns);
+        self.file.body_poses(p, log_ns);
     }
 
     /// The scene's object states (`/sim/objects`).

@@ -134,6 +134,8 @@ struct Inputs {
     frames: Vec<rt_common::frames::FrameSub>,
     /// Object states of the task scene (pipelines with [scene]).
     objects: Option<Sub<shared_types::ObjectStates>>,
+    /// Every body's pose (MuJoCo pipelines with `recorder.scene_meshes`).
+    bodies: Option<Sub<shared_types::BodyPoses>>,
 }
 
 impl Inputs {
@@ -149,6 +151,10 @@ impl Inputs {
             Some(_) => Some(topics::SIM_OBJECTS.subscriber_max_buffer(node, run).map_err(io_err)?),
             None => None,
         };
+        let bodies = match pipeline.sim.is_some() && pipeline.recorder.scene_meshes {
+            true => Some(topics::BODY_POSES.subscriber_max_buffer(node, run).map_err(io_err)?),
+            false => None,
+        };
         Ok(Self {
             states: topics::ROBOT_STATE.subscriber_max_buffer(node, run).map_err(io_err)?,
             commands: topics::MOTOR_COMMAND.subscriber_max_buffer(node, run).map_err(io_err)?,
@@ -161,6 +167,7 @@ impl Inputs {
             control: topics::CONTROL.subscriber_max_buffer(node, run).map_err(io_err)?,
             frames,
             objects,
+            bodies,
         })
     }
 }
@@ -190,6 +197,9 @@ fn open_recording(args: &RecorderArgs, pipeline: &Pipeline, inputs: &Inputs) -> 
     if inputs.objects.is_some() {
         rec.file.enable_objects();
     }
+    if inputs.bodies.is_some() {
+        enable_bodies(&mut rec, pipeline);
+    }
     rec.own_log(level::INFO, &format!("recorder: writing {} (git {})", out.display(), meta.git_commit));
     if out != args.out {
         rec.own_log(
@@ -198,6 +208,26 @@ fn open_recording(args: &RecorderArgs, pipeline: &Pipeline, inputs: &Inputs) -> 
         );
     }
     Ok(rec)
+}
+
+/// `/tf` and `/scene/meshes`: the bodies and their decimated meshes from the pipeline's model (a model
+/// that does not load is reported in the recording and on stderr; the rest is recorded as usual).
+fn enable_bodies(rec: &mut Recorder, pipeline: &Pipeline) {
+    let t0 = Instant::now();
+    match rt_sim::bodies::scene_geometry(pipeline, &pipeline.recorder.render_meshes_dir) {
+        Ok(g) => {
+            rec.file.enable_bodies(&g);
+            let line = format!(
+                "recorder: /tf for {} bodies, /scene/meshes with {} meshes ({} decimated) in {:.2} s",
+                g.bodies.len() - 1,
+                g.mesh_count(),
+                g.decimated_meshes,
+                t0.elapsed().as_secs_f64()
+            );
+            rec.own_log(level::INFO, &line);
+        }
+        Err(e) => rec.own_log(level::WARNING, &format!("recorder: no /tf or /scene/meshes: {e:#}")),
+    }
 }
 
 /// Drains subscriber `$sub` into the recorder's handler `$on` (receive errors noted in `$pr`); evaluates to
@@ -304,6 +334,9 @@ impl Progress {
         got += drain!(self, rec, &inputs.hit_q_ref, on_hit_q_ref);
         if let Some(o) = &inputs.objects {
             got += drain!(self, rec, o, on_objects);
+        }
+        if let Some(b) = &inputs.bodies {
+            got += drain!(self, rec, b, on_body_poses);
         }
         got += drain!(self, rec, &inputs.pd_status, on_pd_status);
         got += drain!(self, rec, &inputs.logs, on_log_line);

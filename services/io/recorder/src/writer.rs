@@ -6,7 +6,7 @@
 //! path only overwrites numbers and encodes.
 
 use foxglove::messages::{
-    Color, CubePrimitive, JointState, JointStates, KeyValuePair, Log, Odometry, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity,
+    Color, CubePrimitive, FrameTransforms, JointState, JointStates, KeyValuePair, Log, Odometry, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity,
     SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
@@ -45,6 +45,11 @@ pub mod topics {
     /// The skill layer's root motion goal (foxglove.Odometry in `pelvis`: linear velocity (vx, vy, 0)
     /// m/s, angular velocity (0, 0, yaw rate) rad/s), 25 Hz with `/hit/q_ref`.
     pub const HIT_ROOT_COMMAND: &str = "/hit/root_command";
+    /// Every body's pose (MuJoCo pipelines): foxglove.FrameTransforms, `world` → body name, policy rate.
+    pub const TF: &str = "/tf";
+    /// The bodies' visual geoms with the decimated meshes embedded (MuJoCo pipelines): foxglove.SceneUpdate,
+    /// one entity per body in the body's frame, written once at the start.
+    pub const SCENE_MESHES: &str = "/scene/meshes";
     /// Every topic the recorder writes, in a fixed order (plus [`CAMERAS`] when the pipeline has cameras).
     pub const ALL: [&str; 10] = [BASE_POSE, JOINT_STATES, TARGETS, MOTION_GOAL, TORQUES, LOG, EVENTS, HIT_Q_REF, IMU, HIT_ROOT_COMMAND];
 }
@@ -266,6 +271,9 @@ pub struct McapFile {
     camera_counts: [u64; 2],
     objects: Option<Channel<SceneUpdate>>,
     objects_count: u64,
+    /// `/tf` and `/scene/meshes` with the frame names (MuJoCo pipelines).
+    bodies: Option<(Channel<FrameTransforms>, Channel<SceneUpdate>, Vec<String>)>,
+    bodies_counts: [u64; 2],
     counts: [u64; 10],
     names: Vec<String>,
     flushes: u64,
@@ -342,6 +350,8 @@ impl McapFile {
             camera_counts: [0; 2],
             objects: None,
             objects_count: 0,
+            bodies: None,
+            bodies_counts: [0; 2],
             _ctx: ctx,
             handle: Some(handle),
             counts: [0; 10],
@@ -538,9 +548,26 @@ impl McapFile {
         self.objects_count += 1;
     }
 
+    /// Adds `/tf` and `/scene/meshes` and writes the scene once (at sim time 0): the robot and the task
+    /// scene in Foxglove's 3D panel.
+    pub fn enable_bodies(&mut self, g: &rt_sim::bodies::SceneGeometry) {
+        let tf = self._ctx.channel_builder(topics::TF).build::<FrameTransforms>();
+        let scene = self._ctx.channel_builder(topics::SCENE_MESHES).build::<SceneUpdate>();
+        scene.log_with_time(&crate::scene3d::scene_update(g), realtime_ns());
+        self.bodies = Some((tf, scene, crate::scene3d::frame_names(g)));
+        self.bodies_counts = [0, 1];
+    }
+
+    /// `/tf`: every body's world pose.
+    pub fn body_poses(&mut self, p: &shared_types::BodyPoses, log_ns: u64) {
+        let Some((tf, _, names)) = self.bodies.as_ref() else { return };
+        tf.log_with_time(&crate::scene3d::frame_transforms(names, p), log_ns);
+        self.bodies_counts[0] += 1;
+    }
+
     /// Messages written so far.
     pub fn messages(&self) -> u64 {
-        self.counts.iter().sum::<u64>() + self.camera_counts.iter().sum::<u64>() + self.objects_count
+        self.counts.iter().sum::<u64>() + self.camera_counts.iter().sum::<u64>() + self.objects_count + self.bodies_counts.iter().sum::<u64>()
     }
 
     /// Closes the current chunk and writes it out (a reader of the file then sees everything so far).
@@ -577,6 +604,7 @@ impl McapFile {
                 .zip(self.counts)
                 .chain(if self.cameras.is_some() { topics::CAMERAS.iter().zip(self.camera_counts).collect::<Vec<_>>() } else { vec![] })
                 .chain(self.objects.is_some().then_some((&topics::OBJECTS, self.objects_count)))
+                .chain(if self.bodies.is_some() { vec![(&topics::TF, self.bodies_counts[0]), (&topics::SCENE_MESHES, self.bodies_counts[1])] } else { vec![] })
                 .map(|(t, c)| (t.to_string(), c))
                 .collect(),
             messages: self.messages(),

@@ -9,6 +9,7 @@
 
 #![warn(missing_docs)]
 
+pub mod bodies;
 pub mod camera;
 pub mod gates;
 pub mod hoist;
@@ -84,6 +85,8 @@ pub struct SimCore {
     pub nonfinite_torques: u64,
     /// The task scene (pipelines with `[scene]`).
     pub scene: Option<scene::Scene>,
+    /// Every body's world pose at policy ticks (`<run>/sim/body_poses`, once opened).
+    pub body_poses: Option<bodies::BodyPosePub>,
     /// The hoist (`[sim.hoist]`) and the body it pulls (the torso, else the base).
     pub hoist: Option<hoist::Hoist>,
     hoist_body: usize,
@@ -289,6 +292,7 @@ impl SimCore {
             dt_s,
             nonfinite_torques: 0,
             scene,
+            body_poses: None,
             hoist: None,
             hoist_body: torso_body.unwrap_or(base),
             hoist_cfg: p.sim().hoist.clone(),
@@ -372,12 +376,15 @@ impl SimCore {
         }
     }
 
-    /// Scene pipelines: publishes the object states on policy and task ticks (call after sending
+    /// Publishes every body's pose on policy ticks and, in scene pipelines, the object states on policy and task ticks (call after sending
     /// the state `st` that `fill_state` wrote). Does not allocate.
     #[inline]
     pub fn publish_objects(&mut self, st: &RobotState) -> Result<(), rt_common::ipc::IpcError> {
         if st.flags & (state_flags::POLICY_TICK | state_flags::TASK_TICK) == 0 {
             return Ok(());
+        }
+        if let Some(b) = self.body_poses.as_mut().filter(|_| st.flags & state_flags::POLICY_TICK != 0) {
+            b.publish(&self.data, st.header.seq, st.header.sim_time_ns, st.header.wall_time_ns)?;
         }
         match self.scene.as_mut() {
             Some(s) => s.publish(&self.data, st.header.seq, st.header.sim_time_ns, st.header.wall_time_ns),

@@ -309,6 +309,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         // Object states on <run>/sim/objects at policy (and task) ticks.
         s.open_publisher(&node, run, args.epoch)?;
     }
+    // Every body's pose at policy ticks (the recorder's /tf).
+    core.body_poses = Some(crate::bodies::BodyPosePub::open(&node, run, args.epoch)?);
     ports.heartbeat.beat(ServiceState::Ready, 0);
     eprintln!("sim: {} joints, dt {} s, mode {}; waiting for GO", core.n_joints(), core.dt_s, p.mode.as_str());
 
