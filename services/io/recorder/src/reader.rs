@@ -3,7 +3,7 @@
 //! a torn record at the end) still yields every message before the cut; the cut is reported, not
 //! an error.
 
-use foxglove::messages::{JointStates, Log, PoseInFrame, RawImage, SceneUpdate, Timestamp};
+use foxglove::messages::{FrameTransforms, JointStates, Log, PoseInFrame, RawImage, SceneUpdate, Timestamp};
 use foxglove::Decode;
 use mcap::read::{LinearReader, MessageStream, Options};
 use mcap::records::Record;
@@ -232,11 +232,27 @@ pub fn decode_json(schema: &str, data: &[u8]) -> anyhow::Result<Value> {
                             json!({"position": [p.x, p.y, p.z], "size_m": c.size.unwrap_or_default().x})
                         })
                         .collect();
+                    // Meshes: their sizes, not the vertices.
+                    let tris: Vec<Value> =
+                        e.triangles.iter().map(|t| json!({"points": t.points.len(), "triangles": t.indices.len() / 3})).collect();
                     json!({"id": e.id, "frame_id": e.frame_id, "timestamp_ns": ts_ns(&e.timestamp), "metadata": meta, "cubes": cubes,
-                           "spheres": spheres})
+                           "spheres": spheres, "cylinders": e.cylinders.len(), "triangle_lists": tris})
                 })
                 .collect();
             json!({"timestamp_ns": m.entities.first().map_or(0, |e| ts_ns(&e.timestamp)), "entities": ents})
+        }
+        "foxglove.FrameTransforms" => {
+            let m = FrameTransforms::decode(data)?;
+            let tfs: Vec<Value> = m
+                .transforms
+                .iter()
+                .map(|t| {
+                    let (p, q) = (t.translation.unwrap_or_default(), t.rotation.unwrap_or_default());
+                    json!({"timestamp_ns": ts_ns(&t.timestamp), "parent": t.parent_frame_id, "child": t.child_frame_id,
+                           "translation": [p.x, p.y, p.z], "rotation_wxyz": [q.w, q.x, q.y, q.z]})
+                })
+                .collect();
+            json!({"timestamp_ns": m.transforms.first().map_or(0, |t| ts_ns(&t.timestamp)), "transforms": tfs})
         }
         other => anyhow::bail!("no JSON decoder for schema '{other}'"),
     })

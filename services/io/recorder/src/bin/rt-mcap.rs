@@ -4,7 +4,8 @@
 //! rt-mcap info FILE             → one JSON object: topics (schema, count), metadata names, finished
 //! rt-mcap metadata FILE         → one JSON object: every metadata record
 //! rt-mcap base-pose FILE        → per line: sim_time_s x y z qx qy qz qw (f64 as {:.17e})
-//! rt-mcap topic FILE TOPIC      → one JSON object per message (JointStates, Log, PoseInFrame;
+//! rt-mcap topic FILE TOPIC      → one JSON object per message (JointStates, Log, PoseInFrame, FrameTransforms;
+//!                                 SceneUpdate with its meshes as point and triangle counts;
 //!                                 RawImage as size, encoding, step, FNV-1a checksum, pixel mean/std)
 //! ```
 
