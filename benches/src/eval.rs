@@ -89,6 +89,8 @@ pub struct Trial {
     pub kind: Option<&'static str>,
     /// Judged by the ground truth at the end (a task without a `goal` is not: never a success).
     pub judged: bool,
+    /// The trial's chase-camera video kept by `--videos` (relative to the repository root where inside it).
+    pub video: Option<String>,
 }
 
 /// The kinds of skill failure, in the order they are told apart.
@@ -168,8 +170,50 @@ impl Trial {
             run_dir: s["run_dir"].as_str().unwrap_or("").to_string(),
             reason: t["reason"].as_str().unwrap_or("").to_string(),
             error: t["error"].as_str().map(String::from),
+            video: None,
         })
     }
+
+    /// What the trial's video is named after: `success`, the skill failure's kind, or the failing layer.
+    pub fn outcome(&self) -> &str {
+        if self.success {
+            "success"
+        } else {
+            self.kind.or(self.failure.as_deref()).unwrap_or("failure")
+        }
+    }
+}
+
+/// `--videos DIR` (`--videos-all`): a chase-camera video of every failed trial (of every trial).
+pub struct Videos {
+    pub dir: PathBuf,
+    pub all: bool,
+}
+
+/// A trial video's file name: `seed<S>-<outcome>.mp4`, the outcome in lower case with `-` for anything
+/// but letters and digits (`seed7-missed-grasp.mp4`, `seed3-success.mp4`).
+pub fn video_name(seed: u64, outcome: &str) -> String {
+    let mut slug = String::new();
+    for c in outcome.chars() {
+        if c.is_ascii_alphanumeric() {
+            slug.push(c.to_ascii_lowercase());
+        } else if !slug.ends_with('-') {
+            slug.push('-');
+        }
+    }
+    format!("seed{seed}-{}.mp4", slug.trim_matches('-'))
+}
+
+/// After a trial with `--videos`: renames the video it wrote at `tmp` to [`video_name`] in the folder, or
+/// deletes it (a success without `--videos-all`). Returns the kept path (relative to `root` where inside it).
+pub fn keep_video(v: &Videos, tmp: &Path, t: &Trial, root: &Path) -> Result<Option<String>> {
+    if t.success && !v.all {
+        let _ = std::fs::remove_file(tmp);
+        return Ok(None);
+    }
+    let dst = v.dir.join(video_name(t.seed, t.outcome()));
+    std::fs::rename(tmp, &dst).with_context(|| format!("--videos: {} → {}", tmp.display(), dst.display()))?;
+    Ok(Some(dst.strip_prefix(root).unwrap_or(&dst).display().to_string()))
 }
 
 /// `k / n`; `None` (JSON `null`: not measured) without trials.
@@ -228,7 +272,7 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "seed_block": SeedBlock::of(t.seed).as_str(),
             "success": t.success, "failure": t.failure, "failure_kind": t.kind,
             "steps": t.attempts.iter().map(|(s, d)| json!([s, d])).collect::<Vec<_>>(), "fell": t.fell, "sim_time_s": t.sim_time_s,
-            "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir})).collect::<Vec<_>>(),
+            "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir, "video": t.video})).collect::<Vec<_>>(),
     })
 }
 
@@ -263,6 +307,7 @@ pub fn markdown(r: &Value) -> String {
         s.push_str(&format!("Skill failures by kind: {}.\n\n", parts.join(", ")));
     }
     s.push_str("Per-skill rows count every attempt of the skill (a step the selector started), success = ground truth `completed` when the step ended.\n");
+    video_rows(r, &mut s);
     if let Some(sets) = r["sets"].as_array().filter(|a| !a.is_empty()) {
         s.push_str(&format!(
             "\nSettings: {}\n",
@@ -270,6 +315,27 @@ pub fn markdown(r: &Value) -> String {
         ));
     }
     s
+}
+
+/// The table's links to the trials' videos (`--videos`), one row per trial that kept one.
+fn video_rows(r: &Value, s: &mut String) {
+    let rows: Vec<&Value> = r["per_trial"].as_array().map(|a| a.iter().filter(|t| t["video"].is_string()).collect()).unwrap_or_default();
+    if rows.is_empty() {
+        return;
+    }
+    s.push_str("\n## Videos\n\n| trial | seed | outcome | video | frame |\n|---|---|---|---|---|\n");
+    for t in rows {
+        let outcome = match (t["success"].as_bool(), t["failure_kind"].as_str(), t["failure"].as_str()) {
+            (Some(true), _, _) => "success".to_string(),
+            (_, Some(k), _) => format!("{} failure: {k}", t["failure"].as_str().unwrap_or("skill")),
+            (_, None, Some(l)) => format!("{l} failure"),
+            _ => "failure".to_string(),
+        };
+        let v = t["video"].as_str().unwrap_or("");
+        // Links relative to the table's folder would need it; paths from the repository root are what the JSON holds.
+        let png = t["run_dir"].as_str().map(|d| format!("[png]({d}/video_frame.png)")).unwrap_or_default();
+        s.push_str(&format!("| {} | {} | {outcome} | [{}]({v}) | {png} |\n", t["trial"], t["seed"], Path::new(v).file_name().map_or(v.into(), |f| f.to_string_lossy()), ));
+    }
 }
 
 /// A bar chart of the skill and task rates.
@@ -320,6 +386,8 @@ pub struct EvalArgs {
     pub seed: u64,
     pub sets: Vec<String>,
     pub record_demos: Option<Demos>,
+    /// `--videos DIR` / `--videos-all`.
+    pub videos: Option<Videos>,
     pub out: PathBuf,
 }
 
@@ -372,6 +440,10 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
             if d.dart { "DART noise on the executed command and arm targets (labels stay the expert's)" } else { "no noise" }
         );
     }
+    if let Some(v) = &a.videos {
+        std::fs::create_dir_all(&v.dir).with_context(|| format!("--videos {}", v.dir.display()))?;
+        eprintln!("eval: chase-camera videos of {} trials into {}", if v.all { "all" } else { "failed" }, v.dir.display());
+    }
     for i in 0..a.trials {
         let seed = a.seed + i as u64;
         let mut cmd = std::process::Command::new(a.bin_dir.join("rt-supervisor"));
@@ -388,11 +460,16 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
             cmd.args(["--set", s]);
         }
         let demo = demo.map(|(p, _)| p);
+        // The video under a temporary name until the outcome names it.
+        let video_tmp = a.videos.as_ref().map(|v| v.dir.join(format!(".trial_{i:03}_seed{seed}.mp4")));
+        if let Some(p) = &video_tmp {
+            cmd.arg("--video").arg(p);
+        }
         let ts = std::time::Instant::now();
         let out = cmd.output().with_context(|| format!("starting {}", a.bin_dir.join("rt-supervisor").display()))?;
         let wall = ts.elapsed().as_secs_f64();
         let last = String::from_utf8_lossy(&out.stdout).lines().rev().find(|l| !l.trim().is_empty()).map(String::from);
-        let trial = match last.and_then(|l| serde_json::from_str::<Value>(&l).ok()).filter(|_| out.status.success()) {
+        let mut trial = match last.and_then(|l| serde_json::from_str::<Value>(&l).ok()).filter(|_| out.status.success()) {
             Some(s) => Trial::from_summary(i, seed, &s, wall)?,
             None => {
                 // A run that cannot start is no trial result: stop and say why.
@@ -410,6 +487,9 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
             if !trial.success {
                 let _ = std::fs::remove_file(d);
             }
+        }
+        if let (Some(v), Some(tmp)) = (&a.videos, &video_tmp) {
+            trial.video = keep_video(v, tmp, &trial, &a.root)?;
         }
         if let Some(e) = &trial.error {
             bar.println(format!("trial {i} (seed {seed}): {e}"));
@@ -561,5 +641,35 @@ mod tests {
         let r = aggregate("task-g1", 1, &[t], 1.0, &[]);
         assert_eq!(r["skill_failure_kinds"]["dropped"], 1);
         assert!(markdown(&r).contains("Skill failures by kind: fell 0, knocked the obstacle off 0, dropped 1"), "{}", markdown(&r));
+    }
+
+    #[test]
+    fn videos_are_named_by_seed_and_outcome_and_successes_kept_only_with_all() {
+        assert_eq!(video_name(7, "missed grasp"), "seed7-missed-grasp.mp4");
+        assert_eq!(video_name(6001, "knocked the obstacle off"), "seed6001-knocked-the-obstacle-off.mp4");
+        let dir = std::env::temp_dir().join(format!("rt-eval-videos-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fail = Trial::from_summary(0, 7, &summary(false, Some("skill"), &[("pick", "failed")]), 1.0).unwrap();
+        let ok = Trial::from_summary(1, 8, &summary(true, None, &[("pick", "completed")]), 1.0).unwrap();
+        for (t, all, kept) in [(&fail, false, Some("seed7-missed-grasp.mp4")), (&ok, false, None), (&ok, true, Some("seed8-success.mp4"))] {
+            let tmp = dir.join(".t.mp4");
+            std::fs::write(&tmp, b"x").unwrap();
+            let v = Videos { dir: dir.clone(), all };
+            let got = keep_video(&v, &tmp, t, Path::new("/nonexistent")).unwrap();
+            assert_eq!(got.as_deref().map(|p| Path::new(p).file_name().unwrap().to_str().unwrap()), kept);
+            assert!(!tmp.exists());
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_table_links_each_kept_video() {
+        let mut fail = Trial::from_summary(0, 7, &summary(false, Some("skill"), &[("pick", "failed")]), 1.0).unwrap();
+        fail.video = Some("videos/seed7-missed-grasp.mp4".into());
+        let ok = Trial::from_summary(1, 8, &summary(true, None, &[("pick", "completed")]), 1.0).unwrap();
+        let md = markdown(&aggregate("task-g1", 7, &[fail, ok], 2.0, &[]));
+        assert!(md.contains("## Videos"), "{md}");
+        assert!(md.contains("| 0 | 7 | skill failure: missed grasp | [seed7-missed-grasp.mp4](videos/seed7-missed-grasp.mp4) | [png](runs/x/video_frame.png) |"), "{md}");
+        assert_eq!(md.matches("seed8").count(), 0, "a success without a video has no row: {md}");
     }
 }

@@ -2,7 +2,7 @@
 use clap::Parser;
 use std::path::PathBuf;
 
-/// `scripts/eval [PIPELINE] --trials N --seed S [--set KEY=VALUE]... [--record-demos DIR]`
+/// `scripts/eval [PIPELINE] --trials N --seed S [--set KEY=VALUE]... [--record-demos DIR] [--videos DIR [--videos-all]]`
 #[derive(Parser)]
 #[command(name = "scripts/eval", about = "Evaluate a task pipeline over N randomized lockstep trials")]
 struct Cli {
@@ -27,6 +27,13 @@ struct Cli {
     /// Record demonstrations without the DART noise.
     #[arg(long)]
     no_dart: bool,
+    /// Keep a chase-camera video (scripts/start --video) of every failed trial in DIR, named
+    /// seed<S>-<failure kind>.mp4; the table (OUT/latest.md) links them.
+    #[arg(long, value_name = "DIR")]
+    videos: Option<PathBuf>,
+    /// With --videos: keep the video of every trial (successes as seed<S>-success.mp4).
+    #[arg(long, requires = "videos")]
+    videos_all: bool,
     /// Output folder.
     #[arg(long, default_value = "eval-results")]
     out: PathBuf,
@@ -60,6 +67,7 @@ fn main() {
         }
         return;
     }
+    let videos = c.videos.map(|d| rt_bench::eval::Videos { dir: if d.is_absolute() { d } else { root.join(d) }, all: c.videos_all });
     let args = rt_bench::eval::EvalArgs {
         root,
         bin_dir,
@@ -68,6 +76,7 @@ fn main() {
         seed: c.seed,
         sets: c.sets,
         record_demos: c.record_demos.map(|dir| rt_bench::eval::Demos { dir, size_wh: c.demo_size, dart: !c.no_dart }),
+        videos,
         out,
     };
     match rt_bench::eval::run(&args) {
