@@ -334,7 +334,12 @@ fn video_rows(r: &Value, s: &mut String) {
         let v = t["video"].as_str().unwrap_or("");
         // Links relative to the table's folder would need it; paths from the repository root are what the JSON holds.
         let png = t["run_dir"].as_str().map(|d| format!("[png]({d}/video_frame.png)")).unwrap_or_default();
-        s.push_str(&format!("| {} | {} | {outcome} | [{}]({v}) | {png} |\n", t["trial"], t["seed"], Path::new(v).file_name().map_or(v.into(), |f| f.to_string_lossy()), ));
+        s.push_str(&format!(
+            "| {} | {} | {outcome} | [{}]({v}) | {png} |\n",
+            t["trial"],
+            t["seed"],
+            Path::new(v).file_name().map_or(v.into(), |f| f.to_string_lossy()),
+        ));
     }
 }
 

@@ -38,8 +38,8 @@ use crate::ipc::{IpcError, Pub, Qos, RtNode, Sub};
 use core::marker::PhantomData;
 use iceoryx2::prelude::ZeroCopySend;
 use shared_types::{
-    BodyPoses, Control, CtlRequest, CtlResponse, FsmEvent, JointGains, JointTargets, LogLine, MotionGoal, MotorCommand, ObjectStates, Payload,
-    PdStatus, RecorderAck, RobotInfo, RobotState, ServiceStatus, TaskAck,
+    BodyPoses, Control, CtlRequest, CtlResponse, FsmEvent, JointGains, JointTargets, LogLine, MotionGoal, MotorCommand, ObjectStates,
+    Payload, PdStatus, RecorderAck, RobotInfo, RobotState, ServiceStatus, TaskAck,
 };
 
 /// One topic: a service path under the run's namespace, its payload type `T` and its QoS.

@@ -7,11 +7,11 @@
 
 mod bridge;
 mod video;
-pub use video::VideoConfig;
 pub use bridge::{
     resolve_dds, BridgeConfig, DdsConfig, HeldJoint, LockedJoint, LowstateCrc, ProfileDds, ProfileJoint, ProfileKind, ProfileMismatch,
     ResolvedDds, RobotProfile, MOTOR_SLOTS, PROFILE_DIR,
 };
+pub use video::VideoConfig;
 
 use rt_common::config::{one, yes, ConfigError};
 use serde::{Deserialize, Serialize};

@@ -114,10 +114,16 @@ impl VideoConfig {
     pub fn validate(&self, path: &Path, physics_rate_hz: f64) -> Result<(), ConfigError> {
         let bad = |key: &str, message: String| ConfigError::Invalid { path: path.into(), key: key.into(), message };
         if self.width_px < 16 || self.height_px < 16 || self.width_px > 4096 || self.height_px > 4096 {
-            return Err(bad("video.width_px", format!("frame size must be 16..=4096 px per side, found {}×{}", self.width_px, self.height_px)));
+            return Err(bad(
+                "video.width_px",
+                format!("frame size must be 16..=4096 px per side, found {}×{}", self.width_px, self.height_px),
+            ));
         }
         if self.width_px % 2 == 1 || self.height_px % 2 == 1 {
-            return Err(bad("video.width_px", format!("H.264 (4:2:0) needs an even frame size, found {}×{}", self.width_px, self.height_px)));
+            return Err(bad(
+                "video.width_px",
+                format!("H.264 (4:2:0) needs an even frame size, found {}×{}", self.width_px, self.height_px),
+            ));
         }
         if !(self.fps > 0.0 && self.fps <= physics_rate_hz + 1e-9) {
             return Err(bad("video.fps", format!("must be in (0, physics rate {physics_rate_hz} Hz], found {}", self.fps)));

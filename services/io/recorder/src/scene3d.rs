@@ -42,7 +42,9 @@ fn entity(b: &Body) -> Option<SceneEntity> {
         match &g.shape {
             Shape::Box(s) => e.cubes.push(CubePrimitive { pose: p, size: Some(Vector3 { x: s[0], y: s[1], z: s[2] }), color: c }),
             Shape::Plane(s) => e.cubes.push(CubePrimitive { pose: p, size: Some(Vector3 { x: s[0], y: s[1], z: 0.001 }), color: c }),
-            Shape::Sphere(r) => e.spheres.push(SpherePrimitive { pose: p, size: Some(Vector3 { x: 2.0 * r, y: 2.0 * r, z: 2.0 * r }), color: c }),
+            Shape::Sphere(r) => {
+                e.spheres.push(SpherePrimitive { pose: p, size: Some(Vector3 { x: 2.0 * r, y: 2.0 * r, z: 2.0 * r }), color: c })
+            }
             Shape::Cylinder { radius_m, length_m } => e.cylinders.push(CylinderPrimitive {
                 pose: p,
                 size: Some(Vector3 { x: 2.0 * radius_m, y: 2.0 * radius_m, z: *length_m }),

@@ -6,8 +6,8 @@
 //! path only overwrites numbers and encodes.
 
 use foxglove::messages::{
-    Color, CubePrimitive, FrameTransforms, JointState, JointStates, KeyValuePair, Log, Odometry, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity,
-    SceneUpdate, SpherePrimitive, Timestamp, Vector3,
+    Color, CubePrimitive, FrameTransforms, JointState, JointStates, KeyValuePair, Log, Odometry, Pose, PoseInFrame, Quaternion, RawImage,
+    SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
 use std::collections::BTreeMap;
@@ -567,7 +567,10 @@ impl McapFile {
 
     /// Messages written so far.
     pub fn messages(&self) -> u64 {
-        self.counts.iter().sum::<u64>() + self.camera_counts.iter().sum::<u64>() + self.objects_count + self.bodies_counts.iter().sum::<u64>()
+        self.counts.iter().sum::<u64>()
+            + self.camera_counts.iter().sum::<u64>()
+            + self.objects_count
+            + self.bodies_counts.iter().sum::<u64>()
     }
 
     /// Closes the current chunk and writes it out (a reader of the file then sees everything so far).
@@ -604,7 +607,11 @@ impl McapFile {
                 .zip(self.counts)
                 .chain(if self.cameras.is_some() { topics::CAMERAS.iter().zip(self.camera_counts).collect::<Vec<_>>() } else { vec![] })
                 .chain(self.objects.is_some().then_some((&topics::OBJECTS, self.objects_count)))
-                .chain(if self.bodies.is_some() { vec![(&topics::TF, self.bodies_counts[0]), (&topics::SCENE_MESHES, self.bodies_counts[1])] } else { vec![] })
+                .chain(if self.bodies.is_some() {
+                    vec![(&topics::TF, self.bodies_counts[0]), (&topics::SCENE_MESHES, self.bodies_counts[1])]
+                } else {
+                    vec![]
+                })
                 .map(|(t, c)| (t.to_string(), c))
                 .collect(),
             messages: self.messages(),

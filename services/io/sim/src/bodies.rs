@@ -142,7 +142,11 @@ pub fn bodies_of(m: &MjModel) -> Vec<Body> {
     let nbody = m.ffi().nbody as usize;
     let mut bodies: Vec<Body> = (0..nbody)
         .map(|b| Body {
-            name: m.id_to_name(MjtObjBase::mjOBJ_BODY, b).filter(|n| !n.is_empty()).map(str::to_string).unwrap_or_else(|| format!("body_{b}")),
+            name: m
+                .id_to_name(MjtObjBase::mjOBJ_BODY, b)
+                .filter(|n| !n.is_empty())
+                .map(str::to_string)
+                .unwrap_or_else(|| format!("body_{b}")),
             geoms: Vec::new(),
         })
         .collect();
@@ -176,7 +180,8 @@ pub fn bodies_of(m: &MjModel) -> Vec<Body> {
 
 /// Mesh `k`'s vertices and triangles (in the frame MuJoCo moved the mesh to, which is its geom's frame).
 fn mesh(m: &MjModel, k: usize) -> Shape {
-    let (va, vn, fa, fnum) = (m.mesh_vertadr()[k] as usize, m.mesh_vertnum()[k] as usize, m.mesh_faceadr()[k] as usize, m.mesh_facenum()[k] as usize);
+    let (va, vn, fa, fnum) =
+        (m.mesh_vertadr()[k] as usize, m.mesh_vertnum()[k] as usize, m.mesh_faceadr()[k] as usize, m.mesh_facenum()[k] as usize);
     let vertices_m = m.mesh_vert()[va..va + vn].to_vec();
     let triangles = m.mesh_face()[fa..fa + fnum].iter().map(|f| [f[0] as u32, f[1] as u32, f[2] as u32]).collect();
     Shape::Mesh { vertices_m, triangles }

@@ -2,8 +2,8 @@
 //! supervisor, PD) is one state machine, [`crate::gates`]; this module wires its peers to iceoryx2.
 
 use crate::camera::CameraReport;
-use crate::render::Renderers;
 use crate::gates::{Gate, LockstepGates, Needs, Peers, Verdict};
+use crate::render::Renderers;
 use crate::SimCore;
 use iceoryx2::prelude::ZeroCopySend;
 use rt_common::config::Mode;

@@ -189,7 +189,10 @@ impl Encoder {
             .stderr(log_file)
             .spawn()
             .map_err(|e| {
-                format!("video: cannot start '{}' ({e}): install ffmpeg (scripts/setup does: apt-get install ffmpeg) or set video.ffmpeg", c.ffmpeg.display())
+                format!(
+                    "video: cannot start '{}' ({e}): install ffmpeg (scripts/setup does: apt-get install ffmpeg) or set video.ffmpeg",
+                    c.ffmpeg.display()
+                )
             })?;
         let stdin = child.stdin.take();
         Ok(Self { child, stdin })
@@ -235,7 +238,8 @@ impl Chase {
         cc.height_px = v.height_px;
         cc.decimated_meshes = v.decimated_meshes;
         cc.render_meshes_dir = v.render_meshes_dir.clone();
-        let (mut model, _) = render_model(&job.mjcf, &cc).map_err(|e| anyhow::anyhow!("video: {}", e.to_string().replace("cameras:", "").trim()))?;
+        let (mut model, _) =
+            render_model(&job.mjcf, &cc).map_err(|e| anyhow::anyhow!("video: {}", e.to_string().replace("cameras:", "").trim()))?;
         crate::scene::apply_static(&mut model, &job.statics);
         model.vis_mut().global.fovy = v.fovy_deg as f32;
         let follow = model.name_to_id(MjtObjBase::mjOBJ_BODY, &v.follow_body).ok_or_else(|| {
@@ -492,7 +496,9 @@ pub fn write_png(path: &Path, px: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
 fn init_sink(job: &VideoJob, rep: &mut VideoReport) -> Result<(Chase, Sink), String> {
     let r = Chase::new(job).map_err(|e| format!("{e:#}"))?;
     let csv_path = job.run_dir.join(FRAMES_CSV);
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path).map_err(|e| format!("video: cannot create {} ({e})", csv_path.display()))?);
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(&csv_path).map_err(|e| format!("video: cannot create {} ({e})", csv_path.display()))?,
+    );
     writeln!(csv, "frame,state_seq,sim_time_s,fnv1a64").map_err(|e| format!("video: {e}"))?;
     let enc = Encoder::spawn(&job.cfg, &job.out, &job.run_dir.join(FFMPEG_LOG))?;
     rep.frames_csv = csv_path.display().to_string();
@@ -505,7 +511,8 @@ fn video_thread(sh: Arc<Shared>, job: VideoJob, ready: std::sync::mpsc::SyncSend
     rt_common::time::sched_other();
     let t0 = monotonic_ns();
     let c = &job.cfg;
-    let mut rep = VideoReport { out: job.out.display().to_string(), width_px: c.width_px, height_px: c.height_px, fps: c.fps, ..Default::default() };
+    let mut rep =
+        VideoReport { out: job.out.display().to_string(), width_px: c.width_px, height_px: c.height_px, fps: c.fps, ..Default::default() };
     let (mut r, mut sink) = match init_sink(&job, &mut rep) {
         Ok(x) => x,
         Err(e) => {
@@ -514,9 +521,16 @@ fn video_thread(sh: Arc<Shared>, job: VideoJob, ready: std::sync::mpsc::SyncSend
         }
     };
     rep.init_s = (monotonic_ns() - t0) as f64 * 1e-9;
-    eprintln!("sim: video {}×{} px at {} fps following '{}' → {} (ready in {:.2} s)", c.width_px, c.height_px, c.fps, c.follow_body, rep.out, rep.init_s);
+    eprintln!(
+        "sim: video {}×{} px at {} fps following '{}' → {} (ready in {:.2} s)",
+        c.width_px, c.height_px, c.fps, c.follow_body, rep.out, rep.init_s
+    );
     let _ = ready.send(Ok(()));
-    let res = if job.lockstep { video_lockstep(&sh, &mut r, &mut sink, &job, &mut rep) } else { video_realtime(&sh, &mut r, &mut sink, &job, &mut rep) };
+    let res = if job.lockstep {
+        video_lockstep(&sh, &mut r, &mut sink, &job, &mut rep)
+    } else {
+        video_realtime(&sh, &mut r, &mut sink, &job, &mut rep)
+    };
     if let Err(e) = res {
         eprintln!("sim: video stopped: {e:#}");
         rep.error = Some(format!("{e:#}"));
