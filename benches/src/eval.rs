@@ -91,6 +91,8 @@ pub struct Trial {
     pub judged: bool,
     /// The trial's chase-camera video kept by `--videos` (relative to the repository root where inside it).
     pub video: Option<String>,
+    /// Its run folder's `video_frame.png` (relative to the repository root where inside it).
+    pub video_png: Option<String>,
 }
 
 /// The kinds of skill failure, in the order they are told apart.
@@ -171,6 +173,7 @@ impl Trial {
             reason: t["reason"].as_str().unwrap_or("").to_string(),
             error: t["error"].as_str().map(String::from),
             video: None,
+            video_png: None,
         })
     }
 
@@ -205,15 +208,19 @@ pub fn video_name(seed: u64, outcome: &str) -> String {
 }
 
 /// After a trial with `--videos`: renames the video it wrote at `tmp` to [`video_name`] in the folder, or
-/// deletes it (a success without `--videos-all`). Returns the kept path (relative to `root` where inside it).
-pub fn keep_video(v: &Videos, tmp: &Path, t: &Trial, root: &Path) -> Result<Option<String>> {
+/// deletes it (a success without `--videos-all`). Sets the trial's `video` and `video_png` (its run folder's
+/// frame), relative to `root` where inside it.
+pub fn keep_video(v: &Videos, tmp: &Path, t: &mut Trial, root: &Path) -> Result<()> {
     if t.success && !v.all {
         let _ = std::fs::remove_file(tmp);
-        return Ok(None);
+        return Ok(());
     }
     let dst = v.dir.join(video_name(t.seed, t.outcome()));
     std::fs::rename(tmp, &dst).with_context(|| format!("--videos: {} → {}", tmp.display(), dst.display()))?;
-    Ok(Some(dst.strip_prefix(root).unwrap_or(&dst).display().to_string()))
+    let rel = |p: &Path| p.strip_prefix(root).unwrap_or(p).display().to_string();
+    t.video = Some(rel(&dst));
+    t.video_png = (!t.run_dir.is_empty()).then(|| rel(&Path::new(&t.run_dir).join("video_frame.png")));
+    Ok(())
 }
 
 /// `k / n`; `None` (JSON `null`: not measured) without trials.
@@ -272,7 +279,8 @@ pub fn aggregate(pipeline: &str, seed: u64, trials: &[Trial], wall_time_s: f64, 
         "per_trial": trials.iter().map(|t| json!({"trial": t.index, "seed": t.seed, "seed_block": SeedBlock::of(t.seed).as_str(),
             "success": t.success, "failure": t.failure, "failure_kind": t.kind,
             "steps": t.attempts.iter().map(|(s, d)| json!([s, d])).collect::<Vec<_>>(), "fell": t.fell, "sim_time_s": t.sim_time_s,
-            "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir, "video": t.video})).collect::<Vec<_>>(),
+            "wall_s": t.wall_s, "reason": t.reason, "error": t.error, "run_dir": t.run_dir, "video": t.video,
+            "video_png": t.video_png})).collect::<Vec<_>>(),
     })
 }
 
@@ -333,7 +341,7 @@ fn video_rows(r: &Value, s: &mut String) {
         };
         let v = t["video"].as_str().unwrap_or("");
         // Links relative to the table's folder would need it; paths from the repository root are what the JSON holds.
-        let png = t["run_dir"].as_str().map(|d| format!("[png]({d}/video_frame.png)")).unwrap_or_default();
+        let png = t["video_png"].as_str().map(|p| format!("[png]({p})")).unwrap_or_default();
         s.push_str(&format!(
             "| {} | {} | {outcome} | [{}]({v}) | {png} |\n",
             t["trial"],
@@ -494,7 +502,7 @@ pub fn run(a: &EvalArgs) -> Result<Value> {
             }
         }
         if let (Some(v), Some(tmp)) = (&a.videos, &video_tmp) {
-            trial.video = keep_video(v, tmp, &trial, &a.root)?;
+            keep_video(v, tmp, &mut trial, &a.root)?;
         }
         if let Some(e) = &trial.error {
             bar.println(format!("trial {i} (seed {seed}): {e}"));
@@ -660,8 +668,10 @@ mod tests {
             let tmp = dir.join(".t.mp4");
             std::fs::write(&tmp, b"x").unwrap();
             let v = Videos { dir: dir.clone(), all };
-            let got = keep_video(&v, &tmp, t, Path::new("/nonexistent")).unwrap();
-            assert_eq!(got.as_deref().map(|p| Path::new(p).file_name().unwrap().to_str().unwrap()), kept);
+            let mut t = t.clone();
+            keep_video(&v, &tmp, &mut t, Path::new("runs")).unwrap();
+            assert_eq!(t.video.as_deref().map(|p| Path::new(p).file_name().unwrap().to_str().unwrap()), kept);
+            assert_eq!(t.video_png.as_deref(), kept.map(|_| "x/video_frame.png"), "relative to the root");
             assert!(!tmp.exists());
         }
         let _ = std::fs::remove_dir_all(&dir);
@@ -671,6 +681,7 @@ mod tests {
     fn the_table_links_each_kept_video() {
         let mut fail = Trial::from_summary(0, 7, &summary(false, Some("skill"), &[("pick", "failed")]), 1.0).unwrap();
         fail.video = Some("videos/seed7-missed-grasp.mp4".into());
+        fail.video_png = Some("runs/x/video_frame.png".into());
         let ok = Trial::from_summary(1, 8, &summary(true, None, &[("pick", "completed")]), 1.0).unwrap();
         let md = markdown(&aggregate("task-g1", 7, &[fail, ok], 2.0, &[]));
         assert!(md.contains("## Videos"), "{md}");

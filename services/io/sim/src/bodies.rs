@@ -49,10 +49,8 @@ pub fn fill(msg: &mut BodyPoses, d: &MjData<Box<MjModel>>) {
     let n = model_bodies.min(MAX_BODIES);
     msg.n_bodies = n as u32;
     msg.model_bodies = model_bodies as u32;
-    for i in 0..n {
-        msg.pos_in_world_m[i] = xpos[i + 1];
-        msg.quat_wxyz[i] = xquat[i + 1];
-    }
+    msg.pos_in_world_m[..n].copy_from_slice(&xpos[1..n + 1]);
+    msg.quat_wxyz[..n].copy_from_slice(&xquat[1..n + 1]);
 }
 
 /// A visual geom's shape, in its body's frame.
