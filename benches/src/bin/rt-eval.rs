@@ -28,10 +28,10 @@ struct Cli {
     #[arg(long)]
     no_dart: bool,
     /// Keep a chase-camera video (scripts/start --video) of every failed trial in DIR, named
-    /// seed<S>-<failure kind>.mp4; the table (OUT/latest.md) links them.
+    /// seedS-KIND.mp4 (S the seed, KIND the failure kind); the table (OUT/latest.md) links them.
     #[arg(long, value_name = "DIR")]
     videos: Option<PathBuf>,
-    /// With --videos: keep the video of every trial (successes as seed<S>-success.mp4).
+    /// With --videos: keep the video of every trial (successes as seedS-success.mp4).
     #[arg(long, requires = "videos")]
     videos_all: bool,
     /// Output folder.
