@@ -243,6 +243,13 @@ impl Pipeline {
             c.validate(path, 1e9 / self.physics_dt_ns() as f64)?;
         }
         self.video.validate(path, 1e9 / self.physics_dt_ns() as f64)?;
+        if self.video.out.is_some() && self.sim.is_none() {
+            return Err(ConfigError::Invalid {
+                path: path.into(),
+                key: "video.out".into(),
+                message: "--video renders the MuJoCo model: a bridge pipeline ([bridge], no [sim]) has none".into(),
+            });
+        }
         if let Some(t) = &self.task {
             t.validate(path, self.duration_s, self.cameras.as_ref().map(|c| c.names.len()))?;
         }
@@ -577,5 +584,16 @@ mod tests {
         assert_eq!(p.command.at(3.0), [0.5, 0.0, 0.0]);
         apply_set(&mut v, "pd.watchdog.hold_mss=20").unwrap();
         assert!(from_value::<Pipeline>(Path::new("x"), v).unwrap_err().to_string().contains("hold_mss"));
+    }
+
+    #[test]
+    fn video_defaults_to_off_at_640x360_30fps_and_takes_an_mp4() {
+        let p: Pipeline = parse_toml(Path::new("x.toml"), MIN).unwrap();
+        assert_eq!((p.video.out.is_none(), p.video.width_px, p.video.height_px, p.video.fps), (true, 640, 360, 30.0));
+        let mut v = toml::from_str::<toml::Value>(MIN).unwrap();
+        apply_set(&mut v, "video.out=\"/tmp/a.mp4\"").unwrap();
+        let p: Pipeline = from_value(Path::new("x.toml"), v).unwrap();
+        p.validate(Path::new("x.toml")).unwrap();
+        assert_eq!(p.video.out.as_deref(), Some(Path::new("/tmp/a.mp4")));
     }
 }
