@@ -1,8 +1,9 @@
 //! The sim process: lockstep and realtime loops over iceoryx2. What a lockstep step waits for (recorder,
 //! supervisor, PD) is one state machine, [`crate::gates`]; this module wires its peers to iceoryx2.
 
-use crate::camera::{CameraReport, Cameras};
+use crate::camera::CameraReport;
 use crate::gates::{Gate, LockstepGates, Needs, Peers, Verdict};
+use crate::render::Renderers;
 use crate::SimCore;
 use iceoryx2::prelude::ZeroCopySend;
 use rt_common::config::Mode;
@@ -80,6 +81,8 @@ pub struct SimReport {
     pub lockstep_handoff: Option<crate::handoff::HandoffReport>,
     /// Head cameras (absent without `[cameras]`).
     pub cameras: Option<CameraReport>,
+    /// Chase-camera video (absent without `--video`).
+    pub video: Option<crate::video::VideoReport>,
     /// Task scene: seed, initial and final poses of the tracked bodies (absent without `[scene]`).
     pub scene: Option<crate::scene::SceneReport>,
     /// Control messages of a kind this build does not know (ignored).
@@ -323,7 +326,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
     }
     // Cameras first: the render thread is spawned before this thread turns SCHED_FIFO (realtime),
     // and a missing EGL or mesh folder fails the start with its reason.
-    let mut cams = Cameras::start(&p, &core, &args.run_id, args.epoch)?;
+    let mut cams = Renderers::start(&p, &core, args)?;
     let node = ipc::node(&args.run_id, "sim")?;
     let run = &args.run_id;
     let mut ports = Ports {
@@ -344,6 +347,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
         // Object states on <run>/sim/objects at policy (and task) ticks.
         s.open_publisher(&node, run, args.epoch)?;
     }
+    // Every body's pose at policy ticks (the recorder's /tf).
+    core.body_poses = Some(crate::bodies::BodyPosePub::open(&node, run, args.epoch)?);
     ports.heartbeat.beat(ServiceState::Ready, 0);
     eprintln!("sim: {} joints, dt {} s, mode {}; waiting for GO", core.n_joints(), core.dt_s, p.mode.as_str());
 
@@ -381,7 +386,7 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<SimReport> {
             realtime(&p, &mut core, &mut ports, Start { n: start_n, epoch_ns: epoch }, Checkpointer::new(ckpt_path), cams.as_ref())
         }
     }?;
-    r.cameras = cams.map(Cameras::finish);
+    (r.cameras, r.video) = cams.map(Renderers::finish).unwrap_or_default();
     r.scene = core.scene.as_ref().map(|s| s.report(&core.data));
     r.unknown_kinds = ports.unknown_kinds;
     Ok(r)
@@ -574,7 +579,7 @@ fn wait_gates(gates: &mut LockstepGates, peers: &mut LockstepPeers, n: u64) -> a
     }
 }
 
-fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Cameras>) -> anyhow::Result<SimReport> {
+fn lockstep(p: &Pipeline, core: &mut SimCore, ports: &mut Ports, mut cams: Option<&mut Renderers>) -> anyhow::Result<SimReport> {
     let total = (p.duration_s / core.dt_s).round() as u64;
     let mut t = new_track(p, core);
     // The physics alone on a CPU: the PD's and trackers' waits never take it (schedule.lockstep_pin).
@@ -706,7 +711,7 @@ fn realtime(
     ports: &mut Ports,
     start: Start,
     ckpt: Checkpointer,
-    cams: Option<&Cameras>,
+    cams: Option<&Renderers>,
 ) -> anyhow::Result<SimReport> {
     let sched = if p.sim().sched_fifo {
         match rt_common::time::try_sched_fifo(p.sim().priority) {
