@@ -155,6 +155,7 @@ pub fn open<T: Payload + ZeroCopySend + core::fmt::Debug>(node: &RtNode, name: &
 /// A publisher that stamps headers (sequence, epoch, layout version).
 pub struct Pub<T: Payload + ZeroCopySend + core::fmt::Debug> {
     inner: iceoryx2::port::publisher::Publisher<Svc, T, ()>,
+    svc: PubSub<T>,
     service: String,
     seq: u64,
     epoch: u32,
@@ -169,7 +170,12 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Pub<T> {
             service: name.into(),
             detail: format!("{e:?}"),
         })?;
-        Ok(Self { inner, service: name.into(), seq: 0, epoch })
+        Ok(Self { inner, svc, service: name.into(), seq: 0, epoch })
+    }
+
+    /// Subscribers on the service now (a publisher whose message nobody reads may skip building it).
+    pub fn subscribers(&self) -> usize {
+        subscriber_count(&self.svc)
     }
 
     /// Sends `value` with a fresh header (its `sim_time_ns`, `source_*` fields are kept). Zero-copy:

@@ -26,9 +26,13 @@ impl BodyPosePub {
         Ok(Self { publisher: rt_common::topics::BODY_POSES.publisher(node, run, epoch)?, msg: Box::new(BodyPoses::zeroed()), published: 0 })
     }
 
-    /// Copies `xpos`/`xquat` of every body but the world (valid after `mj_step1` / `mj_kinematics`) and sends them.
+    /// Copies `xpos`/`xquat` of every body but the world (valid after `mj_step1` / `mj_kinematics`) and sends them
+    /// — only while somebody subscribes (the recorder of a recorded run): the lockstep hand-offs stay lean.
     #[inline]
     pub fn publish(&mut self, d: &MjData<Box<MjModel>>, source_seq: u64, sim_time_ns: u64, wall_ns: u64) -> Result<(), IpcError> {
+        if self.publisher.subscribers() == 0 {
+            return Ok(());
+        }
         fill(&mut self.msg, d);
         let h = &mut self.msg.header;
         h.seq = self.published;
