@@ -2,9 +2,10 @@
 //! state each tick uses is published, and at policy ticks just after the tracker's output is expected.
 //!
 //! Pure bookkeeping over times the caller passes in (unit tests drive it with made-up clocks): the run loop in
-//! [`crate::run`] sleeps to [`TickPlan::next_wake_ns`], polls briefly for the state, and at a policy tick waits
-//! for the targets until [`TickPlan::targets_deadline_ns`] at the latest. Both offsets follow the measured
-//! 95th percentile of their delay ([`rt_common::schedule::LagWindow`]) plus `schedule.margin_us`.
+//! [`crate::run`] sleeps to [`TickPlan::next_wake_ns`], polls briefly for the state, and at a policy tick polls
+//! for the targets until they come (the tick is then placed just after the tracker's output) or until
+//! [`TickPlan::targets_deadline_ns`]. The offsets follow the measured 95th (state) and 99th (tracker) percentile
+//! of their delay ([`rt_common::schedule::LagWindow`]) plus `schedule.margin_us`; the tracker's is reported.
 
 use rt_common::schedule::{next_on_grid, phase_ns, LagWindow};
 use serde::Serialize;
@@ -15,8 +16,7 @@ const INITIAL_STATE_LAG_NS: u64 = 300_000;
 const INITIAL_TRACKER_LAG_NS: u64 = 1_000_000;
 /// The quantile the state offset follows (a late state costs little: the tick polls on for it).
 const STATE_QUANTILE: f64 = 0.95;
-/// The quantile the tracker's expected delay follows; the targets deadline is 1.5× it (a missed output waits a
-/// whole PD period, so the deadline is generous).
+/// The quantile the tracker's expected delay follows.
 const TRACKER_QUANTILE: f64 = 0.99;
 /// How often the loop looks again while it waits for a state or targets, ns.
 pub const POLL_NS: u64 = 20_000;
@@ -123,18 +123,23 @@ impl TickPlan {
         }
     }
 
-    /// How long after its state the tracker's output is waited for: 1.5× its 99th-percentile delay plus the
-    /// margin, never more than `period − max(period/4, 0.5 ms)` (the command must reach the sim before its next
-    /// step).
-    pub fn tracker_offset_ns(&self) -> u64 {
-        let guard = (self.period_ns / 4).max(500_000);
-        let cap = self.period_ns.saturating_sub(guard);
-        (self.tracker_lag.estimate_ns() * 3 / 2 + self.margin_ns).min(cap)
+    /// The latest a policy tick may wait for its targets after its state: `period − max(period/4, 0.5 ms)` (the
+    /// command must still reach the sim, or the robot, before its next step).
+    fn targets_cap_ns(&self) -> u64 {
+        self.period_ns.saturating_sub((self.period_ns / 4).max(500_000))
     }
 
-    /// At a policy tick on a state published at `state_ns`: the latest time to wait for its targets.
+    /// When the tracker's output is expected after its state: its 99th-percentile delay plus the margin (at most
+    /// the cap).
+    pub fn tracker_offset_ns(&self) -> u64 {
+        (self.tracker_lag.estimate_ns() + self.margin_ns).min(self.targets_cap_ns())
+    }
+
+    /// At a policy tick on a state published at `state_ns`: the latest time to wait for its targets (the cap: a
+    /// late output is still worth the wait, because the torque computed from it is applied at the same next
+    /// step; an output that never comes costs this tick's placement only).
     pub fn targets_deadline_ns(&self, state_ns: u64) -> u64 {
-        state_ns + self.tracker_offset_ns()
+        state_ns + self.targets_cap_ns()
     }
 
     /// The figures for the report.
@@ -193,16 +198,18 @@ mod tests {
     #[test]
     fn policy_ticks_wait_for_the_tracker_at_most_until_before_the_next_step() {
         let mut p = TickPlan::new(5 * MS, 5 * MS, 40 * US);
-        assert_eq!(p.targets_deadline_ns(100 * MS), 100 * MS + 1_540 * US, "initial guess 1 ms ×1.5 + margin");
+        assert_eq!(p.tracker_offset_ns(), 1_040 * US, "initial guess 1 ms + margin");
+        assert_eq!(p.targets_deadline_ns(100 * MS), 100 * MS + 3_750 * US, "the cap: period − period/4");
         for _ in 0..64 {
             p.on_targets(10 * MS, 10 * MS + 200 * US);
         }
-        assert_eq!(p.targets_deadline_ns(100 * MS), 100 * MS + 340 * US);
+        assert_eq!(p.tracker_offset_ns(), 240 * US);
         for _ in 0..64 {
             p.on_targets(10 * MS, 19 * MS); // a tracker slower than the period
         }
-        assert_eq!(p.targets_deadline_ns(100 * MS), 100 * MS + 3_750 * US, "capped at period − period/4");
-        let r = p.report("shared");
-        assert_eq!(r.tracker_offset_us, Some(3_750.0));
+        assert_eq!(p.tracker_offset_ns(), 3_750 * US, "capped");
+        assert_eq!(p.report("shared").tracker_offset_us, Some(3_750.0));
+        let fast = TickPlan::new(2 * MS, 2 * MS, 40 * US);
+        assert_eq!(fast.targets_deadline_ns(0), 1_500 * US, "500 Hz: period − 0.5 ms");
     }
 }
