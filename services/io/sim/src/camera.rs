@@ -30,7 +30,7 @@ use rt_pipeline::Pipeline;
 use serde::Serialize;
 use shared_types::frame::{encoding, FrameHeader};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{fence, AtomicU64, Ordering};
 use std::sync::Arc;
 
 /// The state the renderer needs, handed from the physics thread through a seqlock.
@@ -102,14 +102,7 @@ impl Snapshot {
 
 struct Shared {
     snap: Snapshot,
-    /// Lockstep: frames requested by the physics thread.
-    requested: AtomicU64,
-    /// Lockstep: frames whose snapshot the render thread has copied.
-    taken: AtomicU64,
-    /// Lockstep: frames rendered and published.
-    done: AtomicU64,
-    stop: AtomicBool,
-    failed: AtomicBool,
+    gate: crate::frame_gate::FrameGate,
 }
 
 /// What the camera thread reports (merged into the sim report and the run summary).
@@ -551,14 +544,7 @@ impl Cameras {
         let statics = core.scene.as_ref().map(|s| s.statics.clone()).unwrap_or_default();
         let lockstep = p.mode == rt_common::config::Mode::Lockstep;
         let nq = core.data.qpos().len();
-        let shared = Arc::new(Shared {
-            snap: Snapshot::new(nq),
-            requested: AtomicU64::new(0),
-            taken: AtomicU64::new(0),
-            done: AtomicU64::new(0),
-            stop: AtomicBool::new(false),
-            failed: AtomicBool::new(false),
-        });
+        let shared = Arc::new(Shared { snap: Snapshot::new(nq), gate: Default::default() });
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let sh = shared.clone();
         let job = RenderJob { c: c.clone(), mjcf, statics, run_id: run_id.to_string(), epoch, lockstep, nq };
@@ -604,43 +590,25 @@ impl Cameras {
             // The sim was reset: time went back.
             self.next_frame_ns = t_ns;
         }
-        if t_ns + 500 < self.next_frame_ns || self.shared.failed.load(Ordering::Relaxed) {
+        if t_ns + 500 < self.next_frame_ns || self.shared.gate.failed.load(Ordering::Relaxed) {
             return;
         }
         while self.next_frame_ns <= t_ns + 500 {
             self.next_frame_ns += self.period_ns;
         }
-        let w0 = monotonic_ns();
-        let mut b = Backoff::new();
-        let req = self.shared.requested.load(Ordering::Relaxed);
-        while self.shared.taken.load(Ordering::Acquire) < req {
-            if self.shared.failed.load(Ordering::Relaxed) || rt_common::signals::stop_requested() {
-                return;
-            }
-            b.snooze();
-        }
-        self.wait_ns += monotonic_ns() - w0;
+        let Some(req) = self.shared.gate.wait_for_taken(&mut self.wait_ns) else { return };
         self.offer(core, state_seq);
-        self.shared.requested.store(req + 1, Ordering::Release);
+        self.shared.gate.request(req);
     }
 
     /// Lockstep: waits until every requested frame is published (before the END state).
     pub fn drain(&mut self) {
-        let w0 = monotonic_ns();
-        let mut b = Backoff::new();
-        let req = self.shared.requested.load(Ordering::Relaxed);
-        while self.shared.done.load(Ordering::Acquire) < req && !self.shared.failed.load(Ordering::Relaxed) {
-            if rt_common::signals::stop_requested() && monotonic_ns() - w0 > 2_000_000_000 {
-                break;
-            }
-            b.snooze();
-        }
-        self.wait_ns += monotonic_ns() - w0;
+        self.shared.gate.drain(&mut self.wait_ns);
     }
 
     /// Stops the render thread and returns its report.
     pub fn finish(mut self) -> CameraReport {
-        self.shared.stop.store(true, Ordering::Release);
+        self.shared.gate.stop.store(true, Ordering::Release);
         let mut r = self
             .thread
             .take()
@@ -753,7 +721,7 @@ fn render_pair(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &mut 
             Err(e) => {
                 eprintln!("sim: cameras stopped: {e:#}");
                 rep.error = Some(format!("{e:#}"));
-                sh.failed.store(true, Ordering::Release);
+                sh.gate.failed.store(true, Ordering::Release);
                 return false;
             }
         }
@@ -769,10 +737,10 @@ fn render_lockstep(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &
     let mut first_sim = u64::MAX;
     let mut last_sim = 0u64;
     loop {
-        if sh.requested.load(Ordering::Acquire) > done {
+        if sh.gate.requested.load(Ordering::Acquire) > done {
             b = Backoff::new();
             let Some(stamp) = sh.snap.read(&mut r.qpos) else { continue };
-            sh.taken.store(done + 1, Ordering::Release);
+            sh.gate.taken.store(done + 1, Ordering::Release);
             r.set_state();
             let p0 = monotonic_ns();
             let ok = render_pair(sh, r, rep, fig, stamp);
@@ -780,11 +748,11 @@ fn render_lockstep(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &
             first_sim = first_sim.min(stamp.0);
             last_sim = last_sim.max(stamp.0);
             done += 1;
-            sh.done.store(done, Ordering::Release);
+            sh.gate.done.store(done, Ordering::Release);
             if !ok {
                 break;
             }
-        } else if sh.stop.load(Ordering::Acquire) {
+        } else if sh.gate.stop.load(Ordering::Acquire) {
             break;
         } else {
             b.snooze();
@@ -797,7 +765,7 @@ fn render_lockstep(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &
 /// Realtime: wait for the first state (GO), then render the newest snapshot on absolute deadlines every
 /// `period_ns`; a pair that overruns skips slots (counted as dropped).
 fn render_realtime(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &mut RenderFigures, period_ns: u64) {
-    while sh.snap.writes() == 0 && !sh.stop.load(Ordering::Acquire) {
+    while sh.snap.writes() == 0 && !sh.gate.stop.load(Ordering::Acquire) {
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     let mut age_sum_ns = 0f64;
@@ -805,9 +773,9 @@ fn render_realtime(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &
     let mut first_ns = 0u64;
     let mut last_ns = 0u64;
     let mut clock = Periodic::new(period_ns, monotonic_ns());
-    while !sh.stop.load(Ordering::Acquire) {
+    while !sh.gate.stop.load(Ordering::Acquire) {
         let (now, _) = clock.wait();
-        if sh.stop.load(Ordering::Acquire) {
+        if sh.gate.stop.load(Ordering::Acquire) {
             break;
         }
         let Some(stamp) = sh.snap.read(&mut r.qpos) else { continue };
@@ -837,7 +805,7 @@ fn render_realtime(sh: &Shared, r: &mut Renderer, rep: &mut CameraReport, fig: &
 
 impl Drop for Cameras {
     fn drop(&mut self) {
-        self.shared.stop.store(true, Ordering::Release);
+        self.shared.gate.stop.store(true, Ordering::Release);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

@@ -11,6 +11,7 @@
 
 pub mod bodies;
 pub mod camera;
+pub mod frame_gate;
 pub mod gates;
 pub mod handoff;
 pub mod hoist;

@@ -23,7 +23,7 @@ use rt_pipeline::Pipeline;
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 /// File names in the run folder.
@@ -309,11 +309,7 @@ struct VideoJob {
 
 struct Shared {
     snap: Snapshot,
-    requested: AtomicU64,
-    taken: AtomicU64,
-    done: AtomicU64,
-    stop: AtomicBool,
-    failed: AtomicBool,
+    gate: crate::frame_gate::FrameGate,
 }
 
 /// The video of a running sim.
@@ -340,14 +336,7 @@ impl Video {
             nq: core.data.qpos().len(),
             png_frame: png_frame(p.duration_s, p.video.fps),
         };
-        let shared = Arc::new(Shared {
-            snap: Snapshot::new(job.nq),
-            requested: AtomicU64::new(0),
-            taken: AtomicU64::new(0),
-            done: AtomicU64::new(0),
-            stop: AtomicBool::new(false),
-            failed: AtomicBool::new(false),
-        });
+        let shared = Arc::new(Shared { snap: Snapshot::new(job.nq), gate: Default::default() });
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let sh = shared.clone();
         let thread = std::thread::Builder::new()
@@ -378,40 +367,22 @@ impl Video {
     /// Lockstep: called with every state; at each frame's state it waits until the previous frame's state
     /// was taken, then hands this one over.
     pub fn lockstep_state(&mut self, core: &SimCore, state_seq: u64) {
-        if self.shared.failed.load(Ordering::Relaxed) || !self.clock.due((core.data.ffi().time * 1e9).round() as u64) {
+        if self.shared.gate.failed.load(Ordering::Relaxed) || !self.clock.due((core.data.ffi().time * 1e9).round() as u64) {
             return;
         }
-        let w0 = monotonic_ns();
-        let mut b = Backoff::new();
-        let req = self.shared.requested.load(Ordering::Relaxed);
-        while self.shared.taken.load(Ordering::Acquire) < req {
-            if self.shared.failed.load(Ordering::Relaxed) || rt_common::signals::stop_requested() {
-                return;
-            }
-            b.snooze();
-        }
-        self.wait_ns += monotonic_ns() - w0;
+        let Some(req) = self.shared.gate.wait_for_taken(&mut self.wait_ns) else { return };
         self.offer(core, state_seq);
-        self.shared.requested.store(req + 1, Ordering::Release);
+        self.shared.gate.request(req);
     }
 
     /// Lockstep: waits until every requested frame went to ffmpeg (before the END state).
     pub fn drain(&mut self) {
-        let w0 = monotonic_ns();
-        let mut b = Backoff::new();
-        let req = self.shared.requested.load(Ordering::Relaxed);
-        while self.shared.done.load(Ordering::Acquire) < req && !self.shared.failed.load(Ordering::Relaxed) {
-            if rt_common::signals::stop_requested() && monotonic_ns() - w0 > 2_000_000_000 {
-                break;
-            }
-            b.snooze();
-        }
-        self.wait_ns += monotonic_ns() - w0;
+        self.shared.gate.drain(&mut self.wait_ns);
     }
 
     /// Stops the render thread (ffmpeg finishes the MP4) and returns its report.
     pub fn finish(mut self) -> VideoReport {
-        self.shared.stop.store(true, Ordering::Release);
+        self.shared.gate.stop.store(true, Ordering::Release);
         let mut r = self
             .thread
             .take()
@@ -424,7 +395,7 @@ impl Video {
 
 impl Drop for Video {
     fn drop(&mut self) {
-        self.shared.stop.store(true, Ordering::Release);
+        self.shared.gate.stop.store(true, Ordering::Release);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
@@ -534,7 +505,7 @@ fn video_thread(sh: Arc<Shared>, job: VideoJob, ready: std::sync::mpsc::SyncSend
     if let Err(e) = res {
         eprintln!("sim: video stopped: {e:#}");
         rep.error = Some(format!("{e:#}"));
-        sh.failed.store(true, Ordering::Release);
+        sh.gate.failed.store(true, Ordering::Release);
     }
     let t_end = monotonic_ns();
     let _ = sink.csv.flush();
@@ -557,15 +528,15 @@ fn video_lockstep(sh: &Shared, r: &mut Chase, sink: &mut Sink, job: &VideoJob, r
     let mut b = Backoff::new();
     let mut done = 0u64;
     loop {
-        if sh.requested.load(Ordering::Acquire) > done {
+        if sh.gate.requested.load(Ordering::Acquire) > done {
             b = Backoff::new();
             let Some(stamp) = sh.snap.read(&mut r.qpos) else { continue };
-            sh.taken.store(done + 1, Ordering::Release);
+            sh.gate.taken.store(done + 1, Ordering::Release);
             let res = sink.frame(r, job, rep, stamp);
             done += 1;
-            sh.done.store(done, Ordering::Release);
+            sh.gate.done.store(done, Ordering::Release);
             res?;
-        } else if sh.stop.load(Ordering::Acquire) {
+        } else if sh.gate.stop.load(Ordering::Acquire) {
             return Ok(());
         } else {
             b.snooze();
@@ -575,13 +546,13 @@ fn video_lockstep(sh: &Shared, r: &mut Chase, sink: &mut Sink, job: &VideoJob, r
 
 /// Realtime: after the first state, the newest snapshot on absolute deadlines at `fps`; overruns skip slots.
 fn video_realtime(sh: &Shared, r: &mut Chase, sink: &mut Sink, job: &VideoJob, rep: &mut VideoReport) -> anyhow::Result<()> {
-    while sh.snap.writes() == 0 && !sh.stop.load(Ordering::Acquire) {
+    while sh.snap.writes() == 0 && !sh.gate.stop.load(Ordering::Acquire) {
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     let period_ns = (1e9 / job.cfg.fps).round() as u64;
     let mut clock = Periodic::new(period_ns, monotonic_ns());
     let (mut first_ns, mut last_ns) = (0u64, 0u64);
-    while !sh.stop.load(Ordering::Acquire) {
+    while !sh.gate.stop.load(Ordering::Acquire) {
         let (now, _) = clock.wait();
         let Some(stamp) = sh.snap.read(&mut r.qpos) else { continue };
         sink.frame(r, job, rep, stamp)?;
