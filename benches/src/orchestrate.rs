@@ -336,35 +336,73 @@ pub fn pipeline_section(root: &Path, duration_s: u32, log_dir: &Path) -> (Value,
     (shared, baseline)
 }
 
-/// The `lockstep` section: walk-rlgym and walk-g1 in lockstep, each without and with `--record`: the summary's
-/// `wall_time_s`, `physics_s`, `inference_s`, `handoff_s` and `lockstep_ratio` (wall / (physics + inference)),
-/// with the steal share of each run.
+/// Lockstep runs per (pipeline, record) row: one run's ratio on this shared VM moves by ±5 % with the machine
+/// alone (MuJoCo's own `physics_s` of the same 3,000 steps varied 0.21–0.37 s between runs), so a row is the
+/// median run of five, with every run's ratio beside it.
+pub const LOCKSTEP_RUNS: usize = 5;
+
+/// The `lockstep` section: walk-rlgym and walk-g1 in lockstep, each without and with `--record`, each
+/// [`LOCKSTEP_RUNS`] times: the median run's (by ratio) summary `wall_time_s`, `physics_s`, `inference_s`,
+/// `handoff_s` and `lockstep_ratio` (wall / (physics + inference)) with its steal share, plus `runs`, every run's
+/// `ratios` and `ratio_max`.
 pub fn lockstep_section(root: &Path, log_dir: &Path) -> Vec<Value> {
     let mut rows = Vec::new();
     for pipeline in ["walk-rlgym", "walk-g1"] {
         for record in [false, true] {
-            let mcap = log_dir.join(format!("lockstep-{pipeline}.mcap"));
-            let mcap_s = mcap.display().to_string();
-            let mut args = vec![pipeline, "--lockstep"];
-            if record {
-                args.extend_from_slice(&["--record", &mcap_s]);
+            let mut runs: Vec<Value> = Vec::new();
+            let mut notes: Vec<String> = Vec::new();
+            for i in 0..LOCKSTEP_RUNS {
+                match lockstep_run(root, log_dir, pipeline, record, i) {
+                    Ok(r) => runs.push(r),
+                    Err(why) => notes.push(why),
+                }
             }
-            let log = log_dir.join(format!("lockstep-{pipeline}{}.log", if record { "-record" } else { "" }));
-            eprintln!("rt-bench: lockstep: scripts/start {} (log: {})…", args.join(" "), log.display());
-            let row = match start_for_summary(root, &args, &log) {
-                Ok((s, ok, steal_pct)) => json!({
-                    "pipeline": pipeline, "record": record, "steps": s["sim"]["steps"], "wall_time_s": s["wall_time_s"],
-                    "physics_s": s["physics_s"], "inference_s": s["inference_s"], "handoff_s": s["handoff_s"],
-                    "ratio": s["lockstep_ratio"], "steal_pct": steal_pct, "ok": ok,
-                }),
-                Err(why) => json!({"pipeline": pipeline, "record": record, "steps": null, "wall_time_s": null, "physics_s": null,
-                    "inference_s": null, "handoff_s": null, "ratio": null, "steal_pct": null, "note": why}),
-            };
-            let _ = std::fs::remove_file(&mcap);
-            rows.push(row);
+            rows.push(lockstep_row(pipeline, record, runs, &notes));
         }
     }
     rows
+}
+
+/// One lockstep run's row (Err: why it has none).
+fn lockstep_run(root: &Path, log_dir: &Path, pipeline: &str, record: bool, i: usize) -> Result<Value, String> {
+    let mcap = log_dir.join(format!("lockstep-{pipeline}.mcap"));
+    let mcap_s = mcap.display().to_string();
+    let mut args = vec![pipeline, "--lockstep"];
+    if record {
+        args.extend_from_slice(&["--record", &mcap_s]);
+    }
+    let log = log_dir.join(format!("lockstep-{pipeline}{}-{i}.log", if record { "-record" } else { "" }));
+    eprintln!("rt-bench: lockstep: scripts/start {} (log: {})…", args.join(" "), log.display());
+    let r = start_for_summary(root, &args, &log);
+    let _ = std::fs::remove_file(&mcap);
+    let (s, ok, steal_pct) = r?;
+    if s["lockstep_ratio"].as_f64().is_none() {
+        return Err(format!("{}: the summary has no lockstep_ratio", log.display()));
+    }
+    Ok(json!({
+        "pipeline": pipeline, "record": record, "steps": s["sim"]["steps"], "wall_time_s": s["wall_time_s"],
+        "physics_s": s["physics_s"], "inference_s": s["inference_s"], "handoff_s": s["handoff_s"],
+        "ratio": s["lockstep_ratio"], "steal_pct": steal_pct, "ok": ok,
+    }))
+}
+
+/// The median run (by ratio) with every run's ratio; every figure null when no run gave one.
+fn lockstep_row(pipeline: &str, record: bool, mut runs: Vec<Value>, notes: &[String]) -> Value {
+    let ratio = |r: &Value| r["ratio"].as_f64().unwrap_or(f64::INFINITY);
+    runs.sort_by(|a, b| ratio(a).total_cmp(&ratio(b)));
+    let ratios: Vec<f64> = runs.iter().map(ratio).collect();
+    let mut row = match runs.get(runs.len().saturating_sub(1) / 2) {
+        Some(m) => m.clone(),
+        None => json!({"pipeline": pipeline, "record": record, "steps": null, "wall_time_s": null, "physics_s": null,
+            "inference_s": null, "handoff_s": null, "ratio": null, "steal_pct": null}),
+    };
+    row["runs"] = json!(runs.len());
+    row["ratios"] = json!(ratios);
+    row["ratio_max"] = json!(ratios.last());
+    if !notes.is_empty() {
+        row["note"] = json!(notes.join("; "));
+    }
+    row
 }
 
 /// What the `bridge` section measures (latest.md and the details file).
@@ -524,6 +562,24 @@ pub fn camera_row(w: u32, h: u32, summary: Option<&Value>, command: &str) -> (Va
 /// This binary's path.
 pub fn self_exe() -> PathBuf {
     std::env::current_exe().expect("current exe")
+}
+
+#[cfg(test)]
+mod lockstep_tests {
+    use super::*;
+
+    #[test]
+    fn a_lockstep_row_is_the_median_run_with_every_ratio() {
+        let run = |r: f64| json!({"pipeline": "walk-g1", "record": false, "ratio": r, "wall_time_s": r});
+        let row = lockstep_row("walk-g1", false, vec![run(1.3), run(1.1), run(1.2), run(1.5), run(1.0)], &[]);
+        assert_eq!(row["ratio"], json!(1.2));
+        assert_eq!(row["wall_time_s"], json!(1.2), "every figure of the row from the median run");
+        assert_eq!(row["ratios"], json!([1.0, 1.1, 1.2, 1.3, 1.5]));
+        assert_eq!((row["runs"].clone(), row["ratio_max"].clone()), (json!(5), json!(1.5)));
+        let none = lockstep_row("walk-g1", true, vec![], &["no summary".into()]);
+        assert!(none["ratio"].is_null() && none["ratio_max"].is_null(), "{none}");
+        assert_eq!(none["note"], json!("no summary"));
+    }
 }
 
 #[cfg(test)]

@@ -351,7 +351,7 @@ fn pipeline_checks(doc: &Value, out: &mut Vec<Check>) {
         let r = doc["lockstep"].as_array().and_then(|rows| rows.iter().find(|r| r["pipeline"] == pl && r["record"] == false));
         let ratio = r.and_then(|r| r["ratio"].as_f64());
         out.push(Check {
-            what: format!("lockstep {pl}: wall / (physics + inference) ≤ {goal}"),
+            what: format!("lockstep {pl}: wall / (physics + inference) ≤ {goal} (median of the row's runs)"),
             figure: ratio.map(|x| format!("{x:.3}")).unwrap_or_else(|| "not measured".into()),
             pass: ratio.map(|x| x <= goal),
         });
@@ -506,12 +506,12 @@ fn md_pipeline(s: &mut String, doc: &Value, details: &Value) {
 /// latest.md: the lockstep rows.
 fn md_lockstep(s: &mut String, doc: &Value) {
     let Some(rows) = doc["lockstep"].as_array().filter(|r| !r.is_empty()) else { return };
-    s.push_str("## Lockstep: wall time against the physics floor\n\n`scripts/start PIPELINE --lockstep [--record F]`; ratio = wall / (physics + inference).\n\n");
-    s.push_str("| pipeline | record | steps | wall s | physics s | inference s | hand-offs s | ratio | steal % |\n|---|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("## Lockstep: wall time against the physics floor\n\n`scripts/start PIPELINE --lockstep [--record F]`; ratio = wall / (physics + inference). Each row is the median run (by ratio) of its runs; every run's ratio is in the last column.\n\n");
+    s.push_str("| pipeline | record | steps | wall s | physics s | inference s | hand-offs s | ratio | steal % | runs' ratios |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n");
     let f3 = |v: &Value| v.as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r["pipeline"].as_str().unwrap_or(""),
             r["record"],
             cell(&r["steps"]),
@@ -520,7 +520,8 @@ fn md_lockstep(s: &mut String, doc: &Value) {
             f3(&r["inference_s"]),
             f3(&r["handoff_s"]),
             f3(&r["ratio"]),
-            r["steal_pct"].as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into())
+            r["steal_pct"].as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into()),
+            r["ratios"].as_array().map(|v| v.iter().map(f3).collect::<Vec<_>>().join(", ")).unwrap_or_default()
         ));
     }
     s.push('\n');

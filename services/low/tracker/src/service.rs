@@ -381,6 +381,11 @@ impl TickLoop<'_> {
             t.header.source_seq = s.header.seq;
             t.header.source_wall_ns = s.header.wall_time_ns;
         })?;
+        if self.pipeline.mode == Mode::Lockstep {
+            // The PD (on this core with `schedule.lockstep_pin`) waits for exactly these targets: hand it the
+            // core now, the motion goal and the counters below can wait until the sim steps.
+            std::thread::yield_now();
+        }
         if !standby {
             ports.motion_goal.send_with(|g| {
                 tracker.fill_motion_goal(g);
