@@ -152,6 +152,11 @@ impl FramePub {
     pub fn refresh(&self) {
         let _ = self.inner.update_connections();
     }
+
+    /// This port's id (a gateway skips its own frames).
+    pub fn port_id(&self) -> iceoryx2::identifiers::UniquePublisherId {
+        self.inner.id()
+    }
 }
 
 /// A validated frame borrowed from shared memory.
@@ -163,6 +168,10 @@ impl Frame {
     /// The validated header.
     pub fn header(&self) -> &FrameHeader {
         self.sample.user_header()
+    }
+    /// The id of the publisher that sent it.
+    pub fn publisher_id(&self) -> iceoryx2::identifiers::UniquePublisherId {
+        self.sample.header().publisher_id()
     }
     /// The image bytes (`header().data_bytes` of them), in shared memory.
     pub fn data(&self) -> &[u8] {

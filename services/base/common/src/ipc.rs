@@ -226,6 +226,11 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Pub<T> {
         let _ = self.inner.update_connections();
     }
 
+    /// This port's id (a gateway skips its own samples when it also forwards the service the other way).
+    pub fn port_id(&self) -> iceoryx2::identifiers::UniquePublisherId {
+        self.inner.id()
+    }
+
     /// Samples sent.
     pub fn sent(&self) -> u64 {
         self.seq
@@ -260,6 +265,20 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Sub<T> {
                 let v = *s.payload();
                 v.check()?;
                 Ok(Some(v))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(IpcError::Receive { service: self.service.clone(), detail: format!("{e:?}") }),
+        }
+    }
+
+    /// Like [`Sub::recv`], with the id of the publisher that sent the sample.
+    #[inline]
+    pub fn recv_from(&self) -> Result<Option<(T, iceoryx2::identifiers::UniquePublisherId)>, IpcError> {
+        match self.inner.receive() {
+            Ok(Some(s)) => {
+                let v = *s.payload();
+                v.check()?;
+                Ok(Some((v, s.header().publisher_id())))
             }
             Ok(None) => Ok(None),
             Err(e) => Err(IpcError::Receive { service: self.service.clone(), detail: format!("{e:?}") }),
