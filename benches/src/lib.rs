@@ -5,6 +5,7 @@
 pub mod dds_peer;
 pub mod eval;
 pub mod eval_table;
+pub mod gateway;
 pub mod hist;
 pub mod hit;
 pub mod ipc;

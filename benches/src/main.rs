@@ -75,7 +75,7 @@ enum Cmd {
         /// Fewer samples (5 s per pd_loop row, pipeline 10 s): under 2 minutes.
         #[arg(long)]
         quick: bool,
-        /// Only these sections (comma-separated): ipc pd_loop pipeline lockstep camera hit monitor bridge.
+        /// Only these sections (comma-separated): ipc pd_loop pipeline lockstep camera hit monitor bridge gateway.
         #[arg(long, value_delimiter = ',')]
         only: Vec<String>,
         /// Output folder.
@@ -134,6 +134,30 @@ enum Cmd {
         dma_latency_zero: bool,
         #[arg(long, default_value = "-")]
         cpu: String,
+    },
+    /// (child) The gateway section's probe: sends (or receives and prints one JSON row of) joint targets or
+    /// camera frame pairs stamped with their send time.
+    GatewayProbe {
+        /// send | recv.
+        #[arg(long)]
+        role: String,
+        #[arg(long)]
+        run: String,
+        /// joint_targets | frame_pair.
+        #[arg(long)]
+        payload: String,
+        #[arg(long)]
+        samples: u64,
+        #[arg(long, default_value_t = 0)]
+        warmup: u64,
+        #[arg(long, default_value_t = 500.0)]
+        rate_hz: f64,
+        /// send: wait this long first (the peer host's gateway connects).
+        #[arg(long, default_value_t = 0.0)]
+        delay_s: f64,
+        /// recv: give up after this long.
+        #[arg(long, default_value_t = 30.0)]
+        timeout_s: f64,
     },
     /// (child) CPU load generator: busy-loops until killed.
     Load {
@@ -210,6 +234,17 @@ fn main() -> Result<()> {
             let r = pd_loop::run_row(&pd_loop::RowArgs { absolute, fifo, load, seconds, warmup_s, cpu: cpu_arg(&cpu)?, dma_latency_zero })?;
             println!("{}", serde_json::to_string(&r)?);
             Ok(())
+        }
+        Cmd::GatewayProbe { role, run, payload, samples, warmup, rate_hz, delay_s, timeout_s } => {
+            let p = rt_bench::gateway::Probe::parse(&payload)?;
+            match role.as_str() {
+                "send" => rt_bench::gateway::run_send(&run, p, samples, warmup, rate_hz, delay_s),
+                "recv" => {
+                    println!("{}", serde_json::to_string(&rt_bench::gateway::run_recv(&run, p, samples, warmup, timeout_s)?)?);
+                    Ok(())
+                }
+                o => bail!("--role send|recv, not {o:?}"),
+            }
         }
         Cmd::Load { cpu } => pd_loop::load_forever(cpu_arg(&cpu)?),
         Cmd::DdsPeer { domain, interface, rate_hz, duration_s, mode_machine, crc } => {

@@ -12,7 +12,7 @@ use crate::orchestrate::{self, IpcPlan};
 use crate::plot;
 
 /// Every section of `latest.json`, in order.
-pub const SECTIONS: [&str; 8] = ["ipc", "pd_loop", "pipeline", "lockstep", "camera", "hit", "monitor", "bridge"];
+pub const SECTIONS: [&str; 9] = ["ipc", "pd_loop", "pipeline", "lockstep", "camera", "hit", "monitor", "bridge", "gateway"];
 /// Sections that later issues implement.
 pub const NOT_YET: [&str; 0] = [];
 
@@ -48,6 +48,8 @@ pub fn skeleton() -> Value {
         "hit": null,
         "monitor": [],
         "bridge": orchestrate::not_measured("not run yet"),
+        "gateway": [],
+        "gateway_baseline": [],
         "notes": {}
     })
 }
@@ -175,6 +177,12 @@ pub fn run(a: &RunArgs) -> Result<()> {
                 details["bridge"] =
                     json!({"mode": mode, "duration_s": d, "what": orchestrate::BRIDGE_WHAT, "peer": v.get("peer").cloned()});
                 new.insert("bridge".into(), v);
+            }
+            "gateway" => {
+                let (rows, base) = crate::gateway::section(&exe, &a.out);
+                new.insert("gateway".into(), Value::Array(rows));
+                new.insert("gateway_baseline".into(), Value::Array(base));
+                details["gateway"] = json!({"what": "one-way latency, probe publish → probe read on the other host: tracker/targets at 500 Hz (JointTargets) and a camera frame pair (2 × 320×240 RGB8) at 25 Hz, raw or JPEG (quality 85) on the link; two network namespaces joined by a veth pair, each with a private /dev/shm and /tmp, rt-gateway (Zenoh 1.x, TCP) on each; gateway_baseline: the same probes over iceoryx2 on one host", "clock": "one kernel's CLOCK_MONOTONIC (exact here; real hosts need PTP or chrony, or report round trips)"});
             }
             "hit" => {
                 let v = crate::hit::hit_section(&a.root, a.quick, &a.out);
