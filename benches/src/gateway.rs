@@ -20,16 +20,13 @@ use rt_common::topics;
 use serde_json::{json, Value};
 use shared_types::frame::{encoding, FrameHeader};
 use std::path::{Path, PathBuf};
+use rt_gateway::netns::TwoHosts;
 use std::process::{Command, Stdio};
 
 /// Frame size of the probe (the head cameras' 320 × 240 RGB8).
 pub const FRAME_W: u32 = 320;
 /// Frame height.
 pub const FRAME_H: u32 = 240;
-const NS_A: &str = "g1rt-bench-robot";
-const NS_B: &str = "g1rt-bench-offboard";
-const ADDR_A: &str = "10.231.7.1";
-const ADDR_B: &str = "10.231.7.2";
 
 /// What a probe sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -181,51 +178,6 @@ pub fn run_recv(run: &str, p: Probe, samples: u64, warmup: u64, timeout_s: f64) 
     }))
 }
 
-fn sh(args: &[&str]) -> Result<()> {
-    let out = Command::new(args[0]).args(&args[1..]).output().with_context(|| format!("running {}", args[0]))?;
-    if !out.status.success() {
-        bail!("`{}` failed: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim());
-    }
-    Ok(())
-}
-
-/// The two namespaces and their veth pair (removed on drop).
-pub struct TwoHosts;
-
-impl TwoHosts {
-    /// Makes them (root only).
-    pub fn make() -> Result<Self> {
-        let _ = Self::remove();
-        sh(&["ip", "netns", "add", NS_A])?;
-        sh(&["ip", "netns", "add", NS_B])?;
-        let hosts = Self;
-        sh(&["ip", "link", "add", "g1rtgw-a", "netns", NS_A, "type", "veth", "peer", "name", "g1rtgw-b", "netns", NS_B])?;
-        for (ns, dev, addr) in [(NS_A, "g1rtgw-a", ADDR_A), (NS_B, "g1rtgw-b", ADDR_B)] {
-            sh(&["ip", "-n", ns, "addr", "add", &format!("{addr}/30"), "dev", dev])?;
-            sh(&["ip", "-n", ns, "link", "set", dev, "up"])?;
-            sh(&["ip", "-n", ns, "link", "set", "lo", "up"])?;
-        }
-        Ok(hosts)
-    }
-    fn remove() -> Result<()> {
-        sh(&["ip", "netns", "del", NS_A]).and(sh(&["ip", "netns", "del", NS_B]))
-    }
-}
-
-impl Drop for TwoHosts {
-    fn drop(&mut self) {
-        let _ = Self::remove();
-    }
-}
-
-/// A shell on one "host": its network namespace, a private /dev/shm and /tmp (`ip netns exec` gives the
-/// process a mount namespace of its own; the tmpfs mounts do not propagate out).
-fn on_host(ns: &str, script: &str) -> Command {
-    let mut c = Command::new("ip");
-    c.args(["netns", "exec", ns, "sh", "-c", &format!("mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp && {script}")]);
-    c
-}
-
 struct Case {
     probe: Probe,
     jpeg: bool,
@@ -241,7 +193,8 @@ const CASES: [Case; 3] = [
 ];
 
 /// One cross-host row.
-fn cross_case(exe: &Path, out_dir: &Path, c: &Case) -> Result<Value> {
+fn cross_case(hosts: &TwoHosts, exe: &Path, out_dir: &Path, c: &Case) -> Result<Value> {
+    let addr = &hosts.robot_addr;
     let (gw, e) = (gateway_exe(exe).display().to_string(), exe.display().to_string());
     let frames = if c.jpeg { "jpeg" } else { "raw" };
     let paths = c.probe.paths();
@@ -253,19 +206,19 @@ fn cross_case(exe: &Path, out_dir: &Path, c: &Case) -> Result<Value> {
     let n = format!("--payload {} --samples {} --warmup {}", c.probe.name(), c.samples, c.warmup);
     let send_s = (c.samples + c.warmup) as f64 / c.rate_hz;
     let robot = format!(
-        "{gw} --run gwr --side robot --listen tcp/{ADDR_A}:7447 --out {paths} {common} >{log_r} 2>&1 & G=$!; sleep 1; \
+        "{gw} --run gwr --side robot --listen tcp/{addr}:7447 --out {paths} {common} >{log_r} 2>&1 & G=$!; sleep 1; \
          {e} gateway-probe --role send --run gwr {n} --rate-hz {} --delay-s 1.5; sleep 1; kill -INT $G; wait $G",
         c.rate_hz
     );
     let offboard = format!(
-        "{gw} --run gwo --side offboard --connect tcp/{ADDR_A}:7447 --in {paths} {common} >{log_o} 2>&1 & G=$!; sleep 1; \
+        "{gw} --run gwo --side offboard --connect tcp/{addr}:7447 --in {paths} {common} >{log_o} 2>&1 & G=$!; sleep 1; \
          {e} gateway-probe --role recv --run gwo {n} --timeout-s {} > {}; kill -INT $G; wait $G",
         send_s + 8.0,
         row_file.display()
     );
     let steal = rt_common::steal::Interval::start();
-    let mut b = on_host(NS_B, &offboard).stdin(Stdio::null()).spawn().context("starting the offboard host")?;
-    let a = on_host(NS_A, &robot).stdin(Stdio::null()).output().context("running the robot host")?;
+    let mut b = hosts.on(false, &offboard).stdin(Stdio::null()).spawn().context("starting the offboard host")?;
+    let a = hosts.on(true, &robot).stdin(Stdio::null()).output().context("running the robot host")?;
     let bs = b.wait()?;
     let steal_pct = steal.pct();
     if !a.status.success() || !bs.success() {
@@ -314,7 +267,7 @@ pub fn section(exe: &Path, out_dir: &Path) -> (Vec<Value>, Vec<Value>) {
         eprintln!("rt-bench: gateway_baseline: {} over iceoryx2 on one host…", c.probe.name());
         base.push(local_case(exe, c).unwrap_or_else(|e| missing(c, &format!("not available: {e:#}"))));
     }
-    let hosts = match TwoHosts::make() {
+    let hosts = match TwoHosts::make("g1rtbn", 7) {
         Ok(h) => h,
         Err(e) => {
             let why = format!("not available: two network namespaces could not be made ({e:#}; needs root and iproute2)");
@@ -324,7 +277,7 @@ pub fn section(exe: &Path, out_dir: &Path) -> (Vec<Value>, Vec<Value>) {
     let mut rows = Vec::new();
     for c in &CASES {
         eprintln!("rt-bench: gateway: {} {} across two network namespaces…", c.probe.name(), if c.jpeg { "jpeg" } else { "raw" });
-        rows.push(cross_case(exe, out_dir, c).unwrap_or_else(|e| missing(c, &format!("not available: {e:#}"))));
+        rows.push(cross_case(&hosts, exe, out_dir, c).unwrap_or_else(|e| missing(c, &format!("not available: {e:#}"))));
     }
     drop(hosts);
     (rows, base)

@@ -8,6 +8,7 @@
 pub mod codec;
 pub mod gateway;
 pub mod link;
+pub mod netns;
 pub mod route;
 pub mod wire;
 
