@@ -17,10 +17,10 @@
 use anyhow::{bail, Context, Result};
 use rt_common::time::monotonic_ns;
 use rt_common::topics;
+use rt_gateway::netns::TwoHosts;
 use serde_json::{json, Value};
 use shared_types::frame::{encoding, FrameHeader};
 use std::path::{Path, PathBuf};
-use rt_gateway::netns::TwoHosts;
 use std::process::{Command, Stdio};
 
 /// Frame size of the probe (the head cameras' 320 × 240 RGB8).

@@ -403,6 +403,7 @@ pub fn markdown(doc: &Value, details: &Value, plots: &plot::Plots) -> String {
     md_pipeline(&mut s, doc, details);
     md_lockstep(&mut s, doc);
     md_bridge(&mut s, doc, details);
+    md_gateway(&mut s, doc);
     md_cameras(&mut s, doc, details);
     md_hit_monitor(&mut s, doc);
     md_plots(&mut s, plots);
@@ -531,6 +532,34 @@ fn md_lockstep(s: &mut String, doc: &Value) {
             r["steal_pct"].as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into()),
             r["ratios"].as_array().map(|v| v.iter().map(f3).collect::<Vec<_>>().join(", ")).unwrap_or_default()
         ));
+    }
+    s.push('\n');
+}
+
+/// latest.md: the gateway rows (cross-host) and their same-host baseline.
+fn md_gateway(s: &mut String, doc: &Value) {
+    let rows = |k: &str| doc[k].as_array().cloned().unwrap_or_default();
+    let (g, b) = (rows("gateway"), rows("gateway_baseline"));
+    if g.is_empty() && b.is_empty() {
+        return;
+    }
+    s.push_str("## Gateway: one-way latency across two hosts (µs)\n\nTwo network namespaces joined by a veth pair, a private /dev/shm and /tmp each, `rt-gateway` (Zenoh, TCP) on each; `same host` = the same probes over iceoryx2 without a gateway.\n\n");
+    s.push_str("| link | payload | encoding | samples | p50 | p99 | max | steal % |\n|---|---|---|---:|---:|---:|---:|---:|\n");
+    let us = |v: &Value| v.as_f64().map(|x| format!("{:.1}", x / 1e3)).unwrap_or_else(|| "–".into());
+    for (link, r) in g.iter().map(|r| ("two hosts", r)).chain(b.iter().map(|r| ("same host", r))) {
+        s.push_str(&format!(
+            "| {link} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r["payload"].as_str().unwrap_or(""),
+            r["encoding"].as_str().unwrap_or(""),
+            cell(&r["samples"]),
+            us(&r["p50_ns"]),
+            us(&r["p99_ns"]),
+            us(&r["max_ns"]),
+            r["steal_pct"].as_f64().map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into())
+        ));
+        if let Some(n) = r["note"].as_str() {
+            s.push_str(&format!("|  | note: {n} | | | | | | |\n"));
+        }
     }
     s.push('\n');
 }

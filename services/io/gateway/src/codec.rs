@@ -93,7 +93,14 @@ mod tests {
                 px.extend_from_slice(&[(x * 255 / w) as u8, (y * 255 / h) as u8, ((x + y) % 32 * 8) as u8]);
             }
         }
-        let hd = FrameHeader { width_px: w, height_px: h, encoding: encoding::RGB8, stride_bytes: w * 3, data_bytes: w * h * 3, ..Default::default() };
+        let hd = FrameHeader {
+            width_px: w,
+            height_px: h,
+            encoding: encoding::RGB8,
+            stride_bytes: w * 3,
+            data_bytes: w * h * 3,
+            ..Default::default()
+        };
         (hd, px)
     }
 

@@ -120,7 +120,15 @@ impl<L: Link + Source> Gateway<L> {
             routes: routes.iter().map(|r| RouteStats { path: r.path().into(), ..Default::default() }).collect(),
             ..Default::default()
         };
-        Self { routes, link, watch: LinkWatch::new(link_timeout_ns), heartbeat_ns, next_beat_ns: 0, buf: Vec::with_capacity(1 << 20), report }
+        Self {
+            routes,
+            link,
+            watch: LinkWatch::new(link_timeout_ns),
+            heartbeat_ns,
+            next_beat_ns: 0,
+            buf: Vec::with_capacity(1 << 20),
+            report,
+        }
     }
 
     /// One pass: Out routes, the peer's messages (waiting up to `idle_wait` when nothing went out), heartbeat,
@@ -171,7 +179,8 @@ impl<L: Link + Source> Gateway<L> {
             }
             return false;
         };
-        let r = wire::decode(msg).map_err(|e| GatewayError::Wire { path: path.into(), e }).and_then(|env| self.routes[i].deliver(&env, now_ns));
+        let r =
+            wire::decode(msg).map_err(|e| GatewayError::Wire { path: path.into(), e }).and_then(|env| self.routes[i].deliver(&env, now_ns));
         let st = &mut self.report.routes[i];
         match r {
             Ok(()) => {

@@ -71,11 +71,7 @@ impl ZenohLink {
         let session = zenoh::open(zenoh_config(ep)?).wait().map_err(z)?;
         let prefix_out = format!("g1rt/{link}/{side}");
         let prefix_in = format!("g1rt/{link}/{peer_side}");
-        let sub = session
-            .declare_subscriber(format!("{prefix_in}/**"))
-            .with(zenoh::handlers::FifoChannel::new(4096))
-            .wait()
-            .map_err(z)?;
+        let sub = session.declare_subscriber(format!("{prefix_in}/**")).with(zenoh::handlers::FifoChannel::new(4096)).wait().map_err(z)?;
         Ok(Self { session, prefix_out, prefix_in, pubs: HashMap::new(), sub })
     }
 

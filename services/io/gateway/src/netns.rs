@@ -29,7 +29,7 @@ fn sh(args: &[&str]) -> Result<(), String> {
 }
 
 impl TwoHosts {
-    /// Makes them; `name` ≤ 8 characters (device names), `subnet` the third octet of 10.231.<subnet>.0/30.
+    /// Makes them; `name` ≤ 8 characters (device names), `subnet` (SUBNET) the third octet of `10.231.SUBNET.0/30`.
     pub fn make(name: &str, subnet: u8) -> Result<Self, String> {
         let h = Self {
             robot_ns: format!("{name}-robot"),

@@ -127,7 +127,10 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Route for TypedRoute<T> {
         let name = unsafe { <T as ZeroCopySend>::type_name() };
         let body = env.typed_body(name, core::mem::size_of::<T>()).map_err(|e| GatewayError::Wire { path: self.path.into(), e })?;
         let mut v: T = payload_from(T::zeroed(), body);
-        v.check().map_err(|e| GatewayError::Wire { path: self.path.into(), e: WireError::TypeName { expected: name.into(), found: e.to_string() } })?;
+        v.check().map_err(|e| GatewayError::Wire {
+            path: self.path.into(),
+            e: WireError::TypeName { expected: name.into(), found: e.to_string() },
+        })?;
         restamp(v.header_mut(), now_ns);
         p.send(&v)?;
         Ok(())
@@ -224,7 +227,15 @@ pub fn open_routes(node: &RtNode, run: &str, spec: &RouteSpec, epoch: u32) -> Re
     Ok(routes)
 }
 
-fn open_route(node: &RtNode, run: &str, path: &str, out: bool, inn: bool, spec: &RouteSpec, epoch: u32) -> Result<Box<dyn Route>, GatewayError> {
+fn open_route(
+    node: &RtNode,
+    run: &str,
+    path: &str,
+    out: bool,
+    inn: bool,
+    spec: &RouteSpec,
+    epoch: u32,
+) -> Result<Box<dyn Route>, GatewayError> {
     macro_rules! typed {
         ($($t:ident),*) => {
             $(if path == topics::$t.path {
@@ -233,8 +244,21 @@ fn open_route(node: &RtNode, run: &str, path: &str, out: bool, inn: bool, spec: 
         };
     }
     typed!(
-        ROBOT_INFO, ROBOT_STATE, SIM_OBJECTS, JOINT_TARGETS, MOTION_GOAL, PD_STATUS, FSM_EVENTS, SERVICE_STATUS, CONTROL,
-        SUPERVISOR_LOG, CTL_REQUEST, CTL_RESPONSE, TASK_ACK, HIT_Q_REF, HIT_GAINS
+        ROBOT_INFO,
+        ROBOT_STATE,
+        SIM_OBJECTS,
+        JOINT_TARGETS,
+        MOTION_GOAL,
+        PD_STATUS,
+        FSM_EVENTS,
+        SERVICE_STATUS,
+        CONTROL,
+        SUPERVISOR_LOG,
+        CTL_REQUEST,
+        CTL_RESPONSE,
+        TASK_ACK,
+        HIT_Q_REF,
+        HIT_GAINS
     );
     if let Some(id) = path.strip_prefix("camera/").and_then(|s| s.parse::<u32>().ok()) {
         let publ = if inn { Some(topics::CAMERA.publisher(node, run, id, spec.frame_max_bytes, epoch)?) } else { None };

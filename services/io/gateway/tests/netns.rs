@@ -30,7 +30,8 @@ fn gateway(hosts: &TwoHosts, robot: bool, report: &std::path::Path) -> std::proc
 
 fn events(report: &std::path::Path) -> Vec<(u64, bool)> {
     let v: Value = serde_json::from_str(&std::fs::read_to_string(report).expect("report")).expect("report JSON");
-    v["link_events"].as_array().unwrap().iter().map(|e| (e["at_ns"].as_u64().unwrap(), e["up"].as_bool().unwrap())).collect()
+    let ev = v["link_events"].as_array().expect("link_events");
+    ev.iter().map(|e| (e["at_ns"].as_u64().expect("at_ns"), e["up"].as_bool().expect("up"))).collect()
 }
 
 #[test]
@@ -56,12 +57,17 @@ fn a_two_second_link_cut_is_seen_on_both_hosts_and_both_recover() {
     }
     for (side, report) in [("robot", &rr), ("offboard", &ro)] {
         let ev = events(report);
-        println!("{side}: link events (ms from the cut): {:?}", ev.iter().map(|&(t, up)| ((t as f64 - cut_ns as f64) * 1e-6, up)).collect::<Vec<_>>());
+        println!(
+            "{side}: link events (ms from the cut): {:?}",
+            ev.iter().map(|&(t, up)| ((t as f64 - cut_ns as f64) * 1e-6, up)).collect::<Vec<_>>()
+        );
         assert!(ev.len() >= 3 && ev[0].1 && !ev[1].1 && ev[2].1, "{side}: up, down, up expected: {ev:?}");
         assert!(ev[0].0 < cut_ns, "{side}: up before the cut");
         let lost_ms = (ev[1].0 - cut_ns) as f64 * 1e-6;
         let recovered_ms = (ev[2].0 as f64 - back_ns as f64) * 1e-6;
-        println!("{side}: link lost {lost_ms:.0} ms after the cut (timeout {TIMEOUT_MS} ms), back {recovered_ms:.0} ms after the link returned");
+        println!(
+            "{side}: link lost {lost_ms:.0} ms after the cut (timeout {TIMEOUT_MS} ms), back {recovered_ms:.0} ms after the link returned"
+        );
         // The peer's last heartbeat (every 100 ms) came up to one period before the cut.
         assert!(lost_ms >= (TIMEOUT_MS - 100) as f64 && lost_ms < 2000.0, "{side}: loss seen {lost_ms} ms after the cut");
         assert!((0.0..8000.0).contains(&recovered_ms), "{side}: recovered {recovered_ms} ms after the link returned");

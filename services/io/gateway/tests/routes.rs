@@ -3,6 +3,8 @@
 //! types, sizes and paths are refused by name; a service forwarded both ways does not echo; frames cross raw
 //! and as JPEG. The real Zenoh link between two network namespaces is `tests/netns.rs`.
 
+#![allow(clippy::unwrap_used, reason = "integration test: a failed unwrap is the test's failure, reported with its location")]
+
 use rt_common::ipc::{self, RtNode};
 use rt_common::time::monotonic_ns;
 use rt_common::topics;
@@ -47,7 +49,12 @@ fn run(name: &str) -> String {
 }
 
 fn spec(out: &[&str], inn: &[&str], codec: FrameCodec) -> RouteSpec {
-    RouteSpec { out: out.iter().map(|s| s.to_string()).collect(), inn: inn.iter().map(|s| s.to_string()).collect(), codec, frame_max_bytes: 320 * 240 * 3 }
+    RouteSpec {
+        out: out.iter().map(|s| s.to_string()).collect(),
+        inn: inn.iter().map(|s| s.to_string()).collect(),
+        codec,
+        frame_max_bytes: 320 * 240 * 3,
+    }
 }
 
 fn gateway(node: &RtNode, run: &str, side: &str, s: &RouteSpec, link: Mem) -> Gateway<Mem> {
@@ -150,7 +157,15 @@ fn frames_cross(codec: FrameCodec, name: &str) -> (FrameHeader, Vec<u8>, Vec<u8>
     let mut p = topics::CAMERA.publisher(&na, &ra, 0, (w * h * 3) as usize, 1).unwrap();
     let mut sub = topics::CAMERA.subscriber(&nb, &rb, 0, 4, (w * h * 3) as usize).unwrap();
     let px: Vec<u8> = (0..w * h).flat_map(|i| [(i % w * 255 / w) as u8, (i / w * 255 / h) as u8, 128]).collect();
-    let hdr = FrameHeader { camera_id: 0, width_px: w, height_px: h, encoding: encoding::RGB8, stride_bytes: w * 3, data_bytes: w * h * 3, ..Default::default() };
+    let hdr = FrameHeader {
+        camera_id: 0,
+        width_px: w,
+        height_px: h,
+        encoding: encoding::RGB8,
+        stride_bytes: w * 3,
+        data_bytes: w * h * 3,
+        ..Default::default()
+    };
     p.send_with(hdr, |d| d.copy_from_slice(&px)).unwrap();
     steps(&mut [&mut ga, &mut gb], 2);
     let (h2, data) = sub.recv_with(|h, d| (*h, d.to_vec())).unwrap().expect("the frame crossed");
