@@ -148,6 +148,10 @@ impl<L: Link + Source> Gateway<L> {
             if let Some(e) = self.watch.on_rx(now) {
                 event = Some(e);
                 self.report.link_events.push(e);
+                // The peer (re)connected: what it may have missed of the latched services, again.
+                for r in self.routes.iter_mut() {
+                    r.resend_latched(&mut self.link, &mut self.buf, now)?;
+                }
             }
             moved += self.deliver(&path, &msg, now) as usize;
         }

@@ -34,7 +34,15 @@ pub trait Route {
     fn pump(&mut self, link: &mut dyn Link, buf: &mut Vec<u8>, now_ns: u64) -> Result<usize, GatewayError>;
     /// In: one message of the peer → the local service.
     fn deliver(&mut self, env: &Envelope, now_ns: u64) -> Result<(), GatewayError>;
+    /// Out, when the link (re)comes up: a latched service's last sample again (the peer may have missed it).
+    fn resend_latched(&mut self, _link: &mut dyn Link, _buf: &mut Vec<u8>, _now_ns: u64) -> Result<usize, GatewayError> {
+        Ok(0)
+    }
 }
+
+/// Services sent once and kept for late subscribers (the robot description): a gateway sends the last one again
+/// whenever the link comes up, so a peer that connects (or reconnects) late still gets it.
+pub const LATCHED_PATHS: [&str; 1] = ["sim/robot_info"];
 
 /// The typed services a gateway can carry (paths of `rt_common::topics`), and `camera/<id>`.
 pub const TYPED_PATHS: [&str; 15] = [
@@ -89,14 +97,24 @@ struct TypedRoute<T: Payload + ZeroCopySend + core::fmt::Debug> {
     sub: Option<Sub<T>>,
     publ: Option<Pub<T>>,
     own: Option<UniquePublisherId>,
+    /// Latched services: the last sample sent.
+    last: Option<T>,
+    latched: bool,
 }
 
 impl<T: Payload + ZeroCopySend + core::fmt::Debug> TypedRoute<T> {
+    fn put(&self, v: &T, link: &mut dyn Link, buf: &mut Vec<u8>, now_ns: u64) -> Result<(), GatewayError> {
+        // SAFETY: type_name has no preconditions (iceoryx2 marks it unsafe for implementors only).
+        wire::begin(buf, Kind::Typed, now_ns, unsafe { <T as ZeroCopySend>::type_name() });
+        buf.extend_from_slice(payload_bytes(v));
+        link.put(self.path, buf)
+    }
+
     fn open(topic: &Topic<T>, node: &RtNode, run: &str, out: bool, inn: bool, epoch: u32) -> Result<Self, GatewayError> {
         let publ = if inn { Some(topic.publisher(node, run, epoch)?) } else { None };
         let sub = if out { Some(topic.subscriber_max_buffer(node, run)?) } else { None };
         let own = publ.as_ref().map(Pub::port_id);
-        Ok(Self { path: topic.path, sub, publ, own })
+        Ok(Self { path: topic.path, sub, publ, own, last: None, latched: LATCHED_PATHS.contains(&topic.path) })
     }
 }
 
@@ -112,13 +130,20 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Route for TypedRoute<T> {
             if Some(from) == self.own {
                 continue;
             }
-            // SAFETY: type_name has no preconditions (iceoryx2 marks it unsafe for implementors only).
-            wire::begin(buf, Kind::Typed, now_ns, unsafe { <T as ZeroCopySend>::type_name() });
-            buf.extend_from_slice(payload_bytes(&v));
-            link.put(self.path, buf)?;
+            self.put(&v, link, buf, now_ns)?;
+            if self.latched {
+                self.last = Some(v);
+            }
             n += 1;
         }
         Ok(n)
+    }
+
+    fn resend_latched(&mut self, link: &mut dyn Link, buf: &mut Vec<u8>, now_ns: u64) -> Result<usize, GatewayError> {
+        match self.last {
+            Some(v) => self.put(&v, link, buf, now_ns).map(|()| 1),
+            None => Ok(0),
+        }
     }
 
     fn deliver(&mut self, env: &Envelope, now_ns: u64) -> Result<(), GatewayError> {

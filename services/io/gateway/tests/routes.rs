@@ -210,3 +210,26 @@ fn every_routed_payload_is_padding_free() {
     check(cur);
     assert!(types >= 15, "{types} types read");
 }
+
+#[test]
+fn the_robot_description_is_sent_again_when_the_peer_connects() {
+    let (ra, rb) = (run("la"), run("lb"));
+    let (na, nb) = (ipc::node(&ra, "a").unwrap(), ipc::node(&rb, "b").unwrap());
+    let (la, lb, to_b) = pair();
+    let mut ga = gateway(&na, &ra, "robot", &spec(&["sim/robot_info"], &[], FrameCodec::Raw), la);
+    let mut gb = gateway(&nb, &rb, "offboard", &spec(&[], &["sim/robot_info"], FrameCodec::Raw), lb);
+    let mut p = topics::ROBOT_INFO.publisher(&na, &ra, 1).unwrap();
+    let mut info = shared_types::RobotInfo::zeroed();
+    info.n_joints = 29;
+    p.send(&info).unwrap();
+    ga.step(monotonic_ns, Duration::ZERO).unwrap();
+    // Lost on the way (the peer was not connected yet): only A's heartbeat may be left of it.
+    to_b.lock().unwrap().retain(|(path, _)| path != "sim/robot_info");
+    gb.step(monotonic_ns, Duration::ZERO).unwrap(); // B's heartbeat → A
+    let sub = topics::ROBOT_INFO.subscriber(&nb, &rb, 2).unwrap();
+    assert!(sub.recv().unwrap().is_none(), "nothing yet on B");
+    ga.step(monotonic_ns, Duration::ZERO).unwrap(); // A sees B: link up → the description again
+    gb.step(monotonic_ns, Duration::ZERO).unwrap();
+    assert_eq!(sub.recv().unwrap().map(|i| i.n_joints), Some(29), "B got the description after connecting");
+    assert!(ga.link_up() && gb.link_up());
+}
