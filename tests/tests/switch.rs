@@ -145,7 +145,10 @@ fn the_fallback_takes_over_when_the_active_policy_sends_nan() {
 #[test]
 fn the_fallback_takes_over_when_the_active_policys_tracker_is_killed() {
     assert_setup_done();
-    let mut args = vec!["switch-g1", "--set", "pd.lockstep_wait_ms=20"];
+    // The restart waits 1 s of wall time: with the default (at once) a fast machine brings the new
+    // tracker-dance up within the 100 ms of sim time the PD waits before its fallback, and the dance goes on
+    // (CI saw it) — a correct outcome, but not the one this test is about.
+    let mut args = vec!["switch-g1", "--set", "pd.lockstep_wait_ms=20", "--set", "supervisor.first_restart_delay_ms=1000"];
     args.extend_from_slice(&TO_DANCE);
     let bg = start_bg("kill-dance", &args);
     let t0 = Instant::now();
