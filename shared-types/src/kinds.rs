@@ -168,6 +168,8 @@ kind_enum! {
         Hit = 4 => "hit",
         /// The DDS robot bridge (a real G1 or Unitree's simulator), in the sim's place.
         Bridge = 5 => "bridge",
+        /// A two-host run's gateway (rt-gateway: this host's end of the Zenoh link).
+        Gateway = 6 => "gateway",
     }
 }
 
@@ -306,7 +308,8 @@ mod tests {
         assert!(CtlKind::try_from(0).is_err(), "0 is not a ctl request kind");
         assert_eq!(ServiceKind::from_name("tracker"), Some(ServiceKind::Tracker));
         assert_eq!(ServiceKind::from_name("bridge"), Some(ServiceKind::Bridge));
-        assert_eq!(ServiceKind::from_name("gateway"), None);
+        assert_eq!(ServiceKind::from_name("gateway"), Some(ServiceKind::Gateway));
+        assert_eq!(ServiceKind::from_name("router"), None);
     }
 
     #[test]

@@ -9,6 +9,8 @@
 
 #![warn(missing_docs)]
 
+pub mod hosts;
+
 use rt_common::config::{load_toml, ConfigError, Mode, RobotConfig};
 use rt_io_config::{BridgeConfig, CamerasConfig, DdsConfig, RecorderConfig, SceneConfig, SimConfig, VideoConfig};
 use rt_low_config::{CommandConfig, PdConfig, PolicyEntry, SwitchConfig, TrackerConfig};
@@ -101,6 +103,10 @@ pub struct Pipeline {
     /// The realtime schedule of the processes (README "Realtime schedule").
     #[serde(default)]
     pub schedule: ScheduleConfig,
+    /// Two hosts: which services run off the robot and the link between them (README "Two hosts"). Used by
+    /// `scripts/start --host robot|offboard`; without `--host` the whole pipeline runs on one host.
+    #[serde(default)]
+    pub hosts: Option<hosts::Hosts>,
 }
 
 /// `[schedule]`: how the realtime processes share time.
@@ -355,6 +361,9 @@ impl Pipeline {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(ConfigError::Invalid { path: path.into(), key: key.into(), message: format!("{v} is not in [0, {max}]") });
             }
+        }
+        if let Some(h) = &self.hosts {
+            h.validate(path, self.mode, self.hit.is_some())?;
         }
         self.supervisor.validate(path)
     }

@@ -18,7 +18,7 @@ proptest! {
             "init_q_rad","init_base_z_m","init_keyframe","fall_z_m","sched_fifo","cpu","decimation","start_ramp_s","watchdog","lockstep_wait_ms",
             "priority","status_every","hold_ms","damp_ms","damp_kd_nm_s_rad","ramp_ms","policy","run_at_start","model","external_joints","schedule",
             "torques_every","base_pose_every","joint_states_every","flush_ms","start_order","ready_timeout_s","max_restarts","restart_backoff_ms",
-            "restart_backoff_max_ms","binaries","cpu_dma_latency_zero","stale_command_ms","first_restart_delay_ms"];
+            "restart_backoff_max_ms","binaries","cpu_dma_latency_zero","stale_command_ms","first_restart_delay_ms","hosts","goal_timeout_ms","goal_blend_ms"];
         prop_assume!(!known.contains(&key.as_str()));
         let mut v = base();
         apply_set(&mut v, &format!("{table}{key}=1")).unwrap();

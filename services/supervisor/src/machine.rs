@@ -8,6 +8,7 @@ use crate::ports::{ChildProc, Children, Clock, ExitHow, Outbox, SpawnRequest};
 use crate::slot::{Slot, SlotState};
 use crate::swap::{close_window, precheck, OldInstance, Swap, SwapPhase, SwapRefused, SwapStep, SwapWindow, WINDOW_AFTER_NS};
 use rt_common::config::Mode;
+use rt_pipeline::hosts::Host;
 use rt_pipeline::Pipeline;
 use serde_json::{json, Value};
 use shared_types::{
@@ -33,10 +34,26 @@ pub struct Settings {
     pub recording: bool,
     /// Monotonic ns when the supervisor process started (start-up time).
     pub t0_ns: u64,
+    /// A two-host run: this supervisor's host (it starts that host's services and the gateway); None: one host.
+    pub host: Option<Host>,
 }
 
 /// The services of a run in start order: `supervisor.start_order`, the skill layer before the tracker
-/// (after the sim: it needs the robot description and the frames), the recorder first when recording.
+/// (after the sim: it needs the robot description and the frames), the recorder first when recording. On one
+/// host of a two-host run: that host's services only (`[hosts]`), the gateway first.
+pub fn start_order_on(p: &Pipeline, recording: bool, host: Option<Host>) -> Vec<String> {
+    let mut order = start_order(p, recording);
+    if let (Some(h), Some(hosts)) = (host, p.hosts.as_ref()) {
+        order.retain(|s| hosts.host_of(s.strip_prefix("tracker-").map_or(s, |_| "tracker")) == h);
+        order.insert(0, GATEWAY.into());
+    }
+    order
+}
+
+/// The service name of a two-host run's gateway.
+pub const GATEWAY: &str = "gateway";
+
+/// [`start_order_on`] for one host.
 pub fn start_order(p: &Pipeline, recording: bool) -> Vec<String> {
     let mut order: Vec<String> = p.supervisor.start_order.clone();
     order.retain(|s| s != "recorder");
@@ -178,7 +195,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
     /// A supervisor with one slot per service of [`start_order`]; nothing started yet.
     pub fn new(cfg: Settings, clock: C, children: K, out: O) -> Self {
         let p = &cfg.pipeline;
-        let slots = start_order(p, cfg.recording)
+        let slots = start_order_on(p, cfg.recording, cfg.host)
             .iter()
             .map(|n| Slot::new(n, cfg.pipeline_file.clone(), p.supervisor.binaries.get(n.as_str()).cloned()))
             .collect();
@@ -468,11 +485,22 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
                 self.end_swap(false, why);
             } else if how.is_clean() {
                 self.slots[i].state = SlotState::Exited;
+                if self.peer_run_over(i) {
+                    // The off-board host: its services stopped at the robot's end of the run (its STOP crossed).
+                    return Flow::SimFinished;
+                }
             } else if let Some(msg) = self.on_crash(i, how) {
                 return Flow::Failed(msg);
             }
         }
         Flow::Continue
+    }
+
+    /// The off-board host of a two-host run, slot `i` just exited cleanly and every other service but the
+    /// gateway has exited too: the run is over here.
+    fn peer_run_over(&self, i: usize) -> bool {
+        self.cfg.host == Some(Host::Offboard)
+            && self.slots.iter().enumerate().all(|(k, s)| k == i || s.name == GATEWAY || s.child.is_none())
     }
 
     /// A crash of slot `i`'s instance: restart after the backoff, or give up (the reason, when the run
@@ -950,10 +978,20 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         self.out.control(ControlKind::Stop, None, 0, [0.0; 4]);
         let t0 = self.clock.now_ns();
         let mut termed = false;
+        let mut gateway_termed = false;
         loop {
             self.reap_quietly();
             if self.slots.iter().all(|s| s.child.is_none()) {
                 break;
+            }
+            if !gateway_termed && self.slots.iter().all(|s| s.name == GATEWAY || s.child.is_none()) {
+                // The gateway last (it carried the STOP to the other host): it ends on SIGTERM.
+                for s in self.slots.iter_mut().filter(|s| s.name == GATEWAY) {
+                    if let Some(c) = s.child.as_mut() {
+                        c.terminate();
+                    }
+                }
+                gateway_termed = true;
             }
             let el = self.clock.now_ns().saturating_sub(t0);
             if el > 3_000_000_000 && !termed {

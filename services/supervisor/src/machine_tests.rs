@@ -150,6 +150,11 @@ fn root() -> PathBuf {
 }
 
 fn harness(pipeline: &str, sets: &[&str]) -> H {
+    harness_on(pipeline, sets, None)
+}
+
+/// The supervisor of one host of a two-host run (`host` Some), or of a one-host run.
+fn harness_on(pipeline: &str, sets: &[&str], host: Option<Host>) -> H {
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     let r = crate::resolve::resolve(&root(), pipeline, &sets, None, None).expect("pipeline resolves");
@@ -166,6 +171,7 @@ fn harness(pipeline: &str, sets: &[&str]) -> H {
         base_toml: toml::from_str(&r.text).expect("toml"),
         recording: false,
         t0_ns: 0,
+        host,
     };
     let clock = FakeClock::default();
     clock.0.set(1_000_000_000);
@@ -277,6 +283,33 @@ fn start_order_puts_the_skill_layer_before_the_tracker_and_the_recorder_first() 
     assert_eq!(start_order(&walk, true), ["recorder", "sim", "pd", "tracker"]);
     let hit = crate::resolve::resolve(&root(), "hit-g1", &[], None, None).expect("hit-g1").pipeline;
     assert_eq!(start_order(&hit, true), ["recorder", "sim", "pd", "hit", "tracker"]);
+}
+
+#[test]
+fn each_host_of_a_split_run_starts_its_own_services_after_its_gateway() {
+    let hit = crate::resolve::resolve(&root(), "hit-g1", &[], None, None).expect("hit-g1").pipeline;
+    assert_eq!(start_order_on(&hit, true, Some(Host::Robot)), ["gateway", "recorder", "sim", "pd", "tracker"]);
+    assert_eq!(start_order_on(&hit, true, Some(Host::Offboard)), ["gateway", "hit"], "the recorder stays on the robot");
+    assert_eq!(start_order_on(&hit, false, None), ["sim", "pd", "hit", "tracker"], "no --host: one host, no gateway");
+}
+
+#[test]
+fn the_offboard_run_ends_with_its_skill_layer_and_its_gateway_stops_last() {
+    let mut h = harness_on("hit-g1", &["mode=\"realtime\""], Some(Host::Offboard));
+    h.start();
+    let (gw, hit) = (h.pid("gateway"), h.pid("hit"));
+    assert_eq!(h.step(), Flow::Continue);
+    // The robot's STOP crossed: the skill layer ends cleanly, and with it the run on this host.
+    h.exit("hit", ExitHow::Clean);
+    assert_eq!(h.step(), Flow::SimFinished);
+    h.sup.end(0, false);
+    assert!(h.proc(gw).termed, "the gateway is terminated once every other service has stopped");
+    assert!(!h.proc(hit).termed);
+    // On the robot, a clean exit of the tracker does not end the run (only the sim's does).
+    let mut r = harness_on("hit-g1", &["mode=\"realtime\""], Some(Host::Robot));
+    r.start();
+    r.exit("tracker", ExitHow::Clean);
+    assert_eq!(r.step(), Flow::Continue);
 }
 
 #[test]

@@ -5,7 +5,7 @@ use rt_common::time::monotonic_ns;
 use rt_supervisor::{resolve, supervise};
 use std::path::PathBuf;
 
-/// Run a pipeline: `scripts/start [PIPELINE] [--duration S] [--lockstep | --realtime] [--record FILE.mcap] [--video FILE.mp4] [--set KEY=VALUE]... [--check]`.
+/// Run a pipeline: `scripts/start [PIPELINE] [--duration S] [--lockstep | --realtime] [--record FILE.mcap] [--video FILE.mp4] [--set KEY=VALUE]... [--host robot|offboard] [--check]`.
 #[derive(Parser, Debug)]
 #[command(name = "scripts/start", version, about)]
 struct Cli {
@@ -37,9 +37,13 @@ struct Cli {
     /// Validate the pipeline and everything it refers to, then exit.
     #[arg(long)]
     check: bool,
-    /// Run id (namespace); default: <timestamp>-<pipeline>.
+    /// Run id (namespace); default: <timestamp>-<pipeline> (with `-<host>` on a two-host run).
     #[arg(long)]
     run_id: Option<String>,
+    /// A two-host run (pipelines with `[hosts]`): start this host's services and its gateway — `robot` (sim or
+    /// bridge, PD, tracker, recorder) or `offboard` (the skill layer). Realtime only.
+    #[arg(long, value_parser = ["robot", "offboard"])]
+    host: Option<String>,
 }
 
 fn root() -> PathBuf {
@@ -91,9 +95,11 @@ fn main() {
 fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
     let root = root();
     std::env::set_current_dir(&root)?;
+    let host = cli.host.as_deref().map(rt_pipeline::hosts::Host::parse).transpose().map_err(anyhow::Error::msg)?;
     let mode = if cli.lockstep {
         Some(Mode::Lockstep)
-    } else if cli.realtime {
+    } else if cli.realtime || host.is_some() {
+        // Two hosts run in realtime: the lockstep gates do not cross hosts.
         Some(Mode::Realtime)
     } else {
         None
@@ -107,11 +113,16 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
         sets.push(format!("task.sentence={}", toml::Value::String(t.clone())));
     }
     let r = resolve::resolve(&root, &cli.pipeline, &sets, cli.duration, mode).map_err(|e| anyhow::anyhow!(e))?;
+    if let Some(h) = host {
+        resolve::check_host(&r, h, cli.lockstep).map_err(|e| anyhow::anyhow!(e))?;
+    }
     let bin_dir = std::env::current_exe()?.parent().map(|p| p.to_path_buf()).unwrap_or_else(|| root.join("target/release"));
     if cli.check {
         return rt_supervisor::supervise::check(&r, &bin_dir);
     }
-    rt_supervisor::supervise::check_policies_against_profile(&r.pipeline, &bin_dir)?;
+    if host != Some(rt_pipeline::hosts::Host::Offboard) {
+        rt_supervisor::supervise::check_policies_against_profile(&r.pipeline, &bin_dir)?;
+    }
     rt_common::signals::install();
     let (run_id, run_dir) = match cli.run_id {
         Some(id) => {
@@ -119,13 +130,25 @@ fn real_main(cli: Cli, t0_ns: u64) -> anyhow::Result<serde_json::Value> {
             std::fs::create_dir_all(&d)?;
             (id, d)
         }
-        None => new_run_dir(&root.join("runs"), &format!("{}-{}", timestamp(), r.pipeline.name))?,
+        None => {
+            let suffix = host.map(|h| format!("-{}", h.as_str())).unwrap_or_default();
+            new_run_dir(&root.join("runs"), &format!("{}-{}{suffix}", timestamp(), r.pipeline.name))?
+        }
     };
     let pipeline_file = run_dir.join("pipeline.resolved.toml");
     std::fs::write(&pipeline_file, &r.text)?;
     let record = cli.record.map(|p| if p.is_absolute() { p } else { root.join(p) });
-    let spec =
-        supervise::RunSpec { run_id, run_dir: run_dir.clone(), pipeline_file, pipeline: r.pipeline, top: r.top, record, bin_dir, t0_ns };
+    let spec = supervise::RunSpec {
+        run_id,
+        run_dir: run_dir.clone(),
+        pipeline_file,
+        pipeline: r.pipeline,
+        top: r.top,
+        record,
+        bin_dir,
+        t0_ns,
+        host,
+    };
     eprintln!("supervisor: run {} → {}", spec.run_id, run_dir.display());
     let result = supervise::run(&spec);
     // Every process of the run has exited and the supervisor's node is dropped: leave nothing of

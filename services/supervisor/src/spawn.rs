@@ -23,6 +23,8 @@ pub struct ProcessChildren {
     pub bin_dir: PathBuf,
     /// The recorder's MCAP (`--out`), when recording.
     pub record: Option<PathBuf>,
+    /// A two-host run: this host (environment `G1RT_HOST` of every instance; the gateway needs it).
+    pub host: Option<rt_pipeline::hosts::Host>,
 }
 
 /// A started service process.
@@ -74,6 +76,9 @@ impl Children for ProcessChildren {
         if let Some(k) = req.resume_policy {
             cmd.env("G1RT_FSM_RESUME_POLICY", k.to_string());
         }
+        if let Some(h) = self.host {
+            cmd.env("G1RT_HOST", h.as_str());
+        }
         if let Some(e) = req.run_epoch_ns {
             cmd.env(rt_common::schedule::EPOCH_ENV, e.to_string());
         }
@@ -110,7 +115,7 @@ mod tests {
     use super::*;
 
     fn children(dir: &Path) -> ProcessChildren {
-        ProcessChildren { run_id: "spawn-test".into(), run_dir: dir.to_path_buf(), bin_dir: dir.to_path_buf(), record: None }
+        ProcessChildren { run_id: "spawn-test".into(), run_dir: dir.to_path_buf(), bin_dir: dir.to_path_buf(), record: None, host: None }
     }
 
     #[test]

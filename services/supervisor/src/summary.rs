@@ -49,6 +49,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
     let trackers = reports(&spec.run_dir, "tracker");
     let recorders = reports(&spec.run_dir, "recorder");
     let hits = reports(&spec.run_dir, "hit");
+    let gateways = reports(&spec.run_dir, crate::machine::GATEWAY);
     // A restarted sim continues from its checkpoint: the run spans every sim instance.
     let mut first = sims.iter().filter_map(|(_, v)| u(v, "first_step_wall_ns")).filter(|&x| x > 0).min();
     if sims.first().is_some_and(|(e, _)| *e != 1) && go_ns > 0 {
@@ -111,7 +112,7 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
             .collect()
     };
     let work = work_split(&sims, &trackers, wall, realtime);
-    Ok(json!({
+    let mut v = json!({
         "physics_s": work.physics_s,
         "inference_s": work.inference_s,
         "handoff_s": work.handoff_s,
@@ -155,7 +156,27 @@ pub fn build(spec: &RunSpec, restarts: &BTreeMap<String, u32>, go_ns: u64) -> an
         "policy_tracker_instances": (1..p.policy_names().len())
             .map(|k| (p.policy_names()[k].clone(), json!(with_epoch(&reports(&spec.run_dir, &p.tracker_service(k)), false))))
             .collect::<serde_json::Map<_, _>>(),
-    }))
+    });
+    // A two-host run: this host, and its end of the link (null on one host).
+    v["host"] = json!(spec.host.map(|h| h.as_str()));
+    v["gateway"] = gateways.last().map(|(_, g)| g.clone()).unwrap_or(Value::Null);
+    v["gateway_instances"] = json!(with_epoch(&gateways, false));
+    Ok(v)
+}
+
+/// The off-board host's line: its skill layer and its end of the link (the robot's figures are on the robot).
+fn offboard_headline(s: &Value, summary_file: &str) -> String {
+    let hit = &s["hit"];
+    let pauses = hit["pauses"].as_array().map_or(0, Vec::len);
+    let downs = s["gateway"]["link_events"].as_array().map_or(0, |e| e.iter().filter(|e| e["up"] == false).count());
+    format!(
+        "{} (off-board host): skill layer {} steps, {} chunks, {} pause(s), ended by {}; link lost {downs} time(s) — summary: {summary_file}",
+        s["pipeline"].as_str().unwrap_or("?"),
+        hit["steps"],
+        hit["chunks"],
+        pauses,
+        hit["stop_reason"].as_str().unwrap_or("?")
+    )
 }
 
 /// Where a run's wall time went: MuJoCo stepping (every sim instance), policy inference (every tracker
@@ -238,6 +259,9 @@ fn cameras_summary(sim: &Value, recorders: &[(u32, Value)]) -> Value {
 /// A null figure reads "not measured" (lockstep: the PD's deadline misses), a fall "FELL"; a task
 /// pipeline adds the task's outcome, a run with restarts, swaps or an error says so.
 pub fn headline(s: &Value, summary_file: &str) -> String {
+    if s["host"] == "offboard" {
+        return offboard_headline(s, summary_file);
+    }
     let num = |k: &str| s.get(k).and_then(Value::as_f64);
     let xy = |k: &str| -> Option<[f64; 2]> {
         let a = s.get(k)?.as_array()?;
@@ -314,6 +338,7 @@ mod tests {
             pipeline: r.pipeline,
             top: r.top,
             record: None,
+            host: None,
             bin_dir: PathBuf::from("/nowhere"),
             t0_ns: 1_000_000_000,
         }

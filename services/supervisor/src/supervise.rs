@@ -32,6 +32,8 @@ pub struct RunSpec {
     pub bin_dir: PathBuf,
     /// Monotonic ns when the supervisor process started.
     pub t0_ns: u64,
+    /// A two-host run: this supervisor's host (`scripts/start --host`); None: one host.
+    pub host: Option<rt_pipeline::hosts::Host>,
 }
 
 /// The supervisor's outbox on iceoryx2: `<run>/supervisor/control`, `…/ctl_response`, the log, and the
@@ -301,7 +303,9 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
     // Where scripts/ctl finds this supervisor.
     let _ = std::fs::write(
         spec.run_dir.join("supervisor.json"),
-        serde_json::json!({"pid": std::process::id(), "run_id": run, "pipeline": spec.pipeline.name}).to_string(),
+        serde_json::json!({"pid": std::process::id(), "run_id": run, "pipeline": spec.pipeline.name,
+            "host": spec.host.map(|h| h.as_str())})
+        .to_string(),
     );
     let settings = Settings {
         run_id: run.clone(),
@@ -311,9 +315,15 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         base_toml: toml::from_str(&std::fs::read_to_string(&spec.pipeline_file)?)?,
         recording: spec.record.is_some(),
         t0_ns: spec.t0_ns,
+        host: spec.host,
     };
-    let children =
-        ProcessChildren { run_id: run.clone(), run_dir: spec.run_dir.clone(), bin_dir: spec.bin_dir.clone(), record: spec.record.clone() };
+    let children = ProcessChildren {
+        run_id: run.clone(),
+        run_dir: spec.run_dir.clone(),
+        bin_dir: spec.bin_dir.clone(),
+        record: spec.record.clone(),
+        host: spec.host,
+    };
     let out = IpcOutbox { control, ctl_resp, log, top: None };
     let mut sup = Supervisor::new(settings, SystemClock, children, out);
     start_up(&mut sup, &inputs, top, run)?;

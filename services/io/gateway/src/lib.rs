@@ -1,7 +1,8 @@
 //! Host-to-host gateway (two-host runs): chosen iceoryx2 services forwarded over **Zenoh** between the robot
 //! computer and an off-board host. One gateway process per host; each carries exactly the services its
 //! config names ([`route`]), as payload bytes plus iceoryx2 type name ([`wire`]), camera frames raw or JPEG
-//! ([`codec`]), over one Zenoh peer session ([`link`]); [`gateway`] is the loop and the link's liveness.
+//! ([`codec`]), over one Zenoh peer session ([`link`]); [`gateway`] is the loop and the link's liveness;
+//! [`service`] runs it as a service of a split pipeline (`scripts/start PIPELINE --host robot|offboard`).
 //! Why a gateway of our own on `zenoh` 1.x rather than iceoryx2's Zenoh tunnel: README.md of this crate.
 #![warn(missing_docs)]
 
@@ -10,6 +11,7 @@ pub mod gateway;
 pub mod link;
 pub mod netns;
 pub mod route;
+pub mod service;
 pub mod wire;
 
 use thiserror::Error;

@@ -43,15 +43,18 @@ pub fn zenoh_config(ep: &Endpoints) -> Result<zenoh::Config, GatewayError> {
     Ok(c)
 }
 
-/// The sender side of a topic path: what congestion does and how urgent it is. Frames may be dropped under
-/// congestion (the next one follows in 40 ms); everything else waits for room.
+/// The sender side of a topic path: what congestion does and how urgent it is. Every path drops under
+/// congestion (the gateway's loop never waits for the link); frames at a lower priority than state and q_ref.
 fn qos_for(path: &str) -> (CongestionControl, Priority) {
     if path.starts_with("camera/") {
         (CongestionControl::Drop, Priority::DataHigh)
     } else if matches!(path, "hit/q_ref" | "hit/gains" | "sim/state" | "tracker/targets") {
         (CongestionControl::Drop, Priority::RealTime)
     } else {
-        (CongestionControl::Block, Priority::InteractiveHigh)
+        // Never Block: during an outage the TX queue fills and a blocking put would stall the whole loop (the
+        // link watch included: measured, the robot's end never saw the 2 s cut). What an outage drops is
+        // periodic (status, heartbeats) or re-sent on link-up (the robot description).
+        (CongestionControl::Drop, Priority::InteractiveHigh)
     }
 }
 

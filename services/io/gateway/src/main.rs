@@ -67,6 +67,23 @@ fn peer_of(side: &str) -> anyhow::Result<&'static str> {
 }
 
 fn main() -> anyhow::Result<()> {
+    if std::env::args().any(|a| a == "--pipeline") {
+        // Started by a supervisor of a split pipeline (`scripts/start PIPELINE --host robot|offboard`).
+        rt_common::service_main(
+            "gateway",
+            |args| {
+                let p = rt_pipeline::Pipeline::load(&args.pipeline).map_err(|e| format!("{e:#}"))?;
+                let mut lines = Vec::new();
+                for host in [rt_pipeline::hosts::Host::Robot, rt_pipeline::hosts::Host::Offboard] {
+                    let (_, c) = rt_gateway::service::plan(&p, host).map_err(|e| format!("{e:#}"))?;
+                    lines.push(format!("gateway ({}): out [{}], in [{}]", host.as_str(), c.out.join(", "), c.inn.join(", ")));
+                }
+                Ok(lines.join("\n"))
+            },
+            |args| rt_gateway::service::run(args).map_err(|e| format!("{e:#}")),
+        );
+        return Ok(());
+    }
     let a = Args::parse();
     rt_common::signals::install();
     let peer = peer_of(&a.side)?;

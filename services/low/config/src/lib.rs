@@ -171,6 +171,21 @@ pub struct TrackerConfig {
     /// NaN targets. Never set it on a robot.
     #[serde(default)]
     pub inject_nan_at_s: Option<f64>,
+    /// Realtime, with `external_joints`: the skill layer's q_ref older than this (this host's clock: on a two-host
+    /// run the gateway's receive time) is released — the external joints blend to the policy's own targets and a
+    /// skill-sourced command is zero — until the next q_ref; held before. ms.
+    #[serde(default = "default_goal_timeout_ms")]
+    pub goal_timeout_ms: f64,
+    /// The blend of the external joints when the goal is released or taken back, ms.
+    #[serde(default = "default_goal_blend_ms")]
+    pub goal_blend_ms: f64,
+}
+
+fn default_goal_timeout_ms() -> f64 {
+    500.0
+}
+fn default_goal_blend_ms() -> f64 {
+    500.0
 }
 
 impl TrackerConfig {
@@ -418,6 +433,18 @@ impl TrackerConfig {
         if let Some(d) = &self.dart {
             d.validate(path)?;
         }
+        for (key, v) in [("tracker.goal_timeout_ms", self.goal_timeout_ms), ("tracker.goal_blend_ms", self.goal_blend_ms)] {
+            if !(v.is_finite() && (0.0..=60_000.0).contains(&v)) {
+                return Err(bad(path, key, format!("{v} is not in [0, 60000] ms")));
+            }
+        }
+        if self.goal_timeout_ms < 80.0 {
+            return Err(bad(
+                path,
+                "tracker.goal_timeout_ms",
+                format!("{} ms is under two 25 Hz q_ref steps (80 ms): every late q_ref would release the goal", self.goal_timeout_ms),
+            ));
+        }
         Ok(())
     }
 }
@@ -475,6 +502,8 @@ mod tests {
             dart: None,
             name: None,
             inject_nan_at_s: None,
+            goal_timeout_ms: 500.0,
+            goal_blend_ms: 500.0,
         };
         t.validate(Path::new("x"), 5).unwrap();
         assert_eq!(t.policy_name(), "p");

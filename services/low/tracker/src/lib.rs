@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod dart;
+pub mod goal_watch;
 pub mod math;
 pub mod model;
 pub mod service;

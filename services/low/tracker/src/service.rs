@@ -175,6 +175,8 @@ struct TickLoop<'a> {
     wake: crate::wake::PolicyWake,
     /// Lockstep: one sleep between policy ticks.
     idle: crate::wake::LockstepIdle,
+    /// Realtime with a skill layer driving external joints: the q_ref's watchdog (hold, release, take back).
+    goal_watch: Option<crate::goal_watch::GoalWatch>,
 }
 
 /// What the tracker needs of the PD's status: the state machine's state, the active policy, the switch phase.
@@ -226,6 +228,9 @@ impl TickLoop<'_> {
                 return Ok(());
             }
             if let Some(g) = ports.goal.latest()? {
+                if let Some(w) = self.goal_watch.as_mut() {
+                    w.on_goal(g.header.wall_time_ns, monotonic_ns(), g.header.sim_time_ns as f64 * 1e-9);
+                }
                 self.last_goal = Some(g);
             }
             let mut got = false;
@@ -347,7 +352,16 @@ impl TickLoop<'_> {
             // The signal ends the loop; its reason is already "signal".
             return Ok(Flow::Break(()));
         }
-        let mut goal = self.last_goal;
+        // Realtime: a q_ref silent past tracker.goal_timeout_ms is released (the policy alone drives).
+        let (in_force, weight) = match self.goal_watch.as_mut() {
+            Some(w) => {
+                let weight = w.tick(monotonic_ns(), t_s);
+                (w.goal_in_force(), weight)
+            }
+            None => (true, 1.0),
+        };
+        self.tracker.set_external_weight(weight);
+        let mut goal = if in_force { self.last_goal } else { None };
         let mut cmd = command_at(self.override_cmd, self.pipeline, goal.as_ref(), t_s - self.policy_t0_s);
         if let Some(d) = self.dart.as_mut() {
             cmd = d.perturb(t_s, cmd, goal.as_mut());
@@ -360,6 +374,9 @@ impl TickLoop<'_> {
             // Sent just before the q_ref of the same step: in lockstep it is here by now.
             if let Some(g) = gs.latest()? {
                 self.tracker.set_external_gains(&g);
+            }
+            if !in_force {
+                self.tracker.clear_external_gains();
             }
         }
         let run_policy = !hold && (self.pipeline.tracker.run_at_start || s.header.seq != 0);
@@ -499,6 +516,8 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
         inject_nan_at_s,
         wake: crate::wake::PolicyWake::new(pipeline.schedule.shared(), pipeline.physics_dt_ns() * tc.decimation as u64),
         idle: crate::wake::LockstepIdle::default(),
+        goal_watch: (pipeline.mode == Mode::Realtime && pipeline.hit.is_some() && !tc.external_joints.is_empty())
+            .then(|| crate::goal_watch::GoalWatch::new(tc.goal_timeout_ms, tc.goal_blend_ms)),
     };
     tl.run(&mut ports)?;
     rt_common::time::sched_other();
@@ -507,6 +526,11 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<()> {
     let mut report = tl.stats.report(&tl.tracker, pipeline.mode);
     report["dart"] = tl.dart.as_ref().map_or(serde_json::Value::Null, crate::dart::Dart::report);
     report["slot"] = slot.into();
+    if let (Some(w), Some(r)) = (tl.goal_watch.as_ref(), report.as_object_mut()) {
+        if let serde_json::Value::Object(g) = w.report() {
+            r.extend(g);
+        }
+    }
     report["name"] = pipeline.policy_names()[slot].clone().into();
     rt_common::report::write_report(&args.run_dir, &service, args.epoch, &report)
         .with_context(|| format!("writing the report into {}", args.run_dir.display()))?;

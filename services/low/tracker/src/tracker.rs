@@ -374,6 +374,8 @@ pub struct Tracker {
     nominal_obs: Vec<bool>,
     goal_q: [f64; MAX_JOINTS],
     goal_mask: [u8; MAX_JOINTS],
+    /// The external goal's weight over the policy's own targets for the external joints (1: the goal).
+    goal_weight: f64,
     /// The skill layer's gains for external joints (robot order), where `ext_gain_mask` is set.
     ext_kp: [f64; MAX_JOINTS],
     ext_kd: [f64; MAX_JOINTS],
@@ -465,6 +467,7 @@ impl Tracker {
             external,
             goal_q: [0.0; MAX_JOINTS],
             goal_mask: [0; MAX_JOINTS],
+            goal_weight: 1.0,
             ext_kp: [0.0; MAX_JOINTS],
             ext_kd: [0.0; MAX_JOINTS],
             ext_gain_mask: [0; MAX_JOINTS],
@@ -586,6 +589,11 @@ impl Tracker {
                 }
             }
         }
+    }
+
+    /// The external goal's weight for the external joints, 0..1 (1: the goal; 0: the policy's own targets).
+    pub fn set_external_weight(&mut self, w: f64) {
+        self.goal_weight = if w.is_finite() { w.clamp(0.0, 1.0) } else { 0.0 };
     }
 
     /// Sets the external motion goal (robot order) for `external_joints`.
@@ -877,7 +885,8 @@ impl Tracker {
         }
         for &r in &self.external {
             if self.goal_mask[r] != 0 {
-                out.q_rad[r] = self.goal_q[r];
+                let w = self.goal_weight;
+                out.q_rad[r] = if w >= 1.0 { self.goal_q[r] } else { w * self.goal_q[r] + (1.0 - w) * out.q_rad[r] };
             }
             if self.ext_gain_mask[r] != 0 {
                 out.kp_nm_rad[r] = self.ext_kp[r];

@@ -99,6 +99,15 @@ pub struct HitConfig {
     /// tests: e.g. pick, then place); each applies at the first 25 Hz step after `t_s`.
     #[serde(default)]
     pub sequence: Vec<(f64, String)>,
+    /// Realtime: with no robot state for this long (this host's clock; the link to the robot lost on a
+    /// two-host run), the skill layer pauses — no steps, no queries — and resumes with a fresh chunk from the
+    /// newest inputs when states arrive again. ms.
+    #[serde(default = "default_pause_after_ms")]
+    pub pause_after_ms: f64,
+}
+
+fn default_pause_after_ms() -> f64 {
+    200.0
 }
 
 fn default_chunk_mode() -> ChunkMode {

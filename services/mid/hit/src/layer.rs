@@ -354,6 +354,20 @@ pub struct Stats {
     last_error: Option<String>,
     /// Control messages of a kind this build does not know (ignored).
     pub unknown_kinds: u64,
+    /// Realtime pauses (no robot state within `hit.pause_after_ms`).
+    pub pauses: Vec<Pause>,
+}
+
+/// A pause of the skill layer.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Pause {
+    /// Sim time of the last state before it, s.
+    pub at_sim_s: f64,
+    /// This host's monotonic ns.
+    #[serde(skip)]
+    pub at_ns: u64,
+    /// States again after this long, ms (None: the run ended paused).
+    pub resumed_after_ms: Option<f64>,
 }
 
 /// Where the switch window (the fade of a new skill, measured for `switch_max_step_jump_rad`) is.
@@ -389,6 +403,7 @@ impl Stats {
             inference_errors: 0,
             last_error: None,
             unknown_kinds: 0,
+            pauses: Vec::new(),
         }
     }
 
@@ -538,6 +553,21 @@ impl Layer {
     /// The sim was reset: the next state's step counts as new whatever its time.
     pub fn reset(&mut self) {
         self.last_step = None;
+    }
+
+    /// Realtime: the robot's state stopped coming at `at_ns` (this host's clock): no steps until [`Self::resume`].
+    pub fn pause(&mut self, at_ns: u64, sim_s: f64) {
+        self.stats.pauses.push(Pause { at_sim_s: sim_s, at_ns, resumed_after_ms: None });
+    }
+
+    /// States again at output step `step`: the chunks of before the pause are dropped, the q_ref being output
+    /// is held and the next chunk (from the newest inputs) fades in, as at a skill switch.
+    pub fn resume(&mut self, step: u64, now_ns: u64) {
+        self.exec.switch_skill(step);
+        self.cmd_exec.switch_skill(step);
+        if let Some(p) = self.stats.pauses.last_mut() {
+            p.resumed_after_ms = Some(now_ns.saturating_sub(p.at_ns) as f64 * 1e-6);
+        }
     }
 
     /// One control message: STOP for hit or all (returns true), SET_SKILL (applies at the next step;
@@ -712,6 +742,7 @@ impl Layer {
         serde_json::json!({
             "active": self.active.map(|a| self.names[a].clone()),
             "steps": st.steps,
+            "pauses": st.pauses,
             "chunks": st.chunks,
             "hold_steps": st.hold_steps,
             "starved_steps": st.starved_steps,

@@ -480,7 +480,7 @@ fn run_realtime(
     io.heartbeat.beat(ServiceState::Ready, 0);
     let mut src = ThreadSource { q_tx, d_rx, pool_tx, ready };
     let mut clock = Periodic::new(STEP_NS, monotonic_ns() + STEP_NS);
-    let stop_reason = realtime_loop(&mut io, layer, &mut src, &mut clock, &th);
+    let stop_reason = realtime_loop(&mut io, layer, &mut src, &mut clock, &th, (hc.pause_after_ms.max(0.0) * 1e6) as u64);
     rt_common::time::sched_other();
     stop.store(true, Ordering::Release);
     drop(src);
@@ -497,9 +497,12 @@ fn realtime_loop(
     src: &mut ThreadSource,
     clock: &mut Periodic,
     th: &std::thread::JoinHandle<serde_json::Value>,
+    pause_ns: u64,
 ) -> anyhow::Result<&'static str> {
     let mut beat = monotonic_ns();
     let mut running = false;
+    let mut last_state_ns = monotonic_ns();
+    let mut paused = false;
     loop {
         clock.wait();
         if rt_common::signals::stop_requested() || th.is_finished() {
@@ -521,8 +524,23 @@ fn realtime_loop(
         if ended {
             return Ok("end_of_run");
         }
+        // No robot state within hit.pause_after_ms (the link to the robot lost): pause; resume on the next state.
+        let now = monotonic_ns();
+        if sim_ns.is_some() {
+            last_state_ns = now;
+        } else if !paused && layer.last_step().is_some() && now - last_state_ns > pause_ns {
+            paused = true;
+            layer.pause(now, layer.last_step().map_or(0.0, |k| (k * STEP_NS) as f64 * 1e-9));
+        }
+        if paused && sim_ns.is_none() {
+            continue;
+        }
         let Some(t) = sim_ns.or(layer.last_step().map(|k| (k + 1) * STEP_NS)) else { continue };
         let k = (t / STEP_NS).max(layer.last_step().map_or(0, |l| l + 1));
+        if paused {
+            paused = false;
+            layer.resume(k, now);
+        }
         layer.step(k, sim_ns.map(|t| t / STEP_NS), src, &mut io.outputs)?;
         if !running {
             running = true;

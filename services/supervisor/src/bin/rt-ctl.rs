@@ -1,7 +1,7 @@
 //! `rt-ctl` (behind `scripts/ctl`): talks to a running supervisor over iceoryx2.
 //!
 //! ```text
-//! scripts/ctl [--run ID] status | state | passive | soft_start | stand | engage | damp | resume |
+//! scripts/ctl [--run ID | --host robot|offboard] status | state | passive | soft_start | stand | engage | damp | resume |
 //! swap SERVICE [--set K=V]… | cmd VX VY YAW_RATE | reset | skill NAME|none
 //! ```
 //! Prints exactly one JSON object on stdout; exit code non-zero when the request failed.
@@ -25,8 +25,9 @@ fn alive(pid: u32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/cmdline")).map(|c| c.contains("rt-supervisor")).unwrap_or(false)
 }
 
-/// The most recently started supervisor that is still running (or the one of `--run`).
-fn find_run(want: Option<&str>) -> Result<String, String> {
+/// The most recently started supervisor that is still running (or the one of `--run`; with `--host`, the newest
+/// of a two-host run's supervisors on that host).
+fn find_run(want: Option<&str>, host: Option<&str>) -> Result<String, String> {
     let runs = root().join("runs");
     let mut best: Option<(std::time::SystemTime, String)> = None;
     for e in std::fs::read_dir(&runs).map_err(|e| format!("no runs folder {}: {e}", runs.display()))?.flatten() {
@@ -41,7 +42,7 @@ fn find_run(want: Option<&str>) -> Result<String, String> {
             }
             continue;
         }
-        if !alive(pid) {
+        if !alive(pid) || host.is_some_and(|h| v["host"].as_str() != Some(h)) {
             continue;
         }
         let t = std::fs::metadata(&f).and_then(|m| m.modified()).unwrap_or(std::time::UNIX_EPOCH);
@@ -52,7 +53,10 @@ fn find_run(want: Option<&str>) -> Result<String, String> {
     match (want, best) {
         (Some(w), _) => Err(format!("no run '{w}' under {}", runs.display())),
         (None, Some((_, id))) => Ok(id),
-        (None, None) => Err("no running supervisor found (start one with scripts/start)".into()),
+        (None, None) => Err(match host {
+            Some(h) => format!("no running supervisor of a two-host run on host '{h}' (scripts/start PIPELINE --host {h})"),
+            None => "no running supervisor found (start one with scripts/start)".into(),
+        }),
     }
 }
 
@@ -66,8 +70,16 @@ fn main() {
         run = Some(args.remove(1));
         args.remove(0);
     }
+    let mut host = None;
+    if args.first().map(String::as_str) == Some("--host") {
+        match args.get(1).map(String::as_str) {
+            Some(h @ ("robot" | "offboard")) => host = Some(h.to_string()),
+            _ => fail("--host needs robot or offboard"),
+        }
+        args.drain(..2);
+    }
     let usage =
-        "usage: scripts/ctl [--run ID] status | state | passive | soft_start | stand | engage | damp | resume | switch POLICY | fallback | hoist engage|release | swap SERVICE [--set K=V]... | cmd VX VY YAW_RATE | reset | skill NAME|none";
+        "usage: scripts/ctl [--run ID | --host robot|offboard] status | state | passive | soft_start | stand | engage | damp | resume | switch POLICY | fallback | hoist engage|release | swap SERVICE [--set K=V]... | cmd VX VY YAW_RATE | reset | skill NAME|none";
     let Some(verb) = args.first().cloned() else { fail(usage) };
     let mut req = CtlRequest::zeroed();
     req.request_id = (monotonic_ns() ^ ((std::process::id() as u64) << 40)) | 1;
@@ -136,7 +148,7 @@ fn main() {
         }
         other => fail(&format!("unknown command '{other}'; {usage}")),
     }
-    let run_id = find_run(run.as_deref()).unwrap_or_else(|e| fail(&e));
+    let run_id = find_run(run.as_deref(), host.as_deref()).unwrap_or_else(|e| fail(&e));
     eprintln!("ctl: run {run_id}");
     let node = ipc::node(&run_id, &format!("ctl-{}", std::process::id())).unwrap_or_else(|e| fail(&e.to_string()));
     // Subscribe to replies before asking, so the reply cannot be missed.
