@@ -145,11 +145,14 @@ fn the_fallback_takes_over_when_the_active_policy_sends_nan() {
 #[test]
 fn the_fallback_takes_over_when_the_active_policys_tracker_is_killed() {
     assert_setup_done();
-    // The restart waits 1 s of wall time: with the default (at once) a fast machine brings the new
-    // tracker-dance up within the 100 ms of sim time the PD waits before its fallback, and the dance goes on
-    // (CI saw it) — a correct outcome, but not the one this test is about.
-    let mut args = vec!["switch-g1", "--set", "pd.lockstep_wait_ms=20", "--set", "supervisor.first_restart_delay_ms=1000"];
+    // The restart waits 300 ms of wall time: with the default (at once) a fast machine brings the new
+    // tracker-dance up within the 100 ms of sim time (~100 ms of wall time here: 20 ms of lockstep wait per
+    // policy tick) the PD waits before its fallback, and the dance goes on (CI saw it) — a correct outcome, but
+    // not the one this test is about. 60 s instead of 16: the restart falls well inside the run (here lockstep runs the 48 s after the kill in ~2 s).
+    let mut args = vec!["switch-g1", "--set", "pd.lockstep_wait_ms=20", "--set", "supervisor.first_restart_delay_ms=300"];
     args.extend_from_slice(&TO_DANCE);
+    let d = args.iter().position(|a| *a == "--duration").unwrap();
+    args[d + 1] = "60";
     let bg = start_bg("kill-dance", &args);
     let t0 = Instant::now();
     // Past the dance's cooldown (8.5 + 2 s): kill its tracker.

@@ -19,11 +19,11 @@ fn now_ns() -> u64 {
     (rt_tests::monotonic_s() * 1e9) as u64
 }
 
-/// `scripts/start hit-g1 --host HOST ARGS` inside that host's namespace; stdout (the summary) and stderr to files.
-fn start_on(hosts: &TwoHosts, robot: bool, args: &str, out: &std::path::Path) -> Child {
+/// `scripts/start PIPELINE --host HOST ARGS` inside that host's namespace; stdout (the summary) and stderr to files.
+fn start_on(hosts: &TwoHosts, robot: bool, pipeline: &str, args: &str, out: &std::path::Path) -> Child {
     let host = if robot { "robot" } else { "offboard" };
-    let script =
-        format!("cd {} && exec scripts/start hit-g1 --host {host} {args} > {} 2> {}.err", root().display(), out.display(), out.display());
+    let (root, out) = (root(), out.display());
+    let script = format!("cd {} && exec scripts/start {pipeline} --host {host} {args} > {out} 2> {out}.err", root.display());
     hosts.on(robot, &script).stdin(Stdio::null()).spawn().unwrap()
 }
 
@@ -33,18 +33,30 @@ fn summary(out: &std::path::Path) -> Value {
     summary_of(&text).unwrap_or_else(|| panic!("{}: no summary; stderr:\n{err}", out.display()))
 }
 
-/// Both hosts' summaries of one split run: the robot's started first, the off-board one 2 s later; `during`
-/// runs while both are up.
+/// Both hosts' summaries of one split hit-g1 run: the robot's started first, the off-board one 2 s later;
+/// `during` runs while both are up.
 fn split_run(name: &str, subnet: u8, robot_args: &str, during: impl FnOnce(&TwoHosts)) -> (Value, Value) {
+    split_pipeline("hit-g1", name, subnet, robot_args, "", during)
+}
+
+/// [`split_run`] of `pipeline`, with `both_args` given to both hosts (after the robot's own).
+fn split_pipeline(
+    pipeline: &str,
+    name: &str,
+    subnet: u8,
+    robot_args: &str,
+    both_args: &str,
+    during: impl FnOnce(&TwoHosts),
+) -> (Value, Value) {
     assert_setup_done();
     let hosts = TwoHosts::make(name, subnet).expect("two network namespaces (root and iproute2 needed)");
     let dir = root().join("target/e2e/two_hosts");
     std::fs::create_dir_all(&dir).unwrap();
     let (ro, oo) = (dir.join(format!("{name}-robot.json")), dir.join(format!("{name}-offboard.json")));
-    let mut robot = start_on(&hosts, true, robot_args, &ro);
+    let mut robot = start_on(&hosts, true, pipeline, &format!("{robot_args} {both_args}"), &ro);
     std::thread::sleep(Duration::from_secs(2));
     let addr = format!("--set 'hosts.robot_address=\"tcp/{}:7447\"'", hosts.robot_addr);
-    let mut off = start_on(&hosts, false, &addr, &oo);
+    let mut off = start_on(&hosts, false, pipeline, &format!("{addr} {both_args}"), &oo);
     during(&hosts);
     let (rs, os) = (robot.wait().unwrap(), off.wait().unwrap());
     let (r, o) = (summary(&ro), summary(&oo));
@@ -146,4 +158,81 @@ fn a_two_second_link_cut_mid_walk_is_held_released_and_taken_back_without_a_fall
     assert!(pauses[0]["resumed_after_ms"].as_f64().is_some_and(|p| (1500.0..4000.0).contains(&p)), "{pauses:?}");
     assert_eq!(t["goal_stage"], "following");
     assert!(rt_tests::xy_dist(&r["base_start"], &r["base_end"]) > 1.0, "it walked on through the cut");
+}
+
+/// The seeds of the task comparison: `G1RT_SPLIT_SEEDS=FIRST..END` (default 5000..5005, the tuning block; nothing
+/// is tuned on this comparison).
+fn split_seeds() -> std::ops::Range<u64> {
+    let v = std::env::var("G1RT_SPLIT_SEEDS").unwrap_or_else(|_| "5000..5005".into());
+    let (a, b) = v.split_once("..").expect("G1RT_SPLIT_SEEDS=FIRST..END");
+    a.parse().unwrap()..b.parse().unwrap()
+}
+
+#[test]
+#[ignore = "needs root and iproute2 (network and mount namespaces); run with --ignored as root"]
+fn task_g1_learned_skills_offboard_with_jpeg_frames_vs_one_host_same_seeds() {
+    let mut rows = Vec::new();
+    for seed in split_seeds() {
+        let sets = format!("--set skills.backend=hit --set scene.seed={seed} --set task.seed={seed}");
+        let mut one = vec!["task-g1", "--realtime"];
+        one.extend(sets.split(' '));
+        let s1 = rt_tests::start(&one);
+        let (r, o) = split_pipeline("task-g1", &format!("g1task{}", seed % 100), 13, "", &sets, |_| {});
+        let ok = |s: &Value| s["task"]["success"].as_bool();
+        let line = format!(
+            "seed {seed}: one host (raw frames) success {:?} in {:.1} s sim, fell {}; two hosts (JPEG) success {:?} in {:.1} s sim, fell {}, q_ref gap p99 {} ms max {} ms, skill-layer pauses {}, steal {:.2} % / {:.2} %",
+            ok(&s1),
+            s1["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+            s1["fell"],
+            ok(&r),
+            r["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+            r["fell"],
+            tracker(&r)["q_ref_gap_p99_ms"],
+            tracker(&r)["q_ref_gap_max_ms"],
+            o["hit"]["pauses"].as_array().map_or(0, Vec::len),
+            s1["steal_pct"].as_f64().unwrap_or(f64::NAN),
+            r["steal_pct"].as_f64().unwrap_or(f64::NAN)
+        );
+        println!("{line}");
+        assert!(ok(&s1).is_some() && ok(&r).is_some(), "every run has a task verdict: {line}");
+        assert_eq!(o["hit"]["stop_reason"], "end_of_run", "{line}");
+        rows.push((ok(&s1) == Some(true), ok(&r) == Some(true)));
+    }
+    let n = rows.len();
+    println!(
+        "task-g1, learned skills, realtime, seeds {:?}: one host {}/{n}, skill layer off-board with JPEG frames {}/{n}",
+        split_seeds(),
+        rows.iter().filter(|r| r.0).count(),
+        rows.iter().filter(|r| r.1).count()
+    );
+}
+
+#[test]
+#[ignore = "needs root and iproute2 (network and mount namespaces); run with --ignored as root"]
+fn task_g1_with_the_top_layer_offboard_too_same_seeds() {
+    let mut wins = 0;
+    for seed in split_seeds() {
+        let sets =
+            format!("--set skills.backend=hit --set scene.seed={seed} --set task.seed={seed} --set 'hosts.offboard=[\"hit\",\"top\"]'");
+        let (r, o) = split_pipeline("task-g1", &format!("g1top{}", seed % 100), 14, "", &sets, |_| {});
+        let ok = o["task"]["success"].as_bool();
+        println!(
+            "seed {seed}: skill and top layer off-board (JPEG) success {ok:?} ({:?}) in {:.1} s sim, fell {}, q_ref gap p99 {} ms max {} ms, steal {:.2} % / {:.2} %",
+            o["task"]["failure"],
+            r["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+            r["fell"],
+            tracker(&r)["q_ref_gap_p99_ms"],
+            tracker(&r)["q_ref_gap_max_ms"],
+            r["steal_pct"].as_f64().unwrap_or(f64::NAN),
+            o["steal_pct"].as_f64().unwrap_or(f64::NAN)
+        );
+        assert!(ok.is_some(), "the off-board summary has the task's verdict: {}", o["task"]);
+        assert!(r["task"].is_null(), "no top layer on the robot");
+        wins += usize::from(ok == Some(true));
+    }
+    println!(
+        "task-g1, learned skills, realtime, seeds {:?}: skill and top layer off-board {wins}/{}",
+        split_seeds(),
+        split_seeds().count()
+    );
 }

@@ -44,8 +44,9 @@ impl Host {
     }
 }
 
-/// Services that may run off the robot (the real-time part never leaves it).
-pub const OFFBOARD_CAPABLE: [&str; 1] = ["hit"];
+/// Services that may run off the robot (the real-time part never leaves it): the skill layer and the top layer
+/// (`top`: planner, monitor and skill selector, in the supervisor of its host).
+pub const OFFBOARD_CAPABLE: [&str; 2] = ["hit", "top"];
 
 /// `[hosts]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -116,11 +117,11 @@ impl Default for Hosts {
 
 /// Who publishes and who subscribes to each service a gateway can carry (ARCHITECTURE.md's table);
 /// `supervisor` is on both hosts. `camera/*` stands for every `camera/<id>`.
-const FLOWS: [(&str, &[&str], &[&str]); 13] = [
+const FLOWS: [(&str, &[&str], &[&str]); 15] = [
     ("sim/robot_info", &["sim", "bridge"], &["pd", "tracker", "hit", "recorder", "supervisor"]),
-    ("sim/state", &["sim", "bridge"], &["pd", "tracker", "hit", "recorder", "supervisor"]),
-    ("sim/objects", &["sim"], &["recorder", "hit"]),
-    ("camera/*", &["sim"], &["hit", "recorder"]),
+    ("sim/state", &["sim", "bridge"], &["pd", "tracker", "hit", "recorder", "supervisor", "top"]),
+    ("sim/objects", &["sim"], &["recorder", "hit", "top"]),
+    ("camera/*", &["sim"], &["hit", "recorder", "top"]),
     ("tracker/targets", &["tracker"], &["pd", "recorder"]),
     ("tracker/motion_goal", &["tracker"], &["recorder"]),
     ("pd/status", &["pd"], &["supervisor", "recorder", "tracker"]),
@@ -132,6 +133,11 @@ const FLOWS: [(&str, &[&str], &[&str]); 13] = [
     // The robot's supervisor starts and stops the run: its GO and STOP reach the off-board services. The
     // off-board supervisor's controls (the skill layer's skill) stay on its host.
     ("supervisor/control", &["supervisor@robot"], &["hit"]),
+    // The top layer ends the run when the task is done (STOP for the sim).
+    ("supervisor/control", &["top"], &["sim", "bridge"]),
+    // The skill layer's heartbeats reach the robot's supervisor: a skill layer that comes up (or back) there gets
+    // the top layer's active skill.
+    ("supervisor/status", &["hit"], &["supervisor"]),
 ];
 
 /// What one host's gateway sends and takes (topic paths of `rt_common::topics`, `camera/<id>`).
@@ -185,8 +191,8 @@ impl Hosts {
         c
     }
 
-    /// Value checks; `mode` is the pipeline's, `has` says which sections it has (`hit`).
-    pub fn validate(&self, path: &Path, mode: Mode, has_hit: bool) -> Result<(), ConfigError> {
+    /// Value checks; `mode` is the pipeline's, `has_hit` / `has_task`: it has `[hit]` / `[task]`.
+    pub fn validate(&self, path: &Path, mode: Mode, has_hit: bool, has_task: bool) -> Result<(), ConfigError> {
         let bad = |key: &str, message: String| ConfigError::Invalid { path: path.into(), key: format!("hosts.{key}"), message };
         for s in &self.offboard {
             if !OFFBOARD_CAPABLE.contains(&s.as_str()) {
@@ -200,6 +206,15 @@ impl Hosts {
             }
             if s == "hit" && !has_hit {
                 return Err(bad("offboard", "'hit' is off-board but the pipeline has no [hit] skill layer".into()));
+            }
+            if s == "top" && !has_task {
+                return Err(bad("offboard", "'top' is off-board but the pipeline has no [task] top layer".into()));
+            }
+            if s == "top" && self.host_of("hit") != Host::Offboard {
+                return Err(bad(
+                    "offboard",
+                    "'top' without 'hit': the top layer commands the skill layer on its own host; put both off-board".into(),
+                ));
             }
         }
         if self.frames != "raw" && self.frames != "jpeg" {
@@ -246,7 +261,7 @@ mod tests {
             robot.out,
             svc(&["sim/robot_info", "sim/state", "camera/0", "camera/1", "pd/status", "pd/fsm_events", "supervisor/control"])
         );
-        assert_eq!(robot.inn, svc(&["hit/q_ref", "hit/gains"]));
+        assert_eq!(robot.inn, svc(&["hit/q_ref", "hit/gains", "supervisor/status"]));
         let off = h.crossing(Host::Offboard, &all, 2, false);
         assert_eq!((off.out.clone(), off.inn.clone()), (robot.inn.clone(), robot.out.clone()), "the two sides mirror");
         // Without a recorder nothing changes for the skill layer's inputs; without cameras no frames cross.
@@ -265,14 +280,31 @@ mod tests {
     #[test]
     fn the_real_time_part_stays_on_the_robot() {
         let p = Path::new("x.toml");
-        let e = Hosts { offboard: svc(&["tracker"]), ..Hosts::default() }.validate(p, Mode::Realtime, true).unwrap_err();
+        let e = Hosts { offboard: svc(&["tracker"]), ..Hosts::default() }.validate(p, Mode::Realtime, true, false).unwrap_err();
         assert!(e.to_string().contains("'tracker' cannot run off the robot"), "{e}");
-        let e = Hosts::default().validate(p, Mode::Realtime, false).unwrap_err();
+        let e = Hosts::default().validate(p, Mode::Realtime, false, false).unwrap_err();
         assert!(e.to_string().contains("no [hit]"), "{e}");
-        let e = Hosts { frames: "png".into(), ..Hosts::default() }.validate(p, Mode::Realtime, true).unwrap_err();
+        let e = Hosts { frames: "png".into(), ..Hosts::default() }.validate(p, Mode::Realtime, true, false).unwrap_err();
         assert!(e.to_string().contains("hosts.frames"), "{e}");
-        let e = Hosts { link_timeout_ms: 150, ..Hosts::default() }.validate(p, Mode::Realtime, true).unwrap_err();
+        let e = Hosts { link_timeout_ms: 150, ..Hosts::default() }.validate(p, Mode::Realtime, true, false).unwrap_err();
         assert!(e.to_string().contains("two heartbeats"), "{e}");
-        Hosts::default().validate(p, Mode::Realtime, true).unwrap();
+        Hosts::default().validate(p, Mode::Realtime, true, false).unwrap();
+        let top = |o: &[&str]| Hosts { offboard: svc(o), ..Hosts::default() };
+        let e = top(&["hit", "top"]).validate(p, Mode::Realtime, true, false).unwrap_err();
+        assert!(e.to_string().contains("no [task]"), "{e}");
+        let e = top(&["top"]).validate(p, Mode::Realtime, true, true).unwrap_err();
+        assert!(e.to_string().contains("put both off-board"), "{e}");
+        top(&["hit", "top"]).validate(p, Mode::Realtime, true, true).unwrap();
+    }
+
+    #[test]
+    fn the_top_layer_offboard_takes_the_scene_and_ends_the_robots_run() {
+        let h = Hosts { offboard: svc(&["hit", "top"]), ..Hosts::default() };
+        let all = svc(&["sim", "pd", "tracker", "hit", "top"]);
+        let robot = h.crossing(Host::Robot, &all, 2, true);
+        assert!(robot.out.contains(&"sim/objects".to_string()));
+        assert!(robot.inn.contains(&"supervisor/control".to_string()), "the top layer's STOP for the sim: {robot:?}");
+        let off = h.crossing(Host::Offboard, &all, 2, true);
+        assert!(off.out.contains(&"supervisor/control".to_string()) && off.inn.contains(&"supervisor/control".to_string()));
     }
 }

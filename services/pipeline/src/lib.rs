@@ -363,7 +363,7 @@ impl Pipeline {
             }
         }
         if let Some(h) = &self.hosts {
-            h.validate(path, self.mode, self.hit.is_some())?;
+            h.validate(path, self.mode, self.hit.is_some(), self.task.is_some())?;
         }
         self.supervisor.validate(path)
     }

@@ -155,6 +155,8 @@ pub struct Supervisor<C: Clock, K: Children, O: Outbox> {
     command: Option<[f64; 3]>,
     mark_seq: u64,
     restart_ms: BTreeMap<String, Vec<f64>>,
+    /// A two-host run: the epoch of the other host's skill layer last seen ready (its statuses cross).
+    remote_hit_epoch: Option<u32>,
     watch: Watch,
     ready_deadline_ns: u64,
     go_ns: u64,
@@ -210,6 +212,7 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
             command: None,
             mark_seq: 0,
             restart_ms: BTreeMap::new(),
+            remote_hit_epoch: None,
             watch: Watch {
                 last_stage: PdStage::Waiting,
                 last_pd: None,
@@ -354,8 +357,25 @@ impl<C: Clock, K: Children, O: Outbox> Supervisor<C, K, O> {
         } else {
             kind.as_str().to_string()
         };
-        if let Some(s) = self.slots.iter_mut().find(|s| s.name == name && s.epoch == st.header.epoch && s.child.is_some()) {
+        if self.cfg.host.is_some() && !self.slots.iter().any(|s| s.name == name) {
+            return self.on_remote_status(kind, state, st.header.epoch);
+        }
+        // Both hosts run a gateway: the other host's (its statuses cross with the skill layer's) is not ours.
+        let ours = |s: &Slot<K::Child>| kind != ServiceKind::Gateway || s.pid == st.pid;
+        if let Some(s) = self.slots.iter_mut().find(|s| s.name == name && s.epoch == st.header.epoch && s.child.is_some() && ours(s)) {
             s.state = s.state.on_report(state);
+        }
+    }
+
+    /// A status of a service on the other host of a two-host run: its skill layer ready (first start, restart)
+    /// gets the top layer's active skill, as a local one would.
+    fn on_remote_status(&mut self, kind: ServiceKind, state: shared_types::ServiceState, epoch: u32) {
+        use shared_types::ServiceState::{Ready, Running};
+        if kind == ServiceKind::Hit && matches!(state, Ready | Running) && self.remote_hit_epoch != Some(epoch) {
+            self.remote_hit_epoch = Some(epoch);
+            self.out.resend_skill();
+            let sim_s = self.sim_s();
+            self.out.event(json!({"event": "remote_ready", "service": "hit", "epoch": epoch, "sim_time_s": sim_s}));
         }
     }
 

@@ -215,6 +215,7 @@ impl H {
         st.set_kind(kind);
         st.instance = self.sup.pipeline().slot_of_service(service).unwrap_or(0) as u32;
         st.header.epoch = epoch;
+        st.pid = self.sup.slot(service).map_or(0, |s| s.pid);
         st.set_state(state);
         self.sup.on_status(&st);
     }
@@ -310,6 +311,28 @@ fn the_offboard_run_ends_with_its_skill_layer_and_its_gateway_stops_last() {
     r.start();
     r.exit("tracker", ExitHow::Clean);
     assert_eq!(r.step(), Flow::Continue);
+}
+
+#[test]
+fn the_robot_supervisor_sends_the_active_skill_to_a_remote_skill_layer_once_per_instance() {
+    let mut r = harness_on("hit-g1", &["mode=\"realtime\""], Some(Host::Robot));
+    r.start();
+    let status = |kind: ServiceKind, epoch: u32, state: ServiceState, pid: u32| {
+        let mut st = ServiceStatus::zeroed();
+        st.set_kind(kind);
+        st.set_state(state);
+        st.header.epoch = epoch;
+        st.pid = pid;
+        st
+    };
+    for (epoch, state) in [(1, ServiceState::Starting), (1, ServiceState::Ready), (1, ServiceState::Running), (2, ServiceState::Ready)] {
+        r.sup.on_status(&status(ServiceKind::Hit, epoch, state, 7));
+    }
+    assert_eq!(r.sup.out.resends, 2, "epoch 1 when ready, epoch 2 (a restart there) when ready");
+    // The other host's gateway (same name, same epoch) does not move ours.
+    let gw = r.pid("gateway");
+    r.sup.on_status(&status(ServiceKind::Gateway, 1, ServiceState::Stopping, gw + 1000));
+    assert_eq!(r.state("gateway"), SlotState::Running);
 }
 
 #[test]

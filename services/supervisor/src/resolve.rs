@@ -66,26 +66,21 @@ pub fn resolve(root: &Path, name_or_path: &str, sets: &[String], duration: Optio
     Ok(Resolved { path, pipeline, text, top })
 }
 
-/// A two-host run of `r` on `host`: the pipeline has `[hosts]`, runs in realtime, and its top layer (hosted by
-/// the supervisor) is not split from the skill layer it commands.
+/// A two-host run of `r` on `host`: the pipeline has `[hosts]` and runs in realtime.
 pub fn check_host(r: &Resolved, host: rt_pipeline::hosts::Host, lockstep_asked: bool) -> Result<(), String> {
     let p = &r.pipeline;
-    let Some(hosts) = &p.hosts else {
+    if p.hosts.is_none() {
         return Err(format!(
             "--host {}: pipeline {} has no [hosts] section (which services run off the robot, the link): it runs on one host",
             host.as_str(),
             p.name
         ));
-    };
+    }
     if lockstep_asked || p.mode == Mode::Lockstep {
         return Err(rt_pipeline::hosts::lockstep_refusal(&p.name));
     }
-    if p.task.is_some() && hosts.host_of("hit") == rt_pipeline::hosts::Host::Offboard {
-        return Err(format!(
-            "{}: the top layer ([task], in the robot's supervisor) would command a skill layer on the other host: two-host runs with [task] are not supported yet",
-            p.name
-        ));
-    }
+    // The top layer ([task]) stays in the robot's supervisor: it reads the scene there and its skill commands
+    // (supervisor/control) cross to an off-board skill layer.
     Ok(())
 }
 

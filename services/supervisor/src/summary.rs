@@ -169,8 +169,13 @@ fn offboard_headline(s: &Value, summary_file: &str) -> String {
     let hit = &s["hit"];
     let pauses = hit["pauses"].as_array().map_or(0, Vec::len);
     let downs = s["gateway"]["link_events"].as_array().map_or(0, |e| e.iter().filter(|e| e["up"] == false).count());
+    let task = match s["task"]["success"].as_bool() {
+        Some(true) => ", task: success".to_string(),
+        Some(false) => format!(", task: FAILED ({})", s["task"]["failure"].as_str().unwrap_or("?")),
+        None => String::new(),
+    };
     format!(
-        "{} (off-board host): skill layer {} steps, {} chunks, {} pause(s), ended by {}; link lost {downs} time(s) — summary: {summary_file}",
+        "{} (off-board host): skill layer {} steps, {} chunks, {} pause(s), ended by {}; link lost {downs} time(s){task} — summary: {summary_file}",
         s["pipeline"].as_str().unwrap_or("?"),
         hit["steps"],
         hit["chunks"],

@@ -287,7 +287,12 @@ pub fn run(spec: &RunSpec) -> anyhow::Result<serde_json::Value> {
         .map_err(|e| anyhow::anyhow!("another supervisor already runs in namespace '{run}' ({e:?})"))?;
     let mut log = Logger::new(Some(topics::SUPERVISOR_LOG.publisher(&node, run, 1)?), &spec.run_dir);
     // The top layer's settings, checked before any process starts.
-    let top = crate::top::prepare(&spec.pipeline, spec.top.as_ref())?;
+    // The top layer runs in the supervisor of its host (`hosts.offboard` has "top" or not; one host: here).
+    let top_here = match (spec.host, &spec.pipeline.hosts) {
+        (Some(h), Some(hosts)) => hosts.host_of("top") == h,
+        _ => true,
+    };
+    let top = if top_here { crate::top::prepare(&spec.pipeline, spec.top.as_ref())? } else { None };
     let control = topics::CONTROL.publisher(&node, run, 1)?;
     let inputs = Inputs {
         status: topics::SERVICE_STATUS.subscriber(&node, run, 64)?,

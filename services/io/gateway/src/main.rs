@@ -88,7 +88,7 @@ fn main() -> anyhow::Result<()> {
     rt_common::signals::install();
     let peer = peer_of(&a.side)?;
     let codec = FrameCodec::parse(&a.frames, a.jpeg_quality).map_err(anyhow::Error::msg).context("--frames")?;
-    let spec = RouteSpec { out: a.out.clone(), inn: a.inn.clone(), codec, frame_max_bytes: a.frame_max_bytes };
+    let spec = RouteSpec { out: a.out.clone(), inn: a.inn.clone(), codec, frame_max_bytes: a.frame_max_bytes, control_out_targets: None };
     let node = rt_common::ipc::node(&a.run, &format!("gateway-{}", a.side))?;
     let routes = route::open_routes(&node, &a.run, &spec, a.epoch)?;
     let ep = Endpoints { listen: a.listen.clone(), connect: a.connect.clone() };

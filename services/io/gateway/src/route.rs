@@ -91,6 +91,9 @@ fn payload_from<T: Copy + ZeroCopySend>(mut v: T, bytes: &[u8]) -> T {
     v
 }
 
+/// Which local samples a route sends to the peer.
+type Keep<T> = Box<dyn Fn(&T) -> bool>;
+
 /// A typed service's route.
 struct TypedRoute<T: Payload + ZeroCopySend + core::fmt::Debug> {
     path: &'static str,
@@ -100,6 +103,8 @@ struct TypedRoute<T: Payload + ZeroCopySend + core::fmt::Debug> {
     /// Latched services: the last sample sent.
     last: Option<T>,
     latched: bool,
+    /// Which local samples go out (None: all).
+    keep: Option<Keep<T>>,
 }
 
 impl<T: Payload + ZeroCopySend + core::fmt::Debug> TypedRoute<T> {
@@ -114,7 +119,7 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> TypedRoute<T> {
         let publ = if inn { Some(topic.publisher(node, run, epoch)?) } else { None };
         let sub = if out { Some(topic.subscriber_max_buffer(node, run)?) } else { None };
         let own = publ.as_ref().map(Pub::port_id);
-        Ok(Self { path: topic.path, sub, publ, own, last: None, latched: LATCHED_PATHS.contains(&topic.path) })
+        Ok(Self { path: topic.path, sub, publ, own, last: None, latched: LATCHED_PATHS.contains(&topic.path), keep: None })
     }
 }
 
@@ -127,7 +132,7 @@ impl<T: Payload + ZeroCopySend + core::fmt::Debug> Route for TypedRoute<T> {
         let Some(sub) = self.sub.as_ref() else { return Ok(0) };
         let mut n = 0;
         while let Some((v, from)) = sub.recv_from()? {
-            if Some(from) == self.own {
+            if Some(from) == self.own || self.keep.as_ref().is_some_and(|keep| !keep(&v)) {
                 continue;
             }
             self.put(&v, link, buf, now_ns)?;
@@ -236,6 +241,9 @@ pub struct RouteSpec {
     pub codec: FrameCodec,
     /// Largest raw frame published locally, bytes.
     pub frame_max_bytes: usize,
+    /// Control messages sent to the peer: None, all; Some(kinds), only those targeted at one of these services
+    /// (the off-board host's: its supervisor's broadcast STOP and its skill commands stay on that host).
+    pub control_out_targets: Option<Vec<shared_types::ServiceKind>>,
 }
 
 /// Opens one route per distinct path of `spec` (a path in both lists is one route both ways).
@@ -261,6 +269,13 @@ fn open_route(
     spec: &RouteSpec,
     epoch: u32,
 ) -> Result<Box<dyn Route>, GatewayError> {
+    if path == topics::CONTROL.path {
+        let mut r = TypedRoute::open(&topics::CONTROL, node, run, out, inn, epoch)?;
+        if let Some(kinds) = spec.control_out_targets.clone() {
+            r.keep = Some(Box::new(move |c: &shared_types::Control| matches!(c.target(), Ok(Some(k)) if kinds.contains(&k))));
+        }
+        return Ok(Box::new(r));
+    }
     macro_rules! typed {
         ($($t:ident),*) => {
             $(if path == topics::$t.path {

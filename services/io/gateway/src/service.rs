@@ -30,6 +30,10 @@ pub fn pipeline_services(p: &Pipeline) -> Vec<String> {
     if p.hit.is_some() && !s.iter().any(|x| x == "hit") {
         s.push("hit".into());
     }
+    if p.task.is_some() {
+        // The top layer, in the supervisor of its host.
+        s.push("top".into());
+    }
     s
 }
 
@@ -38,6 +42,15 @@ pub fn plan(p: &Pipeline, host: Host) -> anyhow::Result<(Hosts, Crossing)> {
     let hosts = p.hosts.clone().with_context(|| format!("pipeline {}: no [hosts] section: it runs on one host", p.name))?;
     let cameras = p.cameras.as_ref().map_or(0, |c| c.names.len());
     let crossing = hosts.crossing(host, &pipeline_services(p), cameras, p.scene.is_some());
+    for path in crossing.out.iter().chain(&crossing.inn) {
+        if !path.starts_with("camera/") && !crate::route::TYPED_PATHS.contains(&path.as_str()) {
+            anyhow::bail!(
+                "pipeline {}: {path} must cross between the hosts ([hosts] offboard = {:?}) but the gateway does not carry it: keep its publisher and subscribers on one host",
+                p.name,
+                hosts.offboard
+            );
+        }
+    }
     Ok((hosts, crossing))
 }
 
@@ -54,7 +67,11 @@ pub fn run(args: &ServiceArgs) -> anyhow::Result<GatewayReport> {
     heartbeat.beat(ServiceState::Starting, 0);
     let codec = FrameCodec::parse(&hosts.frames, hosts.jpeg_quality).map_err(anyhow::Error::msg).context("hosts.frames")?;
     let frame_max_bytes = p.cameras.as_ref().map_or(0, |c| c.width_px as usize * c.height_px as usize * 3);
-    let spec = RouteSpec { out: crossing.out.clone(), inn: crossing.inn.clone(), codec, frame_max_bytes };
+    // The off-board host's controls reach the robot only when aimed at a robot service (the top layer's end of the
+    // task: STOP for the sim); its supervisor's own STOP and skill commands stay there.
+    let control_out_targets =
+        (host == Host::Offboard).then(|| vec![ServiceKind::Sim, ServiceKind::Bridge, ServiceKind::Pd, ServiceKind::Tracker]);
+    let spec = RouteSpec { out: crossing.out.clone(), inn: crossing.inn.clone(), codec, frame_max_bytes, control_out_targets };
     let routes = open_routes(&node, run, &spec, args.epoch)?;
     let ep = match host {
         Host::Robot => Endpoints { listen: vec![hosts.robot_listen.clone()], connect: vec![] },

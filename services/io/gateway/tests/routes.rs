@@ -13,7 +13,7 @@ use rt_gateway::gateway::{Gateway, Source};
 use rt_gateway::route::{self, Link, RouteSpec};
 use rt_gateway::GatewayError;
 use shared_types::frame::{encoding, FrameHeader};
-use shared_types::{MotionGoal, Payload};
+use shared_types::{ControlKind, MotionGoal, Payload, ServiceKind};
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -54,6 +54,7 @@ fn spec(out: &[&str], inn: &[&str], codec: FrameCodec) -> RouteSpec {
         inn: inn.iter().map(|s| s.to_string()).collect(),
         codec,
         frame_max_bytes: 320 * 240 * 3,
+        control_out_targets: None,
     }
 }
 
@@ -123,6 +124,31 @@ fn a_service_forwarded_both_ways_does_not_echo() {
     }
     assert_eq!(seen_a, 1, "host A sees its own control once, not echoed back");
     assert_eq!((ga.report().routes[0].out, gb.report().routes[0].out), (1, 0), "B does not send A's message back");
+}
+
+#[test]
+fn the_offboard_hosts_controls_reach_the_robot_only_when_aimed_at_a_robot_service() {
+    let (ra, rb) = (run("fa"), run("fb"));
+    let (na, nb) = (ipc::node(&ra, "a").unwrap(), ipc::node(&rb, "b").unwrap());
+    let (la, lb, _) = pair();
+    let mut off = spec(&["supervisor/control"], &[], FrameCodec::Raw);
+    off.control_out_targets = Some(vec![ServiceKind::Sim, ServiceKind::Pd]);
+    let mut ga = gateway(&na, &ra, "offboard", &off, la);
+    let mut gb = gateway(&nb, &rb, "robot", &spec(&[], &["supervisor/control"], FrameCodec::Raw), lb);
+    let mut p = topics::CONTROL.publisher(&na, &ra, 1).unwrap();
+    let sub_b = topics::CONTROL.subscriber(&nb, &rb, 16).unwrap();
+    // The off-board supervisor's broadcast STOP and its skill command stay there; the top layer's STOP for the sim crosses.
+    for (kind, target) in
+        [(ControlKind::Stop, None), (ControlKind::SetSkill, Some(ServiceKind::Hit)), (ControlKind::Stop, Some(ServiceKind::Sim))]
+    {
+        p.send(&shared_types::Control::new(kind, target)).unwrap();
+    }
+    steps(&mut [&mut ga, &mut gb], 6);
+    let mut got = Vec::new();
+    while let Some(c) = sub_b.recv().unwrap() {
+        got.push((c.kind(), c.target()));
+    }
+    assert_eq!(got, [(Ok(ControlKind::Stop), Ok(Some(ServiceKind::Sim)))]);
 }
 
 #[test]
