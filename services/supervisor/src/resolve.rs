@@ -79,6 +79,9 @@ pub fn check_host(r: &Resolved, host: rt_pipeline::hosts::Host, lockstep_asked: 
     if lockstep_asked || p.mode == Mode::Lockstep {
         return Err(rt_pipeline::hosts::lockstep_refusal(&p.name));
     }
+    if host == rt_pipeline::hosts::Host::Offboard && p.hosts.as_ref().is_some_and(|h| h.offboard.is_empty()) {
+        return Err(format!("--host offboard: pipeline {} has nothing off the robot (hosts.offboard is empty)", p.name));
+    }
     // The top layer ([task]) stays in the robot's supervisor: it reads the scene there and its skill commands
     // (supervisor/control) cross to an off-board skill layer.
     Ok(())
@@ -181,6 +184,23 @@ mod tests {
         let e = resolve(&root(), "walk-g1", &["pd.watchdog.hold_ms=\"soon\"".into()], None, None).err().unwrap();
         assert!(e.contains("hold_ms"), "{e}");
         assert!(resolve(&root(), "no-such", &[], None, None).err().unwrap().contains("walk-g1"));
+    }
+
+    #[test]
+    fn a_two_host_run_needs_hosts_realtime_and_something_off_the_robot() {
+        use rt_pipeline::hosts::Host;
+        let r = |p: &str, sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            resolve(&root(), p, &sets, None, Some(Mode::Realtime)).expect("resolves")
+        };
+        let e = check_host(&r("walk-g1", &[]), Host::Robot, false).unwrap_err();
+        assert!(e.contains("no [hosts] section"), "{e}");
+        let e = check_host(&r("hit-g1", &[]), Host::Robot, true).unwrap_err();
+        assert!(e.contains("two-host runs are realtime"), "{e}");
+        let e = check_host(&r("hit-g1", &["hosts.offboard=[]"]), Host::Offboard, false).unwrap_err();
+        assert!(e.contains("hosts.offboard is empty"), "{e}");
+        check_host(&r("hit-g1", &[]), Host::Offboard, false).unwrap();
+        check_host(&r("task-g1", &["hosts.offboard=[\"hit\",\"top\"]"]), Host::Robot, false).unwrap();
     }
 
     #[test]
